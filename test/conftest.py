@@ -1,0 +1,11 @@
+"""Test configuration: keep every DDS packet on loopback and give each session its own domain."""
+import os
+import random
+
+# NETWORK RULE: must be set before rclpy initializes anywhere in the test session.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_STATIC_PEERS", None)
+if "ARMANGLE_TEST_DOMAIN_ID" not in os.environ:
+    # Distinct per test session (0..101 are the valid Fast DDS domain ids on Linux defaults).
+    os.environ["ARMANGLE_TEST_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 101))
+os.environ["ROS_DOMAIN_ID"] = os.environ["ARMANGLE_TEST_DOMAIN_ID"]
