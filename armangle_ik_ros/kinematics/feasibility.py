@@ -1,0 +1,179 @@
+"""The exact feasible arm-angle domain under joint limits (Section 5, Tables 2-4), batched.
+
+For every joint the limit values map to arm angles in closed form:
+- cosine type (joints 2, 6; eq. 32, Table 2): cos t = a sin psi + b cos psi + c, so t = lambda acos(.) hits a
+  limit where a sin psi + b cos psi + (c - Z) = 0 with Z = cos(limit) (eq. 34);
+- tangent type (joints 1, 3, 5, 7; eq. 33, Tables 3-4): tan t = f_n / f_d, so t hits a limit L where
+  sin(L) f_d - cos(L) f_n = 0, again A sin psi + B cos psi + C = 0 (the quadratic of eq. 36-39 in tan(psi/2)).
+These roots are every arm angle at which any joint can enter or leave its range. Between two consecutive
+roots every joint is continuous and never equals a limit, so one interior point decides each elementary arc
+exactly; this is what the case analysis of Tables 2-4 (monotonic/periodic, wrap at the atan2 bound of eq. 43)
+does by hand, without the extraction typos, and it covers disconnected, wrapping, empty and full domains
+alike. The joint 4 (elbow) does not depend on psi: all or nothing.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import intervals as iv
+from .arm_angle import (CS2, CS6, FD1, FD3, FD5, FD7, FN1, FN3, FN5, FN7, joints_from_coefficients)
+
+ZERO_WIDTH_RAD = 1e-13
+_TANGENT = ((0, FN1, FD1), (2, FN3, FD3), (4, FN5, FD5), (6, FN7, FD7))
+_COSINE = ((1, CS2), (5, CS6))
+
+
+def trig_roots(A, B, C):
+    """Roots in [-pi, pi) of A sin psi + B cos psi + C = 0, elementwise: (...,) -> (..., 2), NaN if none."""
+    R = np.hypot(A, B)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x = -C / R
+    valid = (R > 1e-14) & (np.abs(x) <= 1.0)
+    s = np.arcsin(np.clip(np.where(valid, x, 0.0), -1.0, 1.0))
+    phi = np.arctan2(B, A)  # A sin + B cos = R sin(psi + phi)
+    r = np.stack([s - phi, math.pi - s - phi], axis=-1)
+    r = (r + math.pi) % (2.0 * math.pi) - math.pi
+    return np.where(valid[..., None], r, np.nan)
+
+
+def cosine_bounds(lo, hi, lam):
+    """Allowed range [z_lo, z_hi] of cos t for t = lam * acos(.) within [lo, hi]; z_lo > z_hi if none."""
+    m_lo = np.where(lam > 0, np.maximum(lo, 0.0), np.maximum(-hi, 0.0))
+    m_hi = np.where(lam > 0, np.minimum(hi, math.pi), np.minimum(-lo, math.pi))
+    empty = m_lo > m_hi
+    z_lo = np.where(empty, 2.0, np.cos(m_hi))
+    z_hi = np.where(empty, -2.0, np.cos(m_lo))
+    return z_lo, z_hi
+
+
+def limit_roots(K, lambda2, lambda6, lo, hi):
+    """All arm angles (P, 24) where some joint reaches a limit (NaN for roots that do not exist)."""
+    eqs = []
+    for j, row in _COSINE:
+        lam = lambda2 if j == 1 else lambda6
+        z_lo, z_hi = cosine_bounds(lo[:, j], hi[:, j], lam)
+        for z in (z_lo, z_hi):
+            eqs.append((K[:, row, 0], K[:, row, 1], K[:, row, 2] - z))
+    for j, rn, rd in _TANGENT:
+        for lim in (lo[:, j], hi[:, j]):
+            s, c = np.sin(lim), np.cos(lim)
+            eqs.append(tuple(s * K[:, rd, i] - c * K[:, rn, i] for i in range(3)))
+    A = np.stack([e[0] for e in eqs], axis=1)
+    B = np.stack([e[1] for e in eqs], axis=1)
+    C = np.stack([e[2] for e in eqs], axis=1)
+    return trig_roots(A, B, C).reshape(K.shape[0], -1)
+
+
+def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi):
+    """Partition [-pi, pi] at every limit root and classify each piece.
+
+    Returns bounds (P, E+1), joint_ok (P, E, 7) and feasible (P, E) for problems P, with E = 25 arcs
+    (zero-width padding where roots are missing).
+    """
+    P = K.shape[0]
+    roots = limit_roots(K, lambda2, lambda6, lo, hi)
+    roots = np.where(np.isnan(roots), math.pi, roots)
+    bounds = np.concatenate([np.full((P, 1), -math.pi), np.sort(roots, axis=1), np.full((P, 1), math.pi)], axis=1)
+    mids = 0.5 * (bounds[:, :-1] + bounds[:, 1:])
+    q = joints_from_coefficients(K, theta4, lambda2, lambda6, mids, precise=False)
+    joint_ok = (q >= lo[:, None, :]) & (q <= hi[:, None, :])
+    # A zero-width piece (double root, or padding) belongs to its neighbours only if both are feasible.
+    zero = (bounds[:, 1:] - bounds[:, :-1]) < ZERO_WIDTH_RAD
+    if np.any(zero):
+        pad = np.zeros((P, 1, 7), dtype=bool)
+        prev_ok = np.concatenate([pad, joint_ok[:, :-1]], axis=1)
+        next_ok = np.concatenate([joint_ok[:, 1:], pad], axis=1)
+        joint_ok = np.where(zero[:, :, None], prev_ok & next_ok, joint_ok)
+    feasible = np.all(joint_ok, axis=2)
+    return bounds, joint_ok, feasible
+
+
+def arcs_from_mask(bounds, feasible):
+    """Connected feasible arcs of every problem, vectorized.
+
+    Returns (problem index (Q,), lo (Q,), hi (Q,)); an arc through +-pi is one arc with hi > pi.
+    """
+    P, E = feasible.shape
+    pad = np.zeros((P, 1), dtype=bool)
+    prev = np.concatenate([pad, feasible[:, :-1]], axis=1)
+    nxt = np.concatenate([feasible[:, 1:], pad], axis=1)
+    sp, sk = np.nonzero(feasible & ~prev)
+    ep, ek = np.nonzero(feasible & ~nxt)
+    lo = bounds[sp, sk]
+    hi = bounds[ep, ek + 1]
+    # Merge the run that ends at +pi with the run that starts at -pi of the same problem.
+    starts_at_minus_pi = lo <= -math.pi + 1e-15
+    ends_at_pi = hi >= math.pi - 1e-15
+    first_of_row = np.r_[True, sp[1:] != sp[:-1]]
+    last_of_row = np.r_[sp[1:] != sp[:-1], True]
+    wrap_first = first_of_row & starts_at_minus_pi & ~last_of_row
+    if np.any(wrap_first):
+        rows_first = {int(p): i for i, p in zip(np.nonzero(wrap_first)[0], sp[wrap_first])}
+        drop = np.zeros(lo.shape, dtype=bool)
+        for i in np.nonzero(last_of_row & ends_at_pi)[0]:
+            j = rows_first.get(int(sp[i]))
+            if j is not None:
+                hi[i] = hi[j] + 2.0 * math.pi
+                drop[j] = True
+        keep = ~drop
+        sp, lo, hi = sp[keep], lo[keep], hi[keep]
+    return sp, lo, hi
+
+
+def tangent_kind(K, j_rows):
+    """'periodic' or 'monotonic' for a tangent-type joint (eq. 35: sign of a_t^2 + b_t^2 - c_t^2)."""
+    rn, rd = j_rows
+    an, bn, cn = K[rn]
+    ad, bd, cd = K[rd]
+    a_t, b_t, c_t = bd * cn - bn * cd, an * cd - ad * cn, an * bd - ad * bn
+    return "periodic" if a_t ** 2 + b_t ** 2 - c_t ** 2 > 0 else "monotonic"
+
+
+@dataclass
+class FeasibleDomain:
+    """The feasible arm angles of one pose and one configuration.
+
+    intervals: the combined domain, sorted disjoint (lo, hi) in rad within [-pi, pi];
+    per_joint[j]: the same for joint j alone (j = 0..6 for joints 1..7);
+    arcs: the connected pieces of the combined domain (a piece through +-pi is one arc, hi > pi);
+    kinds[j]: 'cosine', 'tangent-monotonic', 'tangent-periodic' or 'constant' (joint 4).
+    """
+
+    config: tuple
+    intervals: list
+    per_joint: list
+    arcs: list = field(default_factory=list)
+    kinds: list = field(default_factory=list)
+
+    @property
+    def empty(self) -> bool:
+        return not self.intervals
+
+    @property
+    def measure_rad(self) -> float:
+        return iv.measure(self.intervals)
+
+    def contains(self, psi_rad: float, tol_rad: float = 0.0) -> bool:
+        return iv.contains(self.intervals, psi_rad, tol_rad)
+
+    def to_dict(self) -> dict:
+        return {"config": list(self.config), "intervals_rad": [list(x) for x in self.intervals],
+                "per_joint_rad": [[list(x) for x in pj] for pj in self.per_joint], "kinds": list(self.kinds)}
+
+
+def domain_from_arcs(config, bounds_row, joint_ok_row, feasible_row, K_row) -> FeasibleDomain:
+    per_joint = [iv.runs_from_mask(bounds_row, joint_ok_row[:, j]) for j in range(7)]
+    intervals = iv.runs_from_mask(bounds_row, feasible_row)
+    kinds = []
+    for j in range(7):
+        if j in (1, 5):
+            kinds.append("cosine")
+        elif j == 3:
+            kinds.append("constant")
+        else:
+            rows = {0: (FN1, FD1), 2: (FN3, FD3), 4: (FN5, FD5), 6: (FN7, FD7)}[j]
+            kinds.append("tangent-" + tangent_kind(K_row, rows))
+    return FeasibleDomain(tuple(int(c) for c in config), intervals, per_joint, iv.to_arcs(intervals), kinds)
