@@ -25,6 +25,7 @@ N_ROWS = 14
 REACH_TOL = 1e-12        # |cos t4| may exceed 1 by this much (rounding) before the wrist is unreachable
 AXIS_TOL_M = 1e-9        # wrist this close to the base z axis: reference t1 is undefined, use 0
 SHOULDER_TOL_M = 1e-9    # wrist this close to the shoulder: u_SW undefined, no fallback
+SINGULAR_SIN = 1e-10     # |sin t2| or |sin t6| below this: axes 1, 3 (or 5, 7) aligned, use the fallback
 
 
 def _skew(u):
@@ -141,13 +142,30 @@ def joints_from_coefficients(K, theta4, lambda2, lambda6, psi, precise=True):
     t3 = np.arctan2(l2 * V[:, FN3], l2 * V[:, FD3])
     t5 = np.arctan2(l6 * V[:, FN5], l6 * V[:, FD5])
     t7 = np.arctan2(l6 * V[:, FN7], l6 * V[:, FD7])
+    s2 = np.hypot(V[:, FN1], V[:, FD1])  # |sin t2|
+    s6 = np.hypot(V[:, FN5], V[:, FD5])  # |sin t6|
     if precise:
         s13 = np.arctan2(V[:, SN13], V[:, SD13])
         s57 = np.arctan2(V[:, SN57], V[:, SD57])
         t1 = np.where(c2 > 0.0, _wrap(s13 - t3), t1)
         t7 = np.where(c6 > 0.0, _wrap(s57 - t5), t7)
-    q = np.stack([t1, l2 * np.arccos(c2), t3, np.broadcast_to(np.asarray(theta4)[:, None], t1.shape),
-                  t5, l6 * np.arccos(c6), t7], axis=-1)
+        # acos loses half the digits near 0; |sin t2| = hypot of eq. 18's terms does not.
+        t2 = l2 * np.arctan2(s2, V[:, CS2])
+        t6 = l6 * np.arctan2(s6, V[:, CS6])
+    else:
+        t2 = l2 * np.arccos(c2)
+        t6 = l6 * np.arccos(c6)
+    # Fallback at the shoulder (wrist) singularity t2 = 0 (t6 = 0): axes 1 and 3 (5 and 7) align and
+    # eq. 21/23 (29/31) are 0/0; only t1 + t3 (t5 + t7) is defined. Put it all on t1 (t7), t3 = 0 (t5 = 0).
+    sing2 = (s2 < SINGULAR_SIN) & (c2 > 0.0)
+    sing6 = (s6 < SINGULAR_SIN) & (c6 > 0.0)
+    if np.any(sing2):
+        t3 = np.where(sing2, 0.0, t3)
+        t1 = np.where(sing2, np.arctan2(V[:, SN13], V[:, SD13]), t1)
+    if np.any(sing6):
+        t5 = np.where(sing6, 0.0, t5)
+        t7 = np.where(sing6, np.arctan2(V[:, SN57], V[:, SD57]), t7)
+    q = np.stack([t1, t2, t3, np.broadcast_to(np.asarray(theta4)[:, None], t1.shape), t5, t6, t7], axis=-1)
     return q
 
 

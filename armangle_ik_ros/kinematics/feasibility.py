@@ -22,6 +22,9 @@ from . import intervals as iv
 from .arm_angle import (CS2, CS6, FD1, FD3, FD5, FD7, FN1, FN3, FN5, FN7, joints_from_coefficients)
 
 ZERO_WIDTH_RAD = 1e-13
+# A joint this close to a limit counts as on it: a joint that sits exactly on a limit for a whole range
+# of psi (e.g. cos t6 = 0 identically) must not flicker in and out with the last bit of rounding.
+LIMIT_TOL_RAD = 1e-12
 _TANGENT = ((0, FN1, FD1), (2, FN3, FD3), (4, FN5, FD5), (6, FN7, FD7))
 _COSINE = ((1, CS2), (5, CS6))
 
@@ -79,14 +82,32 @@ def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi):
     bounds = np.concatenate([np.full((P, 1), -math.pi), np.sort(roots, axis=1), np.full((P, 1), math.pi)], axis=1)
     mids = 0.5 * (bounds[:, :-1] + bounds[:, 1:])
     q = joints_from_coefficients(K, theta4, lambda2, lambda6, mids, precise=False)
-    joint_ok = (q >= lo[:, None, :]) & (q <= hi[:, None, :])
+    joint_ok = (q >= lo[:, None, :] - LIMIT_TOL_RAD) & (q <= hi[:, None, :] + LIMIT_TOL_RAD)
     # A zero-width piece (double root, or padding) belongs to its neighbours only if both are feasible.
+    # The neighbours are cyclic: -pi and pi are the same arm angle.
     zero = (bounds[:, 1:] - bounds[:, :-1]) < ZERO_WIDTH_RAD
     if np.any(zero):
-        pad = np.zeros((P, 1, 7), dtype=bool)
-        prev_ok = np.concatenate([pad, joint_ok[:, :-1]], axis=1)
-        next_ok = np.concatenate([joint_ok[:, 1:], pad], axis=1)
-        joint_ok = np.where(zero[:, :, None], prev_ok & next_ok, joint_ok)
+        wide = ~zero
+        # Nearest non-zero-width piece before and after each piece, around the circle.
+        idx = np.arange(zero.shape[1])
+        prev_idx = np.where(wide, idx, -1)
+        prev_idx = np.maximum.accumulate(prev_idx, axis=1)
+        last_wide = prev_idx[:, -1:]
+        prev_idx = np.roll(prev_idx, 1, axis=1)
+        prev_idx[:, :1] = last_wide
+        prev_idx = np.where(prev_idx < 0, last_wide, prev_idx)
+        big = zero.shape[1]
+        next_idx = np.where(wide, idx, big)[:, ::-1]
+        next_idx = np.minimum.accumulate(next_idx, axis=1)[:, ::-1]
+        first_wide = next_idx[:, :1]
+        next_idx = np.roll(next_idx, -1, axis=1)
+        next_idx[:, -1:] = first_wide
+        next_idx = np.where(next_idx >= big, first_wide, next_idx)
+        prev_idx = np.clip(prev_idx, 0, big - 1)
+        next_idx = np.clip(next_idx, 0, big - 1)
+        rows = np.arange(P)[:, None]
+        inherit = joint_ok[rows, prev_idx] & joint_ok[rows, next_idx]
+        joint_ok = np.where(zero[:, :, None], inherit, joint_ok)
     feasible = np.all(joint_ok, axis=2)
     return bounds, joint_ok, feasible
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .arm_angle import joints_from_coefficients
+from .feasibility import LIMIT_TOL_RAD
 
 
 def normalized_joints(q, mid, half):
@@ -25,7 +26,7 @@ def search_objective(q, lo, hi, mid, half, beta, gamma, q_prev=None):
     if q_prev is not None and gamma != 0.0:
         dx = (q - q_prev[:, None, :]) / half
         f = f + gamma * np.sqrt(np.sum(dx * dx, axis=-1))
-    inside = np.all((q >= lo[:, None, :]) & (q <= hi[:, None, :]), axis=-1)
+    inside = np.all((q >= lo[:, None, :] - LIMIT_TOL_RAD) & (q <= hi[:, None, :] + LIMIT_TOL_RAD), axis=-1)
     return np.where(inside, f, np.inf)
 
 

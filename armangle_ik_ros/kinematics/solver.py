@@ -15,7 +15,7 @@ import numpy as np
 from .arm import ArmModel
 from .arm_angle import (ALL_CONFIGS, AXIS_TOL_M, REACH_TOL, SHOULDER_TOL_M, coefficients, config_of,
                         joints_from_coefficients, wrist_geometry, _check_config)
-from .feasibility import FeasibleDomain, arcs_from_mask, domain_from_arcs, elementary_arcs
+from .feasibility import LIMIT_TOL_RAD, FeasibleDomain, arcs_from_mask, domain_from_arcs, elementary_arcs
 from .fk import forward_kinematics, pose_error
 from .search import interval_search
 
@@ -144,9 +144,12 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
     q = joints_from_coefficients(*args, precise=True)[:, 0]
     q_plain = joints_from_coefficients(*args, precise=False)[:, 0]
     lo, hi = pr.lo[ap], pr.hi[ap]
-    inside = np.all((q >= lo) & (q <= hi), axis=1)
+    inside = np.all((q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD), axis=1)
     q = np.where(inside[:, None], q, q_plain)
-    inside = np.all((q >= lo) & (q <= hi), axis=1)
+    inside = np.all((q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD), axis=1)
+    # Rounding-level excess (<= LIMIT_TOL_RAD) is put back on the limit so that the returned joints
+    # satisfy the limits exactly; anything larger was rejected above, never clamped.
+    q = np.clip(q, lo, hi)
     Td = Ts[pr.pose[ap]]
     Tq = forward_kinematics(arm, q)
     perr, aerr = pose_error(Td, Tq)
@@ -230,6 +233,10 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
             i = int(np.argmin(f))
             cfg = tuple(int(c) for c in configs[i])
             perr, aerr = pose_error(T, forward_kinematics(arm, q[i]))
+            if abs(math.sin(q[i, 1])) < 1e-9:
+                notes.append("shoulder singular (theta2 = 0): theta1 + theta3 fixed, theta3 = 0 (fallback)")
+            if abs(math.sin(q[i, 5])) < 1e-9:
+                notes.append("wrist singular (theta6 = 0): theta5 + theta7 fixed, theta5 = 0 (fallback)")
             status = IKStatus.SINGULAR if notes else IKStatus.OK
             return IKResult(True, status, q[i].copy(), float(psi[i]), cfg, domains[cfg], "; ".join(notes),
                             float(f[i]), float(perr), float(aerr), domains)

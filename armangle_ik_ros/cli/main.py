@@ -1,0 +1,139 @@
+"""armangle-ik: solve a pose, show its feasible arm-angle domain, send poses/paths, reproduce the paper.
+
+Degrees appear only here, at the edge: --rpy, the printed joints and intervals.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+import numpy as np
+
+
+def _pose_args(p) -> None:
+    p.add_argument("--arm", default="iiwa14", help="arm preset name or YAML path (default iiwa14)")
+    p.add_argument("--xyz", nargs=3, type=float, metavar=("X", "Y", "Z"), required=True, help="position, m")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--rpy", nargs=3, type=float, metavar=("R", "P", "Y"),
+                   help="roll pitch yaw in degrees, R = Rz(Y) Ry(P) Rx(R) (default 0 0 0)")
+    g.add_argument("--quat", nargs=4, type=float, metavar=("QX", "QY", "QZ", "QW"), help="unit quaternion")
+    p.add_argument("--config", nargs=3, type=int, metavar=("L2", "L4", "L6"),
+                   help="global configuration, each +1 or -1 (default: best of all 8)")
+
+
+def _pose(args) -> np.ndarray:
+    from ..kinematics.rotations import pose_matrix, quat_to_matrix, rpy_to_matrix
+
+    if args.quat is not None:
+        R = quat_to_matrix(args.quat)
+    else:
+        R = rpy_to_matrix(*np.deg2rad(args.rpy or (0.0, 0.0, 0.0)))
+    return pose_matrix(args.xyz, R)
+
+
+def _fmt_intervals(intervals) -> str:
+    if not intervals:
+        return "empty"
+    return " U ".join(f"[{math.degrees(lo):.3f}, {math.degrees(hi):.3f}]" for lo, hi in intervals)
+
+
+def cmd_solve(args) -> int:
+    from ..kinematics import ArmModel, solve
+
+    arm = ArmModel.preset(args.arm)
+    res = solve(arm, _pose(args), config=args.config)
+    if args.json:
+        out = {"ok": res.ok, "status": res.status.name, "message": res.message,
+               "q_rad": None if res.q is None else res.q.tolist(),
+               "q_deg": None if res.q is None else np.degrees(res.q).tolist(),
+               "psi_rad": res.psi, "config": res.config,
+               "position_error_m": res.position_error_m, "orientation_error_rad": res.orientation_error_rad,
+               "domain": None if res.domain is None else res.domain.to_dict(),
+               "joint_names": list(arm.joint_names)}
+        print(json.dumps(out, indent=2))
+        return 0 if res.ok else 1
+    print(f"arm      {arm.name}")
+    print(f"status   {res.status.name}{'  (' + res.message + ')' if res.message else ''}")
+    if res.ok:
+        for name, q in zip(arm.joint_names, res.q):
+            print(f"  {name:<16s} {math.degrees(q):10.4f} deg")
+        print(f"psi      {math.degrees(res.psi):.4f} deg")
+        print(f"config   (l2, l4, l6) = {res.config}")
+        print(f"FK error {res.position_error_m:.3e} m, {res.orientation_error_rad:.3e} rad")
+    if res.domain is not None:
+        print(f"domain   {_fmt_intervals(res.domain.intervals)} (deg)")
+    return 0 if res.ok else 1
+
+
+def cmd_domain(args) -> int:
+    from ..kinematics import ALL_CONFIGS, ArmModel, feasible_arm_angles, solve
+
+    arm = ArmModel.preset(args.arm)
+    T = _pose(args)
+    try:
+        configs = [tuple(args.config)] if args.config else [tuple(int(c) for c in cfg) for cfg in ALL_CONFIGS]
+        domains = {cfg: feasible_arm_angles(arm, T, cfg) for cfg in configs}
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps({str(cfg): d.to_dict() for cfg, d in domains.items()}, indent=2))
+    else:
+        for cfg, dom in domains.items():
+            print(f"config {cfg}: {_fmt_intervals(dom.intervals)}")
+            for j, name in enumerate(arm.joint_names):
+                print(f"    {name:<16s} {dom.kinds[j]:<18s} {_fmt_intervals(dom.per_joint[j])}")
+    if args.plot:
+        from .plots import plot_domain
+
+        cfg = tuple(args.config) if args.config else None
+        if cfg is None:
+            res = solve(arm, T)
+            cfg = res.config if res.ok else configs[0]
+        path = plot_domain(arm, T, cfg, args.plot)
+        print(f"wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="armangle-ik", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("solve", help="solve one pose and print joints, psi, configuration, status, domain")
+    _pose_args(p)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_solve)
+    p = sub.add_parser("domain", help="print (and plot) the feasible arm-angle domain of a pose")
+    _pose_args(p)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="PNG", help="write the paper's Fig. 9/12 style picture here")
+    p.set_defaults(func=cmd_domain)
+    try:  # the ROS tools need rclpy; the solver commands do not
+        from .ros_tools import add_ros_subcommands
+
+        add_ros_subcommands(sub)
+    except ImportError as exc:
+        _missing(sub, ("send-pose", "send-path"), f"needs rclpy ({exc}); pip install '.[ros]'")
+    try:
+        from .reproduce import add_reproduce_subcommand
+
+        add_reproduce_subcommand(sub)
+    except ImportError as exc:
+        _missing(sub, ("reproduce",), f"unavailable: {exc}")
+    return parser
+
+
+def _missing(sub, names, why) -> None:
+    for name in names:
+        p = sub.add_parser(name, help=why)
+        p.set_defaults(func=lambda _args, why=why: (print(f"error: {why}", file=sys.stderr), 2)[1])
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

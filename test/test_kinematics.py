@@ -1,0 +1,366 @@
+"""Solver core: every answer checked by forward kinematics and the joint limits, every domain by a dense
+scan of psi."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from armangle_ik_ros.kinematics import (ALL_CONFIGS, ArmModel, IKStatus, config_of, feasible_arm_angles,
+                                        forward_kinematics, joints_at, pose_error, solve, solve_all, solve_batch)
+from armangle_ik_ros.kinematics import intervals as iv
+from armangle_ik_ros.kinematics.rotations import rpy_to_matrix
+from armangle_ik_ros.paper_targets import eq54_circle, sec7_1_pose
+
+PRESETS = ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"]
+POS_TOL_M = 1e-10
+ROT_TOL_RAD = 1e-10
+SCAN_STEP_RAD = 2 * math.pi / 3600
+
+
+def arm_of(name):
+    return ArmModel.preset(name)
+
+
+def assert_solution(arm, T, q):
+    pos, ang = pose_error(T, forward_kinematics(arm, q))
+    assert np.all(pos <= POS_TOL_M), pos.max()
+    assert np.all(ang <= ROT_TOL_RAD), ang.max()
+    assert np.all(q >= arm.lower_rad) and np.all(q <= arm.upper_rad)
+
+
+def random_q(arm, n, seed):
+    return np.random.default_rng(seed).uniform(arm.lower_rad, arm.upper_rad, size=(n, 7))
+
+
+# ---- reachable by construction -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_batch_solves_every_reachable_pose(name):
+    arm = arm_of(name)
+    Ts = forward_kinematics(arm, random_q(arm, 2000, seed=11))
+    Q, ok = solve_batch(arm, Ts)
+    assert ok.all(), f"{(~ok).sum()} of 2000 reachable poses unsolved"
+    assert_solution(arm, Ts, Q)
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_single_pose_solve_matches_batch_and_fk(name):
+    arm = arm_of(name)
+    Ts = forward_kinematics(arm, random_q(arm, 150, seed=12))
+    Q, ok = solve_batch(arm, Ts)
+    for T, qb in zip(Ts, Q):
+        res = solve(arm, T)
+        assert res.ok and res.status == IKStatus.OK, res
+        assert_solution(arm, T, res.q)
+        assert config_of(res.q) == res.config
+        assert res.domain.contains(res.psi, tol_rad=1e-9)
+        np.testing.assert_allclose(res.q, qb, atol=1e-9)
+
+
+def test_joints_at_reproduces_the_pose_for_every_arm_angle():
+    arm = arm_of("iiwa14")
+    psi = np.linspace(-math.pi, math.pi, 361)
+    for q in random_q(arm, 50, seed=13):
+        T = forward_kinematics(arm, q)
+        for cfg in ALL_CONFIGS:
+            Q = joints_at(arm, T, psi, cfg)
+            pos, ang = pose_error(T[None], forward_kinematics(arm, Q))
+            assert pos.max() <= POS_TOL_M and ang.max() <= ROT_TOL_RAD
+            # eq. 3: the configuration is what the branches say (theta = 0 counts as +1)
+            lam = np.where(Q[:, [1, 3, 5]] >= 0, 1, -1)
+            assert np.all((lam == cfg) | (np.abs(Q[:, [1, 3, 5]]) < 1e-12))
+
+
+def test_original_joints_lie_on_the_arm_angle_family():
+    arm = arm_of("paper_sec7_1")
+    for q in random_q(arm, 100, seed=14):
+        T = forward_kinematics(arm, q)
+        res = solve(arm, T, q_prev=q, gamma=100.0)  # minimum change towards q: should find q itself
+        assert res.ok
+        assert res.config == config_of(q)
+        np.testing.assert_allclose(res.q, q, atol=1e-6)
+
+
+# ---- domains against a dense scan ---------------------------------------------------------------------
+
+def scan_mask(arm, T, cfg, psi, lower=None, upper=None):
+    lo = arm.lower_rad if lower is None else lower
+    hi = arm.upper_rad if upper is None else upper
+    Q = joints_at(arm, T, psi, cfg)
+    return np.all((Q >= lo) & (Q <= hi), axis=1), Q
+
+
+def assert_domain_matches_scan(dom_intervals, scan_ok, psi):
+    in_dom = iv.contains_array(dom_intervals, psi)
+    bad = np.nonzero(in_dom != scan_ok)[0]
+    if len(bad) == 0:
+        return
+    edges = np.array([e for lo, hi in dom_intervals for e in (lo, hi) if abs(abs(e) - math.pi) > 1e-12])
+    assert len(edges) > 0, f"domain {dom_intervals} disagrees with the scan at {psi[bad][:5]}"
+    dist = np.min(np.abs(psi[bad][:, None] - edges[None, :]), axis=1)
+    assert np.all(dist <= SCAN_STEP_RAD), (dom_intervals, psi[bad][dist > SCAN_STEP_RAD][:5])
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_domains_match_dense_scan_on_1000_poses_x_8_configs(name):
+    arm = arm_of(name)
+    rng = np.random.default_rng(21)
+    # Half reachable-in-limits, half from the whole joint circle (varied, often empty, domains).
+    q = np.concatenate([random_q(arm, 500, seed=22), rng.uniform(-math.pi, math.pi, size=(500, 7))])
+    Ts = forward_kinematics(arm, q)
+    psi = np.linspace(-math.pi, math.pi, 3601)
+    n_multi = n_empty = 0
+    for T in Ts:
+        for cfg in ALL_CONFIGS:
+            dom = feasible_arm_angles(arm, T, cfg)
+            ok, Q = scan_mask(arm, T, cfg, psi)
+            assert_domain_matches_scan(dom.intervals, ok, psi)
+            for j in range(7):
+                okj = (Q[:, j] >= arm.lower_rad[j]) & (Q[:, j] <= arm.upper_rad[j])
+                assert_domain_matches_scan(dom.per_joint[j], okj, psi)
+            n_multi += len(dom.arcs) >= 2
+            n_empty += dom.empty
+    assert n_empty > 0
+    if name == "paper_sec7_1":
+        assert n_multi > 0, "the narrow Table 5 limits should produce disconnected domains"
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(q=st.lists(st.floats(-math.pi, math.pi), min_size=7, max_size=7),
+       cfg=st.sampled_from([tuple(int(c) for c in cfg) for cfg in ALL_CONFIGS]),
+       name=st.sampled_from(PRESETS))
+def test_domain_matches_scan_property(q, cfg, name):
+    arm = arm_of(name)
+    T = forward_kinematics(arm, np.array(q))
+    psi = np.linspace(-math.pi, math.pi, 3601)
+    ok, _ = scan_mask(arm, T, cfg, psi)
+    assert_domain_matches_scan(feasible_arm_angles(arm, T, cfg).intervals, ok, psi)
+
+
+def test_velocity_windows_are_domains_too():
+    arm = arm_of("iiwa14")
+    rng = np.random.default_rng(23)
+    psi = np.linspace(-math.pi, math.pi, 3601)
+    for q in random_q(arm, 40, seed=24):
+        T = forward_kinematics(arm, q)
+        lo = np.maximum(arm.lower_rad, q - rng.uniform(0.01, 0.5, 7))
+        hi = np.minimum(arm.upper_rad, q + rng.uniform(0.01, 0.5, 7))
+        cfg = config_of(q)
+        dom = feasible_arm_angles(arm, T, cfg, lower_rad=lo, upper_rad=hi)
+        ok, _ = scan_mask(arm, T, cfg, psi, lo, hi)
+        assert ok.any() and not dom.empty
+        assert_domain_matches_scan(dom.intervals, ok, psi)
+
+
+# ---- hand-made cases ----------------------------------------------------------------------------------
+
+def test_sec7_1_pose_has_two_disjoint_intervals():
+    arm = arm_of("paper_sec7_1")
+    T = sec7_1_pose()
+    res = solve(arm, T)
+    assert res.ok
+    assert_solution(arm, T, res.q)
+    psi = np.linspace(-math.pi, math.pi, 7201)
+    multi = []
+    for cfg, dom in res.domains.items():
+        ok, _ = scan_mask(arm, T, cfg, psi)
+        assert_domain_matches_scan(dom.intervals, ok, psi)
+        if len(dom.arcs) >= 2:
+            multi.append(cfg)
+    assert multi, "Sec. 7.1: the feasible domain should consist of two disjoint intervals"
+    assert res.domain.contains(res.psi, tol_rad=1e-9)
+
+
+def _find(arm, predicate, seed, tries=4000, full_circle=True):
+    rng = np.random.default_rng(seed)
+    for _ in range(tries):
+        q = rng.uniform(-math.pi, math.pi, 7) if full_circle else rng.uniform(arm.lower_rad, arm.upper_rad)
+        T = forward_kinematics(arm, q)
+        for cfg in ALL_CONFIGS:
+            dom = feasible_arm_angles(arm, T, cfg)
+            if predicate(dom):
+                return T, tuple(int(c) for c in cfg), dom
+    raise AssertionError("no such pose found")
+
+
+def test_domain_wrapping_at_pi_is_one_arc():
+    arm = arm_of("iiwa14")
+
+    def wraps(dom):
+        return (len(dom.intervals) >= 2 and dom.intervals[0][0] == -math.pi and dom.intervals[-1][1] == math.pi)
+
+    T, cfg, dom = _find(arm, wraps, seed=31, full_circle=False)
+    assert any(hi > math.pi for _, hi in dom.arcs)
+    assert len(dom.arcs) == len(dom.intervals) - 1
+    psi = np.linspace(-math.pi, math.pi, 7201)
+    ok, _ = scan_mask(arm, T, cfg, psi)
+    assert ok[0] and ok[-1]
+    assert_domain_matches_scan(dom.intervals, ok, psi)
+    res = solve(arm, T, config=cfg)
+    assert res.ok and dom.contains(res.psi, 1e-9)
+    assert_solution(arm, T, res.q)
+
+
+def test_full_circle_domain():
+    arm = arm_of("humanoid_sec7_3")
+    T, cfg, dom = _find(arm, lambda d: d.intervals == [(-math.pi, math.pi)], seed=32, full_circle=False)
+    ok, _ = scan_mask(arm, T, cfg, np.linspace(-math.pi, math.pi, 3601))
+    assert ok.all()
+    assert dom.arcs == [(-math.pi, math.pi)]
+
+
+def test_empty_domain_reports_joint_limits():
+    arm = arm_of("iiwa14")
+    # Eq. 54 read as roll = -pi/2: point 500 needs |theta4| > 120 deg (Table 6) for every psi.
+    T = eq54_circle(rotation=rpy_to_matrix(-math.pi / 2, 0.0, 0.0))[499]
+    res = solve(arm, T)
+    assert not res.ok and res.status == IKStatus.JOINT_LIMITS
+    psi = np.linspace(-math.pi, math.pi, 3601)
+    for cfg in ALL_CONFIGS:
+        ok, Q = scan_mask(arm, T, cfg, psi)
+        assert not ok.any()
+        assert np.all(np.abs(Q[:, 3]) > arm.upper_rad[3])
+        assert feasible_arm_angles(arm, T, cfg).empty
+
+
+def test_unreachable_wrist():
+    arm = arm_of("iiwa14")
+    T = np.eye(4)
+    T[:3, 3] = [2.0, 0.0, 0.5]
+    res = solve(arm, T)
+    assert not res.ok and res.status == IKStatus.UNREACHABLE
+    assert "reach" in res.message
+    Q, ok = solve_batch(arm, T[None])
+    assert not ok[0] and np.all(np.isnan(Q[0]))
+    with pytest.raises(ValueError):
+        feasible_arm_angles(arm, T, (1, 1, 1))
+
+
+def test_wrist_on_base_axis_is_singular_with_fallback():
+    arm = arm_of("iiwa14")
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, arm.d_bs_m + 0.5 + arm.d_wt_m]  # wrist straight above the shoulder
+    res = solve(arm, T)
+    assert res.ok and res.status == IKStatus.SINGULAR and "axis" in res.message
+    assert_solution(arm, T, res.q)
+
+
+def test_stretched_elbow_is_singular_with_fallback():
+    arm = arm_of("iiwa14")
+    reach = arm.d_se_m + arm.d_ew_m
+    d = np.array([0.6, 0.3, 0.2])
+    d /= np.linalg.norm(d)
+    T = np.eye(4)
+    T[:3, :3] = rpy_to_matrix(0.0, math.pi / 2, 0.0)
+    T[:3, 3] = np.array([0.0, 0.0, arm.d_bs_m]) + reach * d + arm.d_wt_m * T[:3, 2]
+    res = solve(arm, T)
+    assert res.ok and res.status == IKStatus.SINGULAR and "stretched" in res.message
+    assert abs(res.q[3]) < 1e-6
+    assert_solution(arm, T, res.q)
+
+
+def test_wrist_at_shoulder_has_no_fallback():
+    base = arm_of("iiwa14")
+    arm = ArmModel(0.36, 0.4, 0.4, 0.126, base.lower_rad, np.full(7, math.pi))  # d_se == d_ew: folds onto S
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, arm.d_bs_m + arm.d_wt_m]
+    res = solve(arm, T)
+    assert not res.ok and res.status == IKStatus.SINGULAR
+
+
+def test_near_shoulder_singularity_stays_accurate():
+    arm = arm_of("iiwa14")
+    for t2 in (1e-5, 1e-8, 0.0):
+        q = np.array([0.4, t2, -0.7, 1.1, 0.3, -0.8, 0.2])
+        T = forward_kinematics(arm, q)
+        res = solve(arm, T, q_prev=q, gamma=100.0)
+        assert res.ok
+        assert_solution(arm, T, res.q)
+
+
+@pytest.mark.parametrize("bad", [
+    np.full((4, 4), np.nan),
+    np.diag([2.0, 1.0, 1.0, 1.0]),
+    np.diag([1.0, 1.0, -1.0, 1.0]),
+    np.ones((3, 3)),
+])
+def test_invalid_input(bad):
+    arm = arm_of("iiwa14")
+    res = solve(arm, bad)
+    assert not res.ok and res.status == IKStatus.INVALID_INPUT
+    if bad.shape == (4, 4):
+        Q, ok = solve_batch(arm, bad[None])
+        assert not ok[0]
+
+
+def test_bad_config_and_options_raise():
+    arm = arm_of("iiwa14")
+    T = forward_kinematics(arm, np.full(7, 0.3))
+    with pytest.raises(ValueError):
+        joints_at(arm, T, 0.0, (1, 0, 1))
+    with pytest.raises(TypeError):
+        solve(arm, T, wrong_option=1)
+    with pytest.raises(ValueError):
+        solve(arm, T, n=2)
+
+
+def test_solve_all_gives_each_configuration():
+    arm = arm_of("iiwa14")
+    T = forward_kinematics(arm, np.array([0.2, 0.6, -0.3, 1.2, 0.4, 0.9, -0.5]))
+    results = solve_all(arm, T)
+    assert len(results) == 8
+    for cfg, res in results.items():
+        if res.ok:
+            assert res.config == cfg
+            assert_solution(arm, T, res.q)
+        else:
+            assert res.domain is None or res.domain.empty or res.status != IKStatus.OK
+    assert sum(r.ok for r in results.values()) >= 1
+
+
+# ---- the search ---------------------------------------------------------------------------------------
+
+def objective_scan(arm, T, cfg, psi, beta=0.5):
+    ok, Q = scan_mask(arm, T, cfg, psi)
+    x = (Q - arm.mid_rad) / arm.half_range_rad
+    f = beta * np.linalg.norm(x, axis=1)
+    return np.where(ok, f, np.inf)
+
+
+def test_algorithm1_reaches_the_dense_scan_optimum():
+    arm = arm_of("paper_sec7_1")
+    psi = np.linspace(-math.pi, math.pi, 20001)
+    worse = 0
+    for q in random_q(arm, 60, seed=41):
+        T = forward_kinematics(arm, q)
+        res = solve(arm, T)
+        assert res.ok
+        f_scan = objective_scan(arm, T, res.config, psi)
+        x = (res.q - arm.mid_rad) / arm.half_range_rad
+        f_ours = 0.5 * np.linalg.norm(x)
+        # Never worse than the scan's best by more than the scan's resolution allows...
+        best_other = min(np.min(objective_scan(arm, T, cfg, psi)) for cfg in ALL_CONFIGS)
+        worse += f_ours > best_other + 1e-6
+        # ...and always a local minimum in psi.
+        for d in (1e-4, -1e-4):
+            if res.domain.contains(res.psi + d):
+                qd = joints_at(arm, T, res.psi + d, res.config)
+                assert 0.5 * np.linalg.norm((qd - arm.mid_rad) / arm.half_range_rad) >= f_ours - 1e-12
+        assert f_ours <= np.min(f_scan) + 1e-6 or worse
+    assert worse <= 3, f"Algorithm 1 missed the global optimum on {worse}/60 poses"
+
+
+def test_home_pose_all_axes_aligned_uses_documented_fallback():
+    """q = 0 on iiwa14: arm straight up, joints 1, 3, 5, 7 on one axis (only their sum is defined)."""
+    arm = arm_of("iiwa14")
+    for q in (np.zeros(7), np.array([0.3, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0])):
+        T = forward_kinematics(arm, q)
+        res = solve(arm, T)
+        assert res.ok and res.status == IKStatus.SINGULAR, res
+        assert "shoulder singular" in res.message
+        assert_solution(arm, T, res.q)
+        psi = np.linspace(-math.pi, math.pi, 3601)
+        ok, _ = scan_mask(arm, T, res.config, psi)
+        assert_domain_matches_scan(res.domain.intervals, ok, psi)
