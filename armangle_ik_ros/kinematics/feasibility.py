@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import intervals as iv
-from .arm_angle import (CS2, CS6, FD1, FD3, FD5, FD7, FN1, FN3, FN5, FN7, joints_from_coefficients)
+from .arm_angle import (CS2, CS6, FD1, FD3, FD5, FD7, FN1, FN3, FN5, FN7, SD13, SD57, SN13, SN57,
+                        joints_from_coefficients)
 
 ZERO_WIDTH_RAD = 1e-13
 # A joint this close to a limit counts as on it: a joint that sits exactly on a limit for a whole range
@@ -53,14 +54,16 @@ def cosine_bounds(lo, hi, lam):
 
 
 def limit_roots(K, lambda2, lambda6, lo, hi):
-    """All arm angles (P, 24) where some joint reaches a limit (NaN for roots that do not exist)."""
+    """All arm angles (P, 32) where some joint reaches a limit (NaN for roots that do not exist)."""
     eqs = []
     for j, row in _COSINE:
         lam = lambda2 if j == 1 else lambda6
         z_lo, z_hi = cosine_bounds(lo[:, j], hi[:, j], lam)
         for z in (z_lo, z_hi):
             eqs.append((K[:, row, 0], K[:, row, 1], K[:, row, 2] - z))
-    for j, rn, rd in _TANGENT:
+    # With the singular fallback (t2 = 0 or t6 = 0 all along psi) joints 1 and 7 follow t1 + t3 and
+    # t5 + t7, so their limit crossings are roots of those forms too; extra roots never hurt.
+    for j, rn, rd in _TANGENT + ((0, SN13, SD13), (6, SN57, SD57)):
         for lim in (lo[:, j], hi[:, j]):
             s, c = np.sin(lim), np.cos(lim)
             eqs.append(tuple(s * K[:, rd, i] - c * K[:, rn, i] for i in range(3)))
@@ -73,7 +76,7 @@ def limit_roots(K, lambda2, lambda6, lo, hi):
 def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi):
     """Partition [-pi, pi] at every limit root and classify each piece.
 
-    Returns bounds (P, E+1), joint_ok (P, E, 7) and feasible (P, E) for problems P, with E = 25 arcs
+    Returns bounds (P, E+1), joint_ok (P, E, 7) and feasible (P, E) for problems P, with E = 33 arcs
     (zero-width padding where roots are missing).
     """
     P = K.shape[0]
