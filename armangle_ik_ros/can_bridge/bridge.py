@@ -1,0 +1,810 @@
+"""CanBridge: stream joint set-points to an MRJ-style controller and read back what the joints do.
+
+No kinematics here: the bridge knows frames, timing, joint limits and the angle <-> offset map.
+
+One thread does both directions: it sleeps until a cycle is due, drains every received frame
+without blocking, checks staleness, then sends. So the staleness check sees every frame already on
+the wire whatever the thread scheduling (a separate receive thread could lag behind and fake a
+timeout), and a cycle needs the GIL once or twice, not once per frame, which keeps the rate up when
+other Python threads are busy. Replies are handled at the next cycle, at most one period late. Lock order:
+``_tx_lock`` (bus writes) is always taken before ``_lock`` (state), never the other way round.
+"""
+from __future__ import annotations
+
+import atexit
+import collections
+import enum
+import logging
+import math
+import threading
+import time
+import weakref
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import can
+import numpy as np
+
+from .protocol import (
+    JOINTS, MDEG_PER_RAD, N_JOINTS, RAD_PER_MDEG, SET_ZERO_MAGIC, SPEED_LIMIT_MAX_DEG_S,
+    WATCHDOG_MS_RANGE, Ack, AckResult, Command, CommandCode, Estop, Feedback, Heartbeat, HostState, MrjCodec,
+    ProtocolError, Setpoint, error_name, stream_bus_load,
+)
+
+log = logging.getLogger(__name__)
+
+
+class BridgeError(RuntimeError):
+    """An operation the bridge could not do (wrong state, no acknowledgement, missing joint, ...)."""
+
+
+class LimitError(ValueError):
+    """A target outside the joint limits. Nothing was sent."""
+
+
+class BridgeState(enum.Enum):
+    DISABLED = "DISABLED"
+    ENABLED = "ENABLED"
+    FAULT = "FAULT"
+    ESTOP = "ESTOP"
+    CLOSED = "CLOSED"
+
+
+_HOST_STATE = {BridgeState.DISABLED: HostState.DISABLED, BridgeState.ENABLED: HostState.ENABLED,
+               BridgeState.FAULT: HostState.FAULT, BridgeState.ESTOP: HostState.ESTOP,
+               BridgeState.CLOSED: HostState.CLOSED}
+
+
+@dataclass(frozen=True)
+class Measured:
+    """Latest feedback per joint, model units. NaN where a joint has not reported yet."""
+    position_rad: np.ndarray
+    velocity_rad_s: np.ndarray
+    stamp_s: np.ndarray  # time.monotonic() at reception
+
+
+@dataclass(frozen=True)
+class JointStatus:
+    enabled: bool
+    zeroed: bool
+    limit: bool
+    watchdog: bool
+    estop: bool
+    fault: bool
+    error: int
+    stamp_s: float
+
+    @property
+    def error_name(self) -> str:
+        return error_name(self.error)
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    rate_hz: float = 200.0
+    #: Model angle (rad) of each joint when its controller reports offset 0 (the user's zeroing pose).
+    zero_offset_rad: Sequence[float] = (0.0,) * N_JOINTS
+    #: +1 or -1: controller offset = direction * (model angle - zero_offset).
+    direction: Sequence[int] = (1,) * N_JOINTS
+    #: Per-joint (or one) speed limit of the ramp; None -> arm.velocity_limit_rad_s. Never above it.
+    v_max_rad_s: Optional[object] = None
+    #: Feedback older than this many cycles while streaming -> FAULT.
+    feedback_timeout_cycles: int = 3
+    heartbeat_hz: float = 50.0
+    #: Joint watchdog, sent to every joint before ENABLE.
+    watchdog_ms: int = 100
+    #: enable() needs feedback from every joint no older than this (joints report at 10 Hz when idle).
+    enable_feedback_max_age_s: float = 0.35
+    #: enable() waits (up to its timeout) until every joint reports |velocity| <= this.
+    standstill_rad_s: float = 0.002
+    #: Timeout of one bus.send(); a blocked bus must not stall the loop for long.
+    send_timeout_s: float = 0.01
+    #: E-STOP frame repeat rate while in ESTOP (the first one goes out at once from estop()).
+    estop_repeat_hz: float = 10.0
+    #: How often the loop polls bus.state for bus-off.
+    bus_state_poll_hz: float = 10.0
+    #: Only for the bus-load warning; the bus itself is opened by open_bus().
+    bitrate: int = 1_000_000
+    dbc_path: Optional[str] = None
+
+
+def ramp_toward(last_mdeg: np.ndarray, target_mdeg: np.ndarray, max_step_mdeg: np.ndarray) -> np.ndarray:
+    """One ramp step in integer controller counts: move each joint towards its target by at most
+    max_step_mdeg. Works on (..., 7) arrays."""
+    last = np.asarray(last_mdeg, dtype=np.int64)
+    step = np.clip(np.asarray(target_mdeg, dtype=np.int64) - last, -max_step_mdeg, max_step_mdeg)
+    return last + step
+
+
+class JointMap:
+    """Model angle (rad) <-> controller offset (0.001 deg counts), limits and ramp step, per joint.
+
+    The wire limits are the model limits mapped to counts and rounded inwards, so that a set-point
+    decoded back to radians is never outside the model limits.
+    """
+
+    def __init__(self, arm, zero_offset_rad, direction, v_max_rad_s, rate_hz: float):
+        self.lower_rad = np.asarray(arm.lower_rad, dtype=float)
+        self.upper_rad = np.asarray(arm.upper_rad, dtype=float)
+        zero = np.asarray(zero_offset_rad, dtype=float).reshape(-1)
+        if zero.shape != (N_JOINTS,) or not np.all(np.isfinite(zero)):
+            raise ValueError(f"zero_offset_rad must be {N_JOINTS} finite angles, got {zero_offset_rad!r}")
+        if np.any(np.abs(zero) > 2 * math.pi):
+            raise ValueError("zero_offset_rad must lie within [-2pi, 2pi] rad")
+        sign = np.asarray(direction, dtype=float).reshape(-1)
+        if sign.shape != (N_JOINTS,) or not np.all(np.isin(sign, (-1.0, 1.0))):
+            raise ValueError(f"direction must be {N_JOINTS} entries of +1 or -1, got {direction!r}")
+        arm_v = np.asarray(arm.velocity_limit_rad_s, dtype=float)
+        v = arm_v.copy() if v_max_rad_s is None else np.broadcast_to(
+            np.asarray(v_max_rad_s, dtype=float), (N_JOINTS,)).copy()
+        if not np.all(np.isfinite(v)) or np.any(v <= 0):
+            raise ValueError(f"v_max_rad_s must be > 0 and finite, got {v.tolist()}")
+        if np.any(v > arm_v * (1 + 1e-12)):
+            bad = [j for j in JOINTS if v[j - 1] > arm_v[j - 1] * (1 + 1e-12)]
+            raise ValueError(f"v_max_rad_s exceeds the arm's velocity limit for joint(s) {bad}")
+        rate_hz = float(rate_hz)
+        if not math.isfinite(rate_hz) or rate_hz <= 0:
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        self.zero_offset_rad = zero
+        self.direction = sign
+        self.v_max_rad_s = v
+        self.dt_s = 1.0 / rate_hz
+        # Integer step, rounded down, so consecutive set-points never differ by more than v_max*dt.
+        self.max_step_mdeg = np.floor(v * self.dt_s * MDEG_PER_RAD).astype(np.int64)
+        if np.any(self.max_step_mdeg < 1):
+            raise ValueError(f"v_max*dt is below one count (0.001 deg) at {rate_hz} Hz; lower the rate")
+        # Speed limit field: 0.1 deg/s, rounded down.
+        self.speed_limit_deg_s = np.minimum(np.floor(np.rad2deg(v) * 10.0) / 10.0, SPEED_LIMIT_MAX_DEG_S)
+        a = sign * (self.lower_rad - zero) * MDEG_PER_RAD
+        b = sign * (self.upper_rad - zero) * MDEG_PER_RAD
+        lo = np.ceil(np.minimum(a, b)).astype(np.int64)
+        hi = np.floor(np.maximum(a, b)).astype(np.int64)
+        for _ in range(3):  # float round-off at the edge: step inwards until the bound maps inside
+            q_lo, q_hi = self.to_model(lo), self.to_model(hi)
+            out_lo = (q_lo < self.lower_rad) | (q_lo > self.upper_rad)
+            out_hi = (q_hi < self.lower_rad) | (q_hi > self.upper_rad)
+            lo, hi = lo + out_lo, hi - out_hi
+        if np.any(lo > hi):
+            raise ValueError("joint range is narrower than one count (0.001 deg)")
+        if np.any(lo < -(2**31)) or np.any(hi > 2**31 - 1):
+            raise ValueError("joint range does not fit the int32 set-point")
+        self.wire_lower_mdeg, self.wire_upper_mdeg = lo, hi
+
+    def to_model(self, offset_mdeg) -> np.ndarray:
+        return self.zero_offset_rad + self.direction * (np.asarray(offset_mdeg, dtype=float) * RAD_PER_MDEG)
+
+    def velocity_to_model(self, velocity_deg_s) -> np.ndarray:
+        return self.direction * np.deg2rad(np.asarray(velocity_deg_s, dtype=float))
+
+    def to_wire(self, q_rad) -> np.ndarray:
+        """Validate a (7,) model target and return controller counts. Raises ValueError for a wrong
+        shape or a non-finite entry and LimitError for a target outside the limits."""
+        q = np.asarray(q_rad, dtype=float)
+        if q.shape != (N_JOINTS,):
+            q = q.reshape(-1)
+            if q.shape != (N_JOINTS,):
+                raise ValueError(f"target must have {N_JOINTS} joint angles, got shape {np.shape(q_rad)}")
+        finite = np.isfinite(q)
+        if not finite.all():
+            bad = [j for j in JOINTS if not finite[j - 1]]
+            raise ValueError(f"target is not finite for joint(s) {bad}: {q.tolist()}")
+        out = (q < self.lower_rad) | (q > self.upper_rad)
+        if out.any():
+            j = int(np.argmax(out)) + 1
+            raise LimitError(
+                f"target outside the joint limits for joint(s) {[k for k in JOINTS if out[k - 1]]}; joint {j}: "
+                f"{math.degrees(q[j - 1]):.4f} deg not in [{math.degrees(self.lower_rad[j - 1]):.4f}, "
+                f"{math.degrees(self.upper_rad[j - 1]):.4f}] deg")
+        counts = np.rint(self.direction * (q - self.zero_offset_rad) * MDEG_PER_RAD).astype(np.int64)
+        # Only the sub-count rounding at the very edge is affected here; the target was checked above.
+        return np.clip(counts, self.wire_lower_mdeg, self.wire_upper_mdeg)
+
+    def wire_within_limits(self, offset_mdeg) -> np.ndarray:
+        m = np.asarray(offset_mdeg, dtype=np.int64)
+        return (m >= self.wire_lower_mdeg) & (m <= self.wire_upper_mdeg)
+
+
+class CanBridge:
+    """Stream set-points to the seven joints of an MRJ-style controller; thread-safe.
+
+    ``bus`` is any python-can bus (the caller owns it and shuts it down); ``arm`` supplies limits,
+    names and velocity limits. Call ``start()``, then ``enable()``, then ``command(q_rad)`` as often
+    as you like; the loop ramps towards the latest target at ``rate_hz``. ``close()`` disables.
+    """
+
+    def __init__(self, bus: can.BusABC, arm, config: BridgeConfig | None = None):
+        self.bus = bus
+        self.arm = arm
+        self.config = cfg = config if config is not None else BridgeConfig()
+        self.map = JointMap(arm, cfg.zero_offset_rad, cfg.direction, cfg.v_max_rad_s, cfg.rate_hz)
+        self.period_s = self.map.dt_s
+        if int(cfg.feedback_timeout_cycles) < 1:
+            raise ValueError("feedback_timeout_cycles must be >= 1")
+        if not (cfg.heartbeat_hz > 0 and cfg.estop_repeat_hz > 0 and cfg.bus_state_poll_hz > 0):
+            raise ValueError("heartbeat_hz, estop_repeat_hz and bus_state_poll_hz must be > 0")
+        wd = int(cfg.watchdog_ms)
+        if not WATCHDOG_MS_RANGE[0] <= wd <= WATCHDOG_MS_RANGE[1]:
+            raise ValueError(f"watchdog_ms must be in {WATCHDOG_MS_RANGE}, got {wd}")
+        slowest_s = max(self.period_s, 1.0 / cfg.heartbeat_hz)
+        if wd / 1000.0 < 2.0 * slowest_s:
+            raise ValueError(f"watchdog_ms={wd} is shorter than two stream/heartbeat periods "
+                             f"({2000.0 * slowest_s:.1f} ms); the joints would trip while the host is fine")
+        load = stream_bus_load(cfg.rate_hz, cfg.heartbeat_hz, cfg.bitrate)
+        if load > 0.8:
+            log.warning("stream at %.0f Hz needs %.0f%% of a %d bit/s bus: feedback will be late on a real bus",
+                        cfg.rate_hz, 100 * load, cfg.bitrate)
+        self.codec = MrjCodec(cfg.dbc_path)
+        self._n_stale = int(cfg.feedback_timeout_cycles)
+
+        self._lock = threading.RLock()
+        self._tx_lock = threading.Lock()
+        self._op_lock = threading.Lock()  # one blocking operation (enable, ...) at a time
+        self._cond = threading.Condition(self._lock)
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+        self._state = BridgeState.DISABLED
+        self._last_fault: Optional[str] = None
+        self._disable_pending = False
+        self._estop_latched = False
+        self._started = False
+
+        nan7 = np.full(N_JOINTS, np.nan)
+        self._fb_mdeg = np.zeros(N_JOINTS, dtype=np.int64)
+        self._fb_pos = nan7.copy()
+        self._fb_vel = nan7.copy()
+        self._fb_stamp = np.full(N_JOINTS, -np.inf)
+        self._fb_rx = np.zeros(N_JOINTS, dtype=np.int64)  # reception index of the latest feedback
+        self._rx_index = 0
+        self._fb_status: list[Optional[Feedback]] = [None] * N_JOINTS
+        self._acks: dict[int, tuple[Ack, float]] = {}
+        self._cmd_seq = 0
+        self._sp_seq = 0
+        self._hb_counter = 0
+        self._estop_counter = 0
+        self._last_sp = np.zeros(N_JOINTS, dtype=np.int64)
+        self._target_sp = np.zeros(N_JOINTS, dtype=np.int64)
+        self._first_pending = False
+        self._sp_valid = False
+        self._cycle_sends: collections.deque = collections.deque(maxlen=self._n_stale)
+        self._stats = collections.Counter()
+        self._max_period_s = 0.0
+        self._atexit = None
+
+    # Public state ------------------------------------------------------------------------------
+    @property
+    def state(self) -> BridgeState:
+        with self._lock:
+            return self._state
+
+    @property
+    def last_fault(self) -> Optional[str]:
+        with self._lock:
+            return self._last_fault
+
+    @property
+    def stats(self) -> dict:
+        with self._lock:
+            out = dict(self._stats)
+            out.setdefault("frames_sent", 0)
+            out.setdefault("frames_received", 0)
+            out.setdefault("frames_rejected", 0)
+            out["max_period_s"] = self._max_period_s
+            return out
+
+    def measured(self) -> Measured:
+        with self._lock:
+            return Measured(self._fb_pos.copy(), self._fb_vel.copy(), self._fb_stamp.copy())
+
+    def joint_status(self) -> tuple:
+        """Last reported status bits per joint (None where a joint has not reported)."""
+        with self._lock:
+            return tuple(None if fb is None else JointStatus(fb.enabled, fb.zeroed, fb.limit, fb.watchdog,
+                                                             fb.estop, fb.fault, fb.error,
+                                                             float(self._fb_stamp[i]))
+                         for i, fb in enumerate(self._fb_status))
+
+    def commanded(self) -> np.ndarray:
+        """Last set-point put on the wire, model radians (NaN before the first one)."""
+        with self._lock:
+            if not self._sp_valid:
+                return np.full(N_JOINTS, np.nan)
+            return self.map.to_model(self._last_sp)
+
+    # Lifecycle ---------------------------------------------------------------------------------
+    def start(self) -> "CanBridge":
+        with self._lock:
+            if self._state is BridgeState.CLOSED:
+                raise BridgeError("bridge is closed")
+            if self._started:
+                return self
+            self._started = True
+        self._threads = [threading.Thread(target=self._loop, name="can-bridge", daemon=True)]
+        for t in self._threads:
+            t.start()
+        ref = weakref.ref(self)
+
+        def _close_at_exit():
+            bridge = ref()
+            if bridge is not None:
+                bridge.close()
+        self._atexit = _close_at_exit
+        atexit.register(_close_at_exit)
+        return self
+
+    def close(self, timeout_s: float = 1.0) -> None:
+        """Stop streaming, send DISABLE to every joint (best effort) and stop the threads."""
+        with self._lock:
+            if self._state is BridgeState.CLOSED:
+                return
+            self._state = BridgeState.CLOSED
+            self._cond.notify_all()
+        self._stop.set()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout_s)
+        seq = self._next_cmd_seq()
+        for n in JOINTS:
+            self._send_frame(Command(n, CommandCode.DISABLE, seq), fault_on_error=False, lock_timeout_s=0.2,
+                             send_unlocked_on_timeout=True)
+        self._send_frame(Heartbeat(self._hb_counter, HostState.CLOSED), fault_on_error=False, lock_timeout_s=0.2)
+        if self._atexit is not None:
+            atexit.unregister(self._atexit)
+            self._atexit = None
+
+    def __enter__(self) -> "CanBridge":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # Commands ----------------------------------------------------------------------------------
+    def command(self, q_rad) -> None:
+        """Set a new target (model radians, joints 1..7). The loop ramps towards it at v_max.
+
+        Raises ValueError (wrong shape / not finite), LimitError (outside the limits), BridgeError
+        (not ENABLED). A rejected target leaves the previous one in place.
+        """
+        counts = self.map.to_wire(q_rad)
+        with self._lock:
+            if self._state is not BridgeState.ENABLED:
+                raise BridgeError(f"cannot command in state {self._state.name}"
+                                  + (f" ({self._last_fault})" if self._last_fault else ""))
+            self._target_sp = counts
+            self._stats["commands"] += 1
+
+    def estop(self) -> None:
+        """E-STOP: the frame goes out from this thread at once, then repeats until clear_fault()."""
+        with self._lock:
+            if self._state is BridgeState.CLOSED:
+                raise BridgeError("bridge is closed")
+            self._state = BridgeState.ESTOP
+            self._estop_latched = True
+            self._last_fault = "E-STOP requested by host"
+            self._estop_counter = (self._estop_counter + 1) & 0xFF
+            counter = self._estop_counter
+            self._cond.notify_all()
+        # E-STOP must not wait behind a stuck stream thread: after one period, send regardless.
+        self._send_frame(Estop(counter, 0), fault_on_error=False, lock_timeout_s=self.period_s,
+                         send_unlocked_on_timeout=True)
+
+    def enable(self, timeout_s: float = 1.0) -> None:
+        """DISABLED -> ENABLED: check fresh feedback from all joints, set the watchdog, ENABLE, and
+        start streaming from the measured position. Raises BridgeError on failure."""
+        deadline = time.monotonic() + float(timeout_s)
+        with self._op_lock:
+            with self._lock:
+                self._require_running()
+                if self._state is not BridgeState.DISABLED:
+                    raise BridgeError(f"cannot enable in state {self._state.name}"
+                                      + (f" ({self._last_fault})" if self._last_fault else ""))
+            # 1. every joint must be talking, healthy, zeroed and inside the limits.
+            max_age = self.config.enable_feedback_max_age_s
+            still = self.config.standstill_rad_s
+            with self._lock:
+                self._cond.wait_for(lambda: self._state is not BridgeState.DISABLED or (
+                    np.all(time.monotonic() - self._fb_stamp <= max_age)
+                    and np.all(np.abs(self._fb_vel) <= still)), max(0.0, deadline - time.monotonic()))
+                self._require_state(BridgeState.DISABLED, "enable")
+                age = time.monotonic() - self._fb_stamp
+                missing = [j for j in JOINTS if not age[j - 1] <= max_age]
+                if missing:
+                    self._enter_fault(f"joint {missing[0]}: no feedback (missing joint(s) {missing})")
+                    raise BridgeError(self._last_fault)
+                for j in JOINTS:
+                    fb = self._fb_status[j - 1]
+                    if fb.fault or fb.estop or fb.limit:
+                        raise BridgeError(f"joint {j}: reports {'E-STOP' if fb.estop else 'fault'} "
+                                          f"(error {error_name(fb.error)}); call clear_fault()")
+                    if not fb.zeroed:
+                        raise BridgeError(f"joint {j}: not zeroed; call set_zero() first")
+                    if not abs(self._fb_vel[j - 1]) <= still:
+                        raise BridgeError(f"joint {j}: still moving ({math.degrees(self._fb_vel[j - 1]):.2f} deg/s)")
+                inside = self.map.wire_within_limits(self._fb_mdeg)
+                if not inside.all():
+                    j = int(np.argmin(inside)) + 1
+                    raise BridgeError(f"joint {j}: measured {math.degrees(self._fb_pos[j - 1]):.3f} deg is "
+                                      "outside the joint limits; move it inside before enabling")
+            # 2. watchdog, then ENABLE, each acknowledged by every joint.
+            self._command_all(CommandCode.SET_WATCHDOG_MS, deadline, arg=int(self.config.watchdog_ms))
+            try:
+                acked = self._command_all(CommandCode.ENABLE, deadline)
+                self._finish_enable(acked, deadline)
+            except BaseException:
+                # Some joints may have enabled: take them all down again.
+                seq = self._next_cmd_seq()
+                for n in JOINTS:
+                    self._send_frame(Command(n, CommandCode.DISABLE, seq), fault_on_error=False)
+                raise
+
+    def _finish_enable(self, acked: np.ndarray, deadline: float) -> None:
+        # 3. the first set-point is the position measured after the joint acknowledged ENABLE.
+        with self._lock:
+            ok = self._cond.wait_for(lambda: self._state is not BridgeState.DISABLED or np.all(
+                self._fb_rx > acked), max(0.0, deadline - time.monotonic()))
+            if self._state is BridgeState.DISABLED and not ok:
+                late = [j for j in JOINTS if not self._fb_rx[j - 1] > acked[j - 1]]
+                self._enter_fault(f"joint {late[0]}: no feedback after ENABLE")
+            if self._state is not BridgeState.DISABLED:
+                self._disable_pending = True
+                raise BridgeError(f"enable aborted: {self._state.name} ({self._last_fault})")
+            not_on = [j for j in JOINTS if not self._fb_status[j - 1].enabled]
+            if not_on:
+                self._enter_fault(f"joint {not_on[0]}: acknowledged ENABLE but reports disabled")
+                raise BridgeError(self._last_fault)
+            if not self.map.wire_within_limits(self._fb_mdeg).all():
+                self._enter_fault("a joint moved outside the limits while enabling")
+                raise BridgeError(self._last_fault)
+            self._last_sp = self._fb_mdeg.copy()
+            self._target_sp = self._fb_mdeg.copy()
+            self._first_pending = True
+            self._cycle_sends.clear()
+            self._state = BridgeState.ENABLED
+            self._last_fault = None
+            self._cond.notify_all()
+
+    def disable(self, timeout_s: float = 0.5) -> None:
+        """Stop streaming and DISABLE every joint (they brake and hold). In FAULT/ESTOP the DISABLE
+        frames are sent but the state stays until clear_fault()."""
+        deadline = time.monotonic() + float(timeout_s)
+        with self._op_lock:
+            with self._lock:
+                self._require_running()
+                if self._state is BridgeState.ENABLED:
+                    self._state = BridgeState.DISABLED
+                    self._cond.notify_all()
+                keep = self._state
+            if keep is not BridgeState.DISABLED:
+                seq = self._next_cmd_seq()
+                for n in JOINTS:
+                    self._send_frame(Command(n, CommandCode.DISABLE, seq), fault_on_error=False)
+                return
+            self._command_all(CommandCode.DISABLE, deadline)
+
+    def clear_fault(self, timeout_s: float = 1.0) -> None:
+        """FAULT/ESTOP -> DISABLED: send CLEAR_FAULT (and DISABLE) to every joint and wait for the
+        acknowledgements. Raises BridgeError if a joint does not confirm."""
+        deadline = time.monotonic() + float(timeout_s)
+        with self._op_lock:
+            with self._lock:
+                self._require_running()
+                if self._state not in (BridgeState.FAULT, BridgeState.ESTOP, BridgeState.DISABLED):
+                    raise BridgeError(f"cannot clear faults in state {self._state.name}")
+                self._estop_latched = False  # stop repeating E-STOP before the joints are cleared
+                self._disable_pending = False
+            self._command_all(CommandCode.CLEAR_FAULT, deadline, require_state=False)
+            self._command_all(CommandCode.DISABLE, deadline, require_state=False)
+            with self._lock:
+                if self._state is BridgeState.CLOSED:
+                    raise BridgeError("bridge closed while clearing faults")
+                if self._estop_latched:
+                    raise BridgeError("E-STOP requested again while clearing faults")
+                self._state = BridgeState.DISABLED
+                self._last_fault = None
+                self._cond.notify_all()
+
+    def set_zero(self, joints: Sequence[int] | None = None, timeout_s: float = 1.0) -> None:
+        """Store the current position of the given joints (default all) as their zero. DISABLED only.
+
+        Afterwards the joints report offset 0 here: set zero_offset_rad to the model angles of this pose.
+        """
+        deadline = time.monotonic() + float(timeout_s)
+        joints = tuple(JOINTS if joints is None else (int(j) for j in joints))
+        if not joints or any(j not in JOINTS for j in joints):
+            raise ValueError(f"joints must be numbers in 1..{N_JOINTS}, got {joints}")
+        with self._op_lock:
+            with self._lock:
+                self._require_running()
+                if self._state is not BridgeState.DISABLED:
+                    raise BridgeError(f"set_zero needs DISABLED, state is {self._state.name}")
+            acked = self._command_all(CommandCode.SET_ZERO, deadline, magic=SET_ZERO_MAGIC, joints=joints)
+            with self._lock:  # wait for feedback with the new zero so measured() is not stale
+                self._cond.wait_for(lambda: all(self._fb_rx[j - 1] > acked[j - 1] for j in joints),
+                                    max(0.0, deadline - time.monotonic()))
+
+    # Internals: commands and acks ---------------------------------------------------------------
+    def _require_running(self) -> None:
+        if self._state is BridgeState.CLOSED:
+            raise BridgeError("bridge is closed")
+        if not self._started:
+            raise BridgeError("bridge not started; call start() first")
+
+    def _require_state(self, state: BridgeState, what: str) -> None:
+        if self._state is not state:
+            raise BridgeError(f"{what} aborted: state is {self._state.name}"
+                              + (f" ({self._last_fault})" if self._last_fault else ""))
+
+    def _next_cmd_seq(self) -> int:
+        with self._lock:
+            self._cmd_seq = (self._cmd_seq + 1) & 0xFF
+            return self._cmd_seq
+
+    def _command_all(self, code: CommandCode, deadline: float, arg: int = 0, magic: int = 0,
+                     joints: Sequence[int] = JOINTS, require_state: bool = True) -> np.ndarray:
+        """Send one command to the joints and wait for every acknowledgement. Returns, per joint,
+        the reception index of its acknowledgement (0 for joints not addressed). Raises BridgeError
+        naming the first joint that failed."""
+        seq = self._next_cmd_seq()
+        for n in joints:
+            if not self._send_frame(Command(n, code, seq, magic, arg), fault_on_error=False):
+                raise BridgeError(f"joint {n}: cannot send {code.name} (bus error)")
+        start_state = self.state
+
+        def done():
+            if require_state and self._state is not start_state:
+                return True
+            return all(n in self._acks and self._acks[n][0].seq == seq and self._acks[n][0].cmd == code
+                       for n in joints)
+        with self._lock:
+            self._cond.wait_for(done, max(0.0, deadline - time.monotonic()))
+            if self._state is BridgeState.CLOSED or (require_state and self._state is not start_state):
+                raise BridgeError(f"{code.name} aborted: state is {self._state.name}"
+                                  + (f" ({self._last_fault})" if self._last_fault else ""))
+            acked = np.zeros(N_JOINTS, dtype=np.int64)
+            for n in joints:
+                got = self._acks.get(n)
+                if got is None or got[0].seq != seq or got[0].cmd != code:
+                    if code is not CommandCode.DISABLE and self._state is BridgeState.DISABLED:
+                        self._enter_fault(f"joint {n}: no acknowledgement of {code.name}")
+                    raise BridgeError(f"joint {n}: no acknowledgement of {code.name}")
+                ack, rx_index = got
+                if ack.result != AckResult.OK:
+                    try:
+                        why = AckResult(ack.result).name
+                    except ValueError:
+                        why = f"result {ack.result}"
+                    raise BridgeError(f"joint {n}: {code.name} rejected ({why}, error {error_name(ack.error)})")
+                acked[n - 1] = rx_index
+            return acked
+
+    # Internals: faults -------------------------------------------------------------------------
+    def _enter_fault(self, reason: str) -> None:
+        """Caller holds _lock. ESTOP stays ESTOP (more severe); the reason is kept either way."""
+        if self._state is BridgeState.CLOSED:
+            return
+        self._stats["faults"] += 1
+        if self._state is not BridgeState.ESTOP:
+            self._state = BridgeState.FAULT
+            self._last_fault = reason
+        self._disable_pending = True
+        self._cond.notify_all()
+        log.error("CAN bridge FAULT: %s", reason)
+
+    def _fault(self, reason: str) -> None:
+        with self._lock:
+            self._enter_fault(reason)
+
+    def _send_frame(self, frame, fault_on_error: bool = True, lock_timeout_s: float = -1,
+                    send_unlocked_on_timeout: bool = False) -> bool:
+        try:
+            msg = self.codec.encode(frame)
+        except Exception as exc:  # noqa: BLE001 - an encode error is a bug; do not send garbage
+            self._fault(f"cannot encode {type(frame).__name__}: {exc}")
+            return False
+        if not self._tx_lock.acquire(timeout=lock_timeout_s):
+            # The stream thread is stuck inside bus.send(). Waiting longer will not help.
+            with self._lock:
+                self._stats["tx_lock_timeouts"] += 1
+            return self._send_locked(msg, fault_on_error) if send_unlocked_on_timeout else False
+        try:
+            return self._send_locked(msg, fault_on_error)
+        finally:
+            self._tx_lock.release()
+
+    def _send_locked(self, msg: can.Message, fault_on_error: bool = True) -> bool:
+        try:
+            self.bus.send(msg, timeout=self.config.send_timeout_s)
+        except (can.CanError, OSError, ValueError) as exc:
+            with self._lock:
+                self._stats["tx_errors"] += 1
+                if fault_on_error:
+                    self._enter_fault(f"bus error on send of 0x{msg.arbitration_id:03X}: {exc}")
+            return False
+        with self._lock:
+            self._stats["frames_sent"] += 1
+        return True
+
+    # Receive side ------------------------------------------------------------------------------
+    def handle_frame(self, msg: can.Message, now_s: float | None = None) -> bool:
+        """Process one received frame (the receive thread calls this; public for tests and replays).
+        Returns True if the frame was used; anything else is counted and ignored."""
+        now = time.monotonic() if now_s is None else now_s
+        with self._lock:
+            self._stats["frames_received"] += 1
+            self._rx_index += 1
+            rx_index = self._rx_index
+            if msg.is_error_frame:
+                self._stats["error_frames"] += 1
+                self._enter_fault(f"error frame on the bus (0x{msg.arbitration_id:X})")
+                return False
+        try:
+            frame = self.codec.decode(msg)
+        except ProtocolError:
+            with self._lock:
+                self._stats["frames_rejected"] += 1
+            return False
+        with self._lock:
+            if isinstance(frame, Feedback):
+                self._fb_rx[frame.joint - 1] = rx_index
+                return self._on_feedback(frame, now)
+            if isinstance(frame, Ack):
+                self._acks[frame.joint] = (frame, rx_index)
+                self._stats["acks_received"] += 1
+                self._cond.notify_all()
+                return True
+            # Host-side frames from someone else: another host on this bus. Count, do not obey.
+            self._stats["frames_foreign"] += 1
+            if isinstance(frame, Estop) and self._state is BridgeState.ENABLED:
+                self._enter_fault("E-STOP frame from another node on the bus")
+            return False
+
+    def _on_feedback(self, fb: Feedback, now: float) -> bool:
+        i = fb.joint - 1
+        self._fb_mdeg[i] = fb.position_mdeg
+        self._fb_pos[i] = self.map.zero_offset_rad[i] + self.map.direction[i] * (fb.position_mdeg * RAD_PER_MDEG)
+        self._fb_vel[i] = self.map.direction[i] * math.radians(fb.velocity_deg_s)
+        self._fb_stamp[i] = now
+        self._fb_status[i] = fb
+        self._stats["feedback_received"] += 1
+        if self._state is BridgeState.ENABLED:
+            if fb.estop:
+                self._state = BridgeState.ESTOP
+                self._last_fault = f"joint {fb.joint}: reports E-STOP"
+                self._disable_pending = True
+                log.error("CAN bridge ESTOP: %s", self._last_fault)
+            elif fb.fault or fb.watchdog or fb.limit or fb.error:
+                flags = [n for n, on in (("fault", fb.fault), ("watchdog", fb.watchdog), ("limit", fb.limit)) if on]
+                self._enter_fault(f"joint {fb.joint}: reports {'+'.join(flags) or 'error'} "
+                                  f"(error {error_name(fb.error)})")
+            elif not fb.enabled:
+                self._enter_fault(f"joint {fb.joint}: reports disabled while streaming")
+        self._cond.notify_all()
+        return True
+
+    def _receive(self, deadline: float, max_frames: int = 10_000) -> None:
+        """Handle received frames until `deadline` (monotonic); with a past deadline, just drain
+        what is queued (bounded, so a flooded bus cannot stall the stream)."""
+        for _ in range(max_frames):
+            remaining = deadline - time.monotonic()
+            try:
+                msg = self.bus.recv(timeout=max(0.0, remaining))
+            except Exception as exc:  # noqa: BLE001 - any back-end failure is a bus error, never a crash
+                with self._lock:
+                    self._stats["rx_errors"] += 1
+                    self._enter_fault(f"bus error on receive: {exc}")
+                self._stop.wait(max(0.0, min(remaining, 0.05)))  # no busy loop on a dead bus
+                if remaining <= 0 or self._stop.is_set():
+                    return
+                continue
+            if msg is None:
+                if remaining <= 0 or self._stop.is_set():
+                    return
+                continue
+            try:
+                self.handle_frame(msg)
+            except Exception as exc:  # noqa: BLE001 - a bug here must not kill the loop
+                log.exception("CAN bridge: frame handler failed")
+                self._fault(f"internal error handling 0x{msg.arbitration_id:X}: {exc}")
+
+    # Streaming loop ----------------------------------------------------------------------------
+    def _loop(self) -> None:
+        cfg = self.config
+        period = self.period_s
+        next_t = time.monotonic()
+        next_hb = next_t
+        next_estop = next_t
+        next_poll = next_t
+        last_start = None
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if last_start is not None:
+                self._max_period_s = max(self._max_period_s, now - last_start)
+            last_start = now
+            try:
+                self._receive(now)  # drain what arrived since the last wait
+                self._cycle(time.monotonic())
+                if now >= next_hb:
+                    next_hb = max(next_hb + 1.0 / cfg.heartbeat_hz, now)
+                    with self._lock:
+                        self._hb_counter = (self._hb_counter + 1) & 0xFFFF
+                        hb = Heartbeat(self._hb_counter, _HOST_STATE[self._state])
+                    self._send_frame(hb)
+                if now >= next_estop:
+                    next_estop = now + 1.0 / cfg.estop_repeat_hz
+                    with self._lock:
+                        repeat = self._estop_latched and self._state is not BridgeState.CLOSED
+                        counter = self._estop_counter
+                    if repeat:
+                        self._send_frame(Estop(counter, 0), fault_on_error=False)
+                if now >= next_poll:
+                    next_poll = now + 1.0 / cfg.bus_state_poll_hz
+                    self._poll_bus_state()
+            except Exception as exc:  # noqa: BLE001 - keep the loop (and DISABLE path) alive
+                log.exception("CAN bridge: stream cycle failed")
+                self._fault(f"internal error in stream loop: {exc}")
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < -period:  # more than a cycle late: resync instead of bursting frames
+                with self._lock:
+                    self._stats["late_cycles"] += 1
+                next_t = time.monotonic()
+                delay = 0.0
+            if delay > 0:
+                self._stop.wait(delay)
+
+    def _cycle(self, now: float) -> None:
+        with self._tx_lock:
+            with self._lock:
+                self._stats["cycles"] += 1
+                if self._disable_pending and self._state in (BridgeState.FAULT, BridgeState.ESTOP):
+                    self._disable_pending = False
+                    send_disable = True
+                else:
+                    send_disable = False
+                msgs = []
+                if self._state is BridgeState.ENABLED:
+                    msgs = self._stream_frames(now)
+                    if msgs is None:  # went stale
+                        msgs, send_disable = [], True
+                        self._disable_pending = False
+                if send_disable:
+                    self._cmd_seq = (self._cmd_seq + 1) & 0xFF
+                    msgs += [self.codec.encode(Command(n, CommandCode.DISABLE, self._cmd_seq)) for n in JOINTS]
+            for m in msgs:
+                if not self._send_locked(m):
+                    break
+
+    def _stream_frames(self, now: float):
+        """Caller holds both locks. Returns the set-point frames of this cycle, or None on FAULT."""
+        if len(self._cycle_sends) == self._n_stale:
+            ref = self._cycle_sends[0]  # start of the cycle N cycles ago
+            stale = self._fb_stamp < ref
+            if stale.any():
+                j = int(np.argmax(stale)) + 1
+                self._enter_fault(f"joint {j}: feedback timeout (none for {self._n_stale} cycles, "
+                                  f"{1000.0 * (now - self._fb_stamp[j - 1]):.1f} ms)")
+                return None
+        self._cycle_sends.append(now)
+        first = self._first_pending
+        # The first set-point after ENABLE is the measured position, whatever was commanded since.
+        nxt = self._last_sp.copy() if first else ramp_toward(self._last_sp, self._target_sp, self.map.max_step_mdeg)
+        self._first_pending = False
+        self._sp_seq = (self._sp_seq + 1) & 0xFF
+        msgs = [self.codec.encode(Setpoint(n, int(nxt[n - 1]), float(self.map.speed_limit_deg_s[n - 1]),
+                                           self._sp_seq, first)) for n in JOINTS]
+        self._last_sp = nxt
+        self._sp_valid = True
+        self._stats["setpoints_sent"] += N_JOINTS
+        return msgs
+
+    def _poll_bus_state(self) -> None:
+        try:
+            state = self.bus.state
+        except Exception:  # noqa: BLE001 - back ends without a state property
+            return
+        if state == can.BusState.ERROR:
+            self._fault("bus-off (bus state ERROR)")
+
+
+__all__ = ["BridgeConfig", "BridgeError", "BridgeState", "CanBridge", "JointMap", "JointStatus", "LimitError",
+           "Measured", "ramp_toward"]

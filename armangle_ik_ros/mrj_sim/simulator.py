@@ -1,0 +1,414 @@
+"""MrjSimulator: a simulated MRJ-style 7-joint controller, a peer on a python-can bus.
+
+It speaks the protocol of config/mrj_style.dbc through its own Bus instance, so the driver under
+test cannot tell it from hardware (on the ``virtual`` interface, or any real one).
+
+Joint coordinates: ``p`` is the physical motor angle (rad) with p = direction * (q - zero_offset_rad)
+for the model angle q at start-up; the joint reports ``p - stored_zero`` (0 after SET_ZERO).
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import threading
+import time
+from collections import Counter
+from typing import Optional
+
+import can
+import numpy as np
+
+from ..can_bridge.protocol import (
+    JOINTS, MDEG_PER_RAD, N_JOINTS, RAD_PER_MDEG, SET_ZERO_MAGIC, VELOCITY_MAX_DEG_S, WATCHDOG_MS_RANGE, Ack,
+    AckResult, Command, CommandCode, ErrorCode, Estop, Feedback, Heartbeat, JointMode, MrjCodec, ProtocolError,
+    Setpoint,
+)
+
+#: python-can / SocketCAN error class for bus-off, used in the injected error frame.
+CAN_ERR_BUSOFF = 0x040
+
+
+class MrjSimulator:
+    """Seven velocity- and acceleration-limited joints behind an MRJ-style CAN protocol.
+
+    Per joint: stored zero, hard limits (fault on a set-point beyond them), watchdog (default
+    100 ms; ENABLED joints need set-points, DISABLED ones the host heartbeat), E-STOP, enable /
+    disable, zeroing with acknowledgement, feedback after every set-point and at 10 Hz when idle.
+    """
+
+    def __init__(self, bus: can.BusABC, arm, initial_position_rad=None, *,
+                 zero_offset_rad=(0.0,) * N_JOINTS, direction=(1,) * N_JOINTS,
+                 accel_limit_rad_s2=20.0, brake_decel_rad_s2=40.0, hard_limit_margin_rad=math.radians(2.0),
+                 watchdog_ms: int = 100, idle_feedback_hz: float = 10.0, tick_s: float = 0.001,
+                 zeroed: bool = True, seed: int = 0, dbc_path=None):
+        self.bus = bus
+        self.arm = arm
+        self.codec = MrjCodec(dbc_path)
+        self._zero_offset = _vec(zero_offset_rad, "zero_offset_rad")
+        self._dir = _vec(direction, "direction")
+        if not np.all(np.isin(self._dir, (-1.0, 1.0))):
+            raise ValueError("direction entries must be +1 or -1")
+        lower, upper = np.asarray(arm.lower_rad, float), np.asarray(arm.upper_rad, float)
+        q0 = np.clip(np.zeros(N_JOINTS), lower, upper) if initial_position_rad is None else _vec(
+            initial_position_rad, "initial_position_rad")
+        self.vmax_rad_s = np.asarray(arm.velocity_limit_rad_s, float).copy()
+        self.accel_rad_s2 = np.broadcast_to(np.asarray(accel_limit_rad_s2, float), (N_JOINTS,)).copy()
+        self.brake_rad_s2 = np.broadcast_to(np.asarray(brake_decel_rad_s2, float), (N_JOINTS,)).copy()
+        if np.any(self.accel_rad_s2 <= 0) or np.any(self.brake_rad_s2 <= 0):
+            raise ValueError("accel_limit_rad_s2 and brake_decel_rad_s2 must be > 0")
+        a = self._dir * (lower - self._zero_offset)
+        b = self._dir * (upper - self._zero_offset)
+        self.hard_lower_rad = np.minimum(a, b) - hard_limit_margin_rad
+        self.hard_upper_rad = np.maximum(a, b) + hard_limit_margin_rad
+        if not (WATCHDOG_MS_RANGE[0] <= int(watchdog_ms) <= WATCHDOG_MS_RANGE[1]):
+            raise ValueError(f"watchdog_ms must be in {WATCHDOG_MS_RANGE}")
+        if idle_feedback_hz <= 0 or tick_s <= 0:
+            raise ValueError("idle_feedback_hz and tick_s must be > 0")
+        self.idle_period_s = 1.0 / float(idle_feedback_hz)
+        self.tick_s = float(tick_s)
+
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: Optional[threading.Thread] = None
+        self._rng = np.random.default_rng(seed)
+
+        self._p = self._dir * (q0 - self._zero_offset)  # physical angle
+        self._v = np.zeros(N_JOINTS)
+        self._sp = self._p.copy()
+        self._speed_cap = self.vmax_rad_s.copy()
+        self._zero = np.zeros(N_JOINTS)
+        self._zeroed = np.full(N_JOINTS, bool(zeroed))
+        self._mode = np.full(N_JOINTS, int(JointMode.DISABLED))
+        self._error = np.zeros(N_JOINTS, dtype=int)
+        self._limit_flag = np.zeros(N_JOINTS, dtype=bool)
+        self._wd_flag = np.zeros(N_JOINTS, dtype=bool)
+        self._wd_s = np.full(N_JOINTS, int(watchdog_ms) / 1000.0)
+        now = time.monotonic()
+        self._t = now
+        self._last_sp_t = np.full(N_JOINTS, now)
+        self._last_fb_t = np.full(N_JOINTS, -np.inf)
+        self._hb_t = now
+        # Fault injection.
+        self._drop_rx = 0.0
+        self._drop_tx = 0.0
+        self._delay_s = 0.0
+        self._silent = np.zeros(N_JOINTS, dtype=bool)
+        self._bus_off = False
+        self._bus_off_pending = False
+        self._delayed: list = []
+        self._tie = itertools.count()
+        self.stats = Counter()
+
+    # Lifecycle ---------------------------------------------------------------------------------
+    def start(self) -> "MrjSimulator":
+        if self._thread is None:
+            self._stop.clear()
+            with self._lock:
+                self._t = time.monotonic()
+                self._hb_t = self._t
+            self._thread = threading.Thread(target=self._run, name="mrj-sim", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 1.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+
+    def __enter__(self) -> "MrjSimulator":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # Introspection (model radians) -------------------------------------------------------------
+    def position_rad(self) -> np.ndarray:
+        """True joint angles in model radians (start-up mapping), whatever the stored zeros."""
+        with self._lock:
+            self._integrate(time.monotonic())
+            return self._zero_offset + self._dir * self._p
+
+    def velocity_rad_s(self) -> np.ndarray:
+        with self._lock:
+            return self._dir * self._v
+
+    def modes(self) -> tuple:
+        with self._lock:
+            return tuple(JointMode(int(m)) for m in self._mode)
+
+    def errors(self) -> tuple:
+        with self._lock:
+            return tuple(ErrorCode(int(e)) if int(e) in ErrorCode._value2member_map_ else int(e)
+                         for e in self._error)
+
+    def watchdog_flags(self) -> np.ndarray:
+        with self._lock:
+            return self._wd_flag.copy()
+
+    # Fault injection ---------------------------------------------------------------------------
+    def drop_frames(self, rx_prob: float = 0.0, tx_prob: float = 0.0) -> None:
+        """Lose received / transmitted frames at random with these probabilities."""
+        if not (0.0 <= rx_prob <= 1.0 and 0.0 <= tx_prob <= 1.0):
+            raise ValueError("probabilities must be in [0, 1]")
+        with self._lock:
+            self._drop_rx, self._drop_tx = float(rx_prob), float(tx_prob)
+
+    def delay_frames(self, delay_s: float) -> None:
+        """Hold every transmitted frame back by delay_s."""
+        if not delay_s >= 0.0:
+            raise ValueError("delay_s must be >= 0")
+        with self._lock:
+            self._delay_s = float(delay_s)
+
+    def stop_feedback(self, joint: int) -> None:
+        """Joint `joint` (1..7) stops sending feedback frames (it still acts and acknowledges)."""
+        with self._lock:
+            self._silent[_index(joint)] = True
+
+    def resume_feedback(self, joint: int) -> None:
+        with self._lock:
+            self._silent[_index(joint)] = False
+
+    def inject_error(self, joint: int, code: int = ErrorCode.OVERCURRENT) -> None:
+        """Joint `joint` faults with error code `code`: it brakes, holds and reports it."""
+        with self._lock:
+            self._integrate(time.monotonic())
+            i = _index(joint)
+            if self._mode[i] != JointMode.ESTOP:
+                self._mode[i] = JointMode.FAULT
+            self._error[i] = int(code)
+            self._last_fb_t[i] = -np.inf  # report at once
+
+    def go_bus_off(self) -> None:
+        """Emit a bus-off error frame, then neither send nor receive until recover_bus()."""
+        with self._lock:
+            self._bus_off_pending = True
+
+    def recover_bus(self) -> None:
+        with self._lock:
+            self._bus_off = False
+            self._bus_off_pending = False
+
+    def clear_injections(self) -> None:
+        with self._lock:
+            self._drop_rx = self._drop_tx = self._delay_s = 0.0
+            self._silent[:] = False
+            self._bus_off = self._bus_off_pending = False
+
+    # Main loop ---------------------------------------------------------------------------------
+    def _run(self) -> None:
+        # Tick-based like a controller's servo cycle: sleep one tick, then take all queued frames.
+        # One GIL hand-over per tick instead of one per frame keeps it responsive in a busy process.
+        next_periodic = 0.0
+        while not self._stop.is_set():
+            self._stop.wait(self.tick_s)
+            batch = []
+            try:
+                msg = self.bus.recv(timeout=0.0)
+                while msg is not None and len(batch) < 256:
+                    batch.append(msg)
+                    msg = self.bus.recv(timeout=0.0)
+            except Exception:  # noqa: BLE001 - a broken bus must not kill the controller model
+                self.stats["rx_errors"] += 1
+                self._stop.wait(0.01)
+            now = time.monotonic()
+            with self._lock:
+                self._integrate(now)
+                for msg in batch:
+                    self.handle_frame(msg, now)
+                if now >= next_periodic:  # watchdog, idle feedback, delayed frames
+                    next_periodic = now + self.tick_s
+                    self._periodic(now)
+
+    def handle_frame(self, msg: can.Message, now: float | None = None) -> None:
+        """Act on one received frame (public for tests: feed frames without a bus)."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            self.stats["frames_received"] += 1
+            if self._bus_off:
+                return
+            if self._drop_rx and self._rng.random() < self._drop_rx:
+                self.stats["rx_dropped"] += 1
+                return
+            try:
+                frame = self.codec.decode(msg)
+            except ProtocolError:
+                self.stats["frames_rejected"] += 1
+                return
+            if isinstance(frame, Setpoint):
+                self._on_setpoint(frame, now)
+            elif isinstance(frame, Command):
+                self._on_command(frame, now)
+            elif isinstance(frame, Heartbeat):
+                self._hb_t = now
+                self.stats["heartbeats"] += 1
+            elif isinstance(frame, Estop):
+                self.stats["estops"] += 1
+                self._mode[:] = JointMode.ESTOP
+                self._error[:] = ErrorCode.ESTOP
+                self._last_fb_t[:] = -np.inf
+            else:  # feedback / acks from another joint controller: not for us
+                self.stats["frames_foreign"] += 1
+
+    def _on_setpoint(self, sp: Setpoint, now: float) -> None:
+        i = sp.joint - 1
+        self.stats["setpoints"] += 1
+        if self._mode[i] == JointMode.ENABLED:
+            target = self._zero[i] + sp.offset_mdeg * RAD_PER_MDEG
+            if target < self.hard_lower_rad[i] or target > self.hard_upper_rad[i]:
+                self._mode[i] = JointMode.FAULT
+                self._error[i] = ErrorCode.LIMIT
+                self._limit_flag[i] = True
+                self.stats["limit_faults"] += 1
+            else:
+                if sp.first and abs(target - self._p[i]) > math.radians(0.01):
+                    self.stats["first_setpoint_mismatch"] += 1
+                self._sp[i] = target
+                self._speed_cap[i] = min(self.vmax_rad_s[i], math.radians(sp.speed_limit_deg_s))
+                self._last_sp_t[i] = now
+        self._send_feedback(i, now)
+
+    def _on_command(self, cmd: Command, now: float) -> None:
+        i = cmd.joint - 1
+        mode = int(self._mode[i])
+        result = AckResult.OK
+        arg = 0
+        self.stats["commands"] += 1
+        if cmd.code == CommandCode.DISABLE:
+            # Always accepted: braking is safe in every mode. FAULT / ESTOP stay latched.
+            if mode == JointMode.ENABLED:
+                self._mode[i] = JointMode.DISABLED
+        elif cmd.code == CommandCode.CLEAR_FAULT:
+            if mode in (JointMode.FAULT, JointMode.ESTOP):
+                self._mode[i] = JointMode.DISABLED
+            self._error[i] = ErrorCode.NONE
+            self._limit_flag[i] = False
+            self._wd_flag[i] = False
+        elif mode == JointMode.ESTOP:
+            result = AckResult.REJECTED_STATE
+        elif cmd.code == CommandCode.ENABLE:
+            if mode == JointMode.FAULT:
+                result = AckResult.REJECTED_STATE
+            elif not self._zeroed[i]:
+                result = AckResult.NOT_ZEROED
+            elif abs(self._v[i]) > 0.0035:  # rad/s, about 0.2 deg/s
+                result = AckResult.MOVING
+            elif mode == JointMode.DISABLED:
+                self._mode[i] = JointMode.ENABLED
+                self._sp[i] = self._p[i]  # hold where it is
+                self._v[i] = 0.0
+                self._last_sp_t[i] = now
+                self._wd_flag[i] = False
+        elif cmd.code == CommandCode.SET_ZERO:
+            if mode != JointMode.DISABLED:
+                result = AckResult.REJECTED_STATE
+            elif cmd.magic != SET_ZERO_MAGIC:
+                result = AckResult.BAD_MAGIC
+            else:
+                self._zero[i] = self._p[i]
+                self._sp[i] = self._p[i]
+                self._zeroed[i] = True
+        elif cmd.code == CommandCode.SET_WATCHDOG_MS:
+            if WATCHDOG_MS_RANGE[0] <= cmd.arg <= WATCHDOG_MS_RANGE[1]:
+                self._wd_s[i] = cmd.arg / 1000.0
+                arg = int(cmd.arg)
+            else:
+                result = AckResult.BAD_ARGUMENT
+        else:
+            result = AckResult.UNKNOWN_COMMAND
+        self._tx(self.codec.encode(Ack(cmd.joint, cmd.code, cmd.seq, int(result), int(self._mode[i]),
+                                       int(self._error[i]), min(arg, 0xFFFF))), now)
+        self._send_feedback(i, now)
+
+    def _periodic(self, now: float) -> None:
+        if self._bus_off_pending:
+            self._bus_off_pending = False
+            self._send_raw(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, dlc=8,
+                                       data=bytes(8), is_extended_id=False))
+            self._bus_off = True
+        # Watchdog: ENABLED joints need set-points, the others the host heartbeat.
+        enabled = self._mode == JointMode.ENABLED
+        tripped = enabled & (now - self._last_sp_t > self._wd_s)
+        if tripped.any():
+            self._mode[tripped] = JointMode.FAULT
+            self._error[tripped] = ErrorCode.WATCHDOG
+            self._wd_flag[tripped] = True
+            self._last_fb_t[tripped] = -np.inf
+            self.stats["watchdog_trips"] += int(tripped.sum())
+        idle_link = ~enabled & (self._mode != JointMode.FAULT)
+        lost = now - self._hb_t > self._wd_s
+        self._wd_flag[idle_link] = lost[idle_link]
+        for i in np.nonzero(now - self._last_fb_t >= self.idle_period_s)[0]:
+            self._send_feedback(int(i), now)
+        while self._delayed and self._delayed[0][0] <= now:
+            _, _, msg = heapq.heappop(self._delayed)
+            self._send_raw(msg)
+
+    # Physics -----------------------------------------------------------------------------------
+    def _integrate(self, now: float) -> None:
+        dt_total = now - self._t
+        if dt_total < self.tick_s:
+            return
+        self._t = now
+        n = min(int(math.ceil(dt_total / self.tick_s)), 2000)
+        dt = dt_total / n
+        servo = self._mode == JointMode.ENABLED
+        vlim = np.minimum(self.vmax_rad_s, self._speed_cap)
+        acc = np.where(servo, self.accel_rad_s2, self.brake_rad_s2)
+        for _ in range(n):
+            e = self._sp - self._p
+            mag = np.minimum(np.minimum(vlim, np.sqrt(2.0 * self.accel_rad_s2 * np.abs(e))), np.abs(e) / dt)
+            v_des = np.where(servo, np.sign(e) * mag, 0.0)
+            self._v = np.clip(v_des, self._v - acc * dt, self._v + acc * dt)
+            self._p = self._p + self._v * dt
+        # A braked joint stays where it stopped; later set-points start from there.
+        self._sp = np.where(servo, self._sp, self._p)
+
+    # Transmit ----------------------------------------------------------------------------------
+    def _send_feedback(self, i: int, now: float) -> None:
+        self._last_fb_t[i] = now
+        if self._silent[i]:
+            self.stats["feedback_suppressed"] += 1
+            return
+        mode = int(self._mode[i])
+        pos = int(round((self._p[i] - self._zero[i]) * MDEG_PER_RAD))
+        pos = max(-(2**31), min(2**31 - 1, pos))
+        vel = max(-VELOCITY_MAX_DEG_S, min(VELOCITY_MAX_DEG_S, math.degrees(self._v[i])))
+        fb = Feedback(i + 1, pos, vel, mode == JointMode.ENABLED, bool(self._zeroed[i]), bool(self._limit_flag[i]),
+                      bool(self._wd_flag[i]), mode == JointMode.ESTOP, mode == JointMode.FAULT, int(self._error[i]))
+        self._tx(self.codec.encode(fb), now)
+        self.stats["feedback_sent"] += 1
+
+    def _tx(self, msg: can.Message, now: float) -> None:
+        if self._bus_off:
+            return
+        if self._drop_tx and self._rng.random() < self._drop_tx:
+            self.stats["tx_dropped"] += 1
+            return
+        if self._delay_s > 0.0:
+            heapq.heappush(self._delayed, (now + self._delay_s, next(self._tie), msg))
+            return
+        self._send_raw(msg)
+
+    def _send_raw(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg, timeout=0.01)
+            self.stats["frames_sent"] += 1
+        except Exception:  # noqa: BLE001 - the real controller would just miss the slot
+            self.stats["tx_errors"] += 1
+
+
+def _vec(values, what: str) -> np.ndarray:
+    arr = np.asarray(values, dtype=float).reshape(-1)
+    if arr.shape != (N_JOINTS,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} must be {N_JOINTS} finite numbers, got {values!r}")
+    return arr
+
+
+def _index(joint: int) -> int:
+    joint = int(joint)
+    if joint not in JOINTS:
+        raise ValueError(f"joint must be 1..{N_JOINTS}, got {joint}")
+    return joint - 1

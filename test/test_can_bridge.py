@@ -1,0 +1,528 @@
+"""CanBridge against the simulated controller on python-can virtual buses (each test its own channel)."""
+import math
+import threading
+import time
+import uuid
+
+import can
+import numpy as np
+import pytest
+from can.interfaces.virtual import VirtualBus
+
+from armangle_ik_ros.can_bridge import (
+    BridgeConfig, BridgeError, BridgeState, CanBridge, JointMap, LimitError, MrjCodec, open_bus, ramp_toward,
+)
+from armangle_ik_ros.can_bridge.protocol import (
+    ACK_BASE_ID, COMMAND_BASE_ID, ESTOP_ID, FEEDBACK_BASE_ID, HEARTBEAT_ID, SETPOINT_BASE_ID, CommandCode,
+    ErrorCode, JointMode,
+)
+from armangle_ik_ros.kinematics.arm import ArmModel
+from armangle_ik_ros.mrj_sim import MrjSimulator
+
+ARM = ArmModel.preset("iiwa14")
+CODEC = MrjCodec()
+MDEG_RAD = math.pi / 180_000.0  # independent of the package constant
+# The suite shares a 2-core machine with other jobs, so the in-process simulator thread can be
+# starved for tens of ms. Functional tests therefore allow 20 cycles (100 ms) of feedback silence;
+# the 3-cycle default is exercised by test_stop_one_joint_feedback_faults_within_timeout_cycles.
+FUNCTIONAL_CFG = BridgeConfig(feedback_timeout_cycles=20)
+
+
+def wait_until(pred, timeout_s=2.0, step_s=0.005):
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if pred():
+            return True
+        time.sleep(step_s)
+    return pred()
+
+
+class Rig:
+    """Simulator, bridge and a passive listener on one fresh virtual channel."""
+
+    def __init__(self, cfg=None, sim_kwargs=None, bridge_bus=None, start_bridge=True):
+        self.channel = f"test-{uuid.uuid4().hex}"
+        self.buses = []
+        self.sim = MrjSimulator(self.bus(), ARM, **(sim_kwargs or {})).start()
+        self.listener = self.bus()
+        self.cfg = cfg or FUNCTIONAL_CFG
+        bbus = bridge_bus(self.channel) if bridge_bus else self.bus()
+        if bridge_bus:
+            self.buses.append(bbus)
+        self.bridge = CanBridge(bbus, ARM, self.cfg)
+        if start_bridge:
+            self.bridge.start()
+
+    def bus(self):
+        b = open_bus("virtual", self.channel)
+        self.buses.append(b)
+        return b
+
+    def drain(self):
+        """Everything the listener saw so far, in bus order."""
+        out = []
+        while True:
+            m = self.listener.recv(timeout=0)
+            if m is None:
+                return out
+            out.append(m)
+
+    def close(self):
+        self.bridge.close()
+        self.sim.stop()
+        for b in self.buses:
+            b.shutdown()
+
+
+@pytest.fixture
+def rig():
+    r = Rig()
+    yield r
+    r.close()
+
+
+def setpoints_model(msgs, jmap, joint=None):
+    """Decode set-point frames to model radians with our own formula: (n_frames, 7) per joint columns."""
+    rows = []
+    for m in msgs:
+        if SETPOINT_BASE_ID < m.arbitration_id <= SETPOINT_BASE_ID + 7:
+            j = m.arbitration_id - SETPOINT_BASE_ID
+            if joint is None or j == joint:
+                off = int.from_bytes(bytes(m.data[:4]), "little", signed=True)
+                rows.append((j, jmap.zero_offset_rad[j - 1] + jmap.direction[j - 1] * off * MDEG_RAD))
+    return rows
+
+
+# Pure mapping / ramp ---------------------------------------------------------------------------------
+def test_joint_map_rejects_bad_targets_without_clamping():
+    jm = JointMap(ARM, (0.0,) * 7, (1,) * 7, None, 200.0)
+    q = ARM.mid_rad.copy()
+    for bad in (np.nan, np.inf, -np.inf):
+        qq = q.copy()
+        qq[4] = bad
+        with pytest.raises(ValueError, match=r"\[5\]"):
+            jm.to_wire(qq)
+    qq = q.copy()
+    qq[2] = ARM.upper_rad[2] + 1e-6
+    with pytest.raises(LimitError, match="joint 3"):
+        jm.to_wire(qq)
+    with pytest.raises(ValueError):
+        jm.to_wire(np.zeros(6))
+    assert np.all(jm.to_wire(ARM.upper_rad) <= jm.wire_upper_mdeg)
+
+
+def test_joint_map_zero_offset_and_direction():
+    zero = np.deg2rad([10, -20, 0, 30, 0, -5, 1])
+    sign = (1, -1, 1, -1, 1, 1, -1)
+    jm = JointMap(ARM, zero, sign, None, 200.0)
+    q = np.deg2rad([15, -10, 3, 20, -7, 0, 100])
+    counts = jm.to_wire(q)
+    expected = np.rint(np.array(sign) * np.rad2deg(q - zero) * 1000).astype(int)
+    assert counts.tolist() == expected.tolist()
+    assert np.allclose(jm.to_model(counts), q, atol=1e-3 * math.pi / 180)
+
+
+def test_ramp_and_limits_on_1e5_random_targets():
+    """Pure function: the sequence of set-points the loop would produce never leaves the limits and
+    never steps more than v_max*dt, whatever the targets."""
+    rate = 200.0
+    zero = np.deg2rad([5, 0, -3, 0, 2, 0, -1])
+    sign = (1, -1, 1, 1, -1, 1, 1)
+    jm = JointMap(ARM, zero, sign, None, rate)
+    rng = np.random.default_rng(5)
+    n = 100_000
+    kind = rng.integers(0, 4, n)
+    targets = rng.uniform(ARM.lower_rad, ARM.upper_rad, (n, 7))
+    widen = rng.uniform(-2 * np.pi, 2 * np.pi, (n, 7))
+    targets[kind == 1] = widen[kind == 1]
+    bad = rng.choice([np.nan, np.inf, -np.inf, 1e300], (n, 7))
+    mask = (kind == 2)[:, None] & (rng.random((n, 7)) < 0.3)
+    targets[mask] = bad[mask]
+    last = jm.to_wire(ARM.mid_rad)
+    target = last.copy()
+    out = np.empty((n, 7), dtype=np.int64)
+    accepted = 0
+    for k in range(n):
+        try:
+            target = jm.to_wire(targets[k])
+            accepted += 1
+        except ValueError:  # LimitError is a ValueError
+            pass
+        last = ramp_toward(last, target, jm.max_step_mdeg)
+        out[k] = last
+    valid = np.all(np.isfinite(targets), axis=1) & np.all((targets >= ARM.lower_rad) & (targets <= ARM.upper_rad),
+                                                          axis=1)
+    assert accepted == int(valid.sum()) > 0
+    q = zero + np.array(sign) * out * MDEG_RAD
+    assert np.all(q >= ARM.lower_rad - 1e-12) and np.all(q <= ARM.upper_rad + 1e-12)
+    steps = np.abs(np.diff(q, axis=0))
+    assert np.all(steps <= ARM.velocity_limit_rad_s / rate + 1e-12)
+    assert steps.max() > 0.9 * (ARM.velocity_limit_rad_s / rate).min()  # it did ramp at speed
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="velocity limit"):
+        CanBridge(None, ARM, BridgeConfig(v_max_rad_s=10.0))
+    with pytest.raises(ValueError, match="watchdog"):
+        CanBridge(None, ARM, BridgeConfig(watchdog_ms=20, heartbeat_hz=50.0))
+    with pytest.raises(ValueError, match="direction"):
+        CanBridge(None, ARM, BridgeConfig(direction=(1, 1, 1, 0, 1, 1, 1)))
+
+
+# Streaming against the simulator ---------------------------------------------------------------------
+def test_enable_stream_reach_targets_disable(rig):
+    b, sim = rig.bridge, rig.sim
+    with pytest.raises(BridgeError):
+        b.command(ARM.mid_rad)  # not enabled
+    assert wait_until(lambda: np.all(np.isfinite(b.measured().position_rad)))
+    b.enable()
+    assert b.state is BridgeState.ENABLED
+    assert sim.modes() == (JointMode.ENABLED,) * 7
+    targets = [np.deg2rad([20, -30, 40, 50, -25, 35, 10]), np.deg2rad([-15, 10, -20, -30, 10, -5, -40])]
+    for tgt in targets:
+        b.command(tgt)
+
+        def settled():
+            m = b.measured()
+            return np.all(np.abs(m.position_rad - tgt) < math.radians(0.01)) and np.all(m.velocity_rad_s == 0.0)
+        assert wait_until(settled, 5.0), np.rad2deg(b.measured().position_rad - tgt)
+        assert np.all(np.abs(sim.position_rad() - tgt) < math.radians(0.01))
+        assert np.allclose(b.commanded(), tgt, atol=math.radians(0.001))
+    b.disable()
+    assert b.state is BridgeState.DISABLED
+    assert sim.modes() == (JointMode.DISABLED,) * 7
+    msgs = rig.drain()
+    # First set-point after ENABLE equals the measured offset the joint reported after its ACK.
+    for j in range(1, 8):
+        ack_i = max(i for i, m in enumerate(msgs) if m.arbitration_id == ACK_BASE_ID + j
+                    and m.data[0] == CommandCode.ENABLE)
+        fb_i = next(i for i, m in enumerate(msgs) if i > ack_i and m.arbitration_id == FEEDBACK_BASE_ID + j)
+        sp_i = next(i for i, m in enumerate(msgs) if i > ack_i and m.arbitration_id == SETPOINT_BASE_ID + j)
+        assert bytes(msgs[sp_i].data[:4]) == bytes(msgs[fb_i].data[:4])
+        assert msgs[sp_i].data[7] & 1  # Sp_First
+    assert sim.stats["first_setpoint_mismatch"] == 0
+    assert b.stats["frames_rejected"] == 0
+
+
+def test_zero_offset_and_direction_end_to_end():
+    zero = np.deg2rad([10, -20, 5, 30, 0, -5, 2])
+    sign = (1, -1, 1, -1, 1, -1, 1)
+    q0 = np.deg2rad([12, -15, 0, 25, 3, 0, 0])
+    r = Rig(BridgeConfig(zero_offset_rad=tuple(zero), direction=sign, feedback_timeout_cycles=20),
+            dict(zero_offset_rad=zero, direction=sign, initial_position_rad=q0))
+    try:
+        b = r.bridge
+        assert wait_until(lambda: np.all(np.abs(b.measured().position_rad - q0) < math.radians(0.001)))
+        b.enable()
+        tgt = np.deg2rad([25, -40, 15, 10, -10, 20, -10])
+        b.command(tgt)
+        assert wait_until(lambda: np.all(np.abs(r.sim.position_rad() - tgt) < math.radians(0.01)), 5.0)
+    finally:
+        r.close()
+
+
+def test_fuzz_command_1e5_targets_wire_stays_safe(rig):
+    b = rig.bridge
+    b.enable()
+    jm = b.map
+    rng = np.random.default_rng(42)
+    n = 100_000
+    targets = rng.uniform(ARM.lower_rad, ARM.upper_rad, (n, 7))
+    kind = rng.integers(0, 4, n)
+    targets[kind == 1] *= rng.uniform(1.0, 50.0, (int((kind == 1).sum()), 7))
+    special = rng.choice([np.nan, np.inf, -np.inf, 1e308, -1e308], (n, 7))
+    mask = (kind == 2)[:, None] & (rng.random((n, 7)) < 0.4)
+    targets[mask] = special[mask]
+    valid = np.all(np.isfinite(targets), axis=1) & np.all((targets >= ARM.lower_rad) & (targets <= ARM.upper_rad),
+                                                          axis=1)
+    accepted = rejected = 0
+    for k in range(n):
+        if k % 64 == 0:
+            # A real caller is not a pure busy loop; let the stream thread have the GIL now and then
+            # (without this a CPU-bound caller starves every other Python thread: see the report).
+            time.sleep(0)
+        try:
+            b.command(targets[k])
+            accepted += 1
+        except (ValueError, LimitError):
+            rejected += 1
+    time.sleep(0.05)
+    assert b.state is BridgeState.ENABLED, b.last_fault
+    b.disable()
+    assert accepted == int(valid.sum()) and accepted + rejected == n
+    rows = setpoints_model(rig.drain(), jm)
+    assert len(rows) > 7 * 20
+    per_joint = {j: np.array([q for jj, q in rows if jj == j]) for j in range(1, 8)}
+    for j, q in per_joint.items():
+        lo, hi, vmax = ARM.lower_rad[j - 1], ARM.upper_rad[j - 1], ARM.velocity_limit_rad_s[j - 1]
+        assert np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12), j
+        assert np.all(np.abs(np.diff(q)) <= vmax / b.config.rate_hz + 1e-12), j
+    assert rig.sim.stats["limit_faults"] == 0
+
+
+def test_stop_one_joint_feedback_faults_within_timeout_cycles():
+    rig = Rig(BridgeConfig())  # the default: 3 cycles
+    try:
+        _check_stop_feedback(rig)
+    finally:
+        rig.close()
+
+
+def _check_stop_feedback(rig):
+    b, sim = rig.bridge, rig.sim
+    n_cycles = b.config.feedback_timeout_cycles
+    assert n_cycles == 3
+    b.enable()
+    b.command(np.deg2rad([30, 20, 10, 0, 0, 0, 0]))
+    time.sleep(0.1)
+    sim.stop_feedback(3)
+    assert wait_until(lambda: b.state is BridgeState.FAULT, 1.0)
+    assert "joint 3" in b.last_fault and "feedback timeout" in b.last_fault
+    time.sleep(0.05)
+    msgs = rig.drain()
+    last_fb = max(i for i, m in enumerate(msgs) if m.arbitration_id == FEEDBACK_BASE_ID + 3)
+    unanswered = [i for i, m in enumerate(msgs) if i > last_fb and m.arbitration_id == SETPOINT_BASE_ID + 3]
+    # N cycles without an answer, plus at most one sent before the receive thread handled that last answer.
+    assert 1 <= len(unanswered) <= n_cycles + 1
+    first_disable = min(i for i, m in enumerate(msgs) if m.arbitration_id == COMMAND_BASE_ID + 1
+                        and m.data[0] == CommandCode.DISABLE and i > last_fb)
+    assert not any(SETPOINT_BASE_ID < m.arbitration_id <= SETPOINT_BASE_ID + 7 for m in msgs[first_disable:])
+    disabled = {m.arbitration_id - COMMAND_BASE_ID for m in msgs[first_disable:]
+                if COMMAND_BASE_ID < m.arbitration_id <= COMMAND_BASE_ID + 7 and m.data[0] == CommandCode.DISABLE}
+    assert disabled == set(range(1, 8))
+    with pytest.raises(BridgeError):
+        b.command(ARM.mid_rad)
+    sim.resume_feedback(3)
+    b.clear_fault()
+    assert b.state is BridgeState.DISABLED
+    b.enable()
+    assert b.state is BridgeState.ENABLED
+
+
+def test_estop_frame_on_wire_within_one_cycle(rig):
+    b, sim = rig.bridge, rig.sim
+    b.enable()
+    b.command(np.deg2rad([40, 0, 0, 0, 0, 0, 0]))
+    time.sleep(0.05)
+    rig.drain()
+    t0 = time.monotonic()
+    b.estop()
+    got = None
+    while time.monotonic() - t0 < 1.0:
+        m = rig.listener.recv(timeout=0.01)
+        if m is not None and m.arbitration_id == ESTOP_ID:
+            got = time.monotonic()
+            break
+    assert got is not None and got - t0 < b.period_s
+    assert b.state is BridgeState.ESTOP
+    assert wait_until(lambda: sim.modes() == (JointMode.ESTOP,) * 7, 0.5)
+    with pytest.raises(BridgeError):
+        b.enable()
+    b.clear_fault()
+    assert b.state is BridgeState.DISABLED and sim.modes() == (JointMode.DISABLED,) * 7
+    b.enable()
+    assert b.state is BridgeState.ENABLED
+
+
+def test_joint_error_code_faults_bridge_naming_joint(rig):
+    b, sim = rig.bridge, rig.sim
+    b.enable()
+    sim.inject_error(5, ErrorCode.OVERCURRENT)
+    assert wait_until(lambda: b.state is BridgeState.FAULT, 0.5)
+    assert "joint 5" in b.last_fault and "OVERCURRENT" in b.last_fault
+
+
+def test_missing_joint_at_enable_is_a_fault(rig):
+    b, sim = rig.bridge, rig.sim
+    sim.stop_feedback(6)
+    time.sleep(b.config.enable_feedback_max_age_s + 0.05)
+    with pytest.raises(BridgeError, match="joint 6"):
+        b.enable(timeout_s=0.3)
+    assert b.state is BridgeState.FAULT
+    assert all(m is not JointMode.ENABLED for m in sim.modes())
+
+
+def test_set_zero_only_when_disabled(rig):
+    b, sim = rig.bridge, rig.sim
+    b.enable()
+    b.command(np.deg2rad([10, 5, 0, 0, 0, 0, 0]))
+    assert wait_until(lambda: abs(b.measured().position_rad[0] - math.radians(10)) < 1e-4, 3.0)
+    with pytest.raises(BridgeError):
+        b.set_zero()
+    b.disable()
+    b.set_zero()
+    assert np.allclose(b.measured().position_rad, 0.0, atol=1e-9)  # offset 0 at the new zero
+    assert abs(sim.position_rad()[0] - math.radians(10)) < 1e-4  # the arm did not move
+
+
+def test_close_sends_disable(rig):
+    b, sim = rig.bridge, rig.sim
+    b.enable()
+    rig.drain()
+    b.close()
+    assert b.state is BridgeState.CLOSED
+    msgs = rig.drain()
+    disabled = {m.arbitration_id - COMMAND_BASE_ID for m in msgs
+                if COMMAND_BASE_ID < m.arbitration_id <= COMMAND_BASE_ID + 7 and m.data[0] == CommandCode.DISABLE}
+    assert disabled == set(range(1, 8))
+    assert wait_until(lambda: sim.modes() == (JointMode.DISABLED,) * 7, 0.5)
+
+
+# Hung host and bus errors ------------------------------------------------------------------------
+class HangingBus(VirtualBus):
+    """A bus whose send() blocks while `hang` is set: a host that stopped."""
+
+    def __init__(self, channel):
+        super().__init__(channel=channel)
+        self.hang = threading.Event()
+        self.release = threading.Event()
+
+    def send(self, msg, timeout=None):
+        if self.hang.is_set():
+            self.release.wait(5.0)
+        super().send(msg, timeout)
+
+
+class FailingBus(VirtualBus):
+    def __init__(self, channel):
+        super().__init__(channel=channel)
+        self.fail_send = False
+        self.fail_recv = False
+        self.bus_off = False
+
+    def send(self, msg, timeout=None):
+        if self.fail_send:
+            raise can.CanOperationError("simulated: transmit buffer full / bus-off")
+        super().send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        if self.fail_recv:
+            raise can.CanOperationError("simulated: adapter unplugged")
+        return super()._recv_internal(timeout)
+
+    @property
+    def state(self):
+        return can.BusState.ERROR if self.bus_off else can.BusState.ACTIVE
+
+
+def test_killed_stream_joints_hold_within_watchdog():
+    r = Rig(bridge_bus=HangingBus)
+    try:
+        b, sim = r.bridge, r.sim
+        b.enable()
+        b.command(np.deg2rad([150, 100, -150, 100, 150, 100, 150]))
+        time.sleep(0.25)
+        assert np.max(np.abs(sim.velocity_rad_s())) > 0.5  # moving fast when the host dies
+        b.bus.hang.set()
+        t_hang = time.monotonic()
+        wd_s = b.config.watchdog_ms / 1000.0
+        held = wait_until(lambda: sim.watchdog_flags().all() and np.all(sim.velocity_rad_s() == 0.0), wd_s + 0.15)
+        t_held = time.monotonic()
+        assert held, (sim.watchdog_flags(), sim.velocity_rad_s())
+        assert t_held - t_hang <= wd_s + 0.15
+        assert sim.modes() == (JointMode.FAULT,) * 7
+        assert all(e == ErrorCode.WATCHDOG for e in sim.errors())
+        p1 = sim.position_rad()
+        time.sleep(0.05)
+        assert np.array_equal(sim.position_rad(), p1)  # holding
+    finally:
+        r.bridge.bus.release.set()
+        r.close()
+
+
+@pytest.mark.parametrize("failure", ["send", "recv", "bus_off_state", "error_frame"])
+def test_bus_errors_lead_to_fault_not_crash(failure):
+    r = Rig(bridge_bus=FailingBus)
+    try:
+        b = r.bridge
+        b.enable()
+        if failure == "send":
+            b.bus.fail_send = True
+        elif failure == "recv":
+            b.bus.fail_recv = True
+        elif failure == "bus_off_state":
+            b.bus.bus_off = True
+        else:
+            r.sim.go_bus_off()
+        assert wait_until(lambda: b.state is BridgeState.FAULT, 1.0), b.state
+        assert b.last_fault
+        assert all(t.is_alive() for t in b._threads)  # noqa: SLF001 - nothing crashed
+        if failure == "error_frame":
+            assert b.stats["error_frames"] >= 1
+        b.bus.fail_send = b.bus.fail_recv = b.bus.bus_off = False
+        r.sim.recover_bus()
+    finally:
+        t0 = time.monotonic()
+        r.close()
+        assert time.monotonic() - t0 < 3.0  # no hang on shutdown
+
+
+# Receive-side fuzz -----------------------------------------------------------------------------------
+def _random_frames(rng, n):
+    known = [ESTOP_ID, HEARTBEAT_ID] + [base + j for base in (COMMAND_BASE_ID, SETPOINT_BASE_ID, FEEDBACK_BASE_ID,
+                                                             ACK_BASE_ID) for j in range(1, 8)]
+    frames = []
+    for _ in range(n):
+        r = rng.random()
+        ext = bool(rng.random() < 0.05)
+        if r < 0.6:
+            fid = int(rng.choice(known))
+        elif r < 0.9:
+            fid = int(rng.integers(0, 0x800))
+        else:
+            fid = int(rng.integers(0, 0x20000000)) if ext else int(rng.integers(0x300, 0x800))
+        dlc = 8 if rng.random() < 0.7 else int(rng.integers(0, 9))
+        remote = bool(rng.random() < 0.03)
+        data = rng.integers(0, 256, dlc, dtype=np.uint8).tobytes()
+        frames.append(can.Message(arbitration_id=fid, is_extended_id=ext, is_remote_frame=remote,
+                                  data=None if remote else data, dlc=dlc))
+    return frames
+
+
+def _expected_valid(m, known):
+    if m.is_extended_id or m.is_remote_frame or m.arbitration_id not in known:
+        return False
+    return m.arbitration_id == ESTOP_ID or m.dlc == 8
+
+
+def test_receive_fuzz_1e5_frames_counted_and_ignored():
+    bus = open_bus("virtual", f"fuzz-{uuid.uuid4().hex}")
+    try:
+        b = CanBridge(bus, ARM, BridgeConfig())  # not started: feed the handler directly
+        rng = np.random.default_rng(123)
+        frames = _random_frames(rng, 100_000)
+        known = CODEC.known_ids
+        used = sum(bool(b.handle_frame(m)) for m in frames)
+        st = b.stats
+        expected_invalid = sum(not _expected_valid(m, known) for m in frames)
+        assert st["frames_received"] == len(frames)
+        assert st["frames_rejected"] == expected_invalid
+        assert used + st["frames_rejected"] + st.get("frames_foreign", 0) == len(frames)
+        assert used == st["feedback_received"] + st["acks_received"]
+        m = b.measured()
+        assert m.position_rad.shape == (7,)
+    finally:
+        bus.shutdown()
+
+
+def test_receive_fuzz_over_the_bus_while_streaming(rig):
+    b = rig.bridge
+    b.enable()
+    b.command(np.deg2rad([10, 10, 10, 10, 10, 10, 10]))
+    injector = rig.bus()
+    rng = np.random.default_rng(9)
+    frames = _random_frames(rng, 3000)
+    for m in frames:
+        injector.send(m)
+    expected_invalid = sum(not _expected_valid(m, CODEC.known_ids) for m in frames)
+    assert wait_until(lambda: b.stats["frames_rejected"] >= expected_invalid, 5.0)
+    time.sleep(0.05)
+    assert all(t.is_alive() for t in b._threads)  # noqa: SLF001
+    assert b.stats["frames_rejected"] == expected_invalid  # the simulator sends no invalid frames
+    # Random frames include E-STOPs, faults and foreign set-points: the bridge must have left ENABLED
+    # safely, and must still be able to recover.
+    assert b.state in (BridgeState.FAULT, BridgeState.ESTOP)
+    # The simulator answers the random commands too; let it work through them before clearing.
+    assert wait_until(lambda: rig.sim.stats["frames_received"] >= len(frames), 10.0)
+    b.clear_fault(timeout_s=5.0)
+    assert b.state is BridgeState.DISABLED

@@ -1,0 +1,276 @@
+"""MrjSimulator as a peer on a virtual bus, driven by hand-made frames (no CanBridge)."""
+import math
+import time
+import uuid
+
+import can
+import numpy as np
+import pytest
+
+from armangle_ik_ros.can_bridge import MrjCodec, open_bus
+from armangle_ik_ros.can_bridge.protocol import (
+    Ack, AckResult, Command, CommandCode, ErrorCode, Feedback, Heartbeat, JointMode, Setpoint,
+)
+from armangle_ik_ros.kinematics.arm import ArmModel
+from armangle_ik_ros.mrj_sim import MrjSimulator
+from armangle_ik_ros.mrj_sim import cli
+
+ARM = ArmModel.preset("iiwa14")
+CODEC = MrjCodec()
+
+
+class Host:
+    """A hand-driven host on the bus: sends frames, collects decoded replies."""
+
+    def __init__(self, **sim_kwargs):
+        ch = f"sim-{uuid.uuid4().hex}"
+        self.sim_bus = open_bus("virtual", ch)
+        self.bus = open_bus("virtual", ch)
+        self.sim = MrjSimulator(self.sim_bus, ARM, **sim_kwargs).start()
+        self.seq = 0
+
+    def send(self, frame):
+        self.bus.send(CODEC.encode(frame))
+
+    def command(self, joint, code, magic=0, arg=0, timeout_s=1.0):
+        self.seq = (self.seq + 1) & 0xFF
+        self.send(Command(joint, code, self.seq, magic, arg))
+        return self.wait_for(lambda f: isinstance(f, Ack) and f.joint == joint and f.seq == self.seq, timeout_s)
+
+    def wait_for(self, pred, timeout_s=1.0):
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            m = self.bus.recv(timeout=0.01)
+            if m is not None:
+                f = CODEC.decode(m)
+                if pred(f):
+                    return f
+        raise AssertionError("no matching frame")
+
+    def feedback(self, joint, timeout_s=1.0):
+        return self.wait_for(lambda f: isinstance(f, Feedback) and f.joint == joint, timeout_s)
+
+    def drain(self):
+        out = []
+        while (m := self.bus.recv(timeout=0)) is not None:
+            out.append(CODEC.decode(m))
+        return out
+
+    def close(self):
+        self.sim.stop()
+        self.sim_bus.shutdown()
+        self.bus.shutdown()
+
+
+@pytest.fixture
+def host():
+    h = Host()
+    yield h
+    h.close()
+
+
+def stream(host, joint, offsets_mdeg, period_s=0.005):
+    for k, off in enumerate(offsets_mdeg):
+        host.send(Setpoint(joint, int(off), 500.0, k & 0xFF, k == 0))
+        host.send(Heartbeat(k, 1))
+        time.sleep(period_s)
+
+
+def test_enable_move_is_velocity_limited_and_reaches_target(host):
+    sim = host.sim
+    ack = host.command(1, CommandCode.ENABLE)
+    assert ack.result == AckResult.OK and ack.mode == JointMode.ENABLED
+    fb = host.feedback(1)
+    assert fb.enabled and fb.position_mdeg == 0
+    # Step set-point of 30 deg: the joint must not jump there.
+    t0 = time.monotonic()
+    v, q = [], []
+    while time.monotonic() - t0 < 0.8:
+        host.send(Setpoint(1, 30_000, 500.0, 0, False))
+        v.append(sim.velocity_rad_s()[0])
+        q.append(sim.position_rad()[0])
+        time.sleep(0.005)
+    v, q = np.array(v), np.array(q)
+    vmax = ARM.velocity_limit_rad_s[0]
+    assert v.max() <= vmax + 1e-12
+    assert v.max() > 0.99 * vmax  # it did run at the limit (30 deg at 85 deg/s)
+    k_first_move = int(np.argmax(q > 1e-9))
+    assert q[k_first_move] < math.radians(2.0)  # no jump to the target
+    assert abs(q[-1] - math.radians(30)) < math.radians(0.01)
+    host.drain()
+    host.send(Setpoint(1, 30_000, 500.0, 0, False))
+    fb = host.feedback(1)
+    assert abs(fb.position_mdeg - 30_000) <= 10
+
+
+def test_speed_limit_field_caps_velocity(host):
+    host.command(2, CommandCode.ENABLE)
+    t0 = time.monotonic()
+    q0 = host.sim.position_rad()[1]
+    while time.monotonic() - t0 < 0.3:
+        host.send(Setpoint(2, 90_000, 10.0, 0, False))  # 10 deg/s
+        time.sleep(0.005)
+    dq = host.sim.position_rad()[1] - q0
+    assert 0 < dq <= math.radians(10.0) * (time.monotonic() - t0) * 1.05
+
+
+def test_feedback_after_every_setpoint_and_10hz_idle(host):
+    host.drain()
+    time.sleep(0.5)
+    idle = [f for f in host.drain() if isinstance(f, Feedback) and f.joint == 4]
+    assert 3 <= len(idle) <= 7  # 10 Hz for 0.5 s
+    host.command(4, CommandCode.ENABLE)
+    host.drain()
+    for k in range(20):
+        host.send(Setpoint(4, 0, 100.0, k, False))
+    time.sleep(0.1)
+    fbs = [f for f in host.drain() if isinstance(f, Feedback) and f.joint == 4]
+    assert len(fbs) >= 20
+
+
+def test_watchdog_holds_and_reports(host):
+    sim = host.sim
+    host.command(3, CommandCode.ENABLE)
+    stream(host, 3, np.arange(0, 40_000, 400), 0.005)  # ~80 deg/s ramp
+    t_last = time.monotonic()
+    fb = host.wait_for(lambda f: isinstance(f, Feedback) and f.joint == 3 and f.watchdog, 1.0)
+    t_trip = time.monotonic()
+    assert fb.fault and fb.error == ErrorCode.WATCHDOG
+    assert 0.09 <= t_trip - t_last <= 0.2
+    time.sleep(0.1)
+    p1 = sim.position_rad()[2]
+    time.sleep(0.05)
+    assert sim.position_rad()[2] == p1 and sim.velocity_rad_s()[2] == 0.0
+    # Set-points are ignored until CLEAR_FAULT.
+    host.send(Setpoint(3, 0, 100.0, 0, False))
+    time.sleep(0.05)
+    assert sim.position_rad()[2] == p1
+    assert host.command(3, CommandCode.CLEAR_FAULT).mode == JointMode.DISABLED
+
+
+def test_set_watchdog_ms(host):
+    assert host.command(5, CommandCode.SET_WATCHDOG_MS, arg=5).result == AckResult.BAD_ARGUMENT
+    ack = host.command(5, CommandCode.SET_WATCHDOG_MS, arg=300)
+    assert ack.result == AckResult.OK and ack.arg == 300
+    host.command(5, CommandCode.ENABLE)
+    host.send(Setpoint(5, 0, 100.0, 0, False))
+    t0 = time.monotonic()
+    host.wait_for(lambda f: isinstance(f, Feedback) and f.joint == 5 and f.watchdog, 1.0)
+    assert time.monotonic() - t0 >= 0.28
+
+
+def test_set_zero_needs_disabled_and_magic(host):
+    sim = host.sim
+    host.command(6, CommandCode.ENABLE)
+    stream(host, 6, np.arange(0, 20_000, 400))
+    assert host.command(6, CommandCode.SET_ZERO, magic=0xA5).result == AckResult.REJECTED_STATE
+    assert host.command(6, CommandCode.DISABLE).mode == JointMode.DISABLED
+    time.sleep(0.1)  # braking to a stop
+    assert sim.velocity_rad_s()[5] == 0.0
+    assert host.command(6, CommandCode.SET_ZERO, magic=0x00).result == AckResult.BAD_MAGIC
+    q_before = sim.position_rad()[5]
+    assert host.command(6, CommandCode.SET_ZERO, magic=0xA5).result == AckResult.OK
+    fb = host.feedback(6)
+    assert fb.position_mdeg == 0 and fb.zeroed
+    assert sim.position_rad()[5] == pytest.approx(q_before)
+
+
+def test_setpoint_beyond_hard_limit_faults(host):
+    host.command(7, CommandCode.ENABLE)
+    beyond = int(math.degrees(ARM.upper_rad[6]) * 1000) + 2_500  # limit + 2.5 deg (> 2 deg margin)
+    host.send(Setpoint(7, beyond, 100.0, 0, False))
+    fb = host.wait_for(lambda f: isinstance(f, Feedback) and f.joint == 7 and f.fault, 1.0)
+    assert fb.limit and fb.error == ErrorCode.LIMIT
+    assert host.sim.modes()[6] is JointMode.FAULT
+    assert host.command(7, CommandCode.ENABLE).result == AckResult.REJECTED_STATE
+
+
+def test_any_estop_frame_stops_all_until_clear(host):
+    host.command(1, CommandCode.ENABLE)
+    host.bus.send(can.Message(arbitration_id=0x010, data=b"", is_extended_id=False))  # empty E-STOP
+    fb = host.wait_for(lambda f: isinstance(f, Feedback) and f.estop, 1.0)
+    assert fb.error == ErrorCode.ESTOP
+    assert host.sim.modes() == (JointMode.ESTOP,) * 7
+    assert host.command(1, CommandCode.ENABLE).result == AckResult.REJECTED_STATE
+    assert host.command(1, CommandCode.DISABLE).result == AckResult.OK  # always allowed
+    assert host.command(1, CommandCode.CLEAR_FAULT).mode == JointMode.DISABLED
+    assert host.command(1, CommandCode.ENABLE).result == AckResult.OK
+
+
+def test_not_zeroed_joint_refuses_enable():
+    h = Host(zeroed=False)
+    try:
+        assert h.command(1, CommandCode.ENABLE).result == AckResult.NOT_ZEROED
+        assert h.command(1, CommandCode.SET_ZERO, magic=0xA5).result == AckResult.OK
+        assert h.command(1, CommandCode.ENABLE).result == AckResult.OK
+    finally:
+        h.close()
+
+
+def test_fault_injection(host):
+    sim = host.sim
+    sim.stop_feedback(2)
+    host.drain()
+    time.sleep(0.3)
+    assert not any(isinstance(f, Feedback) and f.joint == 2 for f in host.drain())
+    sim.resume_feedback(2)
+    host.feedback(2)
+    sim.inject_error(4, ErrorCode.OVERTEMP)
+    fb = host.wait_for(lambda f: isinstance(f, Feedback) and f.joint == 4 and f.fault, 0.5)
+    assert fb.error == ErrorCode.OVERTEMP
+    sim.delay_frames(0.1)
+    host.drain()
+    t0 = time.monotonic()
+    ack = host.command(1, CommandCode.DISABLE)
+    assert ack.result == AckResult.OK and time.monotonic() - t0 >= 0.09
+    sim.delay_frames(0.0)
+    time.sleep(0.15)  # let the frames already held back go out
+    sim.drop_frames(tx_prob=1.0)
+    host.drain()
+    time.sleep(0.25)
+    assert host.drain() == []
+    sim.drop_frames()
+    sim.go_bus_off()
+    err = None
+    t_end = time.monotonic() + 1.0
+    while err is None and time.monotonic() < t_end:
+        m = host.bus.recv(timeout=0.01)
+        if m is not None and m.is_error_frame:
+            err = m
+    assert err is not None
+    time.sleep(0.25)
+    assert host.bus.recv(timeout=0) is None or all(not isinstance(f, Feedback) for f in host.drain())
+    sim.recover_bus()
+    host.feedback(1)
+
+
+def test_receive_fuzz_1e5_frames_never_crash():
+    bus = open_bus("virtual", f"simfuzz-{uuid.uuid4().hex}")  # nobody listens: replies go nowhere
+    try:
+        sim = MrjSimulator(bus, ARM)
+        rng = np.random.default_rng(77)
+        n = 100_000
+        ids = rng.choice(np.r_[0x010, 0x011, 0x101:0x108, 0x201:0x208, 0x281:0x288, 0x301:0x308,
+                               rng.integers(0, 0x800, 64)], n)
+        dlcs = np.where(rng.random(n) < 0.8, 8, rng.integers(0, 9, n))
+        payload = rng.integers(0, 256, (n, 8), dtype=np.uint8)
+        known = CODEC.known_ids
+        expected_rejected = 0
+        for k in range(n):
+            fid, dlc = int(ids[k]), int(dlcs[k])
+            m = can.Message(arbitration_id=fid, data=payload[k, :dlc].tobytes(), is_extended_id=False)
+            expected_rejected += fid not in known or (fid != 0x010 and dlc != 8)
+            sim.handle_frame(m)
+        assert sim.stats["frames_received"] == n
+        assert sim.stats["frames_rejected"] == expected_rejected
+        q = sim.position_rad()
+        assert np.all(np.isfinite(q))
+    finally:
+        bus.shutdown()
+
+
+def test_cli_demo_runs():
+    ch = f"cli-{uuid.uuid4().hex}"
+    # 20 cycles: the suite shares its CPUs (see test_can_bridge.FUNCTIONAL_CFG).
+    assert cli.main(["--demo", "--channel", ch, "--feedback-timeout-cycles", "20"]) == 0
+    assert cli.main(["--duration-s", "0.2", "--status-hz", "0", "--channel", ch]) == 0
