@@ -23,6 +23,7 @@ setup(
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "plot": ["matplotlib>=3.7"],
+        "fast": ["numba>=0.60"],
         "test": ["pytest>=8", "hypothesis>=6.100", "colcon-core", "colcon-ros", "colcon-python-setup-py"],
     },
     zip_safe=True,

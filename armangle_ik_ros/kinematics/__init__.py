@@ -9,10 +9,11 @@ from .arm_angle import ALL_CONFIGS, config_of, joints_at
 from .feasibility import FeasibleDomain
 from .fk import forward_kinematics, pose_error
 from .trajectory import PathResult, solve_path
-from .solver import IKResult, IKStatus, SolveOptions, feasible_arm_angles, solve, solve_all, solve_batch
+from .solver import (IKResult, IKStatus, SolveOptions, feasible_arm_angles, solve, solve_all, solve_batch,
+                     warm_up)
 
 __all__ = [
     "ArmModel", "preset_names", "ALL_CONFIGS", "config_of", "joints_at", "FeasibleDomain",
     "forward_kinematics", "pose_error", "IKResult", "IKStatus", "SolveOptions", "feasible_arm_angles",
-    "solve", "solve_all", "solve_batch", "PathResult", "solve_path",
+    "solve", "solve_all", "solve_batch", "PathResult", "solve_path", "warm_up",
 ]

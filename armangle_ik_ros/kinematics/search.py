@@ -47,6 +47,7 @@ def interval_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, ha
     psi_opt = 0.5 * (a + b)
     f_opt = np.full(a.shape, np.inf)
     active = np.ones(a.shape, dtype=bool)
+    full = (arc_hi - arc_lo) >= 2.0 * np.pi - 1e-12
     for _ in range(max_iter):
         h = (b - a) / (n - 1)
         psi = a[:, None] + h[:, None] * steps
@@ -60,6 +61,7 @@ def interval_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, ha
         active &= h > eps
         if not np.any(active):
             break
-        a = np.where(active, np.maximum(psi_opt - h, arc_lo), a)
-        b = np.where(active, np.minimum(psi_opt + h, arc_hi), b)
+        # Projection onto the arc (line 16); a full circle has no ends, so its window may cross +-pi.
+        a = np.where(active, np.where(full, psi_opt - h, np.maximum(psi_opt - h, arc_lo)), a)
+        b = np.where(active, np.where(full, psi_opt + h, np.minimum(psi_opt + h, arc_hi)), b)
     return psi_opt, f_opt

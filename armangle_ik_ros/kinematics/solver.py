@@ -16,6 +16,7 @@ from .arm import ArmModel
 from .arm_angle import (ALL_CONFIGS, AXIS_TOL_M, REACH_TOL, SHOULDER_TOL_M, coefficients, config_of,
                         joints_from_coefficients, wrist_geometry, _check_config)
 from .feasibility import LIMIT_TOL_RAD, FeasibleDomain, arcs_from_mask, domain_from_arcs, elementary_arcs
+from . import _fast
 from .fk import forward_kinematics, pose_error
 from .search import interval_search
 
@@ -59,19 +60,46 @@ class SolveOptions:
         self.n = int(self.n)
 
 
-@dataclass
 class IKResult:
-    ok: bool
-    status: IKStatus
-    q: np.ndarray | None = None           # (7,) rad, joint order 1..7
-    psi: float | None = None              # arm angle, rad
-    config: tuple | None = None           # (lambda2, lambda4, lambda6)
-    domain: FeasibleDomain | None = None  # of the returned configuration (or the preferred one on failure)
-    message: str = ""
-    objective: float | None = None
-    position_error_m: float | None = None
-    orientation_error_rad: float | None = None
-    domains: dict = field(default_factory=dict)  # every configuration that was examined
+    """Result of solve(). ok: q is a verified solution (FK within tolerance, within the limits).
+
+    domain: FeasibleDomain of the returned configuration (on failure: of the preferred one);
+    domains: {config: FeasibleDomain} of every configuration examined. Both are computed on first access
+    (the search itself does not need them as Python objects).
+    """
+
+    __slots__ = ("ok", "status", "q", "psi", "config", "message", "objective", "position_error_m",
+                 "orientation_error_rad", "_domain", "_domains", "_lazy")
+
+    def __init__(self, ok: bool, status: IKStatus, q=None, psi=None, config=None, domain=None, message="",
+                 objective=None, position_error_m=None, orientation_error_rad=None, domains=None, lazy=None):
+        self.ok = ok
+        self.status = status
+        self.q = q
+        self.psi = psi
+        self.config = config
+        self.message = message
+        self.objective = objective
+        self.position_error_m = position_error_m
+        self.orientation_error_rad = orientation_error_rad
+        self._domain = domain
+        self._domains = domains
+        self._lazy = lazy  # callable -> (domain, domains)
+
+    def _resolve(self):
+        if self._lazy is not None:
+            self._domain, self._domains = self._lazy()
+            self._lazy = None
+
+    @property
+    def domain(self) -> FeasibleDomain | None:
+        self._resolve()
+        return self._domain
+
+    @property
+    def domains(self) -> dict:
+        self._resolve()
+        return self._domains or {}
 
     def __repr__(self):
         q = None if self.q is None else np.round(self.q, 6).tolist()
@@ -220,6 +248,8 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
         stages = [own, ALL_CONFIGS[~np.all(ALL_CONFIGS == own, axis=1)]]
     else:
         stages = [ALL_CONFIGS]
+    if _fast.AVAILABLE:
+        return _solve_fast(arm, T, qp, stages, lo, hi, opts, notes)
     Ts = T[None]
     domains = {}
     for configs in stages:
@@ -238,14 +268,72 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
             if abs(math.sin(q[i, 5])) < 1e-9:
                 notes.append("wrist singular (theta6 = 0): theta5 + theta7 fixed, theta5 = 0 (fallback)")
             status = IKStatus.SINGULAR if notes else IKStatus.OK
-            return IKResult(True, status, q[i].copy(), float(psi[i]), cfg, domains[cfg], "; ".join(notes),
-                            float(f[i]), float(perr), float(aerr), domains)
+            return IKResult(True, status, q[i].copy(), float(psi[i]), cfg, domain=domains[cfg],
+                            message="; ".join(notes), objective=float(f[i]), position_error_m=float(perr),
+                            orientation_error_rad=float(aerr), domains=domains)
     preferred = tuple(int(c) for c in stages[0][0])
     empty = all(d.empty for d in domains.values())
     why = ("no feasible arm angle under the joint limits in any allowed configuration" if empty else
            "feasible arm angles exist but no candidate passed the forward-kinematics check")
     return IKResult(False, IKStatus.JOINT_LIMITS, domain=domains.get(preferred), config=None, message=why,
                     domains=domains)
+
+
+def _domains_of(arm, T, configs, lo, hi) -> dict:
+    P = len(configs)
+    pr = _build_problems(arm, T[None], np.zeros(P, dtype=int), configs, np.tile(lo, (P, 1)), np.tile(hi, (P, 1)))
+    return {tuple(int(c) for c in configs[i]): domain_from_arcs(tuple(int(c) for c in configs[i]), pr.bounds[i],
+                                                                pr.joint_ok[i], pr.feasible[i], pr.K[i])
+            for i in range(P)}
+
+
+def _kernel_args(arm, opts):
+    geom = np.array([arm.d_bs_m, arm.d_se_m, arm.d_ew_m, arm.d_wt_m])
+    packed = np.array([opts.alpha, opts.beta, opts.gamma, opts.n, opts.eps, opts.pos_tol_m, opts.rot_tol_rad])
+    return geom, packed
+
+
+def _solve_fast(arm, T, qp, stages, lo, hi, opts, notes) -> IKResult:
+    """solve() through the compiled kernel (same closed forms, domain and search as the numpy path)."""
+    geom, packed = _kernel_args(arm, opts)
+    has_prev = qp is not None
+    qprev = qp if has_prev else np.zeros(7)
+    examined = []
+    for configs in stages:
+        configs = np.ascontiguousarray(configs, dtype=np.int64)
+        C = len(configs)
+        out_q = np.full((C, 7), np.nan)
+        out_total = np.full(C, np.inf)
+        out_psi = np.full(C, np.nan)
+        _fast.solve_configs(T, geom, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev, configs,
+                            arm.d_m, arm.alpha_rad, packed, out_q, out_total, out_psi)
+        examined.append(configs)
+        if np.any(np.isfinite(out_total)):
+            i = int(np.argmin(out_total))
+            q = out_q[i].copy()
+            cfg = tuple(int(c) for c in configs[i])
+            perr, aerr = pose_error(T, forward_kinematics(arm, q))
+            notes = list(notes)
+            if abs(math.sin(q[1])) < 1e-9:
+                notes.append("shoulder singular (theta2 = 0): theta1 + theta3 fixed, theta3 = 0 (fallback)")
+            if abs(math.sin(q[5])) < 1e-9:
+                notes.append("wrist singular (theta6 = 0): theta5 + theta7 fixed, theta5 = 0 (fallback)")
+            status = IKStatus.SINGULAR if notes else IKStatus.OK
+            all_cfgs = np.concatenate(examined)
+
+            def lazy(cfg=cfg, all_cfgs=all_cfgs):
+                doms = _domains_of(arm, T, all_cfgs, lo, hi)
+                return doms[cfg], doms
+            return IKResult(True, status, q, float(out_psi[i]), cfg, message="; ".join(notes),
+                            objective=float(out_total[i]), position_error_m=float(perr),
+                            orientation_error_rad=float(aerr), lazy=lazy)
+    all_cfgs = np.concatenate(examined)
+    doms = _domains_of(arm, T, all_cfgs, lo, hi)
+    preferred = tuple(int(c) for c in stages[0][0])
+    empty = all(d.empty for d in doms.values())
+    why = ("no feasible arm angle under the joint limits in any allowed configuration" if empty else
+           "feasible arm angles exist but no candidate passed the forward-kinematics check")
+    return IKResult(False, IKStatus.JOINT_LIMITS, domain=doms.get(preferred), message=why, domains=doms)
 
 
 def solve_all(arm: ArmModel, T, **options) -> dict:
@@ -290,6 +378,16 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, **options):
     if q_prev is not None:
         qp = np.broadcast_to(np.asarray(q_prev, dtype=float), (N, 7)).copy()
         valid &= np.all(np.isfinite(qp), axis=1)
+    if _fast.AVAILABLE and len(Ts):
+        geom, packed = _kernel_args(arm, opts)
+        configs = np.array([_check_config(config)]) if config is not None else ALL_CONFIGS
+        own_first = qp is not None and config is None
+        _fast.solve_batch_kernel(np.ascontiguousarray(Tsafe), valid, geom, arm.lower_rad.copy(), arm.upper_rad.copy(),
+                                 arm.mid_rad, arm.half_range_rad, qp if qp is not None else np.zeros((N, 7)),
+                                 qp is not None, np.ascontiguousarray(configs, dtype=np.int64), arm.d_m,
+                                 arm.alpha_rad, packed, own_first, Q, ok)
+        Q[~ok] = np.nan
+        return Q, ok
     rows = np.nonzero(valid)[0]
     if config is not None:
         stage_cfgs = [np.array([_check_config(config)])]
@@ -321,3 +419,19 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, **options):
         best_f[pose_idx[sel]] = f[sel]
         ok[pose_idx[sel]] = True
     return Q, ok
+
+
+def warm_up(arm: ArmModel | None = None) -> float:
+    """Compile (or load from numba's cache) the kernels before real-time use; returns seconds taken.
+    A no-op without numba. Call it at start-up, before streaming begins."""
+    import time
+
+    t0 = time.perf_counter()
+    if _fast.AVAILABLE:
+        arm = arm or ArmModel(0.36, 0.42, 0.4, 0.126, np.full(7, -3.0), np.full(7, 3.0))
+        q = np.array([0.1, 0.5, 0.2, 1.0, 0.3, 0.4, 0.5])
+        T = forward_kinematics(arm, q)
+        solve(arm, T)
+        solve(arm, T, q_prev=q, lower_rad=q - 0.1, upper_rad=q + 0.1)
+        solve_batch(arm, T[None])
+    return time.perf_counter() - t0
