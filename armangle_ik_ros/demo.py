@@ -1,0 +1,442 @@
+"""`make demo`: the whole chain on one machine, pose -> solver -> CAN -> simulated controller -> JointState.
+
+    python -m armangle_ik_ros.demo [--points 1000] [--rate-hz 100] [--out out/demo]
+
+Starts the armangle_ik node with the simulated MRJ-style controller on a python-can `virtual` bus, enables
+it through its `enable` service, publishes the paper's eq. 54 circle (Sec. 7.2, iiwa14) as a nav_msgs/Path
+on `target_path`, records `joint_states` (measured), `joint_command`, `planned_trajectory` and
+`/diagnostics`, then writes the figures to out/demo/ and prints a summary. Exit status 0 only if every point
+was streamed with 0 configuration changes and the bridge reported no fault.
+"""
+from __future__ import annotations
+
+import os
+import random
+
+# NETWORK RULE: DDS stays on loopback, in a domain of its own, before anything can start rclpy. Under pytest
+# the session's domain (test/conftest.py) is kept so that all tests of a run share one.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_STATIC_PEERS", None)
+os.environ["ROS_DOMAIN_ID"] = os.environ.get("ARMANGLE_TEST_DOMAIN_ID") or str(random.SystemRandom().randint(1, 101))
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from .kinematics import (ArmModel, config_of, feasible_arm_angles, forward_kinematics, pose_error,  # noqa: E402
+                         solve_path)
+from .paper_targets import eq54_circle  # noqa: E402
+
+DEFAULT_OUT = Path("out/demo")
+FIGURES = ("errors.png", "joints.png", "psi_domain.png", "tracking_3d.png")
+# The node's defaults (3 stream cycles = 15 ms without feedback, 100 ms controller watchdog) trip on a busy
+# 2-core machine while the node solves the 1000-point path on its worker thread: the GIL holds the bridge and
+# simulator threads back for longer than that. The demo allows 100 ms and 500 ms (flags to change them).
+DEMO_FEEDBACK_TIMEOUT_CYCLES = 20
+DEMO_WATCHDOG_MS = 500
+
+
+# Summary (pure numpy: the test calls it without ROS) -----------------------------------------------------
+@dataclass
+class DemoSummary:
+    points: int
+    points_streamed: int
+    solve_time_s: float                          # whole path, as the node reported it
+    pos_err_planned_max_m: float
+    ang_err_planned_max_rad: float
+    max_joint_step_rad: float                    # between consecutive path points
+    max_step_ratio: float                        # max |dq_j| / (v_max_j dt), <= 1 by construction
+    config_changes: int
+    faults: list = field(default_factory=list)   # bridge faults (empty = none)
+    pos_err_measured_max_m: float | None = None  # simulated joints, when each point is due (they lag)
+    ang_err_measured_max_rad: float | None = None
+    pos_err_settled_m: float | None = None       # last point, after the joints settled
+    ang_err_settled_rad: float | None = None
+    notes: list = field(default_factory=list)
+
+    @property
+    def solve_time_per_point_s(self) -> float:
+        return self.solve_time_s / max(self.points, 1)
+
+    @property
+    def ok(self) -> bool:
+        return self.points_streamed == self.points and self.config_changes == 0 and not self.faults
+
+    def lines(self) -> list[str]:
+        out = [f"points                 {self.points} ({self.points_streamed} streamed)",
+               f"solve time             {1e3 * self.solve_time_per_point_s:.3f} ms per point "
+               f"({self.solve_time_s:.2f} s for the path)",
+               f"largest error planned  {self.pos_err_planned_max_m:.3e} m, {self.ang_err_planned_max_rad:.3e} rad"]
+        if self.pos_err_measured_max_m is not None:
+            out.append(f"largest error measured {self.pos_err_measured_max_m:.3e} m, "
+                       f"{self.ang_err_measured_max_rad:.3e} rad (simulated joints lag the command)")
+        if self.pos_err_settled_m is not None:
+            out.append(f"settled at last point  {self.pos_err_settled_m:.3e} m, {self.ang_err_settled_rad:.3e} rad "
+                       "(0.001 deg wire resolution)")
+        out += [f"largest joint step     {math.degrees(self.max_joint_step_rad):.4f} deg "
+                f"({100 * self.max_step_ratio:.1f} % of v_max*dt)",
+                f"configuration changes  {self.config_changes} (must be 0)",
+                f"bridge faults          {'; '.join(self.faults) if self.faults else 'none'} (must be none)"]
+        out += [f"note: {n}" for n in self.notes]
+        out.append(f"result                 {'OK' if self.ok else 'FAILED'}")
+        return out
+
+
+def summarize(arm: ArmModel, Ts, q_planned_rad, dt_s, solve_time_s: float, q_measured_due_rad=None,
+              q_settled_rad=None, faults=(), points_streamed=None, v_max_rad_s=None) -> DemoSummary:
+    """Numbers of the demo from what was planned (N, 7) and measured; computed here, not taken from the node.
+
+    dt_s: duration of each step (float or (N,)); q_measured_due_rad: measured joints when each point was due
+    (N, 7); q_settled_rad: measured joints after the motion ended (7,).
+    """
+    Ts = np.asarray(Ts, dtype=float)
+    q = np.asarray(q_planned_rad, dtype=float).reshape(-1, 7)
+    n = len(Ts)
+    if len(q) != n:
+        raise ValueError(f"{len(q)} planned joint vectors for {n} poses")
+    pos, ang = pose_error(Ts, forward_kinematics(arm, q))
+    dt = np.broadcast_to(np.asarray(dt_s, dtype=float), (n,))
+    v_max = arm.velocity_limit_rad_s if v_max_rad_s is None else np.asarray(v_max_rad_s, dtype=float)
+    steps = np.abs(np.diff(q, axis=0))
+    cfg = config_of(q)
+    s = DemoSummary(
+        points=n, points_streamed=n if points_streamed is None else int(points_streamed),
+        solve_time_s=float(solve_time_s), pos_err_planned_max_m=float(pos.max()),
+        ang_err_planned_max_rad=float(ang.max()),
+        max_joint_step_rad=float(steps.max()) if steps.size else 0.0,
+        max_step_ratio=float((steps / (v_max * dt[1:, None])).max()) if steps.size else 0.0,
+        config_changes=int(np.sum(np.any(cfg[1:] != cfg[:-1], axis=1))), faults=list(faults))
+    if q_measured_due_rad is not None:
+        pm, am = pose_error(Ts, forward_kinematics(arm, np.asarray(q_measured_due_rad, dtype=float)))
+        s.pos_err_measured_max_m, s.ang_err_measured_max_rad = float(np.nanmax(pm)), float(np.nanmax(am))
+    if q_settled_rad is not None:
+        ps, as_ = pose_error(Ts[-1], forward_kinematics(arm, np.asarray(q_settled_rad, dtype=float)))
+        s.pos_err_settled_m, s.ang_err_settled_rad = float(ps), float(as_)
+    if not arm.within_limits(q) and n:
+        s.notes.append("planned joints outside the limits")
+    return s
+
+
+def demo_path(n_points: int = 1000) -> np.ndarray:
+    """The eq. 54 circle (Sec. 7.2) with the default Rz(-pi/2) orientation (see paper_targets.py)."""
+    return eq54_circle(n_points)
+
+
+# Recording from the node ---------------------------------------------------------------------------------
+@dataclass
+class Recording:
+    Ts: np.ndarray
+    dt_s: float
+    q_start_rad: np.ndarray                 # measured before the path was sent
+    t_cmd_s: np.ndarray                     # (K,) joint_command stamps, relative to the first command
+    q_cmd_rad: np.ndarray                   # (K, 7)
+    t_js_s: np.ndarray                      # (M,) joint_states stamps, same origin
+    q_js_rad: np.ndarray                    # (M, 7)
+    q_planned_rad: np.ndarray | None        # planned_trajectory (N, 7)
+    solver: dict                            # last /diagnostics values of the solver status
+    bridge_stats: dict
+    bridge_state: str
+    bridge_faults: list
+    elapsed_s: float
+
+
+class _Progress:
+    """One status line, rewritten in place on a terminal and printed every 10 % otherwise."""
+
+    def __init__(self, stream=sys.stdout):
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.t0 = time.monotonic()
+        self._last_decile = -1
+
+    def say(self, text: str) -> None:
+        if self.tty:
+            self.stream.write("\r\033[K")
+        self.stream.write(f"[demo {time.monotonic() - self.t0:5.1f} s] {text}\n")
+        self.stream.flush()
+
+    def bar(self, label: str, k: int, n: int) -> None:
+        frac = k / max(n, 1)
+        if self.tty:
+            filled = int(30 * frac)
+            self.stream.write(f"\r\033[K[demo {time.monotonic() - self.t0:5.1f} s] {label} "
+                              f"[{'#' * filled}{'.' * (30 - filled)}] {k}/{n}")
+            self.stream.flush()
+        elif int(10 * frac) > self._last_decile:
+            self._last_decile = int(10 * frac)
+            self.say(f"{label} {k}/{n}")
+
+    def end_bar(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+        self._last_decile = -1
+
+
+def _stamp_s(stamp) -> float:
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def run_on_node(arm_name: str, Ts, rate_hz: float, progress: _Progress, timeout_s: float = 40.0,
+                settle_s: float = 0.5, channel: str | None = None,
+                feedback_timeout_cycles: int = DEMO_FEEDBACK_TIMEOUT_CYCLES,
+                watchdog_ms: int = DEMO_WATCHDOG_MS) -> Recording:
+    """Start the node (simulator on a virtual bus), enable it, send Ts as a Path and record until every point
+    has been commanded (or the node reports a failure, or timeout_s). Raises RuntimeError on a refusal."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path as PathMsg
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import Trigger
+    from trajectory_msgs.msg import JointTrajectory
+
+    from .node import conversions as conv
+    from .node.diagnostics import BRIDGE_NAME, SOLVER_NAME
+    from .node.ik_node import RunningNode
+
+    n = len(Ts)
+    params = {"arm": arm_name, "simulator.enabled": True, "can.interface": "virtual",
+              "can.channel": channel or f"armangle_demo_{os.getpid()}",
+              "can.feedback_timeout_cycles": int(feedback_timeout_cycles), "can.watchdog_ms": int(watchdog_ms),
+              "path_rate_hz": float(rate_hz)}
+    owns_init = not rclpy.ok()
+    if owns_init:
+        rclpy.init()
+    running = None
+    helper = None
+    try:
+        progress.say(f"starting node armangle_ik (arm {arm_name}, simulated controller on virtual CAN "
+                     f"{params['can.channel']}, ROS_DOMAIN_ID {os.environ['ROS_DOMAIN_ID']}, discovery LOCALHOST)")
+        running = RunningNode(params)
+        node = running.node
+        helper = rclpy.create_node("armangle_demo_recorder")
+        js, cmd, traj, diag = [], [], [], {}
+
+        def on_diag(msg):
+            for st in msg.status:
+                diag[st.name] = {kv.key: kv.value for kv in st.values}
+
+        helper.create_subscription(JointState, "joint_states",
+                                   lambda m: js.append((_stamp_s(m.header.stamp), tuple(m.position))), 200)
+        helper.create_subscription(JointState, "joint_command",
+                                   lambda m: cmd.append((_stamp_s(m.header.stamp), tuple(m.position))), n + 10)
+        helper.create_subscription(JointTrajectory, "planned_trajectory", traj.append, 2)
+        helper.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+        pub = helper.create_publisher(PathMsg, "target_path", 1)
+        enable = helper.create_client(Trigger, "enable")
+
+        def spin_until(cond, limit_s: float) -> bool:
+            deadline = time.monotonic() + limit_s
+            while time.monotonic() < deadline:
+                if cond():
+                    return True
+                rclpy.spin_once(helper, timeout_sec=0.02)
+            return cond()
+
+        if not spin_until(lambda: len(js) > 0 and enable.service_is_ready(), 10.0):
+            raise RuntimeError("no joint_states from the node, or its enable service is not up, within 10 s")
+        future = enable.call_async(Trigger.Request())
+        spin_until(future.done, 5.0)
+        if not future.done() or not future.result().success:
+            raise RuntimeError(f"enable failed: {future.result().message if future.done() else 'no answer'}")
+        progress.say(f"enable: {future.result().message}")
+        q_start = np.array(js[-1][1])
+        if not spin_until(lambda: pub.get_subscription_count() > 0, 5.0):
+            raise RuntimeError("the node does not subscribe target_path")
+
+        msg = PathMsg()
+        msg.header.frame_id = node.params.base_frame_id
+        msg.header.stamp = helper.get_clock().now().to_msg()
+        t_first = _stamp_s(msg.header.stamp)
+        for k, T in enumerate(Ts):
+            ps = PoseStamped()
+            ps.header.frame_id = node.params.base_frame_id
+            conv.seconds_to_duration(t_first + k / rate_hz, ps.header.stamp)   # 1/rate_hz apart
+            conv.matrix_to_pose(T, ps.pose)
+            msg.poses.append(ps)
+        t_sent = time.monotonic()
+        pub.publish(msg)
+        progress.say(f"published the eq. 54 circle: {n} poses on target_path, {rate_hz:g} Hz; the node solves it")
+
+        def failed():
+            st = diag.get(SOLVER_NAME, {})
+            return st.get("target") == "path" and st.get("status") not in ("OK", "SINGULAR", "")
+
+        def planned():
+            return bool(traj) or failed()
+
+        spin_until(planned, timeout_s)
+        if failed() or not traj:
+            st = diag.get(SOLVER_NAME, {})
+            raise RuntimeError(f"the node did not plan the path: status {st.get('status', 'none')}, "
+                               f"bridge {node.bridge.state.name}, last fault {node.bridge.last_fault}")
+        progress.say(f"planned_trajectory received ({len(traj[-1].points)} points) after "
+                     f"{time.monotonic() - t_sent:.1f} s; streaming to the controller")
+        deadline = time.monotonic() + timeout_s
+        while len(cmd) < n and time.monotonic() < deadline and not failed():
+            rclpy.spin_once(helper, timeout_sec=0.02)
+            progress.bar("streaming", len(cmd), n)
+        progress.end_bar()
+        n_js_end = len(js)
+        spin_until(lambda: len(js) > n_js_end + settle_s * 50, 2.0 * settle_s + 1.0)   # let the joints settle
+        t0 = cmd[0][0] if cmd else t_first
+        q_planned, _ = conv.trajectory_to_arrays(traj[-1])
+        bridge = node.bridge
+        faults = [bridge.last_fault] if bridge.last_fault else []
+        stats = dict(bridge.stats)
+        if stats.get("faults"):
+            faults.append(f"{stats['faults']} fault(s) counted by the bridge")
+        bridge_diag = diag.get(BRIDGE_NAME, {})
+        if bridge_diag.get("last_fault"):
+            faults.append(f"/diagnostics: {bridge_diag['last_fault']}")
+        return Recording(
+            Ts=np.asarray(Ts), dt_s=1.0 / rate_hz, q_start_rad=q_start,
+            t_cmd_s=np.array([c[0] for c in cmd]) - t0, q_cmd_rad=np.array([c[1] for c in cmd]).reshape(-1, 7),
+            t_js_s=np.array([j[0] for j in js]) - t0, q_js_rad=np.array([j[1] for j in js]).reshape(-1, 7),
+            q_planned_rad=q_planned, solver=dict(diag.get(SOLVER_NAME, {})), bridge_stats=stats,
+            bridge_state=bridge.state.name, bridge_faults=sorted(set(faults)), elapsed_s=time.monotonic() - t_sent)
+    finally:
+        if helper is not None:
+            helper.destroy_node()
+        if running is not None:
+            running.stop()                      # disables the controller and closes the buses
+        if owns_init and rclpy.ok():
+            rclpy.shutdown()
+
+
+def measured_when_due(rec: Recording) -> np.ndarray:
+    """Measured joints (N, 7) at the moment each point was due: when the next point was commanded (the last
+    one dt later), linearly interpolated between joint_states samples."""
+    due = np.append(rec.t_cmd_s[1:], rec.t_cmd_s[-1] + rec.dt_s)
+    order = np.argsort(rec.t_js_s)
+    t, q = rec.t_js_s[order], rec.q_js_rad[order]
+    return np.stack([np.interp(due, t, q[:, j]) for j in range(7)], axis=1)
+
+
+# Figures ------------------------------------------------------------------------------------------------
+def write_figures(arm, Ts, q_planned, psi_rad, limit_domains, out_dir, t_planned_s, q_measured_due=None,
+                  t_js_s=None, q_js_rad=None, windowed_domains=None) -> list[Path]:
+    from .cli import plots
+
+    out_dir = Path(out_dir)
+    pos, ang = pose_error(Ts, forward_kinematics(arm, q_planned))
+    pm = am = None
+    if q_measured_due is not None:
+        pm, am = pose_error(Ts, forward_kinematics(arm, q_measured_due))
+    paths = [plots.plot_path_errors(pos, ang, out_dir / FIGURES[0], pm, am,
+                                    title="Eq. 54 circle on iiwa14: end-effector error (paper Figure 14)")]
+    paths.append(plots.plot_joints_vs_limits(arm, t_planned_s, q_planned, out_dir / FIGURES[1], t_js_s, q_js_rad,
+                                             title="Eq. 54 circle on iiwa14: joints against their limits"))
+    paths.append(plots.plot_psi_over_domain(
+        limit_domains, psi_rad, out_dir / FIGURES[2], windowed_domains=windowed_domains,
+        title="Arm angle chosen at each point over the feasible psi domain (paper Figure 12 along the path)"))
+    key = np.linspace(0, len(q_planned) - 1, 5).astype(int)
+    paths.append(plots.plot_tracking_3d(
+        Ts[:, :3, 3], forward_kinematics(arm, q_planned)[:, :3, 3], out_dir / FIGURES[3], arm=arm,
+        q_key_rad=q_planned[key],
+        measured_m=None if q_measured_due is None else forward_kinematics(arm, q_measured_due)[:, :3, 3],
+        title="Eq. 54 circle: reference and tracked end-effector (paper Figure 13)"))
+    return paths
+
+
+# Main ---------------------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m armangle_ik_ros.demo", description=__doc__.splitlines()[0])
+    ap.add_argument("--points", type=int, default=1000, help="points of the eq. 54 circle (default 1000)")
+    ap.add_argument("--rate-hz", type=float, default=100.0, help="path point rate, Hz (default 100)")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="figure folder (default out/demo)")
+    ap.add_argument("--timeout-s", type=float, default=40.0, help="limit for planning and for streaming, s")
+    ap.add_argument("--feedback-timeout-cycles", type=int, default=DEMO_FEEDBACK_TIMEOUT_CYCLES,
+                    help="node parameter can.feedback_timeout_cycles (default %(default)s; the node's own is 3)")
+    ap.add_argument("--watchdog-ms", type=int, default=DEMO_WATCHDOG_MS,
+                    help="node parameter can.watchdog_ms (default %(default)s; the node's own is 100)")
+    ap.add_argument("--offline", action="store_true",
+                    help="solver only (no node, no CAN), e.g. where rclpy is not installed")
+    args = ap.parse_args(argv)
+    if args.points < 2 or not args.rate_hz > 0:
+        ap.error("--points must be >= 2 and --rate-hz > 0")
+    progress = _Progress()
+    arm_name = "iiwa14"
+    arm = ArmModel.preset(arm_name)
+    Ts = demo_path(args.points)
+    dt = 1.0 / args.rate_hz
+    offline = args.offline
+    if not offline:
+        import importlib.util
+
+        if importlib.util.find_spec("rclpy") is None:
+            progress.say("rclpy is not installed: running the solver-only demo (no node, no CAN)")
+            offline = True
+
+    rec = None
+    if offline:
+        q_start = np.clip(np.zeros(7), arm.lower_rad, arm.upper_rad)
+    else:
+        try:
+            rec = run_on_node(arm_name, Ts, args.rate_hz, progress, timeout_s=args.timeout_s,
+                              feedback_timeout_cycles=args.feedback_timeout_cycles, watchdog_ms=args.watchdog_ms)
+        except RuntimeError as exc:
+            progress.say(f"FAILED: {exc}")
+            return 1
+        q_start = rec.q_start_rad
+
+    # The node reports psi only for the last point; the same solve here gives every point's psi and domain.
+    progress.say("solving the same path here for the arm angle and feasible domain of every point")
+    path = solve_path(arm, Ts, q_start_rad=q_start, dt_s=dt, keep_domains=True)
+    if not path.ok:
+        progress.say(f"FAILED: {path.message}")
+        return 1
+    limit_domains = [feasible_arm_angles(arm, T, path.config) for T in Ts]
+    notes = []
+    if rec is None:
+        q_planned, solve_s, streamed = path.q_rad, float(path.solve_time_s.sum()), len(Ts)
+        q_due = t_js = q_js = q_settled = None
+        faults = []
+        notes.append("offline: solver only, no node and no CAN")
+    else:
+        q_planned = rec.q_planned_rad
+        if q_planned.shape != path.q_rad.shape:
+            progress.say(f"FAILED: the node planned {len(q_planned)} of {len(Ts)} points")
+            return 1
+        diff = float(np.max(np.abs(q_planned - path.q_rad)))
+        notes.append(f"the node's planned_trajectory and the local solve differ by {diff:.2e} rad at most")
+        streamed = len(rec.t_cmd_s)
+        if streamed and float(np.max(np.abs(rec.q_cmd_rad - q_planned[:streamed]))) > 1e-12:
+            notes.append("joint_command differs from planned_trajectory")
+        solve_s = float(rec.solver.get("solve_time_s") or "nan")
+        q_due = measured_when_due(rec) if streamed == len(Ts) else None
+        shown = rec.t_js_s >= -1.0                # the idle second before the first command, not the start-up
+        t_js, q_js = rec.t_js_s[shown], rec.q_js_rad[shown]
+        q_settled = rec.q_js_rad[-1]
+        faults = rec.bridge_faults
+        notes.append(f"solve time in the node is wall time beside the simulator and bridge threads; the same "
+                     f"solve alone here: {1e3 * float(path.solve_time_s.mean()):.3f} ms per point")
+        notes.append(f"bridge {rec.bridge_state}, {rec.bridge_stats.get('frames_sent', 0)} frames sent, "
+                     f"{rec.bridge_stats.get('frames_received', 0)} received, {len(rec.t_js_s)} joint_states")
+    summary = summarize(arm, Ts, q_planned, dt, solve_s, q_due, q_settled, faults, streamed)
+    summary.notes += notes
+    if rec is not None and streamed == len(Ts):
+        t_planned = np.append(rec.t_cmd_s[1:], rec.t_cmd_s[-1] + dt)      # when each point is due
+    else:
+        t_planned = np.arange(1, len(Ts) + 1) * dt
+    progress.say(f"writing figures to {args.out}/")
+    paths = write_figures(arm, Ts, q_planned, path.psi_rad, limit_domains, args.out, t_planned, q_due, t_js, q_js,
+                          windowed_domains=path.domains)
+    for p in paths:
+        progress.say(f"wrote {p}")
+    print()
+    print(f"armangle_ik demo: eq. 54 circle (Sec. 7.2) on {arm_name}, configuration {path.config}")
+    for line in summary.lines():
+        print("  " + line)
+    print(f"  total time             {time.monotonic() - progress.t0:.1f} s")
+    return 0 if summary.ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
