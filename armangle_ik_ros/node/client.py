@@ -1,0 +1,177 @@
+"""NodeClient: a plain rclpy node that talks to `armangle_ik` (targets, services) and records its outputs.
+
+For the demo, the benchmark and the tests:
+
+    client = NodeClient(); client.wait_connected(); client.call("enable"); client.send_path(Ts, rate_hz=100)
+    ...; client.close()
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from ..can_bridge.protocol import RAD_PER_MDEG
+from ..kinematics import forward_kinematics
+from .conversions import matrix_to_pose
+from .diagnostics import SOLVER_NAME
+from .ik_node import fk_position_bound_m
+
+SERVICES = ("enable", "disable", "estop", "clear_fault", "set_zero")
+
+
+def wait_for(predicate, timeout_s: float, period_s: float = 0.01) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(period_s)
+    return bool(predicate())
+
+
+def measured_fk_error_and_bound(arm, q_meas, T_goal) -> tuple[float, float]:
+    """FK position error of measured joints and the bound the 0.001 deg wire allows (half a count).
+
+    The orientation must also be within its half-count bound (the angle error is at most the sum of the
+    joint errors); otherwise the position error is reported as inf, so a settled position with a wrist
+    joint still moving does not count as converged."""
+    from ..kinematics.fk import pose_error
+
+    pos_err, ang_err = pose_error(np.asarray(T_goal), forward_kinematics(arm, q_meas))
+    if float(ang_err) > 7 * 0.5 * RAD_PER_MDEG + 1e-9:
+        return float("inf"), fk_position_bound_m(arm, q_meas, 0.5 * RAD_PER_MDEG) + 1e-9
+    return float(pos_err), fk_position_bound_m(arm, q_meas, 0.5 * RAD_PER_MDEG) + 1e-9
+
+
+class NodeClient:
+    """Publishes targets, records joint_states / joint_command / planned_trajectory / diagnostics, calls services.
+    Spins its own executor thread."""
+
+    def __init__(self, name: str = "armangle_ik_test_client", context=None):
+        self.node = rclpy.create_node(name, context=context)
+        self.lock = threading.Lock()
+        self.joint_states: list[tuple[float, JointState]] = []
+        self.commands: list[JointState] = []
+        self.command_arrivals_s: list[float] = []     # time.monotonic() at arrival, one per command
+        self.trajectories: list[JointTrajectory] = []
+        self.diagnostics: list[DiagnosticArray] = []
+        n = self.node
+        n.create_subscription(JointState, "joint_states", lambda m: self._add(self.joint_states, (time.monotonic(), m)), 50)
+        n.create_subscription(JointState, "joint_command", self._on_command, 1000)
+        n.create_subscription(JointTrajectory, "planned_trajectory", lambda m: self._add(self.trajectories, m), 10)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 100)
+        self._solver_statuses: list = []          # (report_seq, DiagnosticStatus), parsed once on arrival
+        self.pose_pub = n.create_publisher(PoseStamped, "target_pose", 10)
+        self.path_pub = n.create_publisher(Path, "target_path", 10)
+        self.clients = {s: n.create_client(Trigger, s) for s in SERVICES}
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(n)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - shutdown while spinning
+            pass
+
+    def _on_command(self, msg):
+        with self.lock:
+            self.command_arrivals_s.append(time.monotonic())
+            self.commands.append(msg)
+
+    def _on_diagnostics(self, msg):
+        parsed = [(int(values(st).get("report_seq") or 0), st) for st in msg.status if st.name == SOLVER_NAME]
+        with self.lock:
+            self.diagnostics.append(msg)
+            self._solver_statuses.extend(parsed)
+
+    def _add(self, lst, item):
+        with self.lock:
+            lst.append(item)
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=2.0)
+        self._thread.join(timeout=5.0)
+        self.node.destroy_node()
+
+    # Actions ----------------------------------------------------------------------------------------
+    def wait_connected(self, timeout_s: float = 10.0) -> bool:
+        return wait_for(lambda: self.pose_pub.get_subscription_count() > 0 and self.path_pub.get_subscription_count() > 0
+                        and all(c.service_is_ready() for c in self.clients.values()), timeout_s)
+
+    def call(self, service: str, timeout_s: float = 5.0) -> Trigger.Response:
+        future = self.clients[service].call_async(Trigger.Request())
+        if not wait_for(future.done, timeout_s):
+            raise TimeoutError(f"no answer from service {service!r} within {timeout_s} s")
+        return future.result()
+
+    def pose_msg(self, T, frame_id: str = "base_link") -> PoseStamped:
+        msg = PoseStamped()
+        msg.header.frame_id = frame_id
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        matrix_to_pose(T, msg.pose)
+        return msg
+
+    def send_pose(self, T, frame_id: str = "base_link") -> PoseStamped:
+        msg = self.pose_msg(T, frame_id)
+        self.pose_pub.publish(msg)
+        return msg
+
+    def send_path(self, Ts, rate_hz: float = 0.0, frame_id: str = "base_link") -> Path:
+        """Publish poses Ts (N, 4, 4) as one Path; stamps spaced 1/rate_hz (all zero when rate_hz = 0)."""
+        from .conversions import path_message
+
+        msg = path_message(Ts, frame_id, self.node.get_clock().now().to_msg(), rate_hz)
+        self.path_pub.publish(msg)
+        return msg
+
+    # Views ------------------------------------------------------------------------------------------
+    def latest_q(self) -> np.ndarray | None:
+        with self.lock:
+            return np.array(self.joint_states[-1][1].position) if self.joint_states else None
+
+    def n_commands(self) -> int:
+        with self.lock:
+            return len(self.commands)
+
+    def solver_statuses(self):
+        """All 'armangle_ik: solver' statuses received so far, oldest first."""
+        with self.lock:
+            return [st for _, st in self._solver_statuses]
+
+    def last_report_seq(self) -> int:
+        """Sequence number of the newest solver report seen on /diagnostics (0 before any)."""
+        with self.lock:
+            return max((seq for seq, _ in self._solver_statuses), default=0)
+
+    def wait_report(self, after_seq: int, predicate=lambda s: True, timeout_s: float = 10.0):
+        """First solver status with report_seq > after_seq that satisfies predicate (or None). The node
+        re-publishes its last report periodically, so the sequence number tells new from old."""
+        found = []
+        checked = [0]
+
+        def check():
+            with self.lock:
+                new = self._solver_statuses[checked[0]:]
+                checked[0] += len(new)
+            for seq, st in new:
+                if seq > after_seq and predicate(st):
+                    found.append(st)
+                    return True
+            return False
+        wait_for(check, timeout_s, period_s=0.02)
+        return found[0] if found else None
+
+
+def values(status) -> dict:
+    return {kv.key: kv.value for kv in status.values}

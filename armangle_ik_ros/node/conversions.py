@@ -1,0 +1,172 @@
+"""ROS messages <-> numpy: poses, paths, joint states and trajectories. No node state here.
+
+Input checks raise InputError (a ValueError) with a message fit for the log and /diagnostics.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..kinematics.rotations import pose_matrix, quat_to_matrix
+
+
+class InputError(ValueError):
+    """A target the node refuses (wrong frame, NaN, zero quaternion, bad stamps)."""
+
+
+@dataclass(frozen=True)
+class PoseInput:
+    T: np.ndarray            # (4, 4) base -> flange
+    quat_norm: float         # norm of the quaternion as received (1 for a unit one)
+
+
+def pose_to_matrix(pose) -> PoseInput:
+    """geometry_msgs/Pose -> 4x4. Rejects NaN/inf and a zero quaternion; normalizes a non-unit one
+    (the caller warns when quat_norm is off by more than the tolerance)."""
+    p = np.array([pose.position.x, pose.position.y, pose.position.z], dtype=float)
+    q = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], dtype=float)
+    if not np.all(np.isfinite(p)):
+        raise InputError(f"position is not finite: {p.tolist()}")
+    if not np.all(np.isfinite(q)):
+        raise InputError(f"orientation quaternion is not finite: {q.tolist()}")
+    norm = float(np.linalg.norm(q))
+    if norm < 1e-9:
+        raise InputError("orientation quaternion is zero (x = y = z = w = 0)")
+    return PoseInput(pose_matrix(p, quat_to_matrix(q / norm)), norm)
+
+
+def check_frame(frame_id: str, base_frame_id: str) -> None:
+    if frame_id != base_frame_id:
+        raise InputError(f"frame_id {frame_id!r} differs from the base frame {base_frame_id!r}; "
+                         "transform the target into the base frame first")
+
+
+def stamp_to_ns(stamp) -> int:
+    # Integer nanoseconds: a float of seconds since 1970 keeps only ~0.2 us.
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+@dataclass(frozen=True)
+class PathInput:
+    Ts: np.ndarray           # (N, 4, 4)
+    step_s: np.ndarray       # (N,) time from point i-1 to point i; step_s[0] = 1/rate_hz (nominal)
+    uses_stamps: bool
+    max_quat_norm_error: float
+
+
+def path_to_arrays(path, base_frame_id: str, rate_hz: float) -> PathInput:
+    """nav_msgs/Path -> poses and per-step durations.
+
+    Timing: if every pose stamp is zero, points are spaced 1/rate_hz; otherwise the stamps must be
+    strictly increasing and set the spacing (only differences matter, so any clock works).
+    """
+    if len(path.poses) == 0:
+        raise InputError("path has no poses")
+    check_frame(path.header.frame_id, base_frame_id)
+    Ts = np.empty((len(path.poses), 4, 4))
+    stamps = np.empty(len(path.poses), dtype=np.int64)
+    max_err = 0.0
+    for i, ps in enumerate(path.poses):
+        # An empty per-pose frame_id means "the path's frame" (common practice for nav_msgs/Path).
+        if ps.header.frame_id not in ("", base_frame_id):
+            raise InputError(f"path point {i}: frame_id {ps.header.frame_id!r} differs from the base frame "
+                             f"{base_frame_id!r}")
+        try:
+            pin = pose_to_matrix(ps.pose)
+        except InputError as exc:
+            raise InputError(f"path point {i}: {exc}") from exc
+        Ts[i] = pin.T
+        max_err = max(max_err, abs(pin.quat_norm - 1.0))
+        stamps[i] = stamp_to_ns(ps.header.stamp)
+    if np.all(stamps == 0):
+        step = np.full(len(stamps), 1.0 / rate_hz)
+        uses = False
+    else:
+        if np.any(stamps == 0):
+            raise InputError("path mixes zero and non-zero stamps; stamp every point or none")
+        diffs = np.diff(stamps)
+        if np.any(diffs <= 0):
+            bad = int(np.nonzero(diffs <= 0)[0][0]) + 1
+            raise InputError(f"path stamps must be strictly increasing; point {bad} is not after point {bad - 1}")
+        step = np.concatenate([[1.0 / rate_hz], diffs * 1e-9])
+        uses = True
+    return PathInput(Ts, step, uses, max_err)
+
+
+def fill_joint_state(msg, names, stamp, position_rad, velocity_rad_s=None):
+    """Fill a sensor_msgs/JointState in place (joint order 1..7) and return it."""
+    msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [float(x) for x in position_rad]
+    msg.velocity = [] if velocity_rad_s is None else [float(x) for x in velocity_rad_s]
+    msg.effort = []
+    return msg
+
+
+def seconds_to_duration(t_s: float, duration_msg):
+    ns = int(round(t_s * 1e9))      # round once, then split, so 2.9999999999 s -> 3 s 0 ns
+    duration_msg.sec, duration_msg.nanosec = divmod(ns, 1_000_000_000)
+    return duration_msg
+
+
+def fill_joint_trajectory(msg, names, stamp, frame_id, q_rad, time_from_start_s):
+    """Fill a trajectory_msgs/JointTrajectory: one point per row of q_rad (M, 7)."""
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectoryPoint
+
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.joint_names = list(names)
+    points = []
+    for q, t in zip(np.asarray(q_rad, dtype=float), np.asarray(time_from_start_s, dtype=float)):
+        pt = JointTrajectoryPoint()
+        pt.positions = [float(x) for x in q]
+        pt.time_from_start = seconds_to_duration(float(t), Duration())
+        points.append(pt)
+    msg.points = points
+    return msg
+
+
+def trajectory_to_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
+    """JointTrajectory -> (q_rad (M, 7), time_from_start_s (M,)), for tests and tools."""
+    q = np.array([list(p.positions) for p in msg.points], dtype=float).reshape(-1, len(msg.joint_names))
+    t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points])
+    return q, t
+
+
+def matrix_to_pose(T, pose_msg):
+    """4x4 -> geometry_msgs/Pose (for the CLI tools and tests)."""
+    from ..kinematics.rotations import matrix_to_quat
+
+    T = np.asarray(T, dtype=float)
+    pose_msg.position.x, pose_msg.position.y, pose_msg.position.z = (float(v) for v in T[:3, 3])
+    x, y, z, w = (float(v) for v in matrix_to_quat(T[:3, :3]))
+    pose_msg.orientation.x, pose_msg.orientation.y, pose_msg.orientation.z, pose_msg.orientation.w = x, y, z, w
+    return pose_msg
+
+
+def path_message(Ts, frame_id: str, stamp, rate_hz: float):
+    """nav_msgs/Path of poses Ts (N, 4, 4); pose stamps start at `stamp` and step 1/rate_hz, all zero when
+    rate_hz = 0 (the node then streams at its path_rate_hz). Integer nanoseconds, no float drift."""
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+
+    if not np.isfinite(rate_hz) or rate_hz < 0:
+        raise ValueError(f"rate_hz must be >= 0, got {rate_hz}")
+    msg = Path()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    t0_ns = stamp_to_ns(stamp)
+    poses = []
+    for i, T in enumerate(np.asarray(Ts, dtype=float)):
+        ps = PoseStamped()
+        ps.header.frame_id = frame_id
+        if rate_hz > 0:
+            t_ns = t0_ns + int(round(i * 1e9 / rate_hz))
+            ps.header.stamp = Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+        matrix_to_pose(T, ps.pose)
+        poses.append(ps)
+    msg.poses = poses
+    return msg

@@ -1,0 +1,485 @@
+"""Node `armangle_ik` (executable `ik_node`): target poses and paths in, joint commands to the CAN bridge out.
+
+    ros2 run armangle_ik_ros ik_node --ros-args --params-file config/ik_node.yaml
+    ik_node --self-test          # starts the simulator, moves to one pose, checks FK, exits 0/1
+
+Glue only: parameters.py validates, conversions.py converts, path_runner.py solves and streams on its own
+thread (latest target wins), diagnostics.py formats /diagnostics.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+import traceback
+import pathlib
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from . import conversions as conv
+from . import diagnostics as diag
+from .parameters import PARAMETERS, NodeParams, ParameterError, declare_and_read
+from .path_runner import MotionWorker, Report
+
+NODE_NAME = "armangle_ik"
+# The CAN bridge's threads block on the bus many times per 5 ms cycle and must re-take the GIL each time;
+# with Python's default 5 ms switch interval a busy thread (executor, client code) makes every re-take
+# wait up to 5 ms, and the stream cycle stalls into watchdog faults (seen in tests). 0.5 ms bounds that.
+GIL_SWITCH_INTERVAL_S = 0.0005
+
+
+def open_hardware(params: NodeParams):
+    """Bus, bridge and (optionally) the simulated controller. Returns (bridge, simulator | None, buses)."""
+    from ..can_bridge import BridgeConfig, CanBridge, open_bus
+
+    c = params.can
+    buses = []
+    sim = None
+    try:
+        if params.start_simulator:
+            from ..mrj_sim import MrjSimulator
+
+            sim_bus = open_bus(interface=c.interface, channel=c.channel, bitrate=c.bitrate)
+            buses.append(sim_bus)
+            # The simulated joints are mounted like the real ones: same zero offsets and directions.
+            sim = MrjSimulator(sim_bus, params.arm, initial_position_rad=params.simulator_initial_position_rad,
+                               zero_offset_rad=c.zero_offset_rad, direction=c.direction, watchdog_ms=c.watchdog_ms)
+            sim.start()
+        bus = open_bus(interface=c.interface, channel=c.channel, bitrate=c.bitrate)
+        buses.append(bus)
+        cfg = BridgeConfig(rate_hz=c.rate_hz, zero_offset_rad=c.zero_offset_rad, direction=c.direction,
+                           v_max_rad_s=tuple(float(v) for v in c.v_max_rad_s),
+                           feedback_timeout_cycles=c.feedback_timeout_cycles, heartbeat_hz=c.heartbeat_hz,
+                           watchdog_ms=c.watchdog_ms)
+        try:
+            bridge = CanBridge(bus, params.arm, cfg)
+        except ValueError as exc:     # e.g. v_max above the arm's limits, watchdog shorter than the cycle
+            raise ParameterError(f"can.* parameters rejected by the bridge: {exc}") from exc
+        bridge.start()
+    except Exception:
+        if sim is not None:
+            sim.stop()
+        for b in buses:
+            b.shutdown()
+        raise
+    return bridge, sim, buses
+
+
+def _state_name(bridge) -> str:
+    state = bridge.state
+    return getattr(state, "name", str(state))
+
+
+class ArmAngleIkNode(Node):
+    """Subscribes target_pose / target_path, publishes joint_states / joint_command / planned_trajectory /
+    /diagnostics, serves enable / disable / estop / clear_fault / set_zero (std_srvs/Trigger)."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__(NODE_NAME, **node_kwargs)
+        try:
+            self.params = declare_and_read(self)      # ParameterError on a bad value
+            self.bridge, self.simulator, self._buses = open_hardware(self.params)
+        except Exception:
+            super().destroy_node()
+            raise
+        p = self.params
+        self.finished = threading.Event()             # set when run_duration_s has elapsed
+        self._last_report: Report | None = None
+        self._rejected_inputs = 0
+        self._report_lock = threading.Lock()
+        self._report_seq = 0
+
+        self.pub_joint_states = self.create_publisher(JointState, "joint_states", 10)
+        self.pub_joint_command = self.create_publisher(JointState, "joint_command", 10)
+        self.pub_trajectory = self.create_publisher(JointTrajectory, "planned_trajectory", 10)
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+
+        self.worker = MotionWorker(p.arm, p.solver, p.can.v_max_rad_s, self.bridge,
+                                   on_report=self._on_report, on_command=self._publish_command,
+                                   on_trajectory=self._publish_trajectory, solver_process=p.solver_process)
+        # Depth 1: under a fast stream DDS already keeps only the newest pose (latest wins, as the worker).
+        self.create_subscription(PoseStamped, "target_pose", self._on_pose, 1)
+        self.create_subscription(Path, "target_path", self._on_path, 10)
+
+        # Services in their own group: enable may wait for the controller without stalling joint_states.
+        services = MutuallyExclusiveCallbackGroup()
+        for name, action in (("enable", self._enable), ("disable", self._disable), ("estop", self._estop),
+                             ("clear_fault", self.bridge.clear_fault), ("set_zero", self._set_zero)):
+            self.create_service(Trigger, name, self._service(name, action), callback_group=services)
+
+        self.create_timer(1.0 / p.joint_state_rate_hz, self._publish_joint_states)
+        self.create_timer(1.0 / p.diagnostics_rate_hz, self._publish_diagnostics)
+        if p.run_duration_s > 0:
+            self._stop_timer = self.create_timer(p.run_duration_s, self._on_run_duration)
+        self.worker.start()
+        threading.Thread(target=self._log_when_ready, name="armangle_ik_ready", daemon=True).start()
+        if p.auto_enable:
+            try:
+                self._enable()
+            except Exception as exc:  # noqa: BLE001 - stay up; the enable service can retry
+                self.get_logger().error(f"auto_enable failed: {exc}; call the enable service to retry")
+        self.get_logger().info(
+            f"arm {p.arm.name}, base frame {p.base_frame_id!r}, CAN {p.can.interface}:{p.can.channel}"
+            f"{' with the simulated controller' if self.simulator is not None else ''}; bridge {_state_name(self.bridge)}")
+
+    # Inputs: convert, check, hand to the worker (O(1), never blocks) -----------------------------------
+    def _on_pose(self, msg: PoseStamped) -> None:
+        received_s = self.worker.clock()
+        try:
+            conv.check_frame(msg.header.frame_id, self.params.base_frame_id)
+            pin = conv.pose_to_matrix(msg.pose)
+        except conv.InputError as exc:
+            self._reject("pose", str(exc))
+            return
+        if abs(pin.quat_norm - 1.0) > self.params.quaternion_tolerance:
+            self.get_logger().warn(f"target_pose quaternion has norm {pin.quat_norm:.9g}; normalized")
+        self.worker.submit_pose(pin.T, received_s)
+
+    def _on_path(self, msg: Path) -> None:
+        received_s = self.worker.clock()
+        try:
+            pin = conv.path_to_arrays(msg, self.params.base_frame_id, self.params.path_rate_hz)
+        except conv.InputError as exc:
+            self._reject("path", str(exc))
+            return
+        if pin.max_quat_norm_error > self.params.quaternion_tolerance:
+            self.get_logger().warn(f"target_path has non-unit quaternions (|norm - 1| up to "
+                                   f"{pin.max_quat_norm_error:.3g}); normalized")
+        self.worker.submit_path(pin.Ts, pin.step_s, received_s)
+
+    def _reject(self, kind: str, text: str) -> None:
+        self._rejected_inputs += 1
+        self._on_report(Report("input", False, "INVALID_INPUT", f"target_{kind} rejected: {text}"))
+
+    # Outputs (called from the worker thread too; rclpy publishers are thread-safe) ---------------------
+    def _on_report(self, rep: Report) -> None:
+        with self._report_lock:
+            self._report_seq += 1
+            rep.seq = self._report_seq
+            self._last_report = rep
+        if rep.ok:
+            self.get_logger().debug(f"{rep.kind}: {rep.status} {rep.message}")
+            if rep.kind == "path":
+                self.get_logger().info(rep.message)
+        else:
+            self.get_logger().error(f"{rep.kind}: {rep.status}: {rep.message}")
+        # Errors and path events go out at once; successful poses (up to the input rate) ride on the timer.
+        if not (rep.ok and rep.kind == "pose"):
+            self._publish_diagnostics()
+
+    def _publish_command(self, q_rad: np.ndarray) -> None:
+        msg = conv.fill_joint_state(JointState(), self.params.joint_names, self.get_clock().now().to_msg(), q_rad)
+        self.pub_joint_command.publish(msg)
+
+    def _publish_trajectory(self, q_rad: np.ndarray, time_from_start_s: np.ndarray) -> None:
+        msg = conv.fill_joint_trajectory(JointTrajectory(), self.params.joint_names,
+                                         self.get_clock().now().to_msg(), self.params.base_frame_id,
+                                         q_rad, time_from_start_s)
+        self.pub_trajectory.publish(msg)
+
+    def _publish_joint_states(self) -> None:
+        try:
+            m = self.bridge.measured()
+        except Exception:  # noqa: BLE001 - no feedback yet
+            return
+        if m is None or m.position_rad is None:
+            return
+        msg = conv.fill_joint_state(JointState(), self.params.joint_names, self.get_clock().now().to_msg(),
+                                    m.position_rad, m.velocity_rad_s)
+        self.pub_joint_states.publish(msg)
+
+    def diagnostic_statuses(self):
+        hw = f"{self.params.can.interface}:{self.params.can.channel}"
+        stats = dict(self.worker.stats, rejected_inputs=self._rejected_inputs)
+        return [diag.solver_status(self._last_report, hw, stats),
+                diag.bridge_status(_state_name(self.bridge), self.bridge.last_fault, hw)]
+
+    def _publish_diagnostics(self) -> None:
+        self.pub_diagnostics.publish(diag.diagnostic_array(self.get_clock().now().to_msg(),
+                                                           self.diagnostic_statuses()))
+
+    # Services -----------------------------------------------------------------------------------------
+    def _service(self, name, action):
+        def callback(request, response):
+            try:
+                result = action()
+                response.success = result is not False
+                response.message = f"{name}: bridge {_state_name(self.bridge)}"
+                if not response.success:
+                    response.message = f"{name} failed: bridge {_state_name(self.bridge)}"
+            except Exception as exc:  # noqa: BLE001 - a refusal is an answer, not a crash
+                response.success = False
+                response.message = f"{name} refused: {exc}"
+            if self.bridge.last_fault:
+                response.message += f"; last fault: {self.bridge.last_fault}"
+            # Separate call sites: rclpy refuses one call site logging at two severities.
+            if response.success:
+                self.get_logger().info(response.message)
+            else:
+                self.get_logger().warn(response.message)
+            self._publish_diagnostics()
+            return response
+        return callback
+
+    def _enable(self):
+        return self.bridge.enable(timeout_s=self.params.enable_timeout_s)
+
+    def _disable(self):
+        self.worker.cancel()
+        return self.bridge.disable()
+
+    def _estop(self):
+        self.worker.cancel()
+        return self.bridge.estop()
+
+    def _set_zero(self):
+        state = _state_name(self.bridge)
+        if state != "DISABLED":
+            raise RuntimeError(f"set_zero needs the bridge DISABLED, it is {state}; call disable first")
+        return self.bridge.set_zero()
+
+    def _log_when_ready(self) -> None:
+        if self.worker.ready.wait(300.0) and self.worker.warm_up_s is not None:
+            self.get_logger().info(f"solver ready ({'separate process' if self.params.solver_process else 'in-thread'}, "
+                                   f"warm-up {self.worker.warm_up_s:.2f} s)")
+
+    def _on_run_duration(self) -> None:
+        self._stop_timer.cancel()
+        self.get_logger().info(f"run_duration_s = {self.params.run_duration_s} elapsed; stopping")
+        self.finished.set()
+
+    def destroy_node(self):
+        self.worker.stop()
+        try:
+            self.bridge.close()          # sends DISABLE
+        finally:
+            if self.simulator is not None:
+                self.simulator.stop()
+            for bus in self._buses:
+                bus.shutdown()
+        return super().destroy_node()
+
+
+# Running it --------------------------------------------------------------------------------------------
+def _coerce(name: str, value):
+    """Match a Python value to the declared ROS type (1 -> 1.0 for a double, tuples -> lists)."""
+    default = PARAMETERS[name][0] if name in PARAMETERS else None
+    if isinstance(value, tuple) or isinstance(value, np.ndarray):
+        value = list(np.asarray(value).tolist())
+    if name in ("can.v_max_rad_s", "simulator.initial_position_rad", "can.zero_offset_rad"):
+        return [float(v) for v in value] if isinstance(value, list) else value
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def parameter_overrides(params: dict | None) -> list[Parameter]:
+    return [Parameter(k, value=_coerce(k, v)) for k, v in (params or {}).items()]
+
+
+class RunningNode:
+    """The node spinning on a MultiThreadedExecutor in a background thread (for tests, the demo, tools).
+
+        with RunningNode({"auto_enable": True}) as running:
+            running.node.bridge.state ...
+    """
+
+    def __init__(self, params: dict | None = None, args: list[str] | None = None, context=None):
+        self._owns_init = False
+        sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))   # process-wide
+        if context is None and not rclpy.ok():
+            rclpy.init()
+            self._owns_init = True
+        try:
+            self.node = ArmAngleIkNode(parameter_overrides=parameter_overrides(params), cli_args=args,
+                                       context=context)
+        except Exception:
+            self._shutdown_rclpy()
+            raise
+        self.executor = MultiThreadedExecutor(num_threads=2, context=context)
+        self._spinning = True
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name="armangle_ik_executor", daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        # A failing callback must not end the node: log it and keep spinning.
+        while self._spinning:
+            try:
+                self.executor.spin()
+                return
+            except (ExternalShutdownException, KeyboardInterrupt):
+                return
+            except Exception:  # noqa: BLE001
+                if not self._spinning:
+                    return
+                self.node.get_logger().error(f"callback failed, node keeps running:\n{traceback.format_exc()}")
+
+    def stop(self) -> None:
+        self._spinning = False
+        self.node.worker.stop()          # no more publishing from the worker thread
+        self.executor.shutdown(timeout_sec=2.0)
+        self._thread.join(timeout=5.0)
+        self.node.destroy_node()
+        self._shutdown_rclpy()
+
+    def _shutdown_rclpy(self) -> None:
+        if self._owns_init and rclpy.ok():
+            rclpy.shutdown()
+        self._owns_init = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def run_node(params: dict | None = None, duration_s: float | None = None, args: list[str] | None = None) -> int:
+    """Run the node until duration_s (or run_duration_s) elapses, or Ctrl-C / shutdown. Returns 0.
+
+    params: parameter overrides by name, e.g. {"arm": "iiwa14", "auto_enable": True}; args: ROS
+    arguments such as ["--ros-args", "--params-file", "config/ik_node.yaml"]. Raises ParameterError.
+    """
+    running = RunningNode(params, args)
+    try:
+        deadline = None if not duration_s else time.monotonic() + duration_s
+        while rclpy.ok() and not running.node.finished.is_set():
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                break
+            running.node.finished.wait(0.2 if left is None else min(0.2, left))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        running.stop()
+    return 0
+
+
+def fk_position_bound_m(arm, q_rad, joint_error_rad) -> float:
+    """Largest flange displacement (m) from joint errors of at most joint_error_rad each, to first order:
+    sum_j |dp/dq_j| * err_j (central differences). The wire carries 0.001 deg counts, so measured joints
+    can sit half a count from the commanded ones; FK of joint_states is held to this bound."""
+    from ..kinematics import forward_kinematics
+
+    q = np.asarray(q_rad, dtype=float)
+    err = np.broadcast_to(np.asarray(joint_error_rad, dtype=float), (7,))
+    h = 1e-6
+    total = 0.0
+    for j in range(7):
+        dq = np.zeros(7)
+        dq[j] = h
+        dp = forward_kinematics(arm, q + dq)[:3, 3] - forward_kinematics(arm, q - dq)[:3, 3]
+        total += float(np.linalg.norm(dp)) / (2 * h) * float(err[j])
+    return total
+
+
+def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
+    """Start the node on the simulated controller, enable it, send one target_pose through DDS and check that
+    FK of joint_states reaches it (within the wire's half-count bound, fk_position_bound_m, + 1e-9 m).
+    Never touches a real bus (forces the simulator on the virtual interface)."""
+    from ..can_bridge.protocol import RAD_PER_MDEG
+    from ..config_paths import config_dir
+    from ..kinematics import forward_kinematics
+    from ..kinematics.fk import pose_error
+
+    overrides = {"simulator.enabled": True, "can.interface": "virtual", "can.channel": "armangle_self_test",
+                 "run_duration_s": 0.0}
+    running = RunningNode(overrides, args)
+    helper = rclpy.create_node("armangle_ik_self_test")
+    try:
+        node = running.node
+        arm = node.params.arm
+        q_goal = arm.mid_rad + 0.3 * arm.half_range_rad * np.array([1, 0.5, -1, 1, 0.5, -0.5, 1.0])
+        T_goal = forward_kinematics(arm, q_goal)
+        tol_m = fk_position_bound_m(arm, q_goal, 0.5 * RAD_PER_MDEG) + 1e-9
+        latest = {}
+        helper.create_subscription(JointState, "joint_states", lambda m: latest.update(q=np.array(m.position)), 10)
+        helper.create_subscription(JointState, "joint_command", lambda m: latest.update(cmd=np.array(m.position)), 10)
+        pub = helper.create_publisher(PoseStamped, "target_pose", 10)
+        enable = helper.create_client(Trigger, "enable")
+        if not enable.wait_for_service(timeout_sec=5.0):
+            print("self-test FAILED: enable service not available", file=sys.stderr)
+            return 1
+        future = enable.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(helper, future, timeout_sec=5.0)
+        if not future.done() or not future.result().success:
+            print(f"self-test FAILED: enable: {future.result().message if future.done() else 'no answer'}",
+                  file=sys.stderr)
+            return 1
+        # The solver may be compiling its kernels on a fresh install; the motion timeout starts after that.
+        if not node.worker.ready.wait(240.0):
+            print("self-test FAILED: solver not ready after 240 s", file=sys.stderr)
+            return 1
+        msg = PoseStamped()
+        msg.header.frame_id = node.params.base_frame_id
+        conv.matrix_to_pose(T_goal, msg.pose)
+        deadline = time.monotonic() + timeout_s
+        err = float("inf")
+        next_pub = 0.0
+        while time.monotonic() < deadline:
+            if "cmd" not in latest and time.monotonic() >= next_pub:   # re-publish until it is heard
+                msg.header.stamp = helper.get_clock().now().to_msg()
+                pub.publish(msg)
+                next_pub = time.monotonic() + 1.0
+            rclpy.spin_once(helper, timeout_sec=0.05)
+            if "q" in latest and "cmd" in latest and latest["q"].shape == (7,):
+                err = float(pose_error(T_goal, forward_kinematics(arm, latest["q"]))[0])
+                # Settled: every joint within the wire's half count of the command, then FK within the bound.
+                settled = np.max(np.abs(latest["q"] - latest["cmd"])) <= 0.5 * RAD_PER_MDEG + 1e-12
+                if settled and err <= tol_m:
+                    print(f"self-test OK: arm {arm.name}, joint_states FK position error {err:.3g} m "
+                          f"(tolerance {tol_m:.3g} m), bridge {_state_name(node.bridge)}")
+                    print(f"self-test: package {pathlib.Path(__file__).resolve().parent.parent}; config {config_dir()}")
+                    return 0
+        print(f"self-test FAILED: FK position error {err:.3g} m after {timeout_s} s "
+              f"(bridge {_state_name(node.bridge)}, last fault {node.bridge.last_fault})", file=sys.stderr)
+        return 1
+    finally:
+        helper.destroy_node()
+        running.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    # NETWORK RULE default: DDS discovery stays on this machine unless the user asks for more.
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    argv = list(sys.argv if argv is None else argv)
+    from rclpy.utilities import remove_ros_args
+
+    parser = argparse.ArgumentParser(prog="ik_node", description=__doc__.split("\n")[0])
+    parser.add_argument("--self-test", action="store_true", help="run a short end-to-end check on the simulator")
+    parser.add_argument("--duration-s", type=float, default=None, help="stop after this many seconds")
+    ours = parser.parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    try:
+        # --ros-args (params file, remaps) were applied globally by rclpy.init.
+        if ours.self_test:
+            return self_test()
+        return run_node(duration_s=ours.duration_s)
+    except ParameterError as exc:
+        print(f"ik_node: invalid parameter: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - e.g. the CAN interface cannot be opened: say so, no traceback
+        print(f"ik_node: cannot start: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,303 @@
+"""Node parameters: one table of names, defaults and descriptions, and validation into NodeParams.
+
+The table is the single source for the declared ROS parameters and for config/ik_node.yaml (a test
+checks that the YAML names exactly these). Three defaults depend on the arm (joint names, v_max, the
+simulator's start position), so `arm` is read first and the rest is declared after it.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from ..kinematics.arm import N_JOINTS, ArmModel
+
+
+class ParameterError(ValueError):
+    """An invalid node parameter; the message names the parameter and what is allowed."""
+
+
+# name -> (default, description). A default of None means "depends on the arm" (see arm_defaults).
+PARAMETERS: dict[str, tuple[Any, str]] = {
+    "arm": ("iiwa14", "Arm preset name (config/arms/<name>.yaml) or a path to an arm YAML file."),
+    "base_frame_id": ("base_link", "Frame of target_pose / target_path; any other frame_id is rejected."),
+    "joint_names": (None, "Names of joints 1..7 in JointState messages; defaults to the arm file's names."),
+    "solver.alpha": (0.5, "Weight of the joint-limit distance term of the arm-angle objective (eq. 46-47)."),
+    "solver.beta": (0.5, "Weight of the joint-limit margin term of the arm-angle objective (eq. 46-47)."),
+    "solver.gamma": (1.0, "Weight of the minimum-joint-change term towards the previous solution."),
+    "solver.n": (8, "Subdivisions per feasible psi interval of the search (Algorithm 1); >= 3."),
+    "solver.eps": (1e-9, "Convergence tolerance of the psi search, rad; > 0."),
+    "solver.preferred_config": ([0, 0, 0], "Preferred configuration (l2, l4, l6), each +1 or -1; "
+                                           "[0, 0, 0] = best of all 8 (or the previous command's)."),
+    "solver.separate_process": (True, "Solve in a child process, so that the solver never holds this process's "
+                                      "GIL while the CAN bridge threads must keep their cycle."),
+    "can.interface": ("virtual", "python-can interface: virtual (simulation), socketcan, pcan, slcan, ..."),
+    "can.channel": ("mrj0", "python-can channel, e.g. mrj0 (virtual), can0 (socketcan), PCAN_USBBUS1."),
+    "can.bitrate": (1_000_000, "CAN bitrate, bit/s."),
+    "can.rate_hz": (200.0, "Rate at which the bridge streams position commands to the controller, Hz."),
+    "can.zero_offset_rad": ([0.0] * N_JOINTS, "Per-joint encoder zero offset, rad (joints 1..7)."),
+    "can.direction": ([1] * N_JOINTS, "Per-joint direction, +1 or -1 (joints 1..7)."),
+    "can.v_max_rad_s": (None, "Per-joint velocity bound for the bridge ramp and the path's per-step "
+                              "windows, rad/s; defaults to the arm file's velocity limits."),
+    # 10 cycles (50 ms at 200 Hz), not 3: solver threads share the GIL with the bridge, and 3 cycles
+    # (15 ms) faulted the bridge in tests while poses were being solved.
+    "can.feedback_timeout_cycles": (10, "Stream cycles without feedback before the bridge faults."),
+    "can.heartbeat_hz": (50.0, "Heartbeat rate to the controller, Hz."),
+    "can.watchdog_ms": (100, "Controller watchdog: it disables itself after this long without commands, ms."),
+    "simulator.enabled": (True, "Start the simulated MRJ controller on the same bus (default: yes)."),
+    "simulator.initial_position_rad": (None, "Simulated joints' start position, rad; defaults to 0 "
+                                             "clipped into the joint limits."),
+    "auto_enable": (False, "Enable the controller at start (otherwise call the enable service)."),
+    "enable_timeout_s": (1.0, "How long the enable service waits for the controller, s."),
+    "joint_state_rate_hz": (100.0, "Rate of joint_states from controller feedback, Hz; >= 50."),
+    "path_rate_hz": (100.0, "Streaming rate of a target_path whose header stamps are all zero, Hz."),
+    "diagnostics_rate_hz": (1.0, "Rate of the periodic /diagnostics message, Hz (also sent on every event)."),
+    "quaternion_tolerance": (1e-6, "A quaternion whose norm differs from 1 by more is normalized with a "
+                                   "warning."),
+    "run_duration_s": (0.0, "Stop the node after this long, s; 0 = run until shut down."),
+}
+
+ARM_DEPENDENT = ("joint_names", "can.v_max_rad_s", "simulator.initial_position_rad")
+MIN_JOINT_STATE_RATE_HZ = 50.0
+
+
+def arm_defaults(arm: ArmModel) -> dict[str, Any]:
+    """The defaults of the arm-dependent parameters, as plain lists (ROS parameter types)."""
+    return {
+        "joint_names": list(arm.joint_names),
+        "can.v_max_rad_s": [float(v) for v in arm.velocity_limit_rad_s],
+        "simulator.initial_position_rad": [float(v) for v in np.clip(0.0, arm.lower_rad, arm.upper_rad)],
+    }
+
+
+def default_values(arm: ArmModel | None = None) -> dict[str, Any]:
+    """Every parameter's default; arm-dependent ones taken from `arm` (default: the `arm` default)."""
+    if arm is None:
+        arm = load_arm(PARAMETERS["arm"][0])
+    values = {name: default for name, (default, _) in PARAMETERS.items()}
+    values.update(arm_defaults(arm))
+    return values
+
+
+def load_arm(spec: str) -> ArmModel:
+    if not isinstance(spec, str) or not spec.strip():
+        raise ParameterError("parameter 'arm' must be a preset name or a YAML path, got an empty value")
+    try:
+        return ArmModel.preset(spec.strip())
+    except (ValueError, OSError) as exc:
+        raise ParameterError(f"parameter 'arm' = {spec!r}: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    alpha: float
+    beta: float
+    gamma: float
+    n: int
+    eps: float
+    preferred_config: tuple[int, int, int] | None
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments shared by solve() and solve_path()."""
+        return {"alpha": self.alpha, "beta": self.beta, "gamma": self.gamma, "n": self.n, "eps": self.eps}
+
+
+@dataclass(frozen=True)
+class CanOptions:
+    interface: str
+    channel: str
+    bitrate: int
+    rate_hz: float
+    zero_offset_rad: tuple[float, ...]
+    direction: tuple[int, ...]
+    v_max_rad_s: np.ndarray
+    feedback_timeout_cycles: int
+    heartbeat_hz: float
+    watchdog_ms: int
+
+
+@dataclass(frozen=True)
+class NodeParams:
+    arm: ArmModel          # with joint_names applied
+    base_frame_id: str
+    solver: SolverOptions
+    can: CanOptions
+    start_simulator: bool
+    simulator_initial_position_rad: np.ndarray
+    solver_process: bool
+    auto_enable: bool
+    enable_timeout_s: float
+    joint_state_rate_hz: float
+    path_rate_hz: float
+    diagnostics_rate_hz: float
+    quaternion_tolerance: float
+    run_duration_s: float
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.arm.joint_names
+
+
+# Validation helpers: each names the parameter in its message -----------------------------------------
+def _number(values, name, *, positive=False, non_negative=False, integer=False):
+    v = values[name]
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ParameterError(f"parameter '{name}' must be a number, got {v!r}")
+    if integer and (not float(v).is_integer()):
+        raise ParameterError(f"parameter '{name}' must be an integer, got {v!r}")
+    v = int(v) if integer else float(v)
+    if not np.isfinite(v):
+        raise ParameterError(f"parameter '{name}' must be finite, got {v!r}")
+    if positive and v <= 0:
+        raise ParameterError(f"parameter '{name}' must be > 0, got {v!r}")
+    if non_negative and v < 0:
+        raise ParameterError(f"parameter '{name}' must be >= 0, got {v!r}")
+    return v
+
+
+def _vector7(values, name, check: Callable[[np.ndarray], bool] | None = None, what: str = ""):
+    v = values[name]
+    try:
+        arr = np.asarray(list(v), dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"parameter '{name}' must be a list of {N_JOINTS} numbers, got {v!r}") from exc
+    if arr.shape != (N_JOINTS,):
+        raise ParameterError(f"parameter '{name}' must have {N_JOINTS} entries (joints 1..7), got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(f"parameter '{name}' must be finite, got {arr.tolist()}")
+    if check is not None and not check(arr):
+        raise ParameterError(f"parameter '{name}' {what}, got {arr.tolist()}")
+    return arr
+
+
+def _string(values, name):
+    v = values[name]
+    if not isinstance(v, str) or not v.strip():
+        raise ParameterError(f"parameter '{name}' must be a non-empty string, got {v!r}")
+    return v.strip()
+
+
+def _bool(values, name):
+    v = values[name]
+    if not isinstance(v, bool):
+        raise ParameterError(f"parameter '{name}' must be true or false, got {v!r}")
+    return v
+
+
+def params_from_values(values: dict[str, Any], arm: ArmModel | None = None) -> NodeParams:
+    """Validate raw parameter values (as read from ROS or a dict) into NodeParams.
+
+    Missing names take their defaults; unknown names are rejected (a typo must not pass silently).
+    """
+    unknown = sorted(set(values) - set(PARAMETERS))
+    if unknown:
+        raise ParameterError(f"unknown parameter(s) {unknown}; known: {sorted(PARAMETERS)}")
+    if arm is None:
+        arm = load_arm(values.get("arm", PARAMETERS["arm"][0]))
+    merged = default_values(arm)
+    merged.update(values)
+
+    names = merged["joint_names"]
+    if (not isinstance(names, (list, tuple)) or len(names) != N_JOINTS
+            or not all(isinstance(n, str) and n for n in names) or len(set(names)) != N_JOINTS):
+        raise ParameterError(f"parameter 'joint_names' must be {N_JOINTS} distinct non-empty names, got {names!r}")
+    arm = dataclasses.replace(arm, joint_names=tuple(names))
+
+    pref = merged["solver.preferred_config"]
+    try:
+        pref_t = tuple(int(p) for p in pref)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"parameter 'solver.preferred_config' must be 3 integers, got {pref!r}") from exc
+    if len(pref_t) != 3 or not (all(p == 0 for p in pref_t) or all(p in (-1, 1) for p in pref_t)):
+        raise ParameterError("parameter 'solver.preferred_config' must be [0, 0, 0] (any) or three of +1/-1 "
+                             f"(l2, l4, l6), got {list(pref)!r}")
+    solver = SolverOptions(
+        alpha=_number(merged, "solver.alpha", non_negative=True),
+        beta=_number(merged, "solver.beta", non_negative=True),
+        gamma=_number(merged, "solver.gamma", non_negative=True),
+        n=_number(merged, "solver.n", positive=True, integer=True),
+        eps=_number(merged, "solver.eps", positive=True),
+        preferred_config=None if all(p == 0 for p in pref_t) else pref_t,
+    )
+    if solver.alpha + solver.beta <= 0:
+        raise ParameterError("parameters 'solver.alpha' and 'solver.beta' must not both be 0")
+    try:  # the solver's own checks (e.g. its minimum n), reported under the parameter names
+        from ..kinematics.solver import SolveOptions
+
+        SolveOptions(**solver.kwargs())
+    except ImportError:
+        pass
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"solver.* parameters rejected by the solver: {exc}") from exc
+
+    direction = _vector7(merged, "can.direction", lambda a: bool(np.all(np.abs(a) == 1)), "must be +1 or -1 each")
+    v_max = _vector7(merged, "can.v_max_rad_s", lambda a: bool(np.all(a > 0)), "must be > 0 rad/s each")
+    v_max.setflags(write=False)
+    can_opts = CanOptions(
+        interface=_string(merged, "can.interface"),
+        channel=_string(merged, "can.channel"),
+        bitrate=_number(merged, "can.bitrate", positive=True, integer=True),
+        rate_hz=_number(merged, "can.rate_hz", positive=True),
+        zero_offset_rad=tuple(float(x) for x in _vector7(merged, "can.zero_offset_rad")),
+        direction=tuple(int(d) for d in direction),
+        v_max_rad_s=v_max,
+        feedback_timeout_cycles=_number(merged, "can.feedback_timeout_cycles", positive=True, integer=True),
+        heartbeat_hz=_number(merged, "can.heartbeat_hz", positive=True),
+        watchdog_ms=_number(merged, "can.watchdog_ms", positive=True, integer=True),
+    )
+
+    start_sim = _bool(merged, "simulator.enabled")
+    if start_sim and can_opts.interface != "virtual":
+        # A simulated controller answering on a real bus would impersonate the arm.
+        raise ParameterError(f"parameter 'simulator.enabled' is true but 'can.interface' is "
+                             f"{can_opts.interface!r}; the simulator runs only on the virtual interface, "
+                             "set simulator.enabled: false for real hardware")
+    q0 = _vector7(merged, "simulator.initial_position_rad")
+    if not arm.within_limits(q0):
+        raise ParameterError(f"parameter 'simulator.initial_position_rad' is outside the joint limits of arm "
+                             f"{arm.name!r}: {q0.tolist()}")
+    js_rate = _number(merged, "joint_state_rate_hz", positive=True)
+    if js_rate < MIN_JOINT_STATE_RATE_HZ:
+        raise ParameterError(f"parameter 'joint_state_rate_hz' must be >= {MIN_JOINT_STATE_RATE_HZ} Hz, got {js_rate}")
+    return NodeParams(
+        arm=arm,
+        base_frame_id=_string(merged, "base_frame_id"),
+        solver=solver,
+        can=can_opts,
+        start_simulator=start_sim,
+        simulator_initial_position_rad=q0,
+        solver_process=_bool(merged, "solver.separate_process"),
+        auto_enable=_bool(merged, "auto_enable"),
+        enable_timeout_s=_number(merged, "enable_timeout_s", positive=True),
+        joint_state_rate_hz=js_rate,
+        path_rate_hz=_number(merged, "path_rate_hz", positive=True),
+        diagnostics_rate_hz=_number(merged, "diagnostics_rate_hz", positive=True),
+        quaternion_tolerance=_number(merged, "quaternion_tolerance", positive=True),
+        run_duration_s=_number(merged, "run_duration_s", non_negative=True),
+    )
+
+
+def declare_and_read(node) -> NodeParams:
+    """Declare every parameter on an rclpy node (with its description) and validate the values.
+
+    Raises ParameterError with a message naming the bad parameter.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.exceptions import InvalidParameterTypeException
+
+    def declare(name, default):
+        desc = ParameterDescriptor(name=name, description=PARAMETERS[name][1])
+        try:
+            return node.declare_parameter(name, default, desc).value
+        except InvalidParameterTypeException as exc:
+            raise ParameterError(f"parameter '{name}' has the wrong type: {exc}") from exc
+
+    arm = load_arm(declare("arm", PARAMETERS["arm"][0]))
+    defaults = default_values(arm)
+    values = {"arm": node.get_parameter("arm").value}
+    for name in PARAMETERS:
+        if name != "arm":
+            values[name] = declare(name, defaults[name])
+    return params_from_values(values, arm=arm)

@@ -1,0 +1,88 @@
+"""The solver in a child process, so that it never holds the node process's GIL.
+
+A plain `python -m armangle_ik_ros.node.solver_process` child speaking pickles over its stdin/stdout:
+unlike multiprocessing's spawn, it does not re-import the parent's __main__ (a demo script without an
+`if __name__ == "__main__"` guard would otherwise start a second node). One request at a time.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import subprocess
+import sys
+import threading
+import traceback
+from pathlib import Path
+
+
+class SolverProcessError(RuntimeError):
+    """The child died or failed; the message carries its traceback."""
+
+
+def _jobs() -> dict:
+    from .path_runner import solve_path_job, solve_pose_job, warm_up
+
+    return {"pose": solve_pose_job, "path": solve_path_job, "warm_up": warm_up}
+
+
+class SolverProcess:
+    def __init__(self):
+        root = str(Path(__file__).resolve().parents[2])   # the folder holding armangle_ik_ros
+        env = dict(os.environ)
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self._proc = subprocess.Popen([sys.executable, "-m", "armangle_ik_ros.node.solver_process"],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        self._lock = threading.Lock()
+
+    def call(self, job: str, *args):
+        with self._lock:
+            if self._proc.poll() is not None:
+                raise SolverProcessError(f"solver process exited with status {self._proc.returncode}")
+            try:
+                pickle.dump((job, args), self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+                self._proc.stdin.flush()
+                ok, value = pickle.load(self._proc.stdout)
+            except (EOFError, OSError, pickle.UnpicklingError) as exc:
+                raise SolverProcessError(f"solver process lost: {type(exc).__name__}: {exc}") from exc
+        if not ok:
+            raise SolverProcessError(value)
+        return value
+
+    def alive(self) -> bool:
+        return self._proc.poll() is None
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        try:
+            self._proc.stdin.close()          # EOF: the child's loop ends
+        except OSError:
+            pass
+        try:
+            self._proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait(timeout_s)
+        self._proc.stdout.close()
+
+
+def main() -> int:
+    # Our stdout is the reply channel: keep a private handle to it and send prints to stderr.
+    replies = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    requests = sys.stdin.buffer
+    jobs = _jobs()
+    while True:
+        try:
+            job, args = pickle.load(requests)
+        except EOFError:
+            return 0
+
+        try:
+            reply = (True, jobs[job](*args))
+        except Exception:  # noqa: BLE001 - report to the parent, keep serving
+            reply = (False, traceback.format_exc())
+        pickle.dump(reply, replies, protocol=pickle.HIGHEST_PROTOCOL)
+        replies.flush()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,36 @@
+# Parameters of the armangle_ik node (ik_node). Load with:
+#   ros2 run armangle_ik_ros ik_node --ros-args --params-file config/ik_node.yaml
+# Each value here equals the built-in default; test/test_node_parameters.py keeps the two in step.
+# Radians and metres throughout. Not listed because they default from the arm file (set them to override):
+#   joint_names, can.v_max_rad_s (the arm's velocity limits), simulator.initial_position_rad (0, clipped).
+armangle_ik:
+  ros__parameters:
+    arm: iiwa14                  # preset in config/arms/ (iiwa14, paper_sec7_1, humanoid_sec7_3) or a YAML path
+    base_frame_id: base_link     # targets in any other frame are rejected
+    solver:
+      alpha: 0.5                 # objective weights (eq. 46-47)
+      beta: 0.5
+      gamma: 1.0                 # minimum joint change towards the previous solution
+      n: 8                       # Algorithm 1 subdivisions
+      eps: 1.0e-9                # Algorithm 1 tolerance, rad
+      preferred_config: [0, 0, 0]   # (l2, l4, l6) each +1/-1; [0, 0, 0] = best / keep the current one
+      separate_process: true     # keeps the solver off this process's GIL (the CAN threads need it)
+    can:
+      interface: virtual         # socketcan, pcan, slcan, ... for a real controller
+      channel: mrj0
+      bitrate: 1000000
+      rate_hz: 200.0             # command stream rate
+      zero_offset_rad: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+      direction: [1, 1, 1, 1, 1, 1, 1]
+      feedback_timeout_cycles: 10 # 50 ms at 200 Hz; 3 faulted under solver load (shared GIL)
+      heartbeat_hz: 50.0
+      watchdog_ms: 100
+    simulator:
+      enabled: true              # the simulated MRJ controller on the virtual bus; false for real hardware
+    auto_enable: false           # otherwise call the `enable` service
+    enable_timeout_s: 1.0
+    joint_state_rate_hz: 100.0   # >= 50
+    path_rate_hz: 100.0          # for target_path messages whose stamps are all zero
+    diagnostics_rate_hz: 1.0
+    quaternion_tolerance: 1.0e-6 # non-unit quaternions beyond this are normalized with a warning
+    run_duration_s: 0.0          # 0 = run until shut down

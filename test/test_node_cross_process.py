@@ -1,0 +1,75 @@
+"""Cross-process: `ik_node` runs as its own process, `armangle-ik send-pose` publishes from a third one,
+and this process watches joint_states converge to the pose (simulated controller)."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from armangle_ik_ros.can_bridge.protocol import RAD_PER_MDEG  # noqa: E402
+from armangle_ik_ros.kinematics import ArmModel, forward_kinematics  # noqa: E402
+from armangle_ik_ros.kinematics.rotations import matrix_to_quat  # noqa: E402
+from armangle_ik_ros.node.client import NodeClient, measured_fk_error_and_bound, wait_for  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _env():
+    env = dict(os.environ)   # conftest set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and ROS_DOMAIN_ID
+    env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def test_pose_from_another_process_reaches_joint_states(tmp_path):
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    arm = ArmModel.preset("iiwa14")
+    q_goal = arm.mid_rad + 0.25 * arm.half_range_rad * np.array([-1, 1, 0.5, 1, -1, 0.5, 1.0])
+    T_goal = forward_kinematics(arm, q_goal)
+    log_path = tmp_path / "ik_node.log"
+    log = log_path.open("w")
+    node = subprocess.Popen([sys.executable, "-m", "armangle_ik_ros.node.ik_node", "--ros-args",
+                             "--params-file", str(REPO / "config" / "ik_node.yaml"),
+                             "-p", "auto_enable:=true", "-p", "run_duration_s:=60.0",
+                             # relaxed CAN timing on a shared 2-core machine (see test_node_ros.py)
+                             "-p", "can.watchdog_ms:=500", "-p", "can.feedback_timeout_cycles:=40"],
+                            cwd=REPO, env=_env(), stdout=log, stderr=subprocess.STDOUT, text=True)
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    client = NodeClient("armangle_ik_cross_process_watcher", context=context)
+    try:
+        assert wait_for(lambda: client.latest_q() is not None, 30.0), "no joint_states from the node process"
+        pos = [repr(float(v)) for v in T_goal[:3, 3]]
+        quat = [repr(float(v)) for v in matrix_to_quat(T_goal[:3, :3])]
+        sender = subprocess.run([sys.executable, "-m", "armangle_ik_ros.cli.ros_tools", "send-pose", *pos,
+                                 "--quat", *quat, "--wait-subscriber-s", "20"],
+                                cwd=REPO, env=_env(), capture_output=True, text=True, timeout=60)
+        assert sender.returncode == 0, sender.stdout + sender.stderr
+        assert wait_for(lambda: client.n_commands() > 0, 20.0), "no joint_command; node log:\n" + log_path.read_text()[-3000:]
+        q_cmd = np.array(client.commands[-1].position)
+        assert np.linalg.norm(forward_kinematics(arm, q_cmd)[:3, 3] - T_goal[:3, 3]) <= 1e-9
+
+        def settled():
+            q = client.latest_q()
+            return q is not None and np.max(np.abs(q - q_cmd)) <= 0.5 * RAD_PER_MDEG + 1e-12
+        assert wait_for(settled, 20.0), f"joint_states did not settle: {client.latest_q() - q_cmd}"
+        err, bound = measured_fk_error_and_bound(arm, client.latest_q(), T_goal)
+        assert err <= bound, (err, bound)
+    finally:
+        client.close()
+        rclpy.shutdown(context=context)
+        if node.poll() is None:
+            node.send_signal(signal.SIGINT)
+        try:
+            node.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            node.kill()
+            node.wait()
+        log.close()
+    assert node.returncode == 0, log_path.read_text()[-3000:]

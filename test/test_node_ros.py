@@ -1,0 +1,220 @@
+"""The node in-process on the simulated controller: poses, the eq. 54 path, bad input, services.
+
+One node for the module (start-up costs a second); tests run in file order and leave it ENABLED,
+except the last (services), which ends with set_zero.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
+
+from armangle_ik_ros.can_bridge.protocol import RAD_PER_MDEG  # noqa: E402
+from armangle_ik_ros.kinematics import config_of, forward_kinematics  # noqa: E402
+from armangle_ik_ros.node.client import NodeClient, measured_fk_error_and_bound, values, wait_for  # noqa: E402
+from armangle_ik_ros.node.conversions import trajectory_to_arrays  # noqa: E402
+from armangle_ik_ros.node.ik_node import RunningNode  # noqa: E402
+from armangle_ik_ros.paper_targets import eq54_circle  # noqa: E402
+
+PATH_POINTS = 120
+PATH_RATE_HZ = 40.0
+
+
+@pytest.fixture(scope="module")
+def system():
+    # Relaxed CAN timing: the suite shares a loaded 2-core machine, and one Python process here hosts the
+    # node, the bridge, the simulator and the client. The bridge's own tests cover its 100 ms watchdog.
+    running = RunningNode({"auto_enable": True, "can.channel": "test_node_ros", "path_rate_hz": 50.0,
+                           "can.watchdog_ms": 500, "can.feedback_timeout_cycles": 40})
+    client = NodeClient("armangle_ik_test_client")
+    try:
+        assert client.wait_connected(15.0), "client did not discover the node"
+        yield running.node, client
+    finally:
+        client.close()
+        running.stop()
+
+
+def _goal(arm):
+    q = arm.mid_rad + 0.3 * arm.half_range_rad * np.array([1, 0.5, -1, 1, 0.5, -0.5, 1.0])
+    return q, forward_kinematics(arm, q)
+
+
+def _wait_converged(client, arm, T_goal, timeout_s=15.0):
+    """Wait until joint_states settle on the last joint_command (within half a 0.001 deg count, the wire's
+    rounding), then report FK(joint_states) against the goal and the bound that rounding allows."""
+    state = {}
+
+    def done():
+        q = client.latest_q()
+        with client.lock:
+            q_cmd = np.array(client.commands[-1].position) if client.commands else None
+        if q is None or q.shape != (7,) or q_cmd is None:
+            return False
+        state["joint_err"] = float(np.max(np.abs(q - q_cmd)))
+        state["err"], state["bound"] = measured_fk_error_and_bound(arm, q, T_goal)
+        return state["joint_err"] <= 0.5 * RAD_PER_MDEG + 1e-12
+    settled = wait_for(done, timeout_s)
+    return settled and state["err"] <= state["bound"], state
+
+
+def test_pose_converges_with_names_and_rate(system):
+    node, client = system
+    arm = node.params.arm
+    assert node.bridge.state.name == "ENABLED", node.bridge.last_fault
+    _, T_goal = _goal(arm)
+    n_cmd = client.n_commands()
+    client.send_pose(T_goal)
+    ok, st = _wait_converged(client, arm, T_goal)
+    assert ok, f"joint_states FK error {st.get('err')} m > bound {st.get('bound')} m; fault {node.bridge.last_fault}"
+    # The commanded solution is exact (the solver verifies FK); the wire's 0.001 deg counts are the rest.
+    assert client.n_commands() == n_cmd + 1
+    q_cmd = np.array(client.commands[-1].position)
+    assert np.linalg.norm(forward_kinematics(arm, q_cmd)[:3, 3] - T_goal[:3, 3]) <= 1e-9
+    assert list(client.joint_states[-1][1].name) == list(arm.joint_names)
+    assert list(client.commands[-1].name) == list(arm.joint_names)
+    assert len(client.joint_states[-1][1].velocity) == 7
+    # joint_states at >= 50 Hz: count the last 1.5 s of arrivals (10 % slack for scheduling).
+    time.sleep(1.5)
+    now = time.monotonic()
+    with client.lock:
+        recent = [t for t, _ in client.joint_states if now - t <= 1.5]
+    assert len(recent) >= 0.9 * 50 * 1.5, f"only {len(recent)} joint_states in 1.5 s"
+
+
+def test_non_unit_quaternion_is_normalized_and_used(system):
+    node, client = system
+    arm = node.params.arm
+    q = arm.mid_rad + 0.2 * arm.half_range_rad * np.array([-1, 0.5, 1, 1, -0.5, 0.5, -1.0])
+    T_goal = forward_kinematics(arm, q)
+    msg = client.pose_msg(T_goal)
+    o = msg.pose.orientation
+    o.x, o.y, o.z, o.w = 2 * o.x, 2 * o.y, 2 * o.z, 2 * o.w
+    n_cmd = client.n_commands()
+    client.pose_pub.publish(msg)
+    assert wait_for(lambda: client.n_commands() == n_cmd + 1, 10.0), (node.bridge.last_fault, node.bridge.stats)
+    q_cmd = np.array(client.commands[-1].position)
+    assert np.linalg.norm(forward_kinematics(arm, q_cmd)[:3, 3] - T_goal[:3, 3]) <= 1e-9
+    R_err = forward_kinematics(arm, q_cmd)[:3, :3].T @ T_goal[:3, :3]
+    assert np.max(np.abs(R_err - np.eye(3))) <= 1e-9
+    assert _wait_converged(client, arm, T_goal)[0]
+
+
+def test_eq54_path(system):
+    node, client = system
+    arm = node.params.arm
+    assert arm.name == "iiwa14"
+    Ts = eq54_circle(PATH_POINTS)
+    n_traj, n_cmd, seq = len(client.trajectories), client.n_commands(), client.last_report_seq()
+    client.send_path(Ts, rate_hz=PATH_RATE_HZ)
+    assert wait_for(lambda: len(client.trajectories) > n_traj, 30.0), "no planned_trajectory"
+    traj = client.trajectories[-1]
+    q, t = trajectory_to_arrays(traj)
+    assert list(traj.joint_names) == list(arm.joint_names) and traj.header.frame_id == "base_link"
+    assert q.shape == (PATH_POINTS, 7)                            # every point solved
+    err = np.linalg.norm(forward_kinematics(arm, q)[:, :3, 3] - Ts[:, :3, 3], axis=1)
+    assert err.max() <= 1e-12, err.max()
+    cfg = config_of(q)
+    assert np.all(cfg == cfg[0]), "configuration changed along the path"
+    dt = np.diff(t)
+    np.testing.assert_allclose(dt, 1.0 / PATH_RATE_HZ, atol=2e-9)   # the stamps set the timing
+    steps = np.abs(np.diff(q, axis=0))
+    assert np.all(steps <= arm.velocity_limit_rad_s * dt[:, None] + 1e-12)
+    solved = client.wait_report(seq, lambda s: values(s).get("target") == "path", 10.0)
+    assert solved is not None and solved.level == DiagnosticStatus.OK, solved
+    v = values(solved)
+    assert v["path_config_changes"] == "0" and v["path_failed_index"] == ""
+    assert float(v["path_max_joint_step_rad"]) == pytest.approx(steps.max(), rel=1e-12)
+    assert float(v["path_max_step_over_vmax_dt"]) <= 1.0
+    # Streaming: every point reaches the bridge, in order, then the arm settles on the last one.
+    done = client.wait_report(seq, lambda s: "streamed" in s.message, t[-1] + 15.0)
+    assert done is not None, f"path was not streamed to the end: {node.bridge.last_fault} {node.bridge.stats}"
+    assert client.n_commands() == n_cmd + PATH_POINTS
+    sent = np.array([list(m.position) for m in client.commands[n_cmd:]])
+    np.testing.assert_array_equal(sent, q)
+    assert _wait_converged(client, arm, Ts[-1])[0]
+
+
+def _far_joint_limit_pose(arm):
+    """Elbow beyond its limit: joint 4 does not depend on psi, so no arm angle can satisfy it."""
+    q = arm.mid_rad.copy()
+    q[1], q[3] = 0.3, arm.upper_rad[3] + 0.3
+    return forward_kinematics(arm, q)
+
+
+def _bad_cases(client, arm):
+    _, T_ok = _goal(arm)
+    nan = client.pose_msg(T_ok)
+    nan.pose.position.x = math.nan
+    wrong_frame = client.pose_msg(T_ok, frame_id="world")
+    zero_q = client.pose_msg(T_ok)
+    o = zero_q.pose.orientation
+    o.x = o.y = o.z = o.w = 0.0
+    unreachable = T_ok.copy()
+    unreachable[:3, 3] = [3.0, 0.0, 0.4]
+    fast = eq54_circle(5)                        # 72 deg of circle per 1 ms step: beyond v_max * dt
+    limits = np.stack([T_ok, _far_joint_limit_pose(arm)])
+    return [
+        ("nan", lambda: client.pose_pub.publish(nan), "not finite"),
+        ("frame", lambda: client.pose_pub.publish(wrong_frame), "differs from the base frame"),
+        ("zero_quaternion", lambda: client.pose_pub.publish(zero_q), "quaternion is zero"),
+        ("unreachable", lambda: client.send_pose(unreachable), "out of reach"),
+        ("joint_limit_pose", lambda: client.send_pose(_far_joint_limit_pose(arm)), "no feasible arm angle"),
+        ("velocity_path", lambda: client.send_path(fast, rate_hz=1000.0), "path stopped at point 1"),
+        ("joint_limit_path", lambda: client.send_path(limits, rate_hz=10.0), "path stopped at point 1"),
+        ("nan_path", lambda: client.send_path(np.stack([T_ok, np.full((4, 4), np.nan)])), "path point 1"),
+    ]
+
+
+def test_bad_input_leaves_node_alive_and_sends_nothing(system):
+    node, client = system
+    arm = node.params.arm
+    assert wait_for(node.worker.idle, 20.0)
+    for name, send, expect in _bad_cases(client, arm):
+        before_wire = node.bridge.commanded().copy()
+        before_cmds = node.bridge.stats.get("commands", 0)
+        n_cmd, seq, n_js = client.n_commands(), client.last_report_seq(), len(client.joint_states)
+        send()
+        status = client.wait_report(seq, lambda s: s.level == DiagnosticStatus.ERROR, 10.0)
+        assert status is not None, f"{name}: no error on /diagnostics"
+        assert expect in status.message, f"{name}: {status.message}"
+        time.sleep(0.2)
+        assert node.bridge.stats.get("commands", 0) == before_cmds, name
+        np.testing.assert_array_equal(node.bridge.commanded(), before_wire, err_msg=name)
+        assert client.n_commands() == n_cmd, name
+        assert node.bridge.state.name == "ENABLED", f"{name}: {node.bridge.last_fault} {node.bridge.stats}"
+        assert wait_for(lambda: len(client.joint_states) > n_js + 5, 2.0), f"{name}: joint_states stopped"
+    # Still serving: a good pose goes through afterwards.
+    q, T = _goal(arm)
+    n_cmd = client.n_commands()
+    client.send_pose(T)
+    assert wait_for(lambda: client.n_commands() == n_cmd + 1, 10.0)
+
+
+def test_services(system):
+    node, client = system
+    assert wait_for(node.worker.idle, 20.0)
+    refused = client.call("set_zero")
+    assert not refused.success and "DISABLED" in refused.message
+    assert node.bridge.state.name == "ENABLED"
+    assert client.call("estop").success and node.bridge.state.name == "ESTOP"
+    n_cmd, seq = client.n_commands(), client.last_report_seq()
+    client.send_pose(_goal(node.params.arm)[1])
+    status = client.wait_report(seq, lambda s: s.level == DiagnosticStatus.ERROR, 10.0)
+    assert status is not None and "BRIDGE_REFUSED" in values(status)["status"]
+    assert client.n_commands() == n_cmd
+    assert client.call("clear_fault").success and node.bridge.state.name == "DISABLED"
+    assert client.call("enable").success and node.bridge.state.name == "ENABLED"
+    assert client.call("disable").success and node.bridge.state.name == "DISABLED"
+    zeroed = client.call("set_zero")
+    assert zeroed.success, zeroed.message
+    # The bridge documents that joints report offset 0 (model angle = zero_offset_rad = 0) after set_zero.
+    assert wait_for(lambda: np.max(np.abs(client.latest_q())) <= RAD_PER_MDEG, 5.0)
+    bridge_diag = [s for d in client.diagnostics[-3:] for s in d.status if s.name == "armangle_ik: bridge"]
+    assert bridge_diag and values(bridge_diag[-1])["bridge_state"] == "DISABLED"
