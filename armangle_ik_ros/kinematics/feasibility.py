@@ -33,7 +33,7 @@ _COSINE = ((1, CS2), (5, CS6))
 def trig_roots(A, B, C):
     """Roots in [-pi, pi) of A sin psi + B cos psi + C = 0, elementwise: (...,) -> (..., 2), NaN if none."""
     R = np.hypot(A, B)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         x = -C / R
     valid = (R > 1e-14) & (np.abs(x) <= 1.0)
     s = np.arcsin(np.clip(np.where(valid, x, 0.0), -1.0, 1.0))
