@@ -11,6 +11,22 @@ from armangle_ik_ros.kinematics import _fast, solver
 pytestmark = pytest.mark.skipif(not _fast.AVAILABLE, reason="numba not installed")
 
 
+def objective(arm, Q, q_prev=None, beta=0.5, gamma=1.0):
+    """Eq. 46-47's joint term (+ minimum change); the pose term is ~1e-16 for both paths."""
+    f = beta * np.linalg.norm((Q - arm.mid_rad) / arm.half_range_rad, axis=-1)
+    if q_prev is not None:
+        f = f + gamma * np.linalg.norm((Q - q_prev) / arm.half_range_rad, axis=-1)
+    return f
+
+
+def assert_same_answers(arm, Qf, okf, Qr, okr, q_prev=None):
+    np.testing.assert_array_equal(okf, okr)
+    # Same optimum: objectives equal to rounding; joints equal up to the flatness of the objective there.
+    np.testing.assert_allclose(objective(arm, Qf[okf], None if q_prev is None else q_prev[okf]),
+                               objective(arm, Qr[okr], None if q_prev is None else q_prev[okr]), atol=1e-9)
+    np.testing.assert_allclose(Qf[okf], Qr[okr], atol=1e-5)
+
+
 @pytest.fixture
 def numpy_path(monkeypatch):
     def run(fn, *args, **kwargs):
@@ -46,24 +62,24 @@ def test_single_pose_kernel_matches_numpy(name, numpy_path):
             np.testing.assert_allclose(fast.q, ref.q, atol=1e-7)
 
 
-@pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14"])
+@pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"])
 def test_batch_kernel_matches_numpy(name, numpy_path):
+    """The kernel skips arcs by a lower bound of the objective (branch and bound); on 2000 poses per arm
+    it must still return the numpy reference's answer, which searches every arc."""
     arm = ArmModel.preset(name)
     rng = np.random.default_rng(52)
-    q = np.concatenate([rng.uniform(arm.lower_rad, arm.upper_rad, (200, 7)), rng.uniform(-math.pi, math.pi, (200, 7))])
+    q = np.concatenate([rng.uniform(arm.lower_rad, arm.upper_rad, (1000, 7)),
+                        rng.uniform(-math.pi, math.pi, (1000, 7))])
     Ts = forward_kinematics(arm, q)
     Ts[5, 0, 0] = np.nan
     Qf, okf = solve_batch(arm, Ts)
     Qr, okr = numpy_path(solve_batch, arm, Ts)
-    np.testing.assert_array_equal(okf, okr)
-    np.testing.assert_allclose(Qf[okf], Qr[okr], atol=1e-7)
+    assert_same_answers(arm, Qf, okf, Qr, okr)
     assert not okf[5]
     for cfg in ALL_CONFIGS[:2]:
         Qf, okf = solve_batch(arm, Ts, config=tuple(cfg))
         Qr, okr = numpy_path(solve_batch, arm, Ts, config=tuple(cfg))
-        np.testing.assert_array_equal(okf, okr)
-        np.testing.assert_allclose(Qf[okf], Qr[okr], atol=1e-7)
+        assert_same_answers(arm, Qf, okf, Qr, okr)
     Qf, okf = solve_batch(arm, Ts, q_prev=q)
     Qr, okr = numpy_path(solve_batch, arm, Ts, q_prev=q)
-    np.testing.assert_array_equal(okf, okr)
-    np.testing.assert_allclose(Qf[okf], Qr[okr], atol=1e-7)
+    assert_same_answers(arm, Qf, okf, Qr, okr, q_prev=q)

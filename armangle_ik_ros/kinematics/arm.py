@@ -69,25 +69,41 @@ class ArmModel:
             raise ValueError("velocity_limit_rad_s must be > 0 for every joint")
         vel.setflags(write=False)
         object.__setattr__(self, "velocity_limit_rad_s", vel)
+        # Derived arrays, computed once (the solver reads them on every call).
+        h = np.pi / 2
+        derived = {
+            "_d_m": np.array([self.d_bs_m, 0.0, self.d_se_m, 0.0, self.d_ew_m, 0.0, self.d_wt_m]),
+            "_alpha_rad": np.array([-h, h, -h, h, -h, h, 0.0]),
+            "_mid_rad": 0.5 * (self.upper_rad + self.lower_rad),
+            # A joint with equal limits would divide by zero in eq. 46; give it a tiny range instead.
+            "_half_range_rad": np.maximum(0.5 * (self.upper_rad - self.lower_rad), 1e-12),
+            "_geometry_m": np.array([self.d_bs_m, self.d_se_m, self.d_ew_m, self.d_wt_m]),
+        }
+        # (left writable: numba compiles separate kernels for read-only arrays)
+        for key, value in derived.items():
+            object.__setattr__(self, key, value)
 
     # Derived DH columns (Table 1) ------------------------------------------------------------
     @property
     def d_m(self) -> np.ndarray:
-        return np.array([self.d_bs_m, 0.0, self.d_se_m, 0.0, self.d_ew_m, 0.0, self.d_wt_m])
+        return self._d_m
 
     @property
     def alpha_rad(self) -> np.ndarray:
-        h = np.pi / 2
-        return np.array([-h, h, -h, h, -h, h, 0.0])
+        return self._alpha_rad
 
     @property
     def mid_rad(self) -> np.ndarray:
-        return 0.5 * (self.upper_rad + self.lower_rad)
+        return self._mid_rad
 
     @property
     def half_range_rad(self) -> np.ndarray:
-        # A joint with equal limits would divide by zero in eq. 46; give it a tiny range instead.
-        return np.maximum(0.5 * (self.upper_rad - self.lower_rad), 1e-12)
+        return self._half_range_rad
+
+    @property
+    def geometry_m(self) -> np.ndarray:
+        """(d_bs, d_se, d_ew, d_wt) in metres."""
+        return self._geometry_m
 
     def within_limits(self, q_rad, tol_rad: float = 0.0) -> bool:
         q = np.asarray(q_rad, dtype=float)

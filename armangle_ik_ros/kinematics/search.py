@@ -19,8 +19,26 @@ def normalized_joints(q, mid, half):
     return (q - mid) / half
 
 
+CUT_TOL_RAD = 1e-9
+_TANGENT_JOINTS = np.array([True, False, True, False, True, False, True])
+
+
+def resolve_cut(q, lo, hi, q_prev=None):
+    """A tangent-type joint at the atan2 cut (|t| = pi) whose limits allow both +pi and -pi has two joint
+    values for one physical angle; take the one nearer q_prev (else +pi), so that the answer does not hang
+    on the sign of a rounding error. Arrays broadcast over the last axis (7)."""
+    near = _TANGENT_JOINTS & (np.abs(np.abs(q) - np.pi) < CUT_TOL_RAD)
+    if not np.any(near):
+        return q
+    alt = q - 2.0 * np.pi * np.sign(q)
+    alt_ok = (alt >= lo - LIMIT_TOL_RAD) & (alt <= hi + LIMIT_TOL_RAD)
+    pick = (alt > q) if q_prev is None else (np.abs(alt - q_prev) < np.abs(q - q_prev))
+    return np.where(near & alt_ok & pick, alt, q)
+
+
 def search_objective(q, lo, hi, mid, half, beta, gamma, q_prev=None):
     """Objective at joint vectors q (Q, M, 7); +inf where a joint leaves [lo, hi] of its problem."""
+    q = resolve_cut(q, lo[:, None, :], hi[:, None, :], None if q_prev is None else q_prev[:, None, :])
     x = normalized_joints(q, mid, half)
     f = beta * np.sqrt(np.sum(x * x, axis=-1))
     if q_prev is not None and gamma != 0.0:

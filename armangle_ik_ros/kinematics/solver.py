@@ -18,7 +18,7 @@ from .arm_angle import (ALL_CONFIGS, AXIS_TOL_M, REACH_TOL, SHOULDER_TOL_M, coef
 from .feasibility import LIMIT_TOL_RAD, FeasibleDomain, arcs_from_mask, domain_from_arcs, elementary_arcs
 from . import _fast
 from .fk import forward_kinematics, pose_error
-from .search import interval_search
+from .search import interval_search, resolve_cut
 
 ORTHONORMAL_TOL = 1e-6
 
@@ -58,6 +58,9 @@ class SolveOptions:
         if int(self.n) != self.n or self.n < 3:
             raise ValueError(f"option n must be an integer >= 3, got {self.n}")
         self.n = int(self.n)
+        # The compiled kernel's argument vector.
+        self.packed = np.array([self.alpha, self.beta, self.gamma, self.n, self.eps, self.pos_tol_m,
+                                self.rot_tol_rad])
 
 
 class IKResult:
@@ -107,7 +110,15 @@ class IKResult:
                 f"config={self.config}, message={self.message!r})")
 
 
+_DEFAULT_OPTIONS = None
+
+
 def _options(options) -> SolveOptions:
+    global _DEFAULT_OPTIONS
+    if not options:
+        if _DEFAULT_OPTIONS is None:
+            _DEFAULT_OPTIONS = SolveOptions()
+        return _DEFAULT_OPTIONS
     unknown = set(options) - set(SolveOptions.__dataclass_fields__)
     if unknown:
         raise TypeError(f"unknown solver option(s): {sorted(unknown)}")
@@ -169,9 +180,9 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
     psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
     # Final joints: the well-conditioned form, unless rounding put it a hair outside a limit.
     args = (pr.K[ap], pr.theta4[ap], pr.config[ap, 0].astype(float), pr.config[ap, 2].astype(float), psi[:, None])
-    q = joints_from_coefficients(*args, precise=True)[:, 0]
-    q_plain = joints_from_coefficients(*args, precise=False)[:, 0]
     lo, hi = pr.lo[ap], pr.hi[ap]
+    q = resolve_cut(joints_from_coefficients(*args, precise=True)[:, 0], lo, hi, qp)
+    q_plain = resolve_cut(joints_from_coefficients(*args, precise=False)[:, 0], lo, hi, qp)
     inside = np.all((q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD), axis=1)
     q = np.where(inside[:, None], q, q_plain)
     inside = np.all((q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD), axis=1)
@@ -201,20 +212,26 @@ def _limits(arm, lower_rad, upper_rad):
 
 
 def _precheck(arm, T):
-    """Return (status, message) for a pose that cannot be searched, else (None, flags)."""
-    if not validate_poses(T[None])[0]:
+    """Return (status, message) for a pose that cannot be searched, else (None, notes)."""
+    if _fast.AVAILABLE:
+        code, dist, cos_t4, rho = _fast.precheck_one(T, arm.geometry_m)
+    else:
+        valid = validate_poses(T[None])[0]
+        p_sw, dist_a, cos_a = wrist_geometry(arm, T[None])
+        dist, cos_t4, rho = float(dist_a[0]), float(cos_a[0]), float(np.hypot(p_sw[0, 0], p_sw[0, 1]))
+        code = 1 if not valid else 2 if dist < SHOULDER_TOL_M else 3 if abs(cos_t4) > 1.0 + REACH_TOL else 0
+    if code == 1:
         return IKStatus.INVALID_INPUT, "pose is not finite or its rotation is not orthonormal and right-handed"
-    p_sw, dist, cos_t4 = wrist_geometry(arm, T[None])
-    if dist[0] < SHOULDER_TOL_M:
+    if code == 2:
         return IKStatus.SINGULAR, "wrist at the shoulder centre: the arm-angle reference is undefined (no fallback)"
-    if abs(cos_t4[0]) > 1.0 + REACH_TOL:
+    if code == 3:
         reach = (abs(arm.d_se_m - arm.d_ew_m), arm.d_se_m + arm.d_ew_m)
-        return IKStatus.UNREACHABLE, (f"wrist out of reach: |p_SW| = {dist[0]:.6f} m, reachable "
+        return IKStatus.UNREACHABLE, (f"wrist out of reach: |p_SW| = {dist:.6f} m, reachable "
                                       f"[{reach[0]:.6f}, {reach[1]:.6f}] m")
     notes = []
-    if np.hypot(p_sw[0, 0], p_sw[0, 1]) <= AXIS_TOL_M:
+    if rho <= AXIS_TOL_M:
         notes.append("wrist on the base z axis: reference theta1 fixed to 0 (fallback)")
-    if abs(cos_t4[0]) >= 1.0 - 1e-12:
+    if abs(cos_t4) >= 1.0 - 1e-12:
         notes.append("elbow fully stretched or folded: lambda4 = +-1 coincide")
     return None, notes
 
@@ -288,9 +305,7 @@ def _domains_of(arm, T, configs, lo, hi) -> dict:
 
 
 def _kernel_args(arm, opts):
-    geom = np.array([arm.d_bs_m, arm.d_se_m, arm.d_ew_m, arm.d_wt_m])
-    packed = np.array([opts.alpha, opts.beta, opts.gamma, opts.n, opts.eps, opts.pos_tol_m, opts.rot_tol_rad])
-    return geom, packed
+    return arm.geometry_m, opts.packed
 
 
 def _solve_fast(arm, T, qp, stages, lo, hi, opts, notes) -> IKResult:
@@ -301,18 +316,14 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, notes) -> IKResult:
     examined = []
     for configs in stages:
         configs = np.ascontiguousarray(configs, dtype=np.int64)
-        C = len(configs)
-        out_q = np.full((C, 7), np.nan)
-        out_total = np.full(C, np.inf)
-        out_psi = np.full(C, np.nan)
+        q = np.empty(7)
+        info = np.empty(5)
         _fast.solve_configs(T, geom, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev, configs,
-                            arm.d_m, arm.alpha_rad, packed, out_q, out_total, out_psi)
+                            arm.d_m, arm.alpha_rad, packed, np.ones(len(configs), dtype=bool), q, info)
         examined.append(configs)
-        if np.any(np.isfinite(out_total)):
-            i = int(np.argmin(out_total))
-            q = out_q[i].copy()
-            cfg = tuple(int(c) for c in configs[i])
-            perr, aerr = pose_error(T, forward_kinematics(arm, q))
+        if info[0] >= 0:
+            cfg = tuple(int(c) for c in configs[int(info[0])])
+            perr, aerr = info[3], info[4]
             notes = list(notes)
             if abs(math.sin(q[1])) < 1e-9:
                 notes.append("shoulder singular (theta2 = 0): theta1 + theta3 fixed, theta3 = 0 (fallback)")
@@ -324,16 +335,21 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, notes) -> IKResult:
             def lazy(cfg=cfg, all_cfgs=all_cfgs):
                 doms = _domains_of(arm, T, all_cfgs, lo, hi)
                 return doms[cfg], doms
-            return IKResult(True, status, q, float(out_psi[i]), cfg, message="; ".join(notes),
-                            objective=float(out_total[i]), position_error_m=float(perr),
+            return IKResult(True, status, q, float(info[2]), cfg, message="; ".join(notes),
+                            objective=float(info[1]), position_error_m=float(perr),
                             orientation_error_rad=float(aerr), lazy=lazy)
     all_cfgs = np.concatenate(examined)
-    doms = _domains_of(arm, T, all_cfgs, lo, hi)
     preferred = tuple(int(c) for c in stages[0][0])
-    empty = all(d.empty for d in doms.values())
-    why = ("no feasible arm angle under the joint limits in any allowed configuration" if empty else
-           "feasible arm angles exist but no candidate passed the forward-kinematics check")
-    return IKResult(False, IKStatus.JOINT_LIMITS, domain=doms.get(preferred), message=why, domains=doms)
+
+    def lazy_fail(all_cfgs=all_cfgs, preferred=preferred):
+        doms = _domains_of(arm, T, all_cfgs, lo, hi)
+        return doms.get(preferred), doms
+    return IKResult(False, IKStatus.JOINT_LIMITS, message=_JOINT_LIMITS_WHY, lazy=lazy_fail)
+
+
+# The kernel verifies every candidate, so a configuration with feasible arcs but no verified candidate
+# would be a numerical failure; the numpy path tells the two apart, the kernel reports them together.
+_JOINT_LIMITS_WHY = "no feasible arm angle under the joint limits in any allowed configuration"
 
 
 def solve_all(arm: ArmModel, T, **options) -> dict:
