@@ -9,3 +9,17 @@ if "ARMANGLE_TEST_DOMAIN_ID" not in os.environ:
     # Distinct per test session (0..101 are the valid Fast DDS domain ids on Linux defaults).
     os.environ["ARMANGLE_TEST_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 101))
 os.environ["ROS_DOMAIN_ID"] = os.environ["ARMANGLE_TEST_DOMAIN_ID"]
+
+
+# CI installs every optional peer (TRAC-IK, system PyKDL, numba, rclpy); there a skip would hide a
+# missing dependency, so ARMANGLE_IK_REQUIRE_ALL=1 turns every skip into a failure.
+import pytest  # noqa: E402
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    if report.skipped and os.environ.get("ARMANGLE_IK_REQUIRE_ALL") == "1":
+        report.outcome = "failed"
+        report.longrepr = f"skipped, but ARMANGLE_IK_REQUIRE_ALL=1 requires it to run: {report.longrepr}"
