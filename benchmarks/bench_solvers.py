@@ -151,14 +151,19 @@ def evaluate(arm, Ts, res: PeerResult, limit_tol_rad: float = DEFAULT_LIMIT_TOL_
 
 def run_benchmark(n: int = 1000, seed: int = 0, solvers=None, tracik_timeout_s: float = 0.005,
                   kdl_max_iter: int = 100, limit_tol_rad: float = DEFAULT_LIMIT_TOL_RAD,
-                  progress=None) -> dict:
+                  progress=None, rounds: int = 1) -> dict:
     """Run `solvers` (names from ALL_SOLVERS, default all) on both target sets; return every number.
+
+    rounds: every solver runs that many times, round-robin, and each is reported from its fastest round
+    (the same rule for all), so that a burst of load on a shared machine does not land on one solver only.
 
     Result: {"config", "environment", "sets": {set: {solver: metrics | {"skipped": why}}},
              "comparison": {set: {...ratios...}}, "targets": {...pass/fail...}}.
     """
     if n < 2:
         raise ValueError(f"n must be >= 2, got {n}")
+    if rounds < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
     registry = make_solvers(tracik_timeout_s, kdl_max_iter)
     names = list(ALL_SOLVERS if solvers is None else solvers)
     unknown = [s for s in names if s not in registry]
@@ -167,23 +172,30 @@ def run_benchmark(n: int = 1000, seed: int = 0, solvers=None, tracik_timeout_s: 
     report = {
         "config": {"n": n, "seed": seed, "solvers": names, "tracik_timeout_s": tracik_timeout_s,
                    "kdl_max_iter": kdl_max_iter, "limit_tol_rad": limit_tol_rad,
-                   "tolerances": list(TOLERANCES)},
+                   "tolerances": list(TOLERANCES), "rounds": rounds},
         "environment": _environment(),
         "sets": {},
         "comparison": {},
     }
     for set_name, (arm, Ts) in target_sets(n, seed).items():
-        rows, masks = {}, {}
-        for name in names:
-            if progress:
-                progress(f"{set_name}: {name} ...")
-            try:
-                res = registry[name](arm, Ts)
-            except PeerUnavailable as exc:
-                rows[name] = {"skipped": str(exc)}
-                continue
+        rows, masks, fastest = {}, {}, {}
+        for r in range(rounds):
+            for name in names:
+                if name in rows and "skipped" in rows[name]:
+                    continue
+                if progress:
+                    progress(f"{set_name}: {name} (round {r + 1}/{rounds}) ...")
+                try:
+                    res = registry[name](arm, Ts)
+                except PeerUnavailable as exc:
+                    rows[name] = {"skipped": str(exc)}
+                    continue
+                if name not in fastest or res.seconds_total < fastest[name].seconds_total:
+                    fastest[name] = res
+        for name, res in fastest.items():
             rows[name] = evaluate(arm, Ts, res, limit_tol_rad)
             masks[name] = success_masks(arm, Ts, res, limit_tol_rad)
+        rows = {name: rows[name] for name in names if name in rows}
         report["sets"][set_name] = rows
         report["comparison"][set_name] = _compare(rows)
         report["comparison"][set_name]["peer_solved_ours_not"] = _peer_wins(masks)
@@ -275,7 +287,7 @@ def format_report(report: dict) -> str:
     lines = []
     cfg = report["config"]
     env = report["environment"]
-    lines.append(f"n={cfg['n']} seed={cfg['seed']}  python {env['python']}  numpy {env['numpy']}  "
+    lines.append(f"n={cfg['n']} seed={cfg['seed']} rounds={cfg.get('rounds', 1)} (fastest kept)  python {env['python']}  numpy {env['numpy']}  "
                  f"pytracik {env.get('pytracik')}  cpu {env.get('cpu_model')}")
     tols = cfg["tolerances"]
     for set_name, rows in report["sets"].items():
@@ -326,10 +338,13 @@ def main(argv=None) -> int:
     ap.add_argument("--kdl-max-iter", type=int, default=100)
     ap.add_argument("--limit-tol-rad", type=float, default=DEFAULT_LIMIT_TOL_RAD,
                     help="joint-limit allowance in the success check (default %(default)g)")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="round-robin runs per solver, each reported from its fastest (default %(default)d)")
     ap.add_argument("--json", type=Path, default=None, help="write every number to this JSON file")
     args = ap.parse_args(argv)
     report = run_benchmark(args.n, args.seed, args.solvers, args.tracik_timeout_s, args.kdl_max_iter,
-                           args.limit_tol_rad, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+                           args.limit_tol_rad, progress=lambda msg: print(msg, file=sys.stderr, flush=True),
+                           rounds=args.rounds)
     print(format_report(report))
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))

@@ -268,6 +268,23 @@ def test_benchmark_runs_dls_and_reports(bench):
         bench.run_benchmark(n=6, solvers=["nope"])
 
 
+def test_benchmark_rounds_keep_each_solvers_fastest_run(bench, monkeypatch):
+    calls = []
+
+    def fake(arm, Ts):  # the second round is the fast one
+        calls.append(len(Ts))
+        seconds = 2.0 if len(calls) == 1 else 1.0
+        return bench.PeerResult("fake", np.full((len(Ts), 7), np.nan), np.zeros(len(Ts), bool), seconds)
+
+    monkeypatch.setattr(bench, "make_solvers", lambda *a, **k: {"dls": fake})
+    report = bench.run_benchmark(n=4, seed=0, solvers=["dls"], rounds=2)
+    assert len(calls) == 4  # 2 rounds x 2 target sets
+    assert report["config"]["rounds"] == 2
+    assert report["sets"]["iiwa14_reachable"]["dls"]["seconds_total"] == 1.0
+    with pytest.raises(ValueError, match="rounds"):
+        bench.run_benchmark(n=4, solvers=["dls"], rounds=0)
+
+
 def test_benchmark_skips_unavailable_peer(bench, monkeypatch):
     monkeypatch.setitem(sys.modules, "pytracik", None)
     report = bench.run_benchmark(n=4, seed=0, solvers=["tracik_1e-5"])

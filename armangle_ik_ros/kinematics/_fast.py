@@ -144,9 +144,13 @@ if AVAILABLE:
 
     @njit(cache=True)
     def joints_one(K, t4, l2, l6, psi, precise, q):
-        """Joints at one arm angle into q (7,) (see arm_angle.joints_from_coefficients)."""
-        s = math.sin(psi)
-        c = math.cos(psi)
+        """Joints at one arm angle into q (7,) (see arm_angle.joints_from_coefficients).
+        Returns the singular-fallback flags: 1 shoulder (theta3 = 0), 2 wrist (theta5 = 0)."""
+        return joints_sc(K, t4, l2, l6, math.sin(psi), math.cos(psi), precise, q)
+
+    @njit(cache=True, inline="always")
+    def joints_sc(K, t4, l2, l6, s, c, precise, q):
+        """joints_one given s = sin(psi), c = cos(psi)."""
         fn1 = _row(K, FN1, s, c)
         fd1 = _row(K, FD1, s, c)
         c2 = min(1.0, max(-1.0, _row(K, CS2, s, c)))
@@ -175,12 +179,15 @@ if AVAILABLE:
         else:
             t2 = l2 * math.acos(c2)
             t6 = l6 * math.acos(c6)
+        flags = 0
         if s2sq < SINGULAR_SIN * SINGULAR_SIN and c2 > 0.0:
             t3 = 0.0
             t1 = math.atan2(_row(K, SN13, s, c), _row(K, SD13, s, c))
+            flags |= 1
         if s6sq < SINGULAR_SIN * SINGULAR_SIN and c6 > 0.0:
             t5 = 0.0
             t7 = math.atan2(_row(K, SN57, s, c), _row(K, SD57, s, c))
+            flags |= 2
         q[0] = t1
         q[1] = t2
         q[2] = t3
@@ -188,6 +195,7 @@ if AVAILABLE:
         q[4] = t5
         q[5] = t6
         q[6] = t7
+        return flags
 
     @njit(cache=True)
     def _resolve_cut(q, lo, hi, qprev, has_prev):
@@ -280,13 +288,10 @@ if AVAILABLE:
         q = np.empty(7)
         for k in range(E):
             psi = 0.5 * (bounds[k] + bounds[k + 1])
-            joints_one(K, t4, 1.0, 1.0, psi, False, q)
+            flags = joints_one(K, t4, 1.0, 1.0, psi, False, q)
             qbase[k, :] = q
-            sp, cp = math.sin(psi), math.cos(psi)
-            fn1, fd1, c2 = _row(K, FN1, sp, cp), _row(K, FD1, sp, cp), _row(K, CS2, sp, cp)
-            fn5, fd5, c6 = _row(K, FN5, sp, cp), _row(K, FD5, sp, cp), _row(K, CS6, sp, cp)
-            sing[k, 0] = fn1 * fn1 + fd1 * fd1 < SINGULAR_SIN * SINGULAR_SIN and c2 > 0.0
-            sing[k, 1] = fn5 * fn5 + fd5 * fd5 < SINGULAR_SIN * SINGULAR_SIN and c6 > 0.0
+            sing[k, 0] = (flags & 1) != 0
+            sing[k, 1] = (flags & 2) != 0
         return E
 
     @njit(cache=True)
@@ -648,9 +653,14 @@ if AVAILABLE:
             # A window end that is a sample taken before (the best sample's neighbour in the last pass, or
             # an arc end, sampled in the first pass) cannot beat f_opt: skipping it changes nothing.
             m_best = -1
-            for mm in range(1 if skip_left else 0, n - 1 if skip_right else n):
+            m0 = 1 if skip_left else 0
+            # Equally spaced samples: sin/cos by rotating through h (angle addition) instead of per sample.
+            sa, ca = math.sin(a + h * m0), math.cos(a + h * m0)
+            sh, ch = math.sin(h), math.cos(h)
+            for mm in range(m0, n - 1 if skip_right else n):
                 psi = a + h * mm
-                joints_one(K, t4, l2, l6, psi, False, q)
+                joints_sc(K, t4, l2, l6, sa, ca, False, q)
+                sa, ca = sa * ch + ca * sh, ca * ch - sa * sh
                 f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
                 if f < f_opt:
                     f_opt = f

@@ -256,15 +256,14 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
         if qp.shape != (7,) or not np.all(np.isfinite(qp)):
             return IKResult(False, IKStatus.INVALID_INPUT, message="q_prev must be 7 finite joint angles")
     lo, hi = _limits(arm, lower_rad, upper_rad)
-    if np.any(lo > hi):
+    if (lower_rad is not None or upper_rad is not None) and (lo > hi).any():
         return IKResult(False, IKStatus.JOINT_LIMITS, message="the requested joint windows are empty")
     if config is not None:
-        stages = [np.array([_check_config(config)])]
+        stages = [np.array([_check_config(config)], dtype=np.int64)]
     elif qp is not None:
-        own = np.array([config_of(qp)])
-        stages = [own, ALL_CONFIGS[~np.all(ALL_CONFIGS == own, axis=1)]]
+        stages = _STAGES_FROM_OWN[_config_index(qp)]
     else:
-        stages = [ALL_CONFIGS]
+        stages = [_ALL_CONFIGS_I64]
     if _fast.AVAILABLE:
         return _solve_fast(arm, T, qp, stages, lo, hi, opts, notes)
     Ts = T[None]
@@ -304,6 +303,17 @@ def _domains_of(arm, T, configs, lo, hi) -> dict:
             for i in range(P)}
 
 
+# Stages of the configuration search, built once: all 8, or q_prev's own first and then the other 7.
+_ALL_CONFIGS_I64 = np.ascontiguousarray(ALL_CONFIGS, dtype=np.int64)
+_STAGES_FROM_OWN = [[_ALL_CONFIGS_I64[i:i + 1], np.delete(_ALL_CONFIGS_I64, i, axis=0)] for i in range(8)]
+_USE_ALL = {n: np.ones(n, dtype=bool) for n in (1, 7, 8)}
+
+
+def _config_index(q):
+    """Row of ALL_CONFIGS holding config_of(q) (sign of theta2, theta4, theta6; 0 counts as +1)."""
+    return (4 if q[1] < 0 else 0) + (2 if q[3] < 0 else 0) + (1 if q[5] < 0 else 0)
+
+
 def _kernel_args(arm, opts):
     return arm.geometry_m, opts.packed
 
@@ -315,11 +325,10 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, notes) -> IKResult:
     qprev = qp if has_prev else np.zeros(7)
     examined = []
     for configs in stages:
-        configs = np.ascontiguousarray(configs, dtype=np.int64)
         q = np.empty(7)
         info = np.empty(5)
         _fast.solve_configs(T, geom, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev, configs,
-                            arm.d_m, arm.alpha_rad, packed, np.ones(len(configs), dtype=bool), q, info)
+                            arm.d_m, arm.alpha_rad, packed, _USE_ALL[len(configs)], q, info)
         examined.append(configs)
         if info[0] >= 0:
             cfg = tuple(int(c) for c in configs[int(info[0])])
@@ -330,7 +339,7 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, notes) -> IKResult:
             if abs(math.sin(q[5])) < 1e-9:
                 notes.append("wrist singular (theta6 = 0): theta5 + theta7 fixed, theta5 = 0 (fallback)")
             status = IKStatus.SINGULAR if notes else IKStatus.OK
-            all_cfgs = np.concatenate(examined)
+            all_cfgs = examined[0] if len(examined) == 1 else np.concatenate(examined)
 
             def lazy(cfg=cfg, all_cfgs=all_cfgs):
                 doms = _domains_of(arm, T, all_cfgs, lo, hi)
