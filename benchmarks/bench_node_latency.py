@@ -37,11 +37,11 @@ def helix(arm, n: int, rate_hz: float) -> np.ndarray:
     q0 = arm.mid_rad + 0.3 * arm.half_range_rad * np.array([1, 0.5, -1, 1, 0.5, -0.5, 1.0])
     T0 = forward_kinematics(arm, q0)
     t = np.arange(n) / rate_hz
-    w = 2 * np.pi / 5.0                       # one turn per 5 s, radius 3 cm, rising 5 mm/s: never repeats
+    w = 2 * np.pi / 5.0                       # one turn per 5 s, radius 3 cm, sinking 5 mm/s: never repeats
     Ts = np.tile(T0, (n, 1, 1))
     Ts[:, 0, 3] += 0.03 * (np.cos(w * t) - 1.0)
     Ts[:, 1, 3] += 0.03 * np.sin(w * t)
-    Ts[:, 2, 3] += 0.005 * t
+    Ts[:, 2, 3] -= 0.005 * t                  # downwards: rising leaves the reach after ~9.8 s
     return Ts
 
 
@@ -124,9 +124,18 @@ def main(argv=None) -> int:
         rclpy.shutdown()
         node.terminate()
         try:
-            node.wait(20)
+            _, err = node.communicate(timeout=20)
         except subprocess.TimeoutExpired:
             node.kill()
+            _, err = node.communicate()
+        # Why the node rejected targets, if it did (its error log, grouped by message).
+        reasons = {}
+        for line in (err or "").splitlines():
+            if "[ERROR]" in line:
+                key = line.split("]: ", 1)[-1][:100]
+                reasons[key] = reasons.get(key, 0) + 1
+        for key, count in sorted(reasons.items(), key=lambda kv: -kv[1])[:5]:
+            print(f"  node error x{count}: {key}")
 
 
 if __name__ == "__main__":
