@@ -83,3 +83,34 @@ def test_batch_kernel_matches_numpy(name, numpy_path):
     Qf, okf = solve_batch(arm, Ts, q_prev=q)
     Qr, okr = numpy_path(solve_batch, arm, Ts, q_prev=q)
     assert_same_answers(arm, Qf, okf, Qr, okr, q_prev=q)
+
+
+@pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"])
+def test_kernel_domain_arcs_match_the_numpy_domain(name):
+    """The kernel's per-configuration arcs (shared partition, limit bitmasks, lambda = -1 by symmetry) are
+    the numpy closed-form domain, also at the shoulder/wrist singular fallbacks (theta2 = 0, theta6 = 0)."""
+    from armangle_ik_ros.kinematics import feasible_arm_angles
+
+    arm = ArmModel.preset(name)
+    rng = np.random.default_rng(53)
+    q = rng.uniform(arm.lower_rad, arm.upper_rad, (120, 7))
+    q[40:60, 1] = 0.0
+    q[60:80, 5] = 0.0
+    q[80:100, [1, 5]] = 0.0
+    Ts = forward_kinematics(arm, q)
+    K = np.empty((14, 3))
+    arcs_lo = np.empty(2 * _fast.MAX_ROOTS + 2)
+    arcs_hi = np.empty(2 * _fast.MAX_ROOTS + 2)
+    lo, hi = arm.lower_rad.copy(), arm.upper_rad.copy()
+    n_compared = 0
+    for T in Ts:
+        for cfg in ALL_CONFIGS:
+            t4 = _fast.coefficients_one(T, *arm.geometry_m, float(cfg[1]), K)
+            n = _fast.domain_arcs(K, t4, float(cfg[0]), float(cfg[2]), lo, hi, arcs_lo, arcs_hi)
+            ref = feasible_arm_angles(arm, T, tuple(cfg)).arcs
+            got = sorted(zip(arcs_lo[:n], arcs_hi[:n]))
+            assert len(got) == len(ref), (cfg, got, ref)
+            np.testing.assert_allclose(np.array(got).reshape(-1, 2), np.array(sorted(ref)).reshape(-1, 2),
+                                       atol=1e-9)
+            n_compared += n
+    assert n_compared > 100  # the poses do have feasible arcs to compare

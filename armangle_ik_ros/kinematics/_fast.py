@@ -58,8 +58,9 @@ if AVAILABLE:
         t1 = math.atan2(py, px) if rho > AXIS_TOL_M else 0.0
         t2 = math.atan2(rho, pz) - math.atan2(vx, vz)
         c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
+        buf = np.empty((14, 3, 3))  # one allocation for all the 3x3 work matrices (hot path)
         # R03_ref = Rz(t1) Ry(t2) Rx(-pi/2)
-        RzRy = np.empty((3, 3))
+        RzRy = buf[0]
         RzRy[0, 0] = c1 * c2
         RzRy[0, 1] = -s1
         RzRy[0, 2] = c1 * s2
@@ -69,37 +70,38 @@ if AVAILABLE:
         RzRy[2, 0] = -s2
         RzRy[2, 1] = 0.0
         RzRy[2, 2] = c2
-        R0 = np.empty((3, 3))
+        R0 = buf[1]
         for i in range(3):  # times Rx(-pi/2) = [[1,0,0],[0,0,1],[0,-1,0]]
             R0[i, 0] = RzRy[i, 0]
             R0[i, 1] = -RzRy[i, 2]
             R0[i, 2] = RzRy[i, 1]
         d = max(dist, SHOULDER_TOL_M)
         ux, uy, uz = px / d, py / d, pz / d
-        U = np.zeros((3, 3))
+        U = buf[2]
+        U[:, :] = 0.0
         U[0, 1] = -uz
         U[0, 2] = uy
         U[1, 0] = uz
         U[1, 2] = -ux
         U[2, 0] = -uy
         U[2, 1] = ux
-        UU = np.empty((3, 3))
+        UU = buf[3]
         _mm3(U, U, UU)
-        uu = np.empty((3, 3))
+        uu = buf[4]
         uvec = (ux, uy, uz)
         for i in range(3):
             for j in range(3):
                 uu[i, j] = uvec[i] * uvec[j]
                 UU[i, j] = -UU[i, j]
-        As = np.empty((3, 3))
-        Bs = np.empty((3, 3))
-        Cs = np.empty((3, 3))
+        As = buf[5]
+        Bs = buf[6]
+        Cs = buf[7]
         _mm3(U, R0, As)
         _mm3(UU, R0, Bs)
         _mm3(uu, R0, Cs)
         # R34^T = (Rz(t4) Rx(pi/2))^T; Rz(t4) Rx(pi/2) = [[c,0,s],[s,0,-c],[0,1,0]]
         c, s = math.cos(t4), math.sin(t4)
-        R34t = np.empty((3, 3))
+        R34t = buf[8]
         R34t[0, 0] = c
         R34t[0, 1] = s
         R34t[0, 2] = 0.0
@@ -110,9 +112,9 @@ if AVAILABLE:
         R34t[2, 1] = -c
         R34t[2, 2] = 0.0
         R07 = T[:3, :3]
-        tmp = np.empty((3, 3))
-        tmp2 = np.empty((3, 3))
-        W = np.empty((3, 3, 3))
+        tmp = buf[9]
+        tmp2 = buf[10]
+        W = buf[11:14]
         for m in range(3):
             S = As if m == 0 else (Bs if m == 1 else Cs)
             for i in range(3):
@@ -248,12 +250,18 @@ if AVAILABLE:
             return max(lo_j, 0.0), min(hi_j, PI)
         return max(-hi_j, 0.0), min(-lo_j, PI)
 
+    @njit(cache=True, inline="always")
+    def _in_limits(x, lo_j, hi_j):
+        return lo_j - LIMIT_TOL_RAD <= x <= hi_j + LIMIT_TOL_RAD
+
     @njit(cache=True)
-    def partition(K, t4, lo, hi, bounds, qbase, sing):
+    def partition(K, t4, lo, hi, bounds, masks):
         """Elementary arcs shared by the four (lambda2, lambda6) configurations of one elbow branch: every
         root at which any joint of any of them meets a limit (see feasibility.limit_roots), sorted into
-        bounds, and the joints at each piece's midpoint for lambda2 = lambda6 = +1 in qbase (E, 7), with
-        sing (E, 2) flagging the shoulder/wrist singular fallback. Returns the number of pieces E."""
+        bounds. masks[k] says which joints are within their limits at piece k's midpoint: bit j for the
+        lambda = +1 value of joint j, bit 7 + j for the lambda = -1 value (see _config_need).
+        lambda = -1 joints follow from the +1 ones: atan2(-y, -x) = atan2(y, x) + pi and -acos(.), except
+        where the singular fallback fixed t3 = 0 (t5 = 0). Returns the number of pieces E."""
         roots = np.empty(2 * MAX_ROOTS)
         m = 0
         for jj in range(2):
@@ -289,60 +297,58 @@ if AVAILABLE:
         for k in range(E):
             psi = 0.5 * (bounds[k] + bounds[k + 1])
             flags = joints_one(K, t4, 1.0, 1.0, psi, False, q)
-            qbase[k, :] = q
-            sing[k, 0] = (flags & 1) != 0
-            sing[k, 1] = (flags & 2) != 0
+            mk = 0
+            for j in range(7):
+                if _in_limits(q[j], lo[j], hi[j]):
+                    mk |= 1 << j
+            # lambda2 = -1 (joints 1-3), lambda6 = -1 (joints 5-7)
+            for j in (0, 1, 2, 4, 5, 6):
+                if j == 1 or j == 5:
+                    alt = -q[j]
+                elif (flags & (1 if j < 3 else 2)) != 0:
+                    alt = q[j]
+                else:
+                    alt = _wrap(q[j] + PI)
+                if _in_limits(alt, lo[j], hi[j]):
+                    mk |= 1 << (7 + j)
+            masks[k] = mk
         return E
 
+    @njit(cache=True, inline="always")
+    def _config_need(l2, l6):
+        """The bits of partition's masks that configuration (l2, ., l6) needs set."""
+        need = 1 << 3
+        for j in (0, 1, 2):
+            need |= 1 << (j if l2 > 0 else 7 + j)
+        for j in (4, 5, 6):
+            need |= 1 << (j if l6 > 0 else 7 + j)
+        return need
+
     @njit(cache=True)
-    def arcs_of_config(bounds, E, qbase, sing, l2, l6, lo, hi, arcs_lo, arcs_hi):
+    def arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi):
         """Feasible arcs of one configuration on a shared partition (see feasibility.elementary_arcs and
-        arcs_from_mask). lambda = -1 joints follow from the +1 ones: atan2(-y, -x) = atan2(y, x) + pi and
-        -acos(.), except where the singular fallback already fixed t3 = 0 (t5 = 0). Returns the count."""
+        arcs_from_mask). Returns the count."""
         for jj in range(2):
             j = 1 if jj == 0 else 5
             mlo, mhi = _cos_window(lo[j], hi[j], l2 if jj == 0 else l6)
             if mlo > mhi:
                 return 0
-        ok = np.empty(E, dtype=np.bool_)
-        wide = np.empty(E, dtype=np.bool_)
-        jok = np.empty((E, 7), dtype=np.bool_)
-        q = np.empty(7)
-        for k in range(E):
-            q[:] = qbase[k]
-            if l2 < 0:
-                q[1] = -q[1]
-                if not sing[k, 0]:
-                    q[0] = _wrap(q[0] + PI)
-                    q[2] = _wrap(q[2] + PI)
-            if l6 < 0:
-                q[5] = -q[5]
-                if not sing[k, 1]:
-                    q[4] = _wrap(q[4] + PI)
-                    q[6] = _wrap(q[6] + PI)
-            for j in range(7):
-                jok[k, j] = lo[j] - LIMIT_TOL_RAD <= q[j] <= hi[j] + LIMIT_TOL_RAD
-            wide[k] = bounds[k + 1] - bounds[k] >= ZERO_WIDTH_RAD
+        need = _config_need(l2, l6)
         any_wide = False
         for k in range(E):
-            any_wide |= wide[k]
+            any_wide |= bounds[k + 1] - bounds[k] >= ZERO_WIDTH_RAD
+        ok = np.empty(E, dtype=np.bool_)
         for k in range(E):
-            if wide[k] or not any_wide:
-                good = True
-                for j in range(7):
-                    good &= jok[k, j]
-                ok[k] = good
+            if not any_wide or bounds[k + 1] - bounds[k] >= ZERO_WIDTH_RAD:
+                ok[k] = (masks[k] & need) == need
             else:  # zero width: feasible only if its wide neighbours (cyclic) are, per joint
                 p = (k - 1) % E
-                while not wide[p]:
+                while not bounds[p + 1] - bounds[p] >= ZERO_WIDTH_RAD:
                     p = (p - 1) % E
                 nx = (k + 1) % E
-                while not wide[nx]:
+                while not bounds[nx + 1] - bounds[nx] >= ZERO_WIDTH_RAD:
                     nx = (nx + 1) % E
-                good = True
-                for j in range(7):
-                    good &= jok[p, j] and jok[nx, j]
-                ok[k] = good
+                ok[k] = (masks[p] & masks[nx] & need) == need
         n_arcs = 0
         k = 0
         while k < E:
@@ -368,10 +374,9 @@ if AVAILABLE:
         if t4 < lo[3] - LIMIT_TOL_RAD or t4 > hi[3] + LIMIT_TOL_RAD:
             return 0
         bounds = np.empty(2 * MAX_ROOTS + 2)
-        qbase = np.empty((2 * MAX_ROOTS + 1, 7))
-        sing = np.empty((2 * MAX_ROOTS + 1, 2), dtype=np.bool_)
-        E = partition(K, t4, lo, hi, bounds, qbase, sing)
-        return arcs_of_config(bounds, E, qbase, sing, l2, l6, lo, hi, arcs_lo, arcs_hi)
+        masks = np.empty(2 * MAX_ROOTS + 1, dtype=np.int64)
+        E = partition(K, t4, lo, hi, bounds, masks)
+        return arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi)
 
     @njit(cache=True)
     def _fk_error(d, alpha, q, Td):
@@ -735,8 +740,7 @@ if AVAILABLE:
         n_all = 0
         beta, gamma = opts[1], opts[2]
         bounds = np.empty((2, 2 * MAX_ROOTS + 2))
-        qbase = np.empty((2, 2 * MAX_ROOTS + 1, 7))
-        sing = np.empty((2, 2 * MAX_ROOTS + 1, 2), dtype=np.bool_)
+        masks = np.empty((2, 2 * MAX_ROOTS + 1), dtype=np.int64)
         n_pieces = np.zeros(2, dtype=np.int64)
         spec = np.empty((2, N_SPEC))
         qa = np.empty(7)
@@ -751,12 +755,12 @@ if AVAILABLE:
                 t4[bb] = coefficients_one(T, geom[0], geom[1], geom[2], geom[3], float(l4), K[bb])
                 done[bb] = True
                 if lo[3] - LIMIT_TOL_RAD <= t4[bb] <= hi[3] + LIMIT_TOL_RAD:  # eq. 8: all or nothing
-                    n_pieces[bb] = partition(K[bb], t4[bb], lo, hi, bounds[bb], qbase[bb], sing[bb])
+                    n_pieces[bb] = partition(K[bb], t4[bb], lo, hi, bounds[bb], masks[bb])
                     branch_spec(K[bb], spec[bb])
             if n_pieces[bb] == 0:
                 continue
             l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
-            na = arcs_of_config(bounds[bb], n_pieces[bb], qbase[bb], sing[bb], l2, l6, lo, hi, tmp_lo, tmp_hi)
+            na = arcs_of_config(bounds[bb], n_pieces[bb], masks[bb], l2, l6, lo, hi, tmp_lo, tmp_hi)
             for ia in range(na):
                 arc_lo[n_all] = tmp_lo[ia]
                 arc_hi[n_all] = tmp_hi[ia]
