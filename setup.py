@@ -24,6 +24,7 @@ setup(
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "plot": ["matplotlib>=3.7"],
         "fast": ["numba>=0.60"],
+        "slcan": ["pyserial>=3.5"],
         "test": ["pytest>=8", "hypothesis>=6.100", "colcon-core", "colcon-ros", "colcon-python-setup-py"],
     },
     zip_safe=True,

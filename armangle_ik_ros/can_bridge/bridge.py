@@ -750,7 +750,10 @@ class CanBridge:
                 next_t = time.monotonic()
                 delay = 0.0
             if delay > 0:
-                self._stop.wait(delay)
+                # Receive while waiting for the next tick, not just at it: acknowledgements land at once,
+                # and a back end whose recv() also returns None for non-frame lines (slcan returns it for
+                # every transmit acknowledgement) cannot end a drain early and let feedback pile up.
+                self._receive(next_t)
 
     def _cycle(self, now: float) -> None:
         with self._tx_lock:

@@ -116,11 +116,13 @@ class _Publisher:
             time.sleep(0.05)
         return False
 
-    def publish(self, msg, ack_timeout_s: float = 3.0) -> bool:
+    def publish(self, msg, ack_timeout_s: float = 5.0) -> bool:
         from rclpy.duration import Duration
 
         self.pub.publish(msg)
-        # Reliable QoS: wait until subscribers have the sample before the process exits.
+        # Reliable QoS: wait until subscribers have the sample before the process exits. The readers
+        # acknowledge in reply to the writer's heartbeat, every 3 s by Fast DDS default (measured: 3.0 s),
+        # so a 3 s wait just missed it.
         return self.pub.wait_for_all_acked(Duration(seconds=ack_timeout_s))
 
     def close(self) -> None:

@@ -3,11 +3,18 @@
 On a real back end (socketcan/vcan, pcan, slcan) another process can talk to it. python-can's
 ``virtual`` interface only connects buses inside one process, so with ``virtual`` use ``--demo``:
 it runs a CanBridge next to the simulator, enables, moves, prints and disables.
+
+Without SocketCAN, ``--slcan-link PATH`` serves the simulator through a pseudo-terminal that speaks the
+LAWICEL (slcan) protocol, like a USB-serial CAN adapter; PATH becomes a symlink to it. Another process
+(the node, with ``can.interface: slcan``, ``can.channel: PATH``, ``simulator.enabled: false``) then talks
+to the simulator through python-can's ``slcan`` interface.
 """
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import signal
 import sys
 import time
 
@@ -26,6 +33,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration-s", type=float, default=0.0, help="stop after this long (0: until Ctrl-C)")
     p.add_argument("--status-hz", type=float, default=1.0, help="status print rate (0: quiet)")
     p.add_argument("--demo", action="store_true", help="also run a CanBridge in-process and move the arm")
+    p.add_argument("--slcan-link", metavar="PATH", default=None,
+                   help="serve the simulator as a LAWICEL (slcan) adapter on a pseudo-terminal; PATH becomes "
+                        "a symlink to it (the simulator itself then sits on a private virtual bus)")
     p.add_argument("--rate-hz", type=float, default=200.0, help="--demo stream rate")
     p.add_argument("--feedback-timeout-cycles", type=int, default=3, help="--demo bridge staleness limit")
     return p
@@ -60,6 +70,10 @@ def _demo(bus_args: dict, arm, rate_hz: float, timeout_cycles: int) -> int:
     return 0
 
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from ..can_bridge import open_bus
@@ -69,12 +83,24 @@ def main(argv=None) -> int:
     arm = ArmModel.preset(args.arm)
     initial = None if args.initial_deg is None else np.deg2rad(args.initial_deg)
     bus_args = dict(interface=args.interface, channel=args.channel, bitrate=args.bitrate)
-    if args.interface == "virtual" and not args.demo:
+    gateway = None
+    if args.slcan_link is not None:
+        if args.demo:
+            print("--slcan-link and --demo exclude each other", file=sys.stderr)
+            return 2
+        # The simulator and the gateway meet on a virtual bus of this process only.
+        bus_args = dict(interface="virtual", channel=f"mrj-slcan-{os.getpid()}", bitrate=args.bitrate)
+        from .slcan_link import SlcanPtyGateway
+
+        gateway = SlcanPtyGateway(open_bus(**bus_args), args.slcan_link).start()
+        print(f"[mrj-sim] slcan adapter on {gateway.device}, linked at {gateway.channel}", flush=True)
+    elif args.interface == "virtual" and not args.demo:
         print("note: the 'virtual' interface reaches only this process; use --demo or a real interface",
               file=sys.stderr)
     bus = open_bus(**bus_args)
     sim = MrjSimulator(bus, arm, initial, watchdog_ms=args.watchdog_ms)
     sim.start()
+    signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM shuts down like Ctrl-C (unlinks the pty link)
     try:
         if args.demo:
             return _demo(bus_args, arm, args.rate_hz, args.feedback_timeout_cycles)
@@ -91,6 +117,9 @@ def main(argv=None) -> int:
         pass
     finally:
         sim.stop()
+        if gateway is not None:
+            gateway.close()
+            gateway.bus.shutdown()
         bus.shutdown()
     return 0
 

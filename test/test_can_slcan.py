@@ -1,0 +1,156 @@
+"""The bridge and the simulator in separate processes without SocketCAN: the simulator behind a LAWICEL
+(slcan) pseudo-terminal, the bridge on python-can's `slcan` interface. Plus the LAWICEL framing itself, and
+a back end whose recv() returns None for non-frame lines (as slcan does for every transmit acknowledgement)."""
+import os
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from armangle_ik_ros.can_bridge import BridgeConfig, BridgeState, CanBridge, open_bus
+from armangle_ik_ros.kinematics.arm import ArmModel
+from armangle_ik_ros.mrj_sim import MrjSimulator
+from armangle_ik_ros.mrj_sim.slcan_link import ERROR, OK, SlcanPtyGateway, decode_frame, encode_frame
+
+pytest.importorskip("serial")  # pyserial: python-can's slcan interface needs it
+
+ARM = ArmModel.preset("iiwa14")
+REPO = Path(__file__).resolve().parents[1]
+DEG_PER_RAD = 180.0 / np.pi
+
+
+# LAWICEL framing ------------------------------------------------------------------------------
+@settings(max_examples=300, deadline=None)
+@given(ext=st.booleans(), remote=st.booleans(), data=st.binary(max_size=8), can_id=st.integers(0, 0x1FFFFFFF))
+def test_frames_round_trip_through_lawicel_lines(ext, remote, data, can_id):
+    can_id = can_id if ext else can_id & 0x7FF
+    msg = can.Message(arbitration_id=can_id, is_extended_id=ext, is_remote_frame=remote,
+                      data=b"" if remote else data, dlc=len(data))
+    line = encode_frame(msg)
+    assert line.endswith(OK) and line.count(OK) == 1
+    back = decode_frame(line[:-1].decode())
+    assert (back.arbitration_id, back.is_extended_id, back.is_remote_frame, back.dlc) == \
+        (can_id, ext, remote, len(data))
+    assert bytes(back.data) == (b"" if remote else data)
+
+
+@pytest.mark.parametrize("line", ["", "x123", "t12", "t1238001122", "t80010", "t1239" + "00" * 9,
+                                  "T1FFFFFFFF0", "r1231AA", "t12G100"])
+def test_malformed_frame_lines_are_rejected(line):
+    with pytest.raises(ValueError):
+        decode_frame(line)
+
+
+def test_gateway_commands_and_states():
+    ch = f"slcan-{uuid.uuid4().hex}"
+    peer = open_bus("virtual", ch)
+    gw = SlcanPtyGateway(open_bus("virtual", ch))
+    try:
+        frame = "t2018" + "00" * 8
+        assert gw.handle_line(frame) == ERROR            # closed: frames refused
+        assert gw.handle_line("S8") == OK and gw.bitrate == 1_000_000
+        assert gw.handle_line("O") == OK and gw.is_open
+        assert gw.handle_line("S6") == ERROR             # no bitrate change while open
+        assert gw.handle_line(frame) == OK
+        got = peer.recv(timeout=1.0)
+        assert got is not None and got.arbitration_id == 0x201 and bytes(got.data) == bytes(8)
+        assert gw.handle_line("t2019") == ERROR and gw.stats["errors"] >= 3
+        assert gw.handle_line("V").startswith(b"V") and gw.handle_line("F") == b"F00" + OK
+        assert gw.handle_line("C") == OK and not gw.is_open
+        assert gw.handle_line("?") == ERROR
+    finally:
+        gw.close()
+        gw.bus.shutdown()
+        peer.shutdown()
+
+
+# A back end whose recv() returns None between frames ------------------------------------------
+class AckingBus(can.BusABC):
+    """Wraps a bus; every other recv() returns None at once (like slcan after an acknowledgement line)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self._flip = False
+        super().__init__(channel="acking")
+
+    def send(self, msg, timeout=None):
+        self.inner.send(msg, timeout=timeout)
+
+    def _recv_internal(self, timeout):
+        self._flip = not self._flip
+        if self._flip:
+            return None, False
+        return self.inner.recv(timeout=timeout), False
+
+    def shutdown(self):
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def test_feedback_stays_fresh_when_recv_returns_none_between_frames():
+    ch = f"ack-{uuid.uuid4().hex}"
+    sim = MrjSimulator(open_bus("virtual", ch), ARM).start()
+    bus = AckingBus(open_bus("virtual", ch))
+    try:
+        with CanBridge(bus, ARM, BridgeConfig(rate_hz=200.0, feedback_timeout_cycles=3)) as bridge:
+            bridge.enable(timeout_s=2.0)
+            target = ARM.mid_rad + 0.1 * ARM.half_range_rad
+            bridge.command(target)
+            t_end = time.monotonic() + 1.5
+            while time.monotonic() < t_end:
+                assert bridge.state is BridgeState.ENABLED, bridge.last_fault
+                time.sleep(0.02)
+            assert np.max(np.abs(bridge.measured().position_rad - target)) * DEG_PER_RAD <= 0.01
+            bridge.disable()
+    finally:
+        sim.stop()
+        sim.bus.shutdown()
+        bus.shutdown()
+
+
+# Two processes over a pseudo-terminal ---------------------------------------------------------
+def test_bridge_drives_the_simulator_in_another_process_over_slcan(tmp_path):
+    link = tmp_path / "mrj0"
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    sim = subprocess.Popen([sys.executable, "-m", "armangle_ik_ros.mrj_sim.cli", "--slcan-link", str(link),
+                            "--status-hz", "0"], cwd=REPO, env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    try:
+        t_end = time.monotonic() + 30.0
+        while not link.is_symlink() and time.monotonic() < t_end and sim.poll() is None:
+            time.sleep(0.05)
+        assert link.is_symlink(), "the simulator did not create its slcan link"
+        bus = open_bus("slcan", str(link), 1_000_000, sleep_after_open=0)
+        try:
+            # 10 stale cycles, not the default 3: two Python processes share 2 cores in CI.
+            with CanBridge(bus, ARM, BridgeConfig(rate_hz=200.0, feedback_timeout_cycles=10)) as bridge:
+                bridge.enable(timeout_s=3.0)
+                rng = np.random.default_rng(3)
+                for _ in range(2):
+                    target = ARM.mid_rad + rng.uniform(-0.2, 0.2, 7) * ARM.half_range_rad
+                    bridge.command(target)
+                    t_end = time.monotonic() + 10.0
+                    while time.monotonic() < t_end:
+                        err_deg = np.max(np.abs(bridge.measured().position_rad - target)) * DEG_PER_RAD
+                        if err_deg <= 0.01 or bridge.state is not BridgeState.ENABLED:
+                            break
+                        time.sleep(0.01)
+                    assert bridge.state is BridgeState.ENABLED, bridge.last_fault
+                    assert err_deg <= 0.01
+                bridge.disable()
+                assert bridge.state is BridgeState.DISABLED
+        finally:
+            bus.shutdown()
+    finally:
+        sim.terminate()
+        out, _ = sim.communicate(timeout=10)
+    assert sim.returncode == 0, out
+    assert "slcan adapter on /dev/pts/" in out
+    assert not link.exists() and not link.is_symlink()  # removed on SIGTERM
