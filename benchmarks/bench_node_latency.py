@@ -130,9 +130,14 @@ def main(argv=None) -> int:
             _, err = node.communicate()
         # Why the node rejected targets, if it did (its error log, grouped by message).
         reasons = {}
-        for line in (err or "").splitlines():
+        lines = (err or "").splitlines()
+        for i, line in enumerate(lines):
             if "[ERROR]" in line:
                 key = line.split("]: ", 1)[-1][:100]
+                if key.endswith(":"):  # a traceback follows: name the exception (its last line)
+                    tail = [ln for ln in lines[i + 1:i + 60] if ln.strip()]
+                    end = next((k for k, ln in enumerate(tail) if ln.startswith("[")), len(tail))
+                    key += " " + (tail[end - 1].strip()[:120] if end else "?")
                 reasons[key] = reasons.get(key, 0) + 1
         for key, count in sorted(reasons.items(), key=lambda kv: -kv[1])[:5]:
             print(f"  node error x{count}: {key}")
