@@ -114,3 +114,4 @@ def test_kernel_domain_arcs_match_the_numpy_domain(name):
                                        atol=1e-9)
             n_compared += n
     assert n_compared > 100  # the poses do have feasible arcs to compare
+

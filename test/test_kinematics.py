@@ -364,3 +364,14 @@ def test_home_pose_all_axes_aligned_uses_documented_fallback():
         psi = np.linspace(-math.pi, math.pi, 3601)
         ok, _ = scan_mask(arm, T, res.config, psi)
         assert_domain_matches_scan(res.domain.intervals, ok, psi)
+
+
+def test_config_index_names_the_row_of_config_of():
+    """solve() picks q_prev's configuration by index into ALL_CONFIGS; it must be config_of's (eq. 3)."""
+    from armangle_ik_ros.kinematics import ALL_CONFIGS
+    from armangle_ik_ros.kinematics.arm_angle import config_of
+    from armangle_ik_ros.kinematics.solver import _config_index
+
+    for q in [np.array([0.1, s2 * 0.5, 0.2, s4 * 0.7, 0.3, s6 * 0.4, 0.1]) for s2 in (1, -1, 0) for s4 in (1, -1, 0)
+              for s6 in (1, -1, 0)]:
+        assert tuple(ALL_CONFIGS[_config_index(q)]) == config_of(q)
