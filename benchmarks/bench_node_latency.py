@@ -50,6 +50,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rate-hz", type=float, default=500.0)
     ap.add_argument("--duration-s", type=float, default=10.0)
     ap.add_argument("--in-thread-solver", action="store_true", help="solver.separate_process:=false")
+    ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="extra node parameter, e.g. -p can.feedback_timeout_cycles:=3 (repeatable)")
     args = ap.parse_args(argv)
 
     import rclpy
@@ -64,7 +66,7 @@ def main(argv=None) -> int:
     node = subprocess.Popen([sys.executable, "-m", "armangle_ik_ros.node.ik_node", "--ros-args",
                              "-p", "auto_enable:=true", "-p", "can.channel:=bench",
                              "-p", f"solver.separate_process:={'false' if args.in_thread_solver else 'true'}",
-                             "-p", "diagnostics_rate_hz:=5.0"],
+                             "-p", "diagnostics_rate_hz:=5.0"] + [a for kv in args.param for a in ("-p", kv)],
                             cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     rclpy.init()
     client = NodeClient("armangle_ik_bench")

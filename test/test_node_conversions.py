@@ -132,3 +132,16 @@ def test_duration_and_joint_state():
     js = conv.fill_joint_state(JointState(), "abcdefg", Time(sec=5), np.arange(7.0), -np.arange(7.0))
     assert list(js.name) == list("abcdefg") and list(js.position) == list(range(7))
     assert list(js.velocity) == [-float(i) for i in range(7)] and js.header.stamp.sec == 5
+
+
+def test_diagnostics_level_of_reports():
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from armangle_ik_ros.node.diagnostics import solver_status
+    from armangle_ik_ros.node.path_runner import Report
+
+    def level(ok, status):
+        return solver_status(Report("path", ok, status, "m"), "hw", {}).level
+    assert level(True, "OK") == DiagnosticStatus.OK
+    assert level(False, "CANCELLED") == DiagnosticStatus.WARN
+    assert level(False, "JOINT_LIMITS") == DiagnosticStatus.ERROR

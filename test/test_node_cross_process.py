@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -73,3 +74,38 @@ def test_pose_from_another_process_reaches_joint_states(tmp_path):
             node.wait()
         log.close()
     assert node.returncode == 0, log_path.read_text()[-3000:]
+
+
+def test_sigterm_stops_the_node_in_order(tmp_path):
+    """SIGTERM (how process managers stop a node) is an orderly stop: DISABLE to the joints, exit code 0,
+    and no error from a worker publishing into a context that rclpy's own handler would have invalidated."""
+    log_path = tmp_path / "ik_node.log"
+    with log_path.open("w") as log:
+        node = subprocess.Popen([sys.executable, "-m", "armangle_ik_ros.node.ik_node", "--ros-args",
+                                 "-p", "auto_enable:=true", "-p", "can.channel:=sigterm_test"],
+                                cwd=REPO, env=_env(), stdout=log, stderr=subprocess.STDOUT, text=True)
+        try:
+            t_end = time.monotonic() + 30.0
+            while "bridge ENABLED" not in log_path.read_text() and time.monotonic() < t_end:
+                time.sleep(0.1)
+            assert "bridge ENABLED" in log_path.read_text(), log_path.read_text()[-3000:]
+            # Stop it mid-path, while its worker streams and publishes joint_command at 100 Hz.
+            sender = subprocess.run([sys.executable, "-m", "armangle_ik_ros.cli.ros_tools", "send-path", "--circle",
+                                     "eq54", "--wait-subscriber-s", "20"], cwd=REPO, env=_env(),
+                                    capture_output=True, text=True, timeout=60)
+            assert sender.returncode == 0, sender.stdout + sender.stderr
+            while "streaming for" not in log_path.read_text() and time.monotonic() < t_end:
+                time.sleep(0.05)
+            assert "streaming for" in log_path.read_text(), log_path.read_text()[-3000:]
+            time.sleep(0.5)
+            node.send_signal(signal.SIGTERM)
+            node.wait(timeout=20)
+        finally:
+            if node.poll() is None:
+                node.kill()
+                node.wait()
+    text = log_path.read_text()
+    assert node.returncode == 0, text[-3000:]
+    assert "shut down: bridge was ENABLED, DISABLE sent" in text, text[-3000:]
+    assert "[ERROR]" not in text and "Traceback" not in text, text[-3000:]
+    assert "[WARN]" in text and "path: CANCELLED" in text  # the stream was cut by the shutdown, and says so

@@ -34,7 +34,9 @@ def solver_status(report: Report | None, hardware_id: str, stats: dict) -> Diagn
         st.level, st.message = DiagnosticStatus.OK, "no target yet"
         st.values = [_kv(k, v) for k, v in stats.items()]
         return st
-    st.level = DiagnosticStatus.OK if report.ok else DiagnosticStatus.ERROR
+    # A cancelled path (newer target, disable, estop, shutdown) is the host's decision, not a failure.
+    st.level = (DiagnosticStatus.OK if report.ok else
+                DiagnosticStatus.WARN if report.status == "CANCELLED" else DiagnosticStatus.ERROR)
     st.message = report.message if report.message else report.status
     st.values = [
         _kv("report_seq", report.seq),

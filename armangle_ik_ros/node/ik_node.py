@@ -9,6 +9,7 @@ thread (latest target wins), diagnostics.py formats /diagnostics.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import threading
 import time
@@ -24,6 +25,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -173,6 +175,8 @@ class ArmAngleIkNode(Node):
             self.get_logger().debug(f"{rep.kind}: {rep.status} {rep.message}")
             if rep.kind == "path":
                 self.get_logger().info(rep.message)
+        elif rep.status == "CANCELLED":   # the host's decision (newer target, disable, estop, shutdown)
+            self.get_logger().warning(f"{rep.kind}: {rep.status}: {rep.message}")
         else:
             self.get_logger().error(f"{rep.kind}: {rep.status}: {rep.message}")
         # Errors and path events go out at once; successful poses (up to the input rate) ride on the timer.
@@ -263,7 +267,9 @@ class ArmAngleIkNode(Node):
     def destroy_node(self):
         self.worker.stop()
         try:
+            state = self.bridge.state.name
             self.bridge.close()          # sends DISABLE
+            self.get_logger().info(f"shut down: bridge was {state}, DISABLE sent, CAN closed")
         finally:
             if self.simulator is not None:
                 self.simulator.stop()
@@ -300,7 +306,9 @@ class RunningNode:
         self._owns_init = False
         sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))   # process-wide
         if context is None and not rclpy.ok():
-            rclpy.init()
+            # No rclpy signal handlers: on SIGINT/SIGTERM they would invalidate the context under the worker
+            # and the bridge; run_node turns the signals into an orderly stop instead (DISABLE, then shutdown).
+            rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
             self._owns_init = True
         try:
             self.node = ArmAngleIkNode(parameter_overrides=parameter_overrides(params), cli_args=args,
@@ -354,6 +362,9 @@ def run_node(params: dict | None = None, duration_s: float | None = None, args: 
     arguments such as ["--ros-args", "--params-file", "config/ik_node.yaml"]. Raises ParameterError.
     """
     running = RunningNode(params, args)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, lambda signum, frame: running.node.finished.set())
     try:
         deadline = None if not duration_s else time.monotonic() + duration_s
         while rclpy.ok() and not running.node.finished.is_set():
@@ -365,6 +376,8 @@ def run_node(params: dict | None = None, duration_s: float | None = None, args: 
         pass
     finally:
         running.stop()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return 0
 
 
@@ -464,7 +477,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--self-test", action="store_true", help="run a short end-to-end check on the simulator")
     parser.add_argument("--duration-s", type=float, default=None, help="stop after this many seconds")
     ours = parser.parse_args(remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)  # signals: see run_node
     try:
         # --ros-args (params file, remaps) were applied globally by rclpy.init.
         if ours.self_test:
