@@ -76,14 +76,21 @@ def test_pose_from_another_process_reaches_joint_states(tmp_path):
     assert node.returncode == 0, log_path.read_text()[-3000:]
 
 
-def test_sigterm_stops_the_node_in_order(tmp_path):
-    """SIGTERM (how process managers stop a node) is an orderly stop: DISABLE to the joints, exit code 0,
-    and no error from a worker publishing into a context that rclpy's own handler would have invalidated."""
+def _ignore_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a shell's background job inherits it
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_stops_the_node_in_order(tmp_path, sig):
+    """SIGTERM (process managers) and SIGINT (launch tools, Ctrl-C) are an orderly stop: DISABLE to the
+    joints, exit code 0, and no error from a worker publishing into a context that rclpy's own handler would
+    have invalidated. The node starts with SIGINT ignored, as when a shell starts it in the background."""
     log_path = tmp_path / "ik_node.log"
     with log_path.open("w") as log:
         node = subprocess.Popen([sys.executable, "-m", "armangle_ik_ros.node.ik_node", "--ros-args",
-                                 "-p", "auto_enable:=true", "-p", "can.channel:=sigterm_test"],
-                                cwd=REPO, env=_env(), stdout=log, stderr=subprocess.STDOUT, text=True)
+                                 "-p", "auto_enable:=true", "-p", f"can.channel:=signal_test_{int(sig)}"],
+                                cwd=REPO, env=_env(), stdout=log, stderr=subprocess.STDOUT, text=True,
+                                preexec_fn=_ignore_sigint)
         try:
             t_end = time.monotonic() + 30.0
             while "bridge ENABLED" not in log_path.read_text() and time.monotonic() < t_end:
@@ -98,7 +105,7 @@ def test_sigterm_stops_the_node_in_order(tmp_path):
                 time.sleep(0.05)
             assert "streaming for" in log_path.read_text(), log_path.read_text()[-3000:]
             time.sleep(0.5)
-            node.send_signal(signal.SIGTERM)
+            node.send_signal(sig)
             node.wait(timeout=20)
         finally:
             if node.poll() is None:

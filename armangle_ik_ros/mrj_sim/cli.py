@@ -100,7 +100,10 @@ def main(argv=None) -> int:
     bus = open_bus(**bus_args)
     sim = MrjSimulator(bus, arm, initial, watchdog_ms=args.watchdog_ms)
     sim.start()
-    signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM shuts down like Ctrl-C (unlinks the pty link)
+    # SIGTERM shuts down like Ctrl-C (unlinks the pty link); SIGINT is set too, since a process started
+    # in the background by a shell inherits it ignored.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _raise_interrupt)
     try:
         if args.demo:
             return _demo(bus_args, arm, args.rate_hz, args.feedback_timeout_cycles)

@@ -362,9 +362,12 @@ def run_node(params: dict | None = None, duration_s: float | None = None, args: 
     arguments such as ["--ros-args", "--params-file", "config/ik_node.yaml"]. Raises ParameterError.
     """
     running = RunningNode(params, args)
-    previous = None
+    previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, lambda signum, frame: running.node.finished.set())
+        # Both set explicitly: a process started in the background by a shell inherits SIGINT ignored,
+        # and launch tools stop nodes with SIGINT.
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda signum, frame: running.node.finished.set())
     try:
         deadline = None if not duration_s else time.monotonic() + duration_s
         while rclpy.ok() and not running.node.finished.is_set():
@@ -376,8 +379,8 @@ def run_node(params: dict | None = None, duration_s: float | None = None, args: 
         pass
     finally:
         running.stop()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0
 
 
