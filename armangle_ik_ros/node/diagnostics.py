@@ -5,7 +5,7 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from .path_runner import Report
+from .path_runner import CANCELLED, Report
 
 SOLVER_NAME = "armangle_ik: solver"
 BRIDGE_NAME = "armangle_ik: bridge"
@@ -34,9 +34,8 @@ def solver_status(report: Report | None, hardware_id: str, stats: dict) -> Diagn
         st.level, st.message = DiagnosticStatus.OK, "no target yet"
         st.values = [_kv(k, v) for k, v in stats.items()]
         return st
-    # A cancelled path (newer target, disable, estop, shutdown) is the host's decision, not a failure.
     st.level = (DiagnosticStatus.OK if report.ok else
-                DiagnosticStatus.WARN if report.status == "CANCELLED" else DiagnosticStatus.ERROR)
+                DiagnosticStatus.WARN if report.status == CANCELLED else DiagnosticStatus.ERROR)
     st.message = report.message if report.message else report.status
     st.values = [
         _kv("report_seq", report.seq),

@@ -33,7 +33,7 @@ from trajectory_msgs.msg import JointTrajectory
 from . import conversions as conv
 from . import diagnostics as diag
 from .parameters import PARAMETERS, NodeParams, ParameterError, declare_and_read
-from .path_runner import MotionWorker, Report
+from .path_runner import CANCELLED, MotionWorker, Report
 
 NODE_NAME = "armangle_ik"
 # The CAN bridge's threads block on the bus many times per 5 ms cycle and must re-take the GIL each time;
@@ -175,7 +175,7 @@ class ArmAngleIkNode(Node):
             self.get_logger().debug(f"{rep.kind}: {rep.status} {rep.message}")
             if rep.kind == "path":
                 self.get_logger().info(rep.message)
-        elif rep.status == "CANCELLED":   # the host's decision (newer target, disable, estop, shutdown)
+        elif rep.status == CANCELLED:     # the host's decision, not a failure
             self.get_logger().warning(f"{rep.kind}: {rep.status}: {rep.message}")
         else:
             self.get_logger().error(f"{rep.kind}: {rep.status}: {rep.message}")

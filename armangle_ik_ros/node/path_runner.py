@@ -23,6 +23,11 @@ from ..kinematics.arm import ArmModel
 from .parameters import SolverOptions
 
 
+# Status of a path cut short by a newer target, disable, estop or shutdown: the host's decision, not a
+# failure (logged and diagnosed as a warning).
+CANCELLED = "CANCELLED"
+
+
 @dataclass
 class Report:
     """Outcome of one target, for logs and /diagnostics."""
@@ -305,7 +310,7 @@ class MotionWorker:
             delay = send_at[i] - self.clock()
             if delay > 0 and self._cancel.wait(delay) or self._cancel.is_set():
                 self.stats["paths_cancelled"] += 1
-                rep.ok, rep.status = False, "CANCELLED"
+                rep.ok, rep.status = False, CANCELLED
                 rep.message = f"path cancelled at point {i} of {n} (newer target, disable, estop or shutdown)"
                 self.on_report(rep)
                 return
