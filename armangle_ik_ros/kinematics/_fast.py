@@ -324,6 +324,11 @@ if AVAILABLE:
             need |= 1 << (j if l6 > 0 else 7 + j)
         return need
 
+    @njit(cache=True, inline="always")
+    def _wide(bounds, k):
+        """Piece k has positive width (zero-width pieces take their neighbours' verdict)."""
+        return bounds[k + 1] - bounds[k] >= ZERO_WIDTH_RAD
+
     @njit(cache=True)
     def arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi):
         """Feasible arcs of one configuration on a shared partition (see feasibility.elementary_arcs and
@@ -336,17 +341,17 @@ if AVAILABLE:
         need = _config_need(l2, l6)
         any_wide = False
         for k in range(E):
-            any_wide |= bounds[k + 1] - bounds[k] >= ZERO_WIDTH_RAD
+            any_wide |= _wide(bounds, k)
         ok = np.empty(E, dtype=np.bool_)
         for k in range(E):
-            if not any_wide or bounds[k + 1] - bounds[k] >= ZERO_WIDTH_RAD:
+            if not any_wide or _wide(bounds, k):
                 ok[k] = (masks[k] & need) == need
             else:  # zero width: feasible only if its wide neighbours (cyclic) are, per joint
                 p = (k - 1) % E
-                while not bounds[p + 1] - bounds[p] >= ZERO_WIDTH_RAD:
+                while not _wide(bounds, p):
                     p = (p - 1) % E
                 nx = (k + 1) % E
-                while not bounds[nx + 1] - bounds[nx] >= ZERO_WIDTH_RAD:
+                while not _wide(bounds, nx):
                     nx = (nx + 1) % E
                 ok[k] = (masks[p] & masks[nx] & need) == need
         n_arcs = 0

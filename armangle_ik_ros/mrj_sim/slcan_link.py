@@ -153,12 +153,15 @@ class SlcanPtyGateway:
         buf = bytearray()
         while not self._stop.is_set():
             try:
-                ready, _, _ = select.select([self._master], [], [], 0.05)
+                # Also wake when held output can go out, rather than only at the next emit.
+                ready, writable, _ = select.select([self._master], [self._master] if self._pending else [], [],
+                                                   0.05)
             except (OSError, ValueError):
                 return
-            if not ready:
+            if writable:
                 with self._out_lock:
                     self._flush_locked()
+            if not ready:
                 continue
             try:
                 chunk = os.read(self._master, 4096)
