@@ -1,21 +1,81 @@
-"""Paths: configuration continuity and per-step joint velocity windows (beyond the paper, Sec. 7.5).
+"""Paths: one configuration, joint limits and per-step velocity windows, searched globally (beyond the
+paper, Sec. 7.5: configuration continuity, varying orientation, velocity limits).
 
-Every point after the first keeps the previous point's configuration (lambda2, lambda4, lambda6) and is
-solved with the minimum-joint-change term towards the previous solution. The velocity bound is part of
-the feasible domain: each joint's window [q_prev - v_max dt, q_prev + v_max dt], intersected with its
-limits, is a joint interval like any other and maps to psi through the same closed forms (Tables 2-4).
-If no continuation exists the path stops there, with the point index, instead of jumping branch.
+solve_path(arm, Ts, ...) looks for a motion: arm angles psi_0 .. psi_{N-1} in one configuration
+(lambda2, lambda4, lambda6) such that every q_k = q_k(psi_k) is within the joint limits (the +-pi cut of
+the tangent-type joints is a limit: a joint never turns through it) and every joint changes by at most
+v_max dt_k from point k-1 to point k. It searches the whole (point, psi) plane of each configuration:
+
+- forward, a Viterbi recursion over a layered graph of candidate arm angles per point (path_graph.py):
+  a uniform psi grid, plus the exact ends of each point's feasible domain and of the velocity windows of
+  the reachable set's frontier (closed forms, Tables 2-4 with the window as the joint interval), plus,
+  where the grid loses the reachable set, the exact windows of every reachable candidate;
+- backward, the best path by the objective: the sum over the points of beta ||x|| (eq. 46-47, distance
+  to the limits) and gamma ||dq / half range|| per step (smoothness, the minimum joint change).
+
+Guarantee. Every returned motion is verified: forward kinematics, limits and windows, joint by joint.
+Completeness, up to the grid: if a motion exists that stays valid when each of its arm angles is moved by
+up to half a grid step (h = 2 pi / M, with M up to GRID_LEVELS[-1] = 4096, h = 1.5 mrad), solve_path
+finds one; grids are refined (GRID_LEVELS) before it gives up. Motions along the edge of what is reachable
+(a joint at its limit, a step at exactly v_max dt, a single admissible arm angle) are followed by the
+exact candidates rather than by the grid, which is how the knife-edge eq. 55 circle is found.
+Failure. Each configuration is also run through an over-approximation on the grid's cells (exact joint
+ranges per cell, windows widened by the range): a layer of it that is empty proves that no motion of that
+configuration reaches the point (proven=True). Otherwise the failure is "none found at this resolution"
+(proven=False), and the message says so. The binding joints (limit or window) are those whose constraint,
+left out alone, lets the search pass the point.
+
+Start: with q_start_rad and window_first=True point 0 lies within v_max dt_s[0] of q_start_rad; with
+q_start_rad alone point 0 is free but scored with gamma ||(q_0 - q_start) / half range||.
 """
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import path_graph
 from .arm import ArmModel
-from .arm_angle import ALL_CONFIGS, config_of
-from .solver import IKStatus, solve
+from .arm_angle import ALL_CONFIGS, coefficients, config_of, wrist_geometry
+from .fk import forward_kinematics, pose_error
+from .solver import IKStatus, SolveOptions, feasible_arm_angles, solve
+
+# Grid sizes (arm angles per point) tried in turn, coarse to fine; the last sets the resolution.
+GRID_LEVELS = (128, 512, 4096)
+# Frontier candidates whose exact windows are computed per point, at most (evenly chosen when more).
+MAX_FRONTIER = 16
+# Reachable candidates whose exact windows are computed where the grid loses the reachable set, at most.
+MAX_RESCUE = 512
+# Refinement passes after the grid: (spacing as a fraction of the grid step, candidates on each side).
+REFINE = ((1.0 / 8.0, 8), (1.0 / 64.0, 8))
+# Points per block of grid joints evaluated at once (memory: block x M x 7 doubles).
+BLOCK_POINTS = 64
+_JOINT = ("joint 1", "joint 2", "joint 3", "joint 4", "joint 5", "joint 6", "joint 7")
+
+
+@dataclass
+class PathAttempt:
+    """What the search found in one configuration.
+
+    failed_index: first point the search reached no candidate of (None: it carried the path);
+    proven: True when the over-approximation shows that no motion of this configuration carries the path,
+    with proof_index the first point that none reaches (>= failed_index; equal when the search's stop is
+    exact), False when none was found at resolution_rad but one is not excluded; binding: the joints
+    whose limit or window blocks at failed_index (each one, left out alone, lets the search pass it; or,
+    where none does alone, those that block every step).
+    """
+
+    config: tuple
+    failed_index: int | None
+    proven: bool
+    resolution_rad: float
+    binding: list = field(default_factory=list)
+    message: str = ""
+    prefix: tuple | None = field(default=None, repr=False, compare=False)  # (psi, q) up to failed_index - 1
+    proof_index: int | None = None
 
 
 @dataclass
@@ -30,8 +90,45 @@ class PathResult:
     config_changes: int = 0
     max_joint_step_rad: float = 0.0   # largest |q[k] - q[k-1]| over joints and steps
     max_step_ratio: float = 0.0       # largest |dq| / (v_max dt) over joints and steps (<= 1 when ok)
-    solve_time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    domains: list = field(default_factory=list)  # FeasibleDomain per solved point (velocity windows included)
+    solve_time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # wall time spent per point
+    domains: Sequence = field(default_factory=list)  # FeasibleDomain per solved point (velocity windows included)
+    # Why, when it fails (and what was tried when it succeeds):
+    attempts: list = field(default_factory=list)     # PathAttempt per configuration tried, in order
+    binding: list = field(default_factory=list)      # the failure's binding joints, limits, windows
+    proven_infeasible: bool = False   # the over-approximation shows that no motion reaches failed_index
+    resolution_rad: float = float("nan")             # grid step of the last search
+    backend: str = ""                 # "numba" or "numpy"
+
+    @property
+    def configs_tried(self) -> list:
+        return [a.config for a in self.attempts]
+
+
+class _WindowedDomains(Sequence):
+    """FeasibleDomain of each solved point under the limits and its velocity window, computed on access."""
+
+    def __init__(self, arm, Ts, q, config, q_start, window_first, w):
+        self._args = (arm, Ts, q, config, q_start, window_first, w)
+        self._cache = {}
+
+    def __len__(self):
+        return len(self._args[2])
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        n = len(self)
+        k = k + n if k < 0 else k
+        if not 0 <= k < n:
+            raise IndexError(k)
+        if k not in self._cache:
+            arm, Ts, q, config, q_start, window_first, w = self._args
+            prev = q[k - 1] if k > 0 else (q_start if window_first else None)
+            lo = hi = None
+            if prev is not None:
+                lo, hi = prev - w[k], prev + w[k]
+            self._cache[k] = feasible_arm_angles(arm, Ts[k], config, lower_rad=lo, upper_rad=hi)
+        return self._cache[k]
 
 
 def _durations(dt_s, n_points: int) -> np.ndarray:
@@ -41,90 +138,536 @@ def _durations(dt_s, n_points: int) -> np.ndarray:
     return dt
 
 
+def _kernels(backend: str):
+    """The kernel module and its name: the compiled twin when numba is there (and not refused)."""
+    from . import _path_fast
+
+    if backend not in ("auto", "numba", "numpy"):
+        raise ValueError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
+    if backend == "numba" and not _path_fast.AVAILABLE:
+        raise RuntimeError("backend='numba' requested, but numba is not installed or ARMANGLE_IK_NO_NUMBA=1")
+    if backend != "numpy" and _path_fast.AVAILABLE:
+        return _path_fast, "numba"
+    return path_graph, "numpy"
+
+
 def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None, config=None,
                window_first: bool = False, keep_domains: bool = False, **options) -> PathResult:
-    """Solve poses Ts (N, 4, 4) in sequence, in one configuration, within per-step velocity windows.
+    """Solve poses Ts (N, 4, 4) as one continuous motion: one configuration, joint limits, velocity windows.
 
     dt_s: duration of each step (float or (N,)); dt_s[k] is the time from point k-1 to point k.
-    q_start_rad: current joints; the first point is scored with the least change from it (and, with
-    window_first=True, must lie within v_max * dt_s[0] of it).
+    q_start_rad: current joints; point 0 is scored with the least change from it and, with
+    window_first=True, must lie within v_max * dt_s[0] of it.
     v_max_rad_s: (7,) or None for arm.velocity_limit_rad_s.
     config: force a configuration for the whole path. With None, the configurations are tried in the order
-    of their objective at the first point, and the first one that carries through the whole path is kept
-    (a configuration is only left for another before the motion starts, never along it). If none does,
-    the result is the one that got furthest, with the index of the point where it stopped.
+    of their objective at point 0 and the first that carries the whole path is kept (a configuration is
+    never left along the path). If none does, the result is the one that got furthest, with the point
+    where it stopped, and `attempts` says why for every configuration.
+    options: the solver's options (SolveOptions: beta, gamma weigh the path objective; pos_tol_m and
+    rot_tol_rad the forward-kinematics check) and backend ("auto", "numba", "numpy").
+    Search, guarantee and failure analysis: see the module docstring.
     """
+    t_start = time.perf_counter()
+    options = dict(options)
+    backend = options.pop("backend", "auto")
+    solve_options = dict(options)
+    if "backend" in SolveOptions.__dataclass_fields__:
+        solve_options["backend"] = backend
+    opts = SolveOptions(**solve_options)
+    kern, backend_name = _kernels(backend)
+    if backend_name == "numba":
+        _warm_up_numba()
     Ts = np.asarray(Ts, dtype=float)
     if Ts.ndim != 3 or Ts.shape[1:] != (4, 4) or len(Ts) == 0:
         raise ValueError(f"Ts must be (N, 4, 4) with N >= 1, got {Ts.shape}")
-    dt = _durations(dt_s, len(Ts))
+    N = len(Ts)
+    dt = _durations(dt_s, N)
     v_max = arm.velocity_limit_rad_s if v_max_rad_s is None else np.broadcast_to(
         np.asarray(v_max_rad_s, dtype=float), (7,))
     if not np.all(np.isfinite(v_max)) or np.any(v_max <= 0.0):
         raise ValueError("v_max_rad_s must be finite and > 0 for every joint")
     q_start = None if q_start_rad is None else np.asarray(q_start_rad, dtype=float).reshape(7)
-    run = lambda cfg: _run_path(arm, Ts, q_start, dt, v_max, cfg, window_first, keep_domains, options)  # noqa: E731
-    if config is not None:
-        return run(tuple(int(c) for c in config))
-    lo = hi = None
-    if q_start is not None and window_first:
-        lo, hi = q_start - v_max * dt[0], q_start + v_max * dt[0]
-    first = solve(arm, Ts[0], q_prev=q_start, lower_rad=lo, upper_rad=hi, **options)
-    ranked = []
-    for cfg in ALL_CONFIGS:
-        cfg = tuple(int(c) for c in cfg)
-        if cfg in first.domains and first.domains[cfg].empty:
-            continue
-        r = solve(arm, Ts[0], q_prev=q_start, config=cfg, lower_rad=lo, upper_rad=hi, **options)
-        if r.ok:
-            ranked.append((r.objective, cfg))
-    if not ranked:
-        return _result(False, first.status, [], [], None, 0, f"point 0: {first.message}", dt, v_max, [], [], 0.0)
-    furthest = None
-    for _, cfg in sorted(ranked):
-        result = run(cfg)
-        if result.ok:
-            return result
-        if furthest is None or result.failed_index > furthest.failed_index:
-            furthest = result
-    furthest.message += f" (all {len(ranked)} configurations feasible at point 0 were tried)"
-    return furthest
+    if q_start is not None and not np.all(np.isfinite(q_start)):
+        raise ValueError("q_start_rad must be 7 finite joint angles")
+    if window_first and q_start is None:
+        window_first = False
+    if window_first and not np.isfinite(dt[0]) or (window_first and dt[0] <= 0.0):
+        raise ValueError("dt_s[0] must be finite and > 0 with window_first")
+    cfgs = [tuple(int(c) for c in config)] if config is not None else [tuple(int(c) for c in r) for r in ALL_CONFIGS]
+    for cfg in cfgs:
+        if len(cfg) != 3 or any(c not in (-1, 1) for c in cfg):
+            raise ValueError(f"config must be three values of +-1, got {config!r}")
+
+    w = v_max[None, :] * dt[:, None]                   # (N, 7) the full windows
+    ctx = _Context(arm, Ts, w, q_start, window_first, opts, kern, solve_options)
+    result = ctx.run(cfgs)
+    result.backend = backend_name
+    if result.ok and keep_domains:
+        result.domains = _WindowedDomains(arm, Ts, result.q_rad, result.config, q_start, window_first, w)
+    total = time.perf_counter() - t_start
+    spent = ctx.layer_time_s[:max(len(result.q_rad), 1)]
+    rest = max(total - float(spent.sum()), 0.0)
+    result.solve_time_s = spent + rest / len(spent)
+    return result
 
 
-def _run_path(arm, Ts, q_start, dt, v_max, config, window_first, keep_domains, options) -> PathResult:
-    q_prev = q_start
-    qs, psis, times, domains = [], [], [], []
-    max_ratio = 0.0
-    for k in range(len(Ts)):
-        lo = hi = None
-        if q_prev is not None and (k > 0 or window_first):
-            lo = q_prev - v_max * dt[k]
-            hi = q_prev + v_max * dt[k]
-        t0 = time.perf_counter()
-        res = solve(arm, Ts[k], q_prev=q_prev, config=config, lower_rad=lo, upper_rad=hi, **options)
-        times.append(time.perf_counter() - t0)
-        if not res.ok:
-            why = res.message
-            if res.status == IKStatus.JOINT_LIMITS and lo is not None:
-                why = (f"no continuation in configuration {config} within the joint limits and the velocity "
-                       f"window v_max*dt ({dt[k]:.4g} s): {res.message}")
-            return _result(False, res.status, qs, psis, config, k, f"point {k}: {why}", dt, v_max,
-                           times, domains, max_ratio)
-        if q_prev is not None and k > 0:
-            max_ratio = max(max_ratio, float(np.max(np.abs(res.q - q_prev) / (v_max * dt[k]))))
-        q_prev = res.q
-        qs.append(res.q)
-        psis.append(res.psi)
-        if keep_domains:
-            domains.append(res.domain)
-    return _result(True, IKStatus.OK, qs, psis, config, None, f"{len(Ts)} points solved", dt, v_max,
-                   times, domains, max_ratio)
+_WARM = {"done": False}
 
 
-def _result(ok, status, qs, psis, config, failed, message, dt, v_max, times, domains, max_ratio):
-    q = np.array(qs).reshape(-1, 7)
+def _warm_up_numba() -> None:
+    """The first compiled solve_path of a process runs one path that succeeds and one that fails, so that
+    every kernel is compiled (or loaded from numba's cache) then, not in the middle of a later failure
+    analysis (the node's warm-up solves one easy path; its first failing path must not wait for a JIT)."""
+    if _WARM["done"]:
+        return
+    _WARM["done"] = True
+    arm = ArmModel(0.36, 0.42, 0.4, 0.126, np.full(7, -3.0), np.full(7, 3.0))
+    q = np.array([0.1, 0.5, 0.2, 1.0, 0.3, 0.4, 0.5])
+    T = forward_kinematics(arm, np.stack([q, q, q + 0.5]))
+    solve_path(arm, T[:2], dt_s=0.01)                      # a motion
+    solve_path(arm, T[1:], dt_s=0.01, config=(1, 1, 1))   # too far for one step: the failure analysis
+
+
+class _Context:
+    """One solve_path call: the poses, windows and options, and the per-configuration searches."""
+
+    def __init__(self, arm, Ts, w, q_start, window_first, opts, kern, solve_options):
+        self.arm, self.Ts, self.w_full, self.q_start, self.window_first = arm, Ts, w, q_start, window_first
+        self.w = w - path_graph.WINDOW_MARGIN_RAD        # the search's windows (strictly inside v_max dt)
+        self.opts, self.kern, self.solve_options = opts, kern, solve_options
+        # Writable copies: the compiled kernels specialize on read-only arrays (twice the compile time).
+        self.lo, self.hi = arm.lower_rad.copy(), arm.upper_rad.copy()
+        self.mid, self.half = arm.mid_rad.copy(), arm.half_range_rad.copy()
+        N = len(Ts)
+        self.layer_time_s = np.zeros(N)
+        # Points that no arm angle can serve (invalid, out of reach, wrist at the shoulder): the search
+        # runs up to the first one.
+        from .solver import validate_poses
+
+        valid = validate_poses(Ts)
+        Tsafe = np.where(valid[:, None, None], Ts, np.eye(4))
+        _, dist, cos_t4 = wrist_geometry(arm, Tsafe)
+        valid &= (dist >= 1e-9) & (np.abs(cos_t4) <= 1.0 + 1e-12)
+        bad = np.nonzero(~valid)[0]
+        self.n = int(bad[0]) if bad.size else N
+        self._branches = {}
+
+    def branch(self, l4):
+        """Coefficients, theta4 and step bands of the searchable points for one elbow branch."""
+        if l4 not in self._branches:
+            K, t4 = coefficients(self.arm, self.Ts[:self.n], np.full(self.n, float(l4)))
+            self._branches[l4] = (np.ascontiguousarray(K), t4, path_graph.step_bands(K, self.w_full[:self.n]))
+        return self._branches[l4]
+
+    # -------------------------------------------------------------------------------------------------
+    def run(self, cfgs) -> PathResult:
+        if self.n == 0:
+            return self._bad_pose_result(0, [], None)
+        # Rank the configurations by their best objective at point 0 (as the single-pose solver would).
+        ranked, attempts = [], []
+        for cfg in cfgs:
+            s = _Search(self, cfg, GRID_LEVELS[0])
+            layer = s.first_layer()
+            if np.isfinite(layer[2]).any():
+                ranked.append((float(np.min(layer[2])), cfg))
+            else:
+                s.layers, s.dead_at = [layer], 0
+                attempts.append(s.analyse())
+        ranked = [cfg for _, cfg in sorted(ranked)]
+        open_cfgs = list(ranked)
+        last = {}
+        for M in GRID_LEVELS:
+            failed = []
+            for cfg in open_cfgs:
+                s = _Search(self, cfg, M)
+                found = s.forward()
+                if found is not None:
+                    earlier = [last[c] for c in ranked if c in last and c != cfg]
+                    return self._success(cfg, found, M, attempts + earlier + [f.unanalysed() for f in failed])
+                s.compact()
+                failed.append(s)
+            # No configuration carries the path at this grid: try to prove it, and refine the rest.
+            open_cfgs = []
+            for s in failed:
+                att = s.analyse()
+                last[s.cfg] = att
+                if not att.proven:
+                    open_cfgs.append(s.cfg)
+            if not open_cfgs:
+                break
+        attempts = attempts + [last[c] for c in ranked]
+        return self._failure(attempts)
+
+    # -------------------------------------------------------------------------------------------------
+    def _success(self, cfg, found, M, attempts) -> PathResult:
+        psi, q = found
+        q, ok, why = self._verify(q, cfg)
+        if not ok:  # a defect, never silent: the search's own check and the verification disagree
+            raise RuntimeError(f"solve_path: the motion found in configuration {cfg} fails verification: {why}")
+        steps = np.abs(np.diff(q, axis=0)) if len(q) > 1 else np.zeros((0, 7))
+        ratio = float(np.max(steps / self.w_full[1:self.n])) if steps.size else 0.0
+        if self.window_first:
+            ratio = max(ratio, float(np.max(np.abs(q[0] - self.q_start) / self.w_full[0])))
+        res = PathResult(True, IKStatus.OK, q, psi, cfg, None, "", 0,
+                         float(steps.max()) if steps.size else 0.0, ratio,
+                         attempts=attempts + [PathAttempt(cfg, None, False, 2 * math.pi / M)],
+                         resolution_rad=2 * math.pi / M)
+        if self.n < len(self.Ts):
+            # A motion through every point up to a pose that no arm angle can serve.
+            bad = self._bad_pose_result(self.n, res.attempts, (psi, q, cfg))
+            return bad
+        res.message = (f"{self.n} points solved in configuration {cfg} (largest step {100 * ratio:.1f} % of "
+                       f"v_max*dt, grid {2 * math.pi / M:.2g} rad)")
+        return res
+
+    def _verify(self, q, cfg):
+        """Forward kinematics, limits (rounding put back on the limit) and windows of a motion."""
+        n = len(q)
+        inside = np.all((q >= self.lo - path_graph.TOL_RAD) & (q <= self.hi + path_graph.TOL_RAD))
+        if not inside:
+            return q, False, "a joint outside its limits"
+        q = np.clip(q, self.lo, self.hi)
+        if n > 1 and np.any(np.abs(np.diff(q, axis=0)) > self.w_full[1:n]):
+            return q, False, "a step beyond v_max*dt"
+        if self.window_first and np.any(np.abs(q[0] - self.q_start) > self.w_full[0]):
+            return q, False, "point 0 beyond v_max*dt of q_start"
+        pos, ang = pose_error(self.Ts[:n], forward_kinematics(self.arm, q))
+        if pos.max() > self.opts.pos_tol_m or ang.max() > self.opts.rot_tol_rad:
+            return q, False, f"forward kinematics error {pos.max():.2e} m, {ang.max():.2e} rad"
+        if np.any(config_of(q) != np.array(cfg)[None, :]) and not _on_zero(q, cfg):
+            return q, False, "a joint changed the configuration's sign"
+        return q, True, ""
+
+    def _bad_pose_result(self, k, attempts, prefix) -> PathResult:
+        res = solve(self.arm, self.Ts[k], **self.solve_options)
+        status = res.status if not res.ok else IKStatus.INVALID_INPUT
+        q = np.zeros((0, 7)) if prefix is None else prefix[1]
+        psi = np.zeros(0) if prefix is None else prefix[0]
+        cfg = None if prefix is None else prefix[2]
+        msg = f"point {k}: {res.message}"
+        if prefix is not None:
+            msg += f" (points 0..{k - 1} solved as one motion in configuration {cfg})"
+        return _finish(PathResult(False, status, q, psi, cfg, k, msg, attempts=attempts), self)
+
+    def _failure(self, attempts) -> PathResult:
+        # The configuration that got furthest (ties: proven ones first, then the ranking order).
+        best = max(attempts, key=lambda a: (a.failed_index, not a.proven))
+        q, best_psi = np.zeros((0, 7)), np.zeros(0)
+        if best.prefix is not None:
+            best_psi, q = best.prefix
+            q = np.clip(q, self.lo, self.hi)
+        tried = "; ".join(f"{a.config}: {_attempt_text(a)}" for a in attempts)
+        all_proven = all(a.proven for a in attempts)
+        head = (f"point {best.failed_index}: no continuous motion in one configuration within the joint limits and "
+                f"the velocity windows v_max*dt carries the path (proven for every configuration)" if all_proven else
+                f"point {best.failed_index}: no continuous motion found that reaches this point")
+        msg = f"{head} ({best.message}); configurations tried ({len(attempts)}): {tried}"
+        res = PathResult(False, IKStatus.JOINT_LIMITS, q, best_psi, best.config, best.failed_index, msg,
+                         attempts=attempts, binding=list(best.binding), proven_infeasible=all_proven,
+                         resolution_rad=best.resolution_rad)
+        return _finish(res, self)
+
+
+def _on_zero(q, cfg):
+    """A sign mismatch only where the joint is exactly 0 (config_of counts 0 as +1; both signs hold)."""
+    sign = np.where(q[:, [1, 3, 5]] >= 0.0, 1, -1)
+    bad = sign != np.array(cfg)[None, :]
+    return bool(np.all(np.abs(q[:, [1, 3, 5]][bad]) <= path_graph.TOL_RAD))
+
+
+def _attempt_text(a: PathAttempt) -> str:
+    if a.failed_index is None:
+        return "carries the path"
+    how = "proven" if a.proven else f"none found at grid {a.resolution_rad:.2g} rad, not proven"
+    return f"stops at point {a.failed_index} ({how})"
+
+
+def _finish(res: PathResult, ctx: _Context) -> PathResult:
+    q = res.q_rad
     steps = np.abs(np.diff(q, axis=0)) if len(q) > 1 else np.zeros((0, 7))
+    res.max_joint_step_rad = float(steps.max()) if steps.size else 0.0
+    res.max_step_ratio = float(np.max(steps / ctx.w_full[1:len(q)])) if steps.size else 0.0
     cfgs = config_of(q) if len(q) else np.zeros((0, 3))
-    changes = int(np.sum(np.any(cfgs[1:] != cfgs[:-1], axis=1))) if len(q) > 1 else 0
-    return PathResult(ok, status, q, np.array(psis), config, failed, message, changes,
-                      float(steps.max()) if steps.size else 0.0, max_ratio, np.array(times), domains)
+    res.config_changes = int(np.sum(np.any(cfgs[1:] != cfgs[:-1], axis=1))) if len(q) > 1 else 0
+    return res
+
+
+class _Search:
+    """The layered search of one configuration at one grid size."""
+
+    def __init__(self, ctx: _Context, cfg, M):
+        self.ctx, self.cfg, self.M = ctx, cfg, M
+        self.l2, self.l4, self.l6 = (float(c) for c in cfg)
+        self.K, self.t4, self.band = ctx.branch(int(cfg[1]))
+        self.grid = -math.pi + 2.0 * math.pi * np.arange(M) / M
+        self.h = 2.0 * math.pi / M
+        self.layers = []          # per point: (psi, q, C, bp)
+        self.dead_at = None
+        self._dblock = (-1, None, None, None)
+        self._block = (-1, None)
+        # Step cost gamma * mean over joints of (dq / (v_max dt))^2: 1 for a step at full speed on every joint.
+        self.inv_scale = 1.0 / (ctx.w_full[:ctx.n] * math.sqrt(7.0))
+        self.start_mode = 0 if ctx.q_start is None else (2 if ctx.window_first else 1)
+        self.q_start = ctx.q_start if ctx.q_start is not None else np.zeros(7)
+
+    # Candidates ------------------------------------------------------------------------------------
+    def _grid_q(self, k):
+        """Joints of the grid at point k (NaN outside the point's feasible domain), a block at a time."""
+        b0, Q = self._block
+        if b0 < 0 or not b0 <= k < b0 + len(Q):
+            b0, b1 = self._block_of(k)
+            mask = self._domain_block(b0)[3]
+            Q = self.ctx.kern.grid_joints(self.K[b0:b1], self.t4[b0:b1], self.l2, self.l6, self.grid, mask)
+            self._block = (b0, Q)
+        return Q[k - b0]
+
+    def _block_of(self, k):
+        """Point 0 alone (the ranking needs only it), then blocks of BLOCK_POINTS."""
+        if k == 0:
+            return 0, 1
+        b0 = 1 + ((k - 1) // BLOCK_POINTS) * BLOCK_POINTS
+        return b0, min(b0 + BLOCK_POINTS, self.ctx.n)
+
+    def _domain_block(self, b0):
+        if self._dblock[0] != b0:
+            ctx = self.ctx
+            b0, b1 = self._block_of(b0)
+            n = b1 - b0
+            rows, psi = ctx.kern.window_candidates(self.K[b0:b1], self.t4[b0:b1], self.l2, self.l6,
+                                                   np.tile(ctx.lo, (n, 1)), np.tile(ctx.hi, (n, 1)),
+                                                   np.tile(ctx.mid, (n, 1)))
+            m = len(rows) // 3
+            mask = path_graph.domain_mask(self.grid, rows[:m], psi[:m], psi[m:2 * m], n)
+            order = np.argsort(rows, kind="stable")
+            cuts = np.searchsorted(rows[order], np.arange(n + 1))
+            self._dblock = (b0, psi[order], cuts, mask)
+        return self._dblock
+
+    def _domain_candidates(self, k):
+        """Exact ends and middles of point k's feasible domain (limits only)."""
+        b0, psi, cuts, _ = self._domain_block(self._block_of(k)[0])
+        return psi[cuts[k - b0]:cuts[k - b0 + 1]]
+
+    def _windows(self, k, q_parents):
+        """Exact window candidates of point k for parent joints q_parents (P, 7) at point k - 1 (or q_start)."""
+        ctx = self.ctx
+        psi_ref = np.zeros(len(q_parents))
+        return path_graph._parent_windows(self.K[k], self.t4[k], self.l2, self.l6, psi_ref, q_parents, ctx.lo,
+                                          ctx.hi, ctx.w[k], math.pi)
+
+    def _layer(self, k, extra_psi, with_grid=True):
+        """Candidates of point k: (psi sorted, q, node cost)."""
+        ctx = self.ctx
+        extra_psi = np.asarray(extra_psi, dtype=float)
+        q_extra = (ctx.kern.layer_joints(self.K[k], self.t4[k], self.l2, self.l6, extra_psi) if len(extra_psi)
+                   else np.zeros((0, 7)))
+        psi = np.concatenate([self.grid, extra_psi]) if with_grid else extra_psi
+        q = np.concatenate([self._grid_q(k), q_extra]) if with_grid else q_extra
+        return path_graph.sorted_layer(self.K[k], self.t4[k], self.l2, self.l6, psi, q, ctx.lo, ctx.hi, ctx.mid,
+                                       ctx.half, ctx.opts.beta)
+
+    def first_layer(self):
+        ctx = self.ctx
+        extra = [self._domain_candidates(0)]
+        if ctx.window_first:
+            extra.append(self._windows(0, ctx.q_start[None]))
+        psi, q, base = self._layer(0, np.concatenate(extra))
+        C = path_graph.start_costs(q, base, self.q_start, self.start_mode, ctx.opts.gamma, ctx.half, ctx.w[0])
+        return psi, q, C, np.full(len(psi), -1, dtype=np.int64)
+
+    # Forward / backward -----------------------------------------------------------------------------
+    def forward(self):
+        """Run the layers; returns (psi (n,), q (n, 7)) of the best motion, or None (dead_at set)."""
+        ctx = self.ctx
+        kern = ctx.kern
+        t0 = time.perf_counter()
+        layer = self.first_layer()
+        ctx.layer_time_s[0] += time.perf_counter() - t0
+        self.layers = [layer]
+        if not np.isfinite(layer[2]).any():
+            self.dead_at = 0
+            return None
+        beta, gamma = ctx.opts.beta, ctx.opts.gamma
+        for k in range(1, ctx.n):
+            t0 = time.perf_counter()
+            psi_p, q_p, C_p, _ = self.layers[-1]
+            layer = kern.coarse_step(self.K[k], self.t4[k], self.l2, self.l6, self.grid, self._grid_q(k),
+                                     self._domain_candidates(k), psi_p, q_p, C_p, ctx.lo, ctx.hi, ctx.mid, ctx.half,
+                                     beta, gamma, ctx.w[k], float(self.band[k]), self.inv_scale[k], MAX_FRONTIER,
+                                     MAX_RESCUE)
+            ctx.layer_time_s[k] += time.perf_counter() - t0
+            self.layers.append(layer)
+            if not np.isfinite(layer[2]).any():
+                self.dead_at = k
+                return None
+        psi_path, q_path = self._backtrack(len(self.layers) - 1)
+        self.layers = []
+        for step, half_width in REFINE:
+            t0 = time.perf_counter()
+            offsets = self.h * step * np.arange(-half_width, half_width + 1)
+            offsets = offsets[offsets != 0.0]
+            psi_path, q_path = kern.tube_pass(self.K, self.t4, self.l2, self.l6, psi_path, q_path, offsets, ctx.lo,
+                                              ctx.hi, ctx.mid, ctx.half, beta, gamma, ctx.w[:ctx.n], self.band,
+                                              self.inv_scale, self.q_start, self.start_mode)
+            ctx.layer_time_s[:ctx.n] += (time.perf_counter() - t0) / ctx.n
+        return psi_path, q_path
+
+    def _backtrack(self, k_last):
+        psi_path = np.empty(k_last + 1)
+        q_path = np.empty((k_last + 1, 7))
+        i = int(np.argmin(self.layers[k_last][2]))
+        for k in range(k_last, -1, -1):
+            psi, q, _, bp = self.layers[k]
+            psi_path[k], q_path[k] = psi[i], q[i]
+            i = int(bp[i])
+        return psi_path, q_path
+
+    def compact(self):
+        """After a failure keep what the analysis needs: the best prefix and the last two layers."""
+        k = self.dead_at
+        self.prefix = self._backtrack(k - 1) if k else None
+        keep = {k - 1, k} if k else {0}
+        self.layers = [layer if i in keep else None for i, layer in enumerate(self.layers)]
+        self._block = (-1, None)
+        self._dblock = (-1, None, None, None)
+
+    # Failure analysis -------------------------------------------------------------------------------
+    def analyse(self) -> PathAttempt:
+        """Why the search stops at dead_at: the proof attempt (over-approximation) and the binding joints."""
+        k = self.dead_at
+        proven, k_over = self._over_approximation()
+        binding = self._binding(k)
+        if proven and k_over <= k:
+            why = f"no arm angle reachable from the start is left there (proof on cells of {self.h:.2g} rad)"
+        elif proven:
+            why = f"none found past point {k - 1}; proven: none reaches point {k_over} (cells of {self.h:.2g} rad)"
+        else:
+            why = (f"none found at grid {self.h:.2g} rad; not proven impossible (the over-approximation on cells "
+                   f"of {self.h:.2g} rad reaches the end)")
+        if k == 0 and self.ctx.window_first:
+            why += "; point 0 must lie within v_max*dt_s[0] of q_start"
+        if binding:
+            why += "; binding: " + ", ".join(binding)
+        return PathAttempt(self.cfg, k, bool(proven), self.h, binding, why, getattr(self, "prefix", None),
+                           k_over if proven else None)
+
+    def unanalysed(self) -> PathAttempt:
+        return PathAttempt(self.cfg, self.dead_at, False, self.h, [],
+                           f"none found at grid {self.h:.2g} rad (not analysed: another configuration carries "
+                           "the path)", None)
+
+    def _over_approximation(self):
+        """Run the cell over-approximation from point 0; returns (proven, index where it dies or None)."""
+        ctx = self.ctx
+        kern = ctx.kern
+        prev = None
+        for b0 in range(0, ctx.n, BLOCK_POINTS):
+            b1 = min(b0 + BLOCK_POINTS, ctx.n)
+            Qg = kern.grid_joints(self.K[b0:b1], self.t4[b0:b1], self.l2, self.l6, self.grid,
+                                  np.ones((b1 - b0, self.M), dtype=bool))
+            for k in range(b0, b1):
+                a, b, qmin, qmax = kern.layer_cells(self.K[k], self.t4[k], self.l2, self.l6, self.grid, Qg[k - b0],
+                                                    ctx.lo, ctx.hi)
+                if k == 0:
+                    box_lo = box_hi = None
+                    if ctx.window_first:
+                        box_lo, box_hi = ctx.q_start - ctx.w_full[0], ctx.q_start + ctx.w_full[0]
+                    reach = path_graph.cells_feasible(qmin, qmax, ctx.lo, ctx.hi, box_lo, box_hi)
+                else:
+                    feas = path_graph.cells_feasible(qmin, qmax, ctx.lo, ctx.hi)
+                    reach = kern.cells_step(prev[0], prev[1], prev[2], prev[3], prev[4], a, b, feas, qmin, qmax,
+                                            ctx.w_full[k], float(self.band[k]))
+                if not reach.any():
+                    return True, k
+                prev = (a, b, reach, qmin, qmax)
+        return False, None
+
+    def _binding(self, k):
+        """Joints whose constraint (limit, window), left out alone, lets the search reach point k."""
+        ctx = self.ctx
+        if k == 0:
+            extra = [self._domain_candidates(0)]
+            if ctx.window_first:
+                extra.append(self._windows(0, ctx.q_start[None]))
+            _, q, _ = self._layer(0, np.concatenate(extra))
+            lim = (q >= ctx.lo - path_graph.TOL_RAD) & (q <= ctx.hi + path_graph.TOL_RAD)
+            win = (np.abs(q - ctx.q_start) <= ctx.w[0] + path_graph.TOL_RAD if ctx.window_first
+                   else np.ones_like(lim))
+            out = []
+            for j in range(7):
+                keep = np.arange(7) != j
+                if np.any(np.all(lim[:, keep], axis=1) & np.all(win, axis=1)):
+                    out.append(self._name_limit(j, q[np.all(lim[:, keep], axis=1) & np.all(win, axis=1)]))
+                if ctx.window_first and np.any(np.all(lim, axis=1) & np.all(win[:, keep], axis=1)):
+                    out.append(f"{_JOINT[j]} window around q_start (v_max*dt = "
+                               f"{math.degrees(ctx.w_full[0, j]):.3g} deg)")
+            return out or ["no single joint: several limits and windows together"]
+        psi_p, q_p, C_p, _ = self.layers[k - 1]
+        reach = np.nonzero(np.isfinite(C_p))[0]
+        if reach.size == 0:
+            return []
+        sub = reach if len(reach) <= MAX_RESCUE else reach[np.linspace(0, len(reach) - 1, MAX_RESCUE).astype(int)]
+        extra = np.concatenate([self._domain_candidates(k), self._windows(k, q_p[sub])])
+        psi, q, _ = self._layer(k, extra)
+        out = []
+        for j in range(7):
+            keep = np.ones(7, dtype=bool)
+            keep[j] = False
+            lim_ok = np.all(((q >= ctx.lo - 1e-12) & (q <= ctx.hi + 1e-12))[:, keep], axis=1)
+            base_no_limit = np.where(lim_ok, 0.0, np.inf)
+            w_no = ctx.w[k].copy()
+            w_no[j] = np.inf
+            base_all = path_graph.node_costs(q, ctx.lo, ctx.hi, ctx.mid, ctx.half, 0.0)
+            c_limit, _ = path_graph.relax(psi_p, q_p, C_p, psi, q, base_no_limit, ctx.w[k], float(self.band[k]),
+                                          self.inv_scale[k], 0.0)
+            c_window, bp_window = path_graph.relax(psi_p, q_p, C_p, psi, q, base_all, w_no, float(self.band[k]),
+                                                   self.inv_scale[k], 0.0)
+            names = []
+            if np.isfinite(c_limit).any():
+                names.append(self._name_limit(j, q[np.isfinite(c_limit)]))
+            got = np.isfinite(c_window)
+            if got.any():
+                jump = np.abs(q[got, j] - q_p[bp_window[got], j])
+                if np.all(jump > math.pi):
+                    names.append(f"{_JOINT[j]} at the +-180 deg cut (it would have to turn through it)")
+                else:
+                    names.append(f"{_JOINT[j]} window (v_max*dt = {math.degrees(ctx.w_full[k, j]):.3g} deg)")
+            if not names:
+                c_both, _ = path_graph.relax(psi_p, q_p, C_p, psi, q, base_no_limit, w_no, float(self.band[k]),
+                                             self.inv_scale[k], 0.0)
+                if np.isfinite(c_both).any():
+                    names.append(f"{_JOINT[j]} limit and window together")
+            out += names
+        if not out:
+            out = self._always_exceeded(psi_p[reach], q_p[reach], psi, q, k)
+        return out
+
+    def _always_exceeded(self, psi_p, q_p, psi, q, k):
+        """Where no single joint unblocks point k: the joints whose window every step exceeds (with the
+        least excess), and the joints outside their limits at every candidate."""
+        ctx = self.ctx
+        inside = (q >= ctx.lo - path_graph.TOL_RAD) & (q <= ctx.hi + path_graph.TOL_RAD)
+        out = [f"{_JOINT[j]} outside its limits at every arm angle" for j in range(7) if not inside[:, j].any()]
+        feas = np.nonzero(np.all(inside, axis=1))[0]
+        pick = lambda idx: idx if len(idx) <= 512 else idx[np.linspace(0, len(idx) - 1, 512).astype(int)]  # noqa: E731
+        c, p = pick(feas), pick(np.arange(len(psi_p)))
+        if len(c) and len(p):
+            near = np.abs(path_graph.wrap(psi[c][:, None] - psi_p[p][None, :])) <= self.band[k]
+            excess = np.abs(q[c][:, None, :] - q_p[p][None, :, :]) - ctx.w[k]
+            excess = np.where(near[:, :, None], excess, np.inf)
+            least = excess.reshape(-1, 7).min(axis=0)
+            out += [f"{_JOINT[j]} window, exceeded by every step (by >= {math.degrees(least[j]):.3g} deg over "
+                    f"v_max*dt = {math.degrees(ctx.w_full[k, j]):.3g} deg)"
+                    for j in range(7) if np.isfinite(least[j]) and least[j] > path_graph.TOL_RAD]
+        return out or ["no single joint: several limits and windows together"]
+
+    def _name_limit(self, j, q_unblocked):
+        ctx = self.ctx
+        above = np.any(q_unblocked[:, j] > ctx.hi[j] + 1e-12)
+        below = np.any(q_unblocked[:, j] < ctx.lo[j] - 1e-12)
+        side = []
+        if above:
+            side.append(f"upper limit {math.degrees(ctx.hi[j]):.4g} deg")
+        if below:
+            side.append(f"lower limit {math.degrees(ctx.lo[j]):.4g} deg")
+        return f"{_JOINT[j]} " + (" and ".join(side) if side else "limit")
