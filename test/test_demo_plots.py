@@ -166,6 +166,27 @@ def test_eq54_finding_counts_agree_with_what_we_solve(iiwa):
     assert int(rows[0].split("|")[3]) == 0        # the default orientation needs no theta4 beyond its limit
 
 
+def test_eq55_finding_on_a_coarser_circle():
+    """The Sec. 7.3 finding on the same circle with 200 points 0.05 s apart: carried in (-1, +-1, 1) only,
+    on the knife edge (joints 1 and 7 on +-180 deg at the end), and proven impossible with 0.05 deg margin."""
+    from armangle_ik_ros.cli.reproduce import eq55_continuity_finding
+    from armangle_ik_ros.kinematics import solve_path
+    from armangle_ik_ros.paper_targets import eq55_circle
+
+    arm = ArmModel.preset("humanoid_sec7_3")
+    Ts = eq55_circle(200)
+    path = solve_path(arm, Ts, dt_s=0.05)
+    lines, notes = eq55_continuity_finding(arm, Ts, path, dt_s=0.05)
+    rows = {line.split("|")[1].strip(): line for line in lines if line.startswith("| (")}
+    assert len(rows) == 8
+    for cfg, row in rows.items():
+        table7, tighter = (c.strip() for c in row.strip("|").split("|")[1:3])
+        assert table7.startswith("carried") == (cfg in ("(-1, 1, 1)", "(-1, -1, 1)")), row
+        assert tighter.startswith("none") and "(proven)" in tighter, row
+    (ok, text), = notes.values()
+    assert not ok and "proven impossible" in text
+
+
 def test_section_7_1_without_peers(tmp_path):
     from armangle_ik_ros.cli.reproduce import section_7_1
 

@@ -5,7 +5,8 @@
 7.1  feasible psi domain of the eq. 52-53 pose (Table 5 limits), per joint and combined; Figure 12 picture;
      peers: where their solutions from random seeds fall in our domain.
 7.2  eq. 54 circle on iiwa14 / 7.3 eq. 55 circle on humanoid_sec7_3: Figure 14 error statistics, joint
-     continuity, configuration changes. Also the eq. 54 orientation reading (Rz vs literal roll).
+     continuity, configuration changes. Also the eq. 54 orientation reading (Rz vs literal roll), and for
+     eq. 55 which configurations carry the circle continuously, with Table 7's limits and with a margin.
 7.4  eq. 57 sphere points on paper_sec7_1: Table 10 success rates at 1e-9, Table 9 time ratios, Figure 20 box
      plots, and the reason for every point we report unsolvable (with how many of those a peer solved).
 Every q is judged by OUR forward kinematics and limits, whoever computed it. Peers that are not installed
@@ -350,7 +351,62 @@ def section_circle(key: str, out: Path, skip_peers: bool) -> Section:
                                         title=f"Sec. {key}: reference and tracked end-effector (paper Figure 13)"))
     if key == "7.2":
         sec.lines += [""] + eq54_orientation_finding(arm)
+    else:
+        lines, notes = eq55_continuity_finding(arm, Ts, path)
+        sec.lines += [""] + lines
+        sec.notes.update(notes)
     return sec
+
+
+EQ55_MARGIN_DEG = 0.05     # the limit margin of the knife-edge check
+
+
+def eq55_continuity_finding(arm, Ts, path, dt_s: float = PATH_DT_S) -> tuple[list[str], dict]:
+    """Sec. 7.3: which configurations carry the eq. 55 circle continuously with Table 7's limits, and whether
+    any does with the limits EQ55_MARGIN_DEG tighter (each "no" is proven by solve_path's
+    over-approximation, or said to be unproven)."""
+    from ..kinematics import ALL_CONFIGS, solve_path
+
+    rows, carried = [], []
+    margin = math.radians(EQ55_MARGIN_DEG)
+    tight = arm.with_limits(arm.lower_rad + margin, arm.upper_rad - margin)
+    tight_path = solve_path(tight, Ts, dt_s=dt_s)
+    tight_of = {a.config: a for a in tight_path.attempts}
+    for cfg in ALL_CONFIGS:
+        cfg = tuple(int(c) for c in cfg)
+        r = path if path.ok and path.config == cfg else solve_path(arm, Ts, dt_s=dt_s, config=cfg)
+        if r.ok:
+            carried.append((cfg, r))
+            here = (f"carried: largest step {100 * r.max_step_ratio:.1f} % of v_max dt; last point psi = "
+                    f"{math.degrees(r.psi_rad[-1]):.4f} deg, joint 1 = {math.degrees(r.q_rad[-1, 0]):.4f} deg, "
+                    f"joint 7 = {math.degrees(r.q_rad[-1, 6]):.4f} deg")
+        else:
+            att = r.attempts[-1]
+            here = (f"none: stops at point {r.failed_index} ("
+                    f"{'proven' if r.proven_infeasible else 'not proven'}; {', '.join(att.binding) or '-'})")
+        t = tight_of.get(cfg)
+        there = ("carried" if t is not None and t.failed_index is None else
+                 f"none: stops at point {t.failed_index} ({'proven' if t.proven else 'not proven'})" if t is not None
+                 else "-")
+        rows.append((str(cfg), here, there))
+    lines = [f"Continuous tracking (one configuration, Table 7 limits, every joint within v_max dt per "
+             f"{dt_s:g} s step, never through the +-180 deg cut), every configuration, and again with the "
+             f"limits {EQ55_MARGIN_DEG:g} deg tighter:", ""]
+    lines += _table(("configuration", "Table 7 limits", f"limits {EQ55_MARGIN_DEG:g} deg tighter"), rows)
+    tight_proven = not tight_path.ok and tight_path.proven_infeasible
+    lines += ["", "Our finding: the circle is carried continuously only on a knife edge. It closes where it starts, "
+                  "so joints 1 and 7 each sweep their whole 360 deg range, and at the last point both sit exactly on "
+                  "+-180 deg, at a single arm angle; "
+                  + (f"with {EQ55_MARGIN_DEG:g} deg of margin on the limits no configuration carries it "
+                     "(proven: the over-approximation of the reachable arm angles empties)." if tight_proven else
+                     f"with {EQ55_MARGIN_DEG:g} deg of margin: {tight_path.message}")
+              + " The paper shows valid configurations at key points and a hardware run; it does not say that "
+                "the motion between them has no margin."]
+    notes = {"7.3 circle carried with a margin on Table 7's limits (paper: tracked on hardware)": (
+        bool(tight_path.ok), "yes" if tight_path.ok else
+        f"no: with {EQ55_MARGIN_DEG:g} deg tighter limits {'proven impossible' if tight_proven else 'none found'} "
+        f"in every configuration (carried with the exact limits in {', '.join(str(c) for c, _ in carried) or 'none'})")}
+    return lines, notes
 
 
 def _continuity_failure(arm, path) -> list[str]:
