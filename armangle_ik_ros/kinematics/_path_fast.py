@@ -299,8 +299,9 @@ if AVAILABLE:
         extra = 0
         for i in range(n):
             extra += _n_names(q[i], lo, hi) - 1
+        origin = np.arange(n + extra)
         if extra == 0:
-            return psi, q
+            return psi, q, origin
         psi2 = np.empty(n + extra)
         q2 = np.empty((n + extra, 7))
         _span(psi2, 0, psi, 0, n)
@@ -324,8 +325,9 @@ if AVAILABLE:
             for v in range(1, cnt):
                 psi2[m] = psi[i]
                 _row(q2, m, names, v)
+                origin[m] = i
                 m += 1
-        return psi2, q2
+        return psi2, q2, origin
 
     @njit(cache=True)
     def node_costs(q, lo, hi, mid, half, beta):
@@ -343,16 +345,18 @@ if AVAILABLE:
         return out
 
     @njit(cache=True)
-    def sorted_layer(K, t4, l2, l6, psi, q, lo, hi, mid, half, beta):
-        psi, q = seam_names(psi, q, lo, hi)
+    def sorted_layer(K, t4, l2, l6, psi, q, kind, lo, hi, mid, half, beta):
+        psi, q, origin = seam_names(psi, q, lo, hi)
         order = _argsort(psi)
-        psi2 = np.empty(order.shape[0])
-        for i in range(order.shape[0]):
+        n = order.shape[0]
+        psi2 = np.empty(n)
+        q2 = np.empty((n, 7))
+        kind2 = np.empty(n, dtype=np.int64)
+        for i in range(n):
             psi2[i] = psi[order[i]]
-        q2 = np.empty((len(order), 7))
-        for i in range(len(order)):
             _row(q2, i, q, order[i])
-        return psi2, q2, node_costs(q2, lo, hi, mid, half, beta)
+            kind2[i] = kind[origin[order[i]]]
+        return psi2, q2, kind2, node_costs(q2, lo, hi, mid, half, beta)
 
     @njit(cache=True)
     def relax(psi_p, q_p, C_p, psi_c, q_c, base_c, w_rad, band_rad, inv_scale, gamma):
@@ -423,31 +427,92 @@ if AVAILABLE:
         return out
 
     @njit(cache=True)
-    def coarse_step(K, t4, l2, l6, grid_psi, grid_q, dom_psi, prev_psi, prev_q, prev_C, lo, hi, mid, half, beta,
-                    gamma, w, band, inv_scale, max_frontier, max_rescue):
-        fr = _subsample(frontier(prev_C), max_frontier)
-        qf = np.empty((fr.shape[0], 7))
-        pf = np.empty(fr.shape[0])
-        for i in range(fr.shape[0]):
-            _row(qf, i, prev_q, fr[i])
-            pf[i] = prev_psi[fr[i]]
-        win = _parent_windows(K, t4, l2, l6, pf, qf, lo, hi, w, band)
-        M, nd, nw = grid_psi.shape[0], dom_psi.shape[0], win.shape[0]
-        extra = np.empty(nd + nw)
-        _span(extra, 0, dom_psi, 0, nd)
-        _span(extra, nd, win, 0, nw)
-        qe = layer_joints(K, t4, l2, l6, extra)
-        psi = np.empty(M + nd + nw)
-        q = np.empty((M + nd + nw, 7))
+    def _merge(a_psi, a_q, a_kind, a_C, a_bp, b_psi, b_q, b_kind, b_C, b_bp):
+        n1, n2 = a_psi.shape[0], b_psi.shape[0]
+        pa = np.empty(n1 + n2)
+        _span(pa, 0, a_psi, 0, n1)
+        _span(pa, n1, b_psi, 0, n2)
+        order = _argsort(pa)
+        ps = np.empty(n1 + n2)
+        qa = np.empty((n1 + n2, 7))
+        ka = np.empty(n1 + n2, dtype=np.int64)
+        Ca = np.empty(n1 + n2)
+        ba = np.empty(n1 + n2, dtype=np.int64)
+        for i in range(n1 + n2):
+            o = order[i]
+            ps[i] = pa[o]
+            if o < n1:
+                _row(qa, i, a_q, o)
+                ka[i] = a_kind[o]
+                Ca[i] = a_C[o]
+                ba[i] = a_bp[o]
+            else:
+                _row(qa, i, b_q, o - n1)
+                ka[i] = b_kind[o - n1]
+                Ca[i] = b_C[o - n1]
+                ba[i] = b_bp[o - n1]
+        return ps, qa, ka, Ca, ba
+
+    @njit(cache=True)
+    def needs_window(fr, prev_psi, prev_kind, psi, kind, C):
+        out = np.empty(fr.shape[0], dtype=np.int64)
+        m = 0
+        for t in range(fr.shape[0]):
+            p = fr[t]
+            if prev_kind[p] == 1:
+                best = np.inf
+                d = -1
+                for i in range(psi.shape[0]):
+                    if kind[i] == 1:
+                        gap = abs(_wrap(psi[i] - prev_psi[p]))
+                        if gap < best:
+                            best = gap
+                            d = i
+                if d >= 0 and np.isfinite(C[d]):
+                    continue
+            out[m] = p
+            m += 1
+        return out[:m]
+
+    @njit(cache=True)
+    def _with_windows(l_psi, l_q, l_kind, l_C, l_bp, kind_id, parents, K, t4, l2, l6, prev_psi, prev_q, prev_C, lo,
+                      hi, mid, half, beta, gamma, w, band, inv_scale):
+        P = parents.shape[0]
+        qp = np.empty((P, 7))
+        pp = np.empty(P)
+        for i in range(P):
+            _row(qp, i, prev_q, parents[i])
+            pp[i] = prev_psi[parents[i]]
+        more = _parent_windows(K, t4, l2, l6, pp, qp, lo, hi, w, band)
+        if more.shape[0] == 0:
+            return l_psi, l_q, l_kind, l_C, l_bp
+        psi2, q2, kind2, base2 = sorted_layer(K, t4, l2, l6, more, layer_joints(K, t4, l2, l6, more),
+                                              np.full(more.shape[0], kind_id, dtype=np.int64), lo, hi, mid, half,
+                                              beta)
+        C2, bp2 = relax(prev_psi, prev_q, prev_C, psi2, q2, base2, w, band, inv_scale, gamma)
+        return _merge(l_psi, l_q, l_kind, l_C, l_bp, psi2, q2, kind2, C2, bp2)
+
+    @njit(cache=True)
+    def coarse_step(K, t4, l2, l6, grid_psi, grid_q, dom_psi, prev_psi, prev_q, prev_C, prev_kind, lo, hi, mid, half,
+                    beta, gamma, w, band, inv_scale, max_frontier, max_rescue):
+        M, nd = grid_psi.shape[0], dom_psi.shape[0]
+        psi = np.empty(M + nd)
+        q = np.empty((M + nd, 7))
+        kind = np.zeros(M + nd, dtype=np.int64)
         _span(psi, 0, grid_psi, 0, M)
-        _span(psi, M, extra, 0, nd + nw)
+        _span(psi, M, dom_psi, 0, nd)
         _rows(q, 0, grid_q, 0, M)
-        _rows(q, M, qe, 0, nd + nw)
-        psi, q, base = sorted_layer(K, t4, l2, l6, psi, q, lo, hi, mid, half, beta)
+        _rows(q, M, layer_joints(K, t4, l2, l6, dom_psi), 0, nd)
+        for i in range(M, M + nd):
+            kind[i] = 1
+        psi, q, kind, base = sorted_layer(K, t4, l2, l6, psi, q, kind, lo, hi, mid, half, beta)
         C, bp = relax(prev_psi, prev_q, prev_C, psi, q, base, w, band, inv_scale, gamma)
+        fr = _subsample(needs_window(frontier(prev_C), prev_psi, prev_kind, psi, kind, C), max_frontier)
+        psi, q, kind, C, bp = _with_windows(psi, q, kind, C, bp, 2, fr, K, t4, l2, l6, prev_psi, prev_q, prev_C, lo,
+                                            hi, mid, half, beta, gamma, w, band, inv_scale)
         for i in range(C.shape[0]):
             if np.isfinite(C[i]):
-                return psi, q, C, bp
+                return psi, q, kind, C, bp
         reach = np.empty(prev_C.shape[0], dtype=np.int64)
         nr = 0
         for i in range(prev_C.shape[0]):
@@ -455,39 +520,62 @@ if AVAILABLE:
                 reach[nr] = i
                 nr += 1
         reach = _subsample(reach[:nr], max_rescue)
-        qr = np.empty((reach.shape[0], 7))
-        pr_ = np.empty(reach.shape[0])
-        for i in range(reach.shape[0]):
-            _row(qr, i, prev_q, reach[i])
-            pr_[i] = prev_psi[reach[i]]
-        more = _parent_windows(K, t4, l2, l6, pr_, qr, lo, hi, w, band)
-        if more.shape[0] == 0:
-            return psi, q, C, bp
-        psi2, q2, base2 = sorted_layer(K, t4, l2, l6, more, layer_joints(K, t4, l2, l6, more), lo, hi, mid, half,
-                                       beta)
-        C2, bp2 = relax(prev_psi, prev_q, prev_C, psi2, q2, base2, w, band, inv_scale, gamma)
-        n1, n2 = psi.shape[0], psi2.shape[0]
-        pa = np.empty(n1 + n2)
-        _span(pa, 0, psi, 0, n1)
-        _span(pa, n1, psi2, 0, n2)
-        order = _argsort(pa)
-        qa = np.empty((n1 + n2, 7))
-        Ca = np.empty(n1 + n2)
-        ba = np.empty(n1 + n2, dtype=np.int64)
-        for i in range(n1 + n2):
-            o = order[i]
-            if o < n1:
-                _row(qa, i, q, o)
-                Ca[i] = C[o]
-                ba[i] = bp[o]
-            else:
-                _row(qa, i, q2, o - n1)
-                Ca[i] = C2[o - n1]
-                ba[i] = bp2[o - n1]
-        ps = np.empty(n1 + n2)
-        for i in range(n1 + n2):
-            ps[i] = pa[order[i]]
-        return ps, qa, Ca, ba
+        return _with_windows(psi, q, kind, C, bp, 3, reach, K, t4, l2, l6, prev_psi, prev_q, prev_C, lo, hi, mid,
+                             half, beta, gamma, w, band, inv_scale)
+
+    @njit(cache=True)
+    def coarse_block(K, t4, l2, l6, grid_psi, grid_q, dom_psi, dom_cuts, prev_psi, prev_q, prev_C, prev_kind, lo, hi,
+                     mid, half, beta, gamma, w, band, inv_scale, max_frontier, max_rescue):
+        L = K.shape[0]
+        cap = L * (grid_psi.shape[0] + 16) + 64
+        all_psi = np.empty(cap)
+        all_q = np.empty((cap, 7))
+        all_kind = np.empty(cap, dtype=np.int64)
+        all_C = np.empty(cap)
+        all_bp = np.empty(cap, dtype=np.int64)
+        starts = np.zeros(L + 1, dtype=np.int64)
+        dead = -1
+        n_done = 0
+        for i in range(L):
+            d0, d1 = dom_cuts[i], dom_cuts[i + 1]
+            dom = np.empty(d1 - d0)
+            _span(dom, 0, dom_psi, d0, d1 - d0)
+            psi, q, kind, C, bp = coarse_step(K[i], t4[i], l2, l6, grid_psi, grid_q[i], dom, prev_psi, prev_q,
+                                              prev_C, prev_kind, lo, hi, mid, half, beta, gamma, w[i], band[i],
+                                              inv_scale[i], max_frontier, max_rescue)
+            m = psi.shape[0]
+            s0 = starts[i]
+            if s0 + m > cap:
+                cap = 2 * (s0 + m)
+                g_psi = np.empty(cap)
+                g_q = np.empty((cap, 7))
+                g_kind = np.empty(cap, dtype=np.int64)
+                g_C = np.empty(cap)
+                g_bp = np.empty(cap, dtype=np.int64)
+                _span(g_psi, 0, all_psi, 0, s0)
+                _rows(g_q, 0, all_q, 0, s0)
+                _span(g_kind, 0, all_kind, 0, s0)
+                _span(g_C, 0, all_C, 0, s0)
+                _span(g_bp, 0, all_bp, 0, s0)
+                all_psi, all_q, all_kind, all_C, all_bp = g_psi, g_q, g_kind, g_C, g_bp
+            _span(all_psi, s0, psi, 0, m)
+            _rows(all_q, s0, q, 0, m)
+            _span(all_kind, s0, kind, 0, m)
+            _span(all_C, s0, C, 0, m)
+            _span(all_bp, s0, bp, 0, m)
+            starts[i + 1] = s0 + m
+            n_done = i + 1
+            prev_psi, prev_q, prev_kind, prev_C = psi, q, kind, C
+            reached = False
+            for t in range(m):
+                if np.isfinite(C[t]):
+                    reached = True
+                    break
+            if not reached:
+                dead = i
+                break
+        n = starts[n_done]
+        return (all_psi[:n], all_q[:n], all_kind[:n], all_C[:n], all_bp[:n], starts[:n_done + 1], dead)
 
     @njit(cache=True)
     def start_costs(q, base, q_start, start_mode, gamma, half, w0):
@@ -520,6 +608,7 @@ if AVAILABLE:
         prev_psi = np.zeros(0)
         prev_q = np.zeros((0, 7))
         prev_C = np.zeros(0)
+        kinds = np.zeros(T + 1, dtype=np.int64)
         for k in range(n):
             psi = np.empty(T + 1)
             q = np.empty((T + 1, 7))
@@ -528,7 +617,7 @@ if AVAILABLE:
             for i in range(T):
                 psi[i + 1] = _wrap(psi_path[k] + offsets[i])
                 _joints(K[k], t4[k], l2, l6, psi[i + 1], q[i + 1])
-            psi, q, base = sorted_layer(K[k], t4[k], l2, l6, psi, q, lo, hi, mid, half, beta)
+            psi, q, _, base = sorted_layer(K[k], t4[k], l2, l6, psi, q, kinds, lo, hi, mid, half, beta)
             if k == 0:
                 C = start_costs(q, base, q_start, start_mode, gamma, half, w[0])
                 bp = np.full(psi.shape[0], -1, dtype=np.int64)

@@ -147,18 +147,23 @@ def grid_joints(K, t4, l2, l6, psi, mask):
 
 def domain_mask(psi, rows, starts, ends, L):
     """(L, M): grid arm angles psi (M,) inside a feasible run [starts, ends] of their point (rows)."""
-    mask = np.zeros((L, len(psi)), dtype=bool)
-    for r, a, b in zip(rows, starts, ends, strict=True):
-        mask[r] |= (psi >= a) & (psi <= b)
-    return mask
+    M = len(psi)
+    # Each run covers the grid indices [first, last): a +1/-1 difference array per point, summed along.
+    first = np.searchsorted(psi, starts, side="left")
+    last = np.searchsorted(psi, ends, side="right")
+    diff = np.zeros(L * (M + 1), dtype=np.int64)
+    np.add.at(diff, rows * (M + 1) + first, 1)
+    np.add.at(diff, rows * (M + 1) + last, -1)
+    return np.cumsum(diff.reshape(L, M + 1), axis=1)[:, :M] > 0
 
 
 def seam_names(psi, q, lo, hi):
     """Each candidate with a tangent joint on the +-pi cut under every name the limits allow.
 
-    Returns (psi, q) with the extra rows appended: a candidate with m such joints becomes up to 2^m.
+    Returns (psi, q, origin) with the extra rows appended (origin: the input row of each output row): a
+    candidate with m such joints becomes up to 2^m.
     """
-    extra_psi, extra_q = [], []
+    extra_psi, extra_q, extra_o = [], [], []
     near = np.abs(np.abs(q[:, TANGENT_JOINTS]) - PI) < SEAM_TOL_RAD
     rows = np.nonzero(np.any(near, axis=1))[0]
     for i in rows:
@@ -177,9 +182,12 @@ def seam_names(psi, q, lo, hi):
         for v in names[1:]:
             extra_psi.append(psi[i])
             extra_q.append(v)
+            extra_o.append(i)
+    origin = np.arange(len(psi))
     if not extra_psi:
-        return psi, q
-    return np.concatenate([psi, np.array(extra_psi)]), np.concatenate([q, np.array(extra_q)])
+        return psi, q, origin
+    return (np.concatenate([psi, np.array(extra_psi)]), np.concatenate([q, np.array(extra_q)]),
+            np.concatenate([origin, np.array(extra_o, dtype=np.int64)]))
 
 
 def node_costs(q, lo, hi, mid, half, beta):
@@ -466,40 +474,97 @@ def cells_step(a_p, b_p, reach_p, qmin_p, qmax_p, a_c, b_c, feas_c, qmin_c, qmax
 
 
 # Whole passes (the compiled twins run these as one call) ---------------------------------------------------
-def sorted_layer(K, t4, l2, l6, psi, q, lo, hi, mid, half, beta):
-    """Candidates of one point with their seam names, sorted by arm angle: (psi, q, node cost)."""
-    psi, q = seam_names(psi, q, lo, hi)
+# Where a candidate came from (the layers carry it): the grid, a domain end, a frontier window, the rescue.
+GRID, DOMAIN, WINDOW, RESCUE = 0, 1, 2, 3
+
+
+def sorted_layer(K, t4, l2, l6, psi, q, kind, lo, hi, mid, half, beta):
+    """Candidates of one point with their seam names, sorted by arm angle: (psi, q, kind, node cost)."""
+    psi, q, origin = seam_names(psi, q, lo, hi)
+    kind = kind[origin]
     order = np.argsort(psi, kind="stable")
-    psi, q = psi[order], q[order]
-    return psi, q, node_costs(q, lo, hi, mid, half, beta)
+    psi, q, kind = psi[order], q[order], kind[order]
+    return psi, q, kind, node_costs(q, lo, hi, mid, half, beta)
 
 
-def coarse_step(K, t4, l2, l6, grid_psi, grid_q, dom_psi, prev_psi, prev_q, prev_C, lo, hi, mid, half, beta,
-                gamma, w, band, inv_scale, max_frontier, max_rescue):
-    """One point of the grid pass: candidates (grid, domain ends, frontier windows), Viterbi step, and the
-    rescue where the grid loses the reachable set. Returns (psi, q, C, back pointers)."""
-    fr = frontier(prev_C)
-    if len(fr) > max_frontier:
-        fr = fr[np.linspace(0, len(fr) - 1, max_frontier).astype(np.int64)]
-    win = _parent_windows(K, t4, l2, l6, prev_psi[fr], prev_q[fr], lo, hi, w, band)
-    extra = np.concatenate([dom_psi, win])
-    psi = np.concatenate([grid_psi, extra])
-    q = np.concatenate([grid_q, layer_joints(K, t4, l2, l6, extra)])
-    psi, q, base = sorted_layer(K, t4, l2, l6, psi, q, lo, hi, mid, half, beta)
+def _merge(a, b):
+    """Two layers (psi, q, kind, C, bp) as one, sorted by arm angle (a's rows first among equals)."""
+    merged = [np.concatenate([x, y]) for x, y in zip(a, b, strict=True)]
+    order = np.argsort(merged[0], kind="stable")
+    return tuple(x[order] for x in merged)
+
+
+def needs_window(fr, prev_psi, prev_kind, psi, kind, C):
+    """Frontier candidates (indices fr into the previous point) whose exact window is needed: all but the
+    domain ends whose continuation, the nearest domain end of this point, is reachable already (there the
+    reachable set ends at the limits on both points, and the domain ends say exactly where)."""
+    dom = np.nonzero(kind == DOMAIN)[0]
+    out = []
+    for p in fr:
+        if prev_kind[p] == DOMAIN and len(dom):
+            d = dom[int(np.argmin(np.abs(wrap(psi[dom] - prev_psi[p]))))]
+            if np.isfinite(C[d]):
+                continue
+        out.append(p)
+    return np.array(out, dtype=np.int64)
+
+
+def _subsample(idx, cap):
+    return idx if len(idx) <= cap else idx[np.linspace(0, len(idx) - 1, cap).astype(np.int64)]
+
+
+def coarse_step(K, t4, l2, l6, grid_psi, grid_q, dom_psi, prev_psi, prev_q, prev_C, prev_kind, lo, hi, mid, half,
+                beta, gamma, w, band, inv_scale, max_frontier, max_rescue):
+    """One point of the grid pass: candidates (grid, domain ends), the Viterbi step, the exact windows of
+    the frontier where needed (needs_window), and the rescue where the grid loses the reachable set.
+    Returns the layer (psi, q, kind, C, back pointers)."""
+    psi = np.concatenate([grid_psi, dom_psi])
+    kind = np.concatenate([np.full(len(grid_psi), GRID), np.full(len(dom_psi), DOMAIN)])
+    q = np.concatenate([grid_q, layer_joints(K, t4, l2, l6, dom_psi)])
+    psi, q, kind, base = sorted_layer(K, t4, l2, l6, psi, q, kind, lo, hi, mid, half, beta)
     C, bp = relax(prev_psi, prev_q, prev_C, psi, q, base, w, band, inv_scale, gamma)
-    if np.isfinite(C).any():
-        return psi, q, C, bp
-    reach = np.nonzero(np.isfinite(prev_C))[0]
-    if len(reach) > max_rescue:
-        reach = reach[np.linspace(0, len(reach) - 1, max_rescue).astype(np.int64)]
-    more = _parent_windows(K, t4, l2, l6, prev_psi[reach], prev_q[reach], lo, hi, w, band)
+    layer = (psi, q, kind, C, bp)
+    fr = _subsample(needs_window(frontier(prev_C), prev_psi, prev_kind, psi, kind, C), max_frontier)
+    layer = _with_windows(layer, WINDOW, fr, K, t4, l2, l6, prev_psi, prev_q, prev_C, lo, hi, mid, half, beta,
+                          gamma, w, band, inv_scale)
+    if np.isfinite(layer[3]).any():
+        return layer
+    reach = _subsample(np.nonzero(np.isfinite(prev_C))[0], max_rescue)
+    return _with_windows(layer, RESCUE, reach, K, t4, l2, l6, prev_psi, prev_q, prev_C, lo, hi, mid, half, beta,
+                         gamma, w, band, inv_scale)
+
+
+def coarse_block(K, t4, l2, l6, grid_psi, grid_q, dom_psi, dom_cuts, prev_psi, prev_q, prev_C, prev_kind, lo, hi,
+                 mid, half, beta, gamma, w, band, inv_scale, max_frontier, max_rescue):
+    """coarse_step over a block of L points (K (L, 14, 3), grid_q (L, M, 7), point i's domain candidates
+    dom_psi[dom_cuts[i]:dom_cuts[i + 1]], w / inv_scale (L, 7), band (L,)), from the layer before it.
+    Returns the layers flat: (psi, q, kind, C, bp, starts (L + 1,), dead) with layer i at
+    [starts[i], starts[i + 1]) and dead the first layer of the block that reaches nothing (-1: none;
+    the layers stop there)."""
+    out = []
+    for i in range(len(K)):
+        layer = coarse_step(K[i], t4[i], l2, l6, grid_psi, grid_q[i], dom_psi[dom_cuts[i]:dom_cuts[i + 1]], prev_psi,
+                            prev_q, prev_C, prev_kind, lo, hi, mid, half, beta, gamma, w[i], band[i], inv_scale[i],
+                            max_frontier, max_rescue)
+        out.append(layer)
+        prev_psi, prev_q, prev_kind, prev_C, _ = layer
+        if not np.isfinite(prev_C).any():
+            break
+    dead = len(out) - 1 if not np.isfinite(out[-1][3]).any() else -1
+    starts = np.concatenate([[0], np.cumsum([len(layer[0]) for layer in out])])
+    return tuple(np.concatenate([layer[j] for layer in out]) for j in range(5)) + (starts, dead)
+
+
+def _with_windows(layer, kind_id, parents, K, t4, l2, l6, prev_psi, prev_q, prev_C, lo, hi, mid, half, beta, gamma,
+                  w, band, inv_scale):
+    """The layer with the exact window candidates of the given parents added (and relaxed)."""
+    more = _parent_windows(K, t4, l2, l6, prev_psi[parents], prev_q[parents], lo, hi, w, band)
     if len(more) == 0:
-        return psi, q, C, bp
-    psi2, q2, base2 = sorted_layer(K, t4, l2, l6, more, layer_joints(K, t4, l2, l6, more), lo, hi, mid, half, beta)
+        return layer
+    psi2, q2, kind2, base2 = sorted_layer(K, t4, l2, l6, more, layer_joints(K, t4, l2, l6, more),
+                                          np.full(len(more), kind_id), lo, hi, mid, half, beta)
     C2, bp2 = relax(prev_psi, prev_q, prev_C, psi2, q2, base2, w, band, inv_scale, gamma)
-    psi, q, C, bp = (np.concatenate([a, b]) for a, b in ((psi, psi2), (q, q2), (C, C2), (bp, bp2)))
-    order = np.argsort(psi, kind="stable")
-    return psi[order], q[order], C[order], bp[order]
+    return _merge(layer, (psi2, q2, kind2, C2, bp2))
 
 
 def _parent_windows(K, t4, l2, l6, psi_parents, q_parents, lo, hi, w, band):
@@ -534,10 +599,11 @@ def tube_pass(K, t4, l2, l6, psi_path, q_path, offsets, lo, hi, mid, half, beta,
     Qc = joints_from_coefficients(K, t4, np.full(n, float(l2)), np.full(n, float(l6)), cand)
     layers = []
     prev = None
+    kind = np.zeros(len(offsets) + 1, dtype=np.int64)
     for k in range(n):
         psi = np.concatenate([psi_path[k:k + 1], cand[k]])
         q = np.concatenate([q_path[k:k + 1], Qc[k]])
-        psi, q, base = sorted_layer(K[k], t4[k], l2, l6, psi, q, lo, hi, mid, half, beta)
+        psi, q, _, base = sorted_layer(K[k], t4[k], l2, l6, psi, q, kind, lo, hi, mid, half, beta)
         if k == 0:
             C, bp = start_costs(q, base, q_start, start_mode, gamma, half, w[0]), np.full(len(psi), -1)
         else:

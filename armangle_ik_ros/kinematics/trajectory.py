@@ -50,7 +50,7 @@ MAX_FRONTIER = 16
 # Reachable candidates whose exact windows are computed where the grid loses the reachable set, at most.
 MAX_RESCUE = 512
 # Refinement passes after the grid: (spacing as a fraction of the grid step, candidates on each side).
-REFINE = ((1.0 / 8.0, 8), (1.0 / 64.0, 8))
+REFINE = ((1.0 / 8.0, 6), (1.0 / 64.0, 6))
 # Points per block of grid joints evaluated at once (memory: block x M x 7 doubles).
 BLOCK_POINTS = 64
 _JOINT = ("joint 1", "joint 2", "joint 3", "joint 4", "joint 5", "joint 6", "joint 7")
@@ -251,13 +251,17 @@ class _Context:
         bad = np.nonzero(~valid)[0]
         self.n = int(bad[0]) if bad.size else N
         self._branches = {}
+        self._first = {}          # (config, grid size) -> point 0's layer, from the ranking
 
-    def branch(self, l4):
-        """Coefficients, theta4 and step bands of the searchable points for one elbow branch."""
-        if l4 not in self._branches:
-            K, t4 = coefficients(self.arm, self.Ts[:self.n], np.full(self.n, float(l4)))
-            self._branches[l4] = (np.ascontiguousarray(K), t4, path_graph.step_bands(K, self.w_full[:self.n]))
-        return self._branches[l4]
+    def branch(self, l4, first_only=False):
+        """Coefficients, theta4 and step bands of the searchable points for one elbow branch (of point 0
+        alone with first_only, all that ranking the configurations needs)."""
+        key = (l4, first_only)
+        if key not in self._branches:
+            n = 1 if first_only else self.n
+            K, t4 = coefficients(self.arm, self.Ts[:n], np.full(n, float(l4)))
+            self._branches[key] = (np.ascontiguousarray(K), t4, path_graph.step_bands(K, self.w_full[:n]))
+        return self._branches[key]
 
     # -------------------------------------------------------------------------------------------------
     def run(self, cfgs) -> PathResult:
@@ -266,13 +270,15 @@ class _Context:
         # Rank the configurations by their best objective at point 0 (as the single-pose solver would).
         ranked, attempts = [], []
         for cfg in cfgs:
-            s = _Search(self, cfg, GRID_LEVELS[0])
+            s = _Search(self, cfg, GRID_LEVELS[0], first_only=True)
             layer = s.first_layer()
-            if np.isfinite(layer[2]).any():
-                ranked.append((float(np.min(layer[2])), cfg))
+            self._first[(cfg, GRID_LEVELS[0])] = layer
+            if np.isfinite(layer[3]).any():
+                ranked.append((float(np.min(layer[3])), cfg))
             else:
-                s.layers, s.dead_at = [layer], 0
-                attempts.append(s.analyse())
+                full = _Search(self, cfg, GRID_LEVELS[0])        # the analysis needs every point
+                full.layers, full.dead_at = [layer], 0
+                attempts.append(full.analyse())
         ranked = [cfg for _, cfg in sorted(ranked)]
         open_cfgs = list(ranked)
         last = {}
@@ -395,18 +401,18 @@ def _finish(res: PathResult, ctx: _Context) -> PathResult:
 class _Search:
     """The layered search of one configuration at one grid size."""
 
-    def __init__(self, ctx: _Context, cfg, M):
+    def __init__(self, ctx: _Context, cfg, M, first_only=False):
         self.ctx, self.cfg, self.M = ctx, cfg, M
         self.l2, self.l4, self.l6 = (float(c) for c in cfg)
-        self.K, self.t4, self.band = ctx.branch(int(cfg[1]))
+        self.K, self.t4, self.band = ctx.branch(int(cfg[1]), first_only)
         self.grid = -math.pi + 2.0 * math.pi * np.arange(M) / M
         self.h = 2.0 * math.pi / M
-        self.layers = []          # per point: (psi, q, C, bp)
+        self.layers = []          # per point: (psi, q, kind, C, bp)
         self.dead_at = None
         self._dblock = (-1, None, None, None)
         self._block = (-1, None)
         # Step cost gamma * mean over joints of (dq / (v_max dt))^2: 1 for a step at full speed on every joint.
-        self.inv_scale = 1.0 / (ctx.w_full[:ctx.n] * math.sqrt(7.0))
+        self.inv_scale = 1.0 / (ctx.w_full[:len(self.K)] * math.sqrt(7.0))
         self.start_mode = 0 if ctx.q_start is None else (2 if ctx.window_first else 1)
         self.q_start = ctx.q_start if ctx.q_start is not None else np.zeros(7)
 
@@ -455,25 +461,29 @@ class _Search:
         return path_graph._parent_windows(self.K[k], self.t4[k], self.l2, self.l6, psi_ref, q_parents, ctx.lo,
                                           ctx.hi, ctx.w[k], math.pi)
 
-    def _layer(self, k, extra_psi, with_grid=True):
-        """Candidates of point k: (psi sorted, q, node cost)."""
+    def _layer(self, k, extra_psi, with_grid=True, kinds=None):
+        """Candidates of point k: (psi sorted, q, kind, node cost); kinds: of the extra arm angles."""
         ctx = self.ctx
         extra_psi = np.asarray(extra_psi, dtype=float)
+        kinds = np.full(len(extra_psi), path_graph.DOMAIN) if kinds is None else kinds
         q_extra = (ctx.kern.layer_joints(self.K[k], self.t4[k], self.l2, self.l6, extra_psi) if len(extra_psi)
                    else np.zeros((0, 7)))
         psi = np.concatenate([self.grid, extra_psi]) if with_grid else extra_psi
         q = np.concatenate([self._grid_q(k), q_extra]) if with_grid else q_extra
-        return path_graph.sorted_layer(self.K[k], self.t4[k], self.l2, self.l6, psi, q, ctx.lo, ctx.hi, ctx.mid,
-                                       ctx.half, ctx.opts.beta)
+        kind = np.concatenate([np.full(len(self.grid) if with_grid else 0, path_graph.GRID), kinds])
+        return path_graph.sorted_layer(self.K[k], self.t4[k], self.l2, self.l6, psi, q, kind, ctx.lo, ctx.hi,
+                                       ctx.mid, ctx.half, ctx.opts.beta)
 
     def first_layer(self):
         ctx = self.ctx
         extra = [self._domain_candidates(0)]
         if ctx.window_first:
             extra.append(self._windows(0, ctx.q_start[None]))
-        psi, q, base = self._layer(0, np.concatenate(extra))
+        kinds = np.concatenate([np.full(len(extra[0]), path_graph.DOMAIN),
+                                np.full(len(extra[1]) if len(extra) > 1 else 0, path_graph.WINDOW)])
+        psi, q, kind, base = self._layer(0, np.concatenate(extra), kinds=kinds)
         C = path_graph.start_costs(q, base, self.q_start, self.start_mode, ctx.opts.gamma, ctx.half, ctx.w[0])
-        return psi, q, C, np.full(len(psi), -1, dtype=np.int64)
+        return psi, q, kind, C, np.full(len(psi), -1, dtype=np.int64)
 
     # Forward / backward -----------------------------------------------------------------------------
     def forward(self):
@@ -481,25 +491,34 @@ class _Search:
         ctx = self.ctx
         kern = ctx.kern
         t0 = time.perf_counter()
-        layer = self.first_layer()
+        layer = ctx._first.get((self.cfg, self.M)) or self.first_layer()
         ctx.layer_time_s[0] += time.perf_counter() - t0
         self.layers = [layer]
-        if not np.isfinite(layer[2]).any():
+        if not np.isfinite(layer[3]).any():
             self.dead_at = 0
             return None
         beta, gamma = ctx.opts.beta, ctx.opts.gamma
-        for k in range(1, ctx.n):
-            t0 = time.perf_counter()
-            psi_p, q_p, C_p, _ = self.layers[-1]
-            layer = kern.coarse_step(self.K[k], self.t4[k], self.l2, self.l6, self.grid, self._grid_q(k),
-                                     self._domain_candidates(k), psi_p, q_p, C_p, ctx.lo, ctx.hi, ctx.mid, ctx.half,
-                                     beta, gamma, ctx.w[k], float(self.band[k]), self.inv_scale[k], MAX_FRONTIER,
-                                     MAX_RESCUE)
-            ctx.layer_time_s[k] += time.perf_counter() - t0
-            self.layers.append(layer)
-            if not np.isfinite(layer[2]).any():
-                self.dead_at = k
+        lo, hi, mid, half, w, grid = ctx.lo, ctx.hi, ctx.mid, ctx.half, ctx.w, self.grid
+        K, t4, band, inv_scale, times = self.K, self.t4, self.band, self.inv_scale, ctx.layer_time_s
+        psi_p, q_p, kind_p, C_p, _ = layer
+        for b0 in range(1, ctx.n, BLOCK_POINTS):
+            t_block = time.perf_counter()
+            b1 = min(b0 + BLOCK_POINTS, ctx.n)
+            self._grid_q(b0)
+            Qg = self._block[1]
+            _, dom_psi, cuts, _ = self._domain_block(b0)
+            flat = kern.coarse_block(K[b0:b1], t4[b0:b1], self.l2, self.l6, grid, Qg, dom_psi, cuts, psi_p, q_p, C_p,
+                                     kind_p, lo, hi, mid, half, beta, gamma, w[b0:b1], band[b0:b1],
+                                     inv_scale[b0:b1], MAX_FRONTIER, MAX_RESCUE)
+            psi_f, q_f, kind_f, C_f, bp_f, starts, dead = flat
+            for i in range(len(starts) - 1):
+                sl = slice(starts[i], starts[i + 1])
+                self.layers.append((psi_f[sl], q_f[sl], kind_f[sl], C_f[sl], bp_f[sl]))
+            times[b0:b0 + len(starts) - 1] += (time.perf_counter() - t_block) / (len(starts) - 1)
+            if dead >= 0:
+                self.dead_at = b0 + int(dead)
                 return None
+            psi_p, q_p, kind_p, C_p, _ = self.layers[-1]
         psi_path, q_path = self._backtrack(len(self.layers) - 1)
         self.layers = []
         for step, half_width in REFINE:
@@ -515,9 +534,9 @@ class _Search:
     def _backtrack(self, k_last):
         psi_path = np.empty(k_last + 1)
         q_path = np.empty((k_last + 1, 7))
-        i = int(np.argmin(self.layers[k_last][2]))
+        i = int(np.argmin(self.layers[k_last][3]))
         for k in range(k_last, -1, -1):
-            psi, q, _, bp = self.layers[k]
+            psi, q, _, _, bp = self.layers[k]
             psi_path[k], q_path[k] = psi[i], q[i]
             i = int(bp[i])
         return psi_path, q_path
@@ -589,7 +608,7 @@ class _Search:
             extra = [self._domain_candidates(0)]
             if ctx.window_first:
                 extra.append(self._windows(0, ctx.q_start[None]))
-            _, q, _ = self._layer(0, np.concatenate(extra))
+            _, q, _, _ = self._layer(0, np.concatenate(extra))
             lim = (q >= ctx.lo - path_graph.TOL_RAD) & (q <= ctx.hi + path_graph.TOL_RAD)
             win = (np.abs(q - ctx.q_start) <= ctx.w[0] + path_graph.TOL_RAD if ctx.window_first
                    else np.ones_like(lim))
@@ -602,13 +621,13 @@ class _Search:
                     out.append(f"{_JOINT[j]} window around q_start (v_max*dt = "
                                f"{math.degrees(ctx.w_full[0, j]):.3g} deg)")
             return out or ["no single joint: several limits and windows together"]
-        psi_p, q_p, C_p, _ = self.layers[k - 1]
+        psi_p, q_p, _, C_p, _ = self.layers[k - 1]
         reach = np.nonzero(np.isfinite(C_p))[0]
         if reach.size == 0:
             return []
         sub = reach if len(reach) <= MAX_RESCUE else reach[np.linspace(0, len(reach) - 1, MAX_RESCUE).astype(int)]
         extra = np.concatenate([self._domain_candidates(k), self._windows(k, q_p[sub])])
-        psi, q, _ = self._layer(k, extra)
+        psi, q, _, _ = self._layer(k, extra)
         out = []
         for j in range(7):
             keep = np.ones(7, dtype=bool)
