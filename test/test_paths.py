@@ -467,8 +467,9 @@ def test_bad_input_is_refused(iiwa):
         solve_path(iiwa, Ts, dt_s=0.0)
     with pytest.raises(ValueError):
         solve_path(iiwa, Ts, dt_s=0.01, v_max_rad_s=np.zeros(7))
-    with pytest.raises(ValueError):
-        solve_path(iiwa, Ts, dt_s=0.01, config=(1, 0, 1))
+    for bad in ((1, 0, 1), (1.9, 1, 1), (1, 1)):
+        with pytest.raises(ValueError):
+            solve_path(iiwa, Ts, dt_s=0.01, config=bad)
     with pytest.raises(ValueError):
         solve_path(iiwa, Ts, dt_s=0.01, backend="fortran")
     with pytest.raises(TypeError):

@@ -87,6 +87,15 @@ if AVAILABLE:
                 hi = m
         return lo
 
+    @njit(cache=True)
+    def _band_slice(sorted_x, x, reach, shift, everything):
+        """Indices [a, b) of sorted_x (arm angles in [-pi, pi]) within reach of x + (shift - 1) 2 pi: shifts
+        0, 1, 2 cover the circle (path_graph's three shifted copies). everything: all of it, once."""
+        if everything:
+            return (0, sorted_x.shape[0]) if shift == 1 else (0, 0)
+        off = (shift - 1) * TWO_PI
+        return _bisect(sorted_x, x - reach - off, False), _bisect(sorted_x, x + reach - off, True)
+
     @njit(cache=True, inline="always")
     def _wrap(x):
         return (x + PI) % TWO_PI - PI
@@ -127,7 +136,8 @@ if AVAILABLE:
         return out
 
     @njit(cache=True)
-    def _two_roots(A, B, C, roots, m):
+    def _root_pair(A, B, C, roots, m, pad):
+        """path_graph.trig_roots for one equation into roots[m], roots[m + 1] (pad where there are none)."""
         R = math.hypot(A, B)
         x = -C / R if R > 0.0 else 2.0
         if R > ROOT_TOL and abs(x) <= 1.0:
@@ -136,9 +146,14 @@ if AVAILABLE:
             roots[m] = _wrap(s - phi)
             roots[m + 1] = _wrap(PI - s - phi)
         else:
-            roots[m] = PI
-            roots[m + 1] = PI
+            roots[m] = pad
+            roots[m + 1] = pad
         return m + 2
+
+    @njit(cache=True)
+    def _two_roots(A, B, C, roots, m):
+        """Roots padded with pi (a zero-width piece at the end of the partition, as the reference pads)."""
+        return _root_pair(A, B, C, roots, m, PI)
 
     @njit(cache=True)
     def _cos_range(lo_j, hi_j, lam):
@@ -385,14 +400,7 @@ if AVAILABLE:
             best = np.inf
             best_j = -1
             for shift in range(3):
-                off = (shift - 1) * TWO_PI
-                if full:
-                    if shift != 1:
-                        continue
-                    a, b = 0, nr
-                else:
-                    a = _bisect(pr, psi_c[i] - band_rad - off, False)
-                    b = _bisect(pr, psi_c[i] + band_rad - off, True)
+                a, b = _band_slice(pr, psi_c[i], band_rad, shift, full)
                 for t in range(a, b):
                     jp = r[t]
                     ok = True
@@ -657,16 +665,7 @@ if AVAILABLE:
 
     @njit(cache=True)
     def _two_roots_nan(A, B, C, roots):
-        R = math.hypot(A, B)
-        x = -C / R if R > 0.0 else 2.0
-        if R > ROOT_TOL and abs(x) <= 1.0:
-            s = math.asin(x)
-            phi = math.atan2(B, A)
-            roots[0] = _wrap(s - phi)
-            roots[1] = _wrap(PI - s - phi)
-        else:
-            roots[0] = np.nan
-            roots[1] = np.nan
+        _root_pair(A, B, C, roots, 0, np.nan)
 
     @njit(cache=True)
     def _cut_points(K, l2, l6):
@@ -848,14 +847,7 @@ if AVAILABLE:
             reach_rad = band_rad + hc + hmax
             found = False
             for shift in range(3):
-                off = (shift - 1) * TWO_PI
-                if everything:
-                    if shift != 1:
-                        continue
-                    lo_i, hi_i = 0, ns
-                else:
-                    lo_i = _bisect(mid_p, mc - reach_rad - off, False)
-                    hi_i = _bisect(mid_p, mc + reach_rad - off, True)
+                lo_i, hi_i = _band_slice(mid_p, mc, reach_rad, shift, everything)
                 for t in range(lo_i, hi_i):
                     if abs(_wrap(mc - mid_p[t])) - hc - half_p[t] > band_rad:
                         continue

@@ -9,21 +9,27 @@ v_max dt_k from point k-1 to point k. It searches the whole (point, psi) plane o
 - forward, a Viterbi recursion over a layered graph of candidate arm angles per point (path_graph.py):
   a uniform psi grid, plus the exact ends of each point's feasible domain and of the velocity windows of
   the reachable set's frontier (closed forms, Tables 2-4 with the window as the joint interval), plus,
-  where the grid loses the reachable set, the exact windows of every reachable candidate;
+  where the grid loses the reachable set, the exact windows of every reachable candidate; an edge is a
+  step checked on the joints themselves;
 - backward, the best path by the objective: the sum over the points of beta ||x|| (eq. 46-47, distance
-  to the limits) and gamma ||dq / half range|| per step (smoothness, the minimum joint change).
+  to the limits) and over the steps of gamma * mean_j (dq_j / (v_max_j dt))^2 (smoothness: 1 for a step
+  at full speed on every joint); then the same on two finer tubes around that path (1/8 and 1/64 of the
+  grid step), which smooths out the grid's quantization and is never worse.
 
-Guarantee. Every returned motion is verified: forward kinematics, limits and windows, joint by joint.
-Completeness, up to the grid: if a motion exists that stays valid when each of its arm angles is moved by
-up to half a grid step (h = 2 pi / M, with M up to GRID_LEVELS[-1] = 4096, h = 1.5 mrad), solve_path
-finds one; grids are refined (GRID_LEVELS) before it gives up. Motions along the edge of what is reachable
-(a joint at its limit, a step at exactly v_max dt, a single admissible arm angle) are followed by the
-exact candidates rather than by the grid, which is how the knife-edge eq. 55 circle is found.
-Failure. Each configuration is also run through an over-approximation on the grid's cells (exact joint
-ranges per cell, windows widened by the range): a layer of it that is empty proves that no motion of that
-configuration reaches the point (proven=True). Otherwise the failure is "none found at this resolution"
-(proven=False), and the message says so. The binding joints (limit or window) are those whose constraint,
-left out alone, lets the search pass the point.
+Guarantee. Every returned motion is verified: forward kinematics, limits, windows (a step is at most
+v_max dt - 1e-12 rad, joint by joint) and the configuration. Completeness, up to the grid: with
+h = 2 pi / 4096 (1.5 mrad, GRID_LEVELS[-1]), if a motion exists that stays a motion when each of its arm
+angles is moved anywhere within h/2 (every such arm angle feasible, every step between such arm angles of
+consecutive points within the windows), solve_path finds one; coarser grids (GRID_LEVELS) are tried first.
+Motions along the edge of what is reachable (a joint at its limit, a step at v_max dt, a single admissible
+arm angle) are followed by the exact candidates rather than by the grid: that is how the knife-edge eq. 55
+circle (a single arm angle at its last point) and windows 0.05 % above a motion are carried.
+Failure. Each configuration that the search cannot carry is run through an over-approximation on the
+grid's cells (exact joint ranges per cell, cells split at the +-pi cut, windows widened by the ranges):
+where a layer of it is empty, no motion of that configuration gets further (proven=True, at any grid).
+Otherwise the failure says "none found at grid h, not proven". The binding joints (limit or window) are
+those whose constraint, left out alone, lets the search pass the point; where no single one does, those
+that block every step.
 
 Start: with q_start_rad and window_first=True point 0 lies within v_max dt_s[0] of q_start_rad; with
 q_start_rad alone point 0 is free but scored with gamma ||(q_0 - q_start) / half range||.
@@ -191,12 +197,14 @@ def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None,
         raise ValueError("q_start_rad must be 7 finite joint angles")
     if window_first and q_start is None:
         window_first = False
-    if window_first and not np.isfinite(dt[0]) or (window_first and dt[0] <= 0.0):
+    if window_first and not (np.isfinite(dt[0]) and dt[0] > 0.0):
         raise ValueError("dt_s[0] must be finite and > 0 with window_first")
-    cfgs = [tuple(int(c) for c in config)] if config is not None else [tuple(int(c) for c in r) for r in ALL_CONFIGS]
-    for cfg in cfgs:
-        if len(cfg) != 3 or any(c not in (-1, 1) for c in cfg):
-            raise ValueError(f"config must be three values of +-1, got {config!r}")
+    cfgs = [tuple(int(c) for c in r) for r in ALL_CONFIGS]
+    if config is not None:
+        values = np.asarray(config, dtype=float).reshape(-1)
+        if values.shape != (3,) or not np.all(np.isin(values, (-1.0, 1.0))):
+            raise ValueError(f"config must be three values (lambda2, lambda4, lambda6), each +1 or -1, got {config!r}")
+        cfgs = [tuple(int(c) for c in values)]
 
     w = v_max[None, :] * dt[:, None]                   # (N, 7) the full windows
     ctx = _Context(arm, Ts, w, q_start, window_first, opts, kern, solve_options)
