@@ -457,6 +457,9 @@ def test_result_keeps_the_fields_the_node_reads(iiwa):
     assert res.attempts[-1].config == res.config and res.attempts[-1].failed_index is None
     assert res.resolution_rad > 0.0 and res.backend in ("numba", "numpy")
     assert solve_path(iiwa, Ts, dt_s=0.01).domains == []
+    fast = solve_path(iiwa, eq54_circle(1000)[:40:10], dt_s=0.01, keep_domains=True, config=(1, 1, 1))
+    assert not fast.ok and len(fast.domains) == len(fast.q_rad) == fast.failed_index     # the solved prefix
+    assert fast.domains[-1].contains(fast.psi_rad[-1], 1e-9)
 
 
 def test_bad_input_is_refused(iiwa):

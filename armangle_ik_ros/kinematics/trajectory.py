@@ -97,7 +97,8 @@ class PathResult:
     max_joint_step_rad: float = 0.0   # largest |q[k] - q[k-1]| over joints and steps
     max_step_ratio: float = 0.0       # largest |dq| / (v_max dt) over joints and steps (<= 1 when ok)
     solve_time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # wall time spent per point
-    domains: Sequence = field(default_factory=list)  # FeasibleDomain per solved point (velocity windows included)
+    domains: Sequence = field(default_factory=list)  # FeasibleDomain per solved point (velocity windows included),
+    #                                                  with keep_domains; computed when read
     # Why, when it fails (and what was tried when it succeeds):
     attempts: list = field(default_factory=list)     # PathAttempt per configuration tried, in order
     binding: list = field(default_factory=list)      # the failure's binding joints, limits, windows
@@ -210,7 +211,7 @@ def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None,
     ctx = _Context(arm, Ts, w, q_start, window_first, opts, kern, solve_options)
     result = ctx.run(cfgs)
     result.backend = backend_name
-    if result.ok and keep_domains:
+    if keep_domains and len(result.q_rad) and result.config is not None:    # the solved prefix on failure
         result.domains = _WindowedDomains(arm, Ts, result.q_rad, result.config, q_start, window_first, w)
     total = time.perf_counter() - t_start
     spent = ctx.layer_time_s[:max(len(result.q_rad), 1)]
