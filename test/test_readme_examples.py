@@ -94,12 +94,13 @@ def test_every_readme_command_is_checked_here_or_covered_elsewhere():
     assert RUN_HERE | set(COVERED_ELSEWHERE) <= commands, "a check for an example the README no longer has"
 
 
-def test_python_example(tmp_path):
-    (block,) = _blocks("python")
-    proc = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, env=_env(), capture_output=True, text=True,
-                          timeout=120)
+def test_python_examples(tmp_path):
+    """The README's Python blocks, in order, as one session (the paths block uses the first block's arm)."""
+    solve_block, path_block = _blocks("python")
+    proc = subprocess.run([sys.executable, "-c", solve_block + path_block], cwd=tmp_path, env=_env(),
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "OK (1, 1, 1) True"
+    assert proc.stdout.splitlines() == ["OK (1, 1, 1) True", "True (1, 1, 1) (1000, 7) 20% of v_max*dt"]
 
 
 def test_solver_cli_examples(tmp_path):
