@@ -91,8 +91,8 @@ def test_dataclass_frames_round_trip_through_codec(codec):
         frames = [
             Setpoint(n, int(rng.integers(-(2**31), 2**31 - 1)), round(float(rng.uniform(0, 6553.5)), 1),
                      int(rng.integers(0, 256)), bool(rng.integers(0, 2))),
-            Feedback(n, int(rng.integers(-(2**31), 2**31 - 1)), round(float(rng.uniform(-3276.8, 3276.7)), 1),
-                     *[bool(b) for b in rng.integers(0, 2, 6)], int(rng.integers(0, 256))),
+            Feedback(n, int(rng.integers(-(2**23), 2**23 - 1)), round(float(rng.uniform(-3276.8, 3276.7)), 1),
+                     *[bool(b) for b in rng.integers(0, 2, 6)], int(rng.integers(0, 256)), int(rng.integers(0, 256))),
             Command(n, int(rng.integers(0, 256)), int(rng.integers(0, 256)), int(rng.integers(0, 256)),
                     int(rng.integers(0, 2**32))),
             Ack(n, *[int(x) for x in rng.integers(0, 256, 5)], int(rng.integers(0, 2**16))),
@@ -129,6 +129,26 @@ def test_any_frame_on_estop_id_is_an_estop(codec):
     for data in (b"", b"\x01", bytes(8)):
         assert isinstance(codec.decode(can.Message(arbitration_id=ESTOP_ID, data=data, is_extended_id=False)),
                           Estop)
+
+
+def test_remote_frame_on_estop_id_is_an_estop_and_others_are_not(codec):
+    got = codec.decode(can.Message(arbitration_id=ESTOP_ID, is_remote_frame=True, dlc=0, is_extended_id=False))
+    assert isinstance(got, Estop) and got.remote
+    with pytest.raises(ProtocolError):       # the same ID with 29 bits is another frame
+        codec.decode(can.Message(arbitration_id=ESTOP_ID, is_remote_frame=True, dlc=0, is_extended_id=True))
+
+
+def test_feedback_is_int24_position_then_the_sequence_echo(codec):
+    rng = np.random.default_rng(5)
+    for n in range(1, 8):
+        for pos in list(rng.integers(-(2**23), 2**23 - 1, 30)) + [-(2**23), 2**23 - 1, 0, -1]:
+            seq = int(rng.integers(0, 256))
+            msg = codec.encode(Feedback(n, int(pos), -12.3, True, True, False, False, False, False, 0, seq))
+            assert msg.arbitration_id == 0x280 + n
+            assert int.from_bytes(bytes(msg.data[:3]), "little", signed=True) == pos
+            assert msg.data[3] == seq
+            assert struct.unpack("<h", bytes(msg.data[4:6]))[0] == -123
+            assert codec.decode(msg).seq == seq
 
 
 def test_codec_refuses_a_dbc_that_moves_the_setpoint_offset(tmp_path):

@@ -32,7 +32,11 @@ WATCHDOG_MS_RANGE = (10, 60000)
 MDEG_PER_RAD = 180_000.0 / math.pi
 RAD_PER_MDEG = math.pi / 180_000.0
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+#: Feedback positions are int24 (bytes 0-2; byte 3 is the set-point sequence echo): +-8388.607 deg.
+FB_POSITION_MIN_MDEG, FB_POSITION_MAX_MDEG = -(2**23), 2**23 - 1
 SPEED_LIMIT_MAX_DEG_S = 6553.5  # uint16 at 0.1 deg/s
+#: A joint repeats its feedback at this rate while no set-point or command comes (docs/can_protocol.md).
+IDLE_FEEDBACK_HZ = 10.0
 VELOCITY_MAX_DEG_S = 3276.7  # int16 at 0.1 deg/s
 
 
@@ -97,6 +101,7 @@ class ProtocolError(ValueError):
 class Estop:
     counter: int = 0
     source: int = 0
+    remote: bool = False   # a remote (RTR) frame on the E-STOP ID: an E-STOP all the same
 
 
 @dataclass(frozen=True)
@@ -135,6 +140,7 @@ class Feedback:
     estop: bool
     fault: bool
     error: int
+    seq: int = 0           # Sp_Seq of the last set-point the joint applied (data age, one master)
 
 
 @dataclass(frozen=True)
@@ -209,7 +215,7 @@ class MrjCodec:
                 "Fb_Position": int(frame.position_mdeg), "Fb_Velocity": float(frame.velocity_deg_s),
                 "Fb_Enabled": int(frame.enabled), "Fb_Zeroed": int(frame.zeroed), "Fb_Limit": int(frame.limit),
                 "Fb_Watchdog": int(frame.watchdog), "Fb_Estop": int(frame.estop), "Fb_Fault": int(frame.fault),
-                "Fb_Error": int(frame.error)})
+                "Fb_Error": int(frame.error), "Fb_Seq": int(frame.seq) & 0xFF})
         if isinstance(frame, Command):
             return self._message(COMMAND_BASE_ID + _joint(frame.joint), {
                 "Cmd_Code": int(frame.code), "Cmd_Seq": int(frame.seq) & 0xFF, "Cmd_Magic": int(frame.magic),
@@ -231,6 +237,8 @@ class MrjCodec:
         """Decode one received frame; raise ProtocolError for anything that is not a valid frame."""
         if msg.is_error_frame:
             raise ProtocolError("error frame")
+        if msg.is_remote_frame and msg.arbitration_id == ESTOP_ID and not msg.is_extended_id:
+            return Estop(0, 0, remote=True)      # any frame on the E-STOP ID is an E-STOP
         if msg.is_remote_frame:
             raise ProtocolError(f"remote frame on 0x{msg.arbitration_id:X}")
         if msg.is_extended_id:
@@ -265,7 +273,7 @@ class MrjCodec:
                        s["Ack_Arg"])
         return Feedback(joint, s["Fb_Position"], s["Fb_Velocity"], bool(s["Fb_Enabled"]), bool(s["Fb_Zeroed"]),
                         bool(s["Fb_Limit"]), bool(s["Fb_Watchdog"]), bool(s["Fb_Estop"]), bool(s["Fb_Fault"]),
-                        s["Fb_Error"])
+                        s["Fb_Error"], s["Fb_Seq"])
 
 
 def _joint(n: int) -> int:
