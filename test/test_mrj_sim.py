@@ -251,6 +251,146 @@ def test_fault_injection(host):
     host.feedback(1)
 
 
+# Issue 11: the sequence echo, refusals at standstill, and the fault injection the supervision tests use ------
+def test_feedback_echoes_the_sequence_of_the_last_applied_setpoint(host):
+    host.command(2, CommandCode.ENABLE)
+    host.drain()
+    for seq in (17, 18, 200):
+        host.send(Setpoint(2, 1000, 100.0, seq, False))
+        fb = host.wait_for(lambda f, seq=seq: isinstance(f, Feedback) and f.joint == 2 and f.seq == seq)
+        assert fb.enabled
+    time.sleep(0.25)                                            # idle: the echo repeats
+    idle = [f for f in host.drain() if isinstance(f, Feedback) and f.joint == 2]
+    assert idle and all(f.seq == 200 for f in idle)
+    host.command(2, CommandCode.DISABLE)
+    host.drain()
+    host.send(Setpoint(2, 5000, 100.0, 201, False))              # ignored while disabled: not applied
+    assert host.feedback(2).seq == 200
+
+
+def test_set_zero_and_enable_are_refused_while_a_joint_moves(host):
+    sim = host.sim
+    sim.drift_joint(3, 0.02)                                    # pushed by hand, brake slipping
+    time.sleep(0.05)
+    assert host.command(3, CommandCode.SET_ZERO, magic=0xA5).result == AckResult.MOVING
+    assert host.command(3, CommandCode.ENABLE).result == AckResult.MOVING
+    sim.drift_joint(3, 0.0)
+    time.sleep(0.02)
+    assert host.command(3, CommandCode.SET_ZERO, magic=0xA5).result == AckResult.OK
+
+
+def test_remote_frame_on_the_estop_id_stops_all(host):
+    host.command(1, CommandCode.ENABLE)
+    host.bus.send(can.Message(arbitration_id=0x010, is_remote_frame=True, dlc=0, is_extended_id=False))
+    host.wait_for(lambda f: isinstance(f, Feedback) and f.estop, 1.0)
+    assert host.sim.modes() == (JointMode.ESTOP,) * 7
+
+
+def test_clamped_watchdog_echoes_what_the_joint_applied(host):
+    host.sim.clamp_watchdog(4, 50)
+    ack = host.command(4, CommandCode.SET_WATCHDOG_MS, arg=300)
+    assert ack.result == AckResult.OK and ack.arg == 50
+    assert host.command(5, CommandCode.SET_WATCHDOG_MS, arg=300).arg == 300
+
+
+def test_stuck_joint_stays_put_and_reports(host):
+    sim = host.sim
+    host.command(1, CommandCode.ENABLE)
+    sim.stick_joint(1)
+    q0 = sim.position_rad()[0]
+    stream(host, 1, np.full(40, 10_000))
+    assert sim.position_rad()[0] == q0 and host.feedback(1).enabled
+    sim.free_joint(1)                                            # freed while still ENABLED: the servo goes on
+    stream(host, 1, np.full(40, 10_000))
+    assert sim.position_rad()[0] > q0 + math.radians(1.0)
+
+
+def test_duplicate_joint_answers_each_setpoint_twice(host):
+    host.command(6, CommandCode.ENABLE)
+    host.sim.duplicate_joint(6, offset_rad=math.radians(0.5))
+    host.drain()
+    host.send(Setpoint(6, 0, 100.0, 42, False))
+    time.sleep(0.05)
+    fbs = [f for f in host.drain() if isinstance(f, Feedback) and f.joint == 6 and f.seq == 42]
+    assert len(fbs) == 2 and abs(fbs[1].position_mdeg - fbs[0].position_mdeg) == 500
+
+
+def test_second_host_streams_setpoints_the_joint_obeys(host):
+    host.command(2, CommandCode.ENABLE)
+    host.sim.second_host(joint=2, period_s=0.005, offset_rad=math.radians(1.0))
+    time.sleep(0.3)
+    frames = host.drain()
+    foreign = [f for f in frames if isinstance(f, Setpoint) and f.joint == 2]
+    assert len(foreign) >= 20
+    fbs = [f for f in frames if isinstance(f, Feedback) and f.joint == 2]
+    assert {f.seq for f in fbs} & {f.seq for f in foreign}      # it applied them (its echo shows their seq)
+    assert host.sim.position_rad()[1] > math.radians(1.0)        # and moved: 1 deg ahead each time
+
+
+def test_growing_delay_makes_the_answers_later_and_later(host):
+    host.command(3, CommandCode.SET_WATCHDOG_MS, arg=5000)
+    host.command(3, CommandCode.ENABLE)
+    t_start = time.monotonic()
+    host.sim.grow_delay(0.2)                                     # +0.2 s of delay per second
+
+    def latency(k):
+        t0 = time.monotonic()
+        host.send(Setpoint(3, 0, 100.0, k, False))
+        host.wait_for(lambda f: isinstance(f, Feedback) and f.joint == 3 and f.seq == k, 1.0)
+        return time.monotonic() - t0
+    lat0 = latency(1)
+    time.sleep(max(0.0, t_start + 0.4 - time.monotonic()))
+    lat1 = latency(2)                                            # sent 0.4 s on: 80 ms more delay
+    assert lat1 > lat0 + 0.06, (lat0, lat1)
+
+
+def test_mutated_feedback_counts_and_waits_for_its_ack(host):
+    sim = host.sim
+    host.command(5, CommandCode.SET_WATCHDOG_MS, arg=5000)
+    sim.mutate_feedback(5, position_offset_rad=math.radians(30.0), count=1, after_ack=CommandCode.ENABLE)
+    host.drain()
+    time.sleep(0.25)
+    assert all(abs(f.position_mdeg) < 100 for f in host.drain() if isinstance(f, Feedback) and f.joint == 5)
+    host.send(Command(5, CommandCode.ENABLE, 99))
+    first = host.wait_for(lambda f: isinstance(f, Feedback) and f.joint == 5)   # the one after the ACK
+    assert first.position_mdeg == 30_000
+    assert abs(host.feedback(5).position_mdeg) < 100                             # once only
+    sim.mutate_feedback(5, seq_offset=3, velocity_deg_s=-999.0)
+    host.send(Setpoint(5, 0, 100.0, 10, False))
+    fb = host.wait_for(lambda f: isinstance(f, Feedback) and f.joint == 5 and f.seq == 13)
+    assert fb.velocity_deg_s == pytest.approx(-999.0)
+    sim.clear_injections()
+    host.send(Setpoint(5, 0, 100.0, 11, False))
+    assert host.wait_for(lambda f: isinstance(f, Feedback) and f.joint == 5 and f.seq == 11).velocity_deg_s == 0.0
+
+
+def test_frames_are_acted_on_at_their_bus_timestamps_when_the_thread_is_late(host):
+    """A starved simulator thread answers late, but the joint does what a controller that stamps frames on
+    arrival does: set-points sent 5 ms apart while the thread was held are applied 5 ms apart."""
+    sim = host.sim
+    host.command(1, CommandCode.ENABLE)
+    step_mdeg = 300                                              # 60 deg/s ramp at 5 ms
+    k = 0
+    for _ in range(60):                                          # up to speed
+        host.send(Setpoint(1, k * step_mdeg, 500.0, k & 0xFF, False))
+        k += 1
+        time.sleep(0.005)
+    host.drain()
+    seqs = []
+    with sim._lock:                                              # the simulator thread cannot run meanwhile
+        for _ in range(12):
+            host.send(Setpoint(1, k * step_mdeg, 500.0, k & 0xFF, False))
+            seqs.append(k & 0xFF)
+            k += 1
+            time.sleep(0.005)
+    time.sleep(0.05)
+    fbs = {f.seq: f for f in host.drain() if isinstance(f, Feedback) and f.joint == 1 and f.seq in seqs}
+    pos = np.array([fbs[s].position_mdeg for s in seqs])
+    # Each answer shows the joint further on by about a step (the sleeps' jitter aside), not one position for
+    # the whole batch.
+    assert np.all(np.diff(pos) > 100), np.diff(pos)
+
+
 def test_receive_fuzz_1e5_frames_never_crash():
     bus = open_bus("virtual", f"simfuzz-{uuid.uuid4().hex}")  # nobody listens: replies go nowhere
     try:

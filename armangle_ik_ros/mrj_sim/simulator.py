@@ -5,6 +5,10 @@ test cannot tell it from hardware (on the ``virtual`` interface, or any real one
 
 Joint coordinates: ``p`` is the physical motor angle (rad) with p = direction * (q - zero_offset_rad)
 for the model angle q at start-up; the joint reports ``p - stored_zero`` (0 after SET_ZERO).
+
+Time: like a controller that timestamps frames on arrival, the simulator acts on each received frame at its
+bus timestamp (the physics are integrated up to it first), not when its thread gets round to it, so a
+starved simulator thread delays its answers but does not change what the joints do.
 """
 from __future__ import annotations
 
@@ -20,6 +24,9 @@ import can
 import numpy as np
 
 from ..can_bridge.protocol import (
+    FB_POSITION_MAX_MDEG,
+    FB_POSITION_MIN_MDEG,
+    IDLE_FEEDBACK_HZ,
     JOINTS,
     MDEG_PER_RAD,
     N_JOINTS,
@@ -53,6 +60,12 @@ SERVO_DAMPING = 0.8
 #: The braking curve decelerates at this fraction of the acceleration limit: the velocity loop lags its
 #: command, and the rest of the limit is the margin that keeps a large step from overshooting.
 BRAKING_CURVE_FRACTION = 0.5
+#: A joint refuses ENABLE and SET_ZERO while it moves faster than this (rad/s, about 0.2 deg/s).
+STANDSTILL_RAD_S = 0.0035
+#: A frame whose bus timestamp is further than this from the clock is handled at reception (other clock).
+TIMESTAMP_TRUST_S = 1.0
+#: Frames closer than this to the physics clock are handled there (the frames of one stream cycle come together).
+FRAME_TIME_RESOLUTION_S = 0.0002
 
 
 class MrjSimulator:
@@ -75,7 +88,7 @@ class MrjSimulator:
                  accel_limit_rad_s2=20.0, brake_decel_rad_s2=40.0, hard_limit_margin_rad=HARD_LIMIT_MARGIN_RAD,
                  servo_bandwidth_hz=SERVO_BANDWIDTH_HZ, servo_damping=SERVO_DAMPING, velocity_limit_rad_s=None,
                  following_lag_s: float = 0.0,
-                 watchdog_ms: int = 100, idle_feedback_hz: float = 10.0, tick_s: float = 0.001,
+                 watchdog_ms: int = 100, idle_feedback_hz: float = IDLE_FEEDBACK_HZ, tick_s: float = 0.001,
                  zeroed: bool = True, seed: int = 0, dbc_path=None):
         self.bus = bus
         self.arm = arm
@@ -143,6 +156,7 @@ class MrjSimulator:
         self._last_sp_t = np.full(N_JOINTS, now)
         self._last_fb_t = np.full(N_JOINTS, -np.inf)
         self._hb_t = now
+        self._applied_seq = np.zeros(N_JOINTS, dtype=int)   # Sp_Seq of the last set-point applied (Fb_Seq)
         # Fault injection.
         self._drop_rx = 0.0
         self._drop_tx = 0.0
@@ -152,6 +166,14 @@ class MrjSimulator:
         self._bus_off_pending = False
         self._delayed: list = []
         self._tie = itertools.count()
+        self._delay_growth = 0.0             # s of extra delay per s (grow_delay)
+        self._delay_growth_t0 = 0.0
+        self._stuck = np.zeros(N_JOINTS, dtype=bool)
+        self._drift = np.zeros(N_JOINTS)
+        self._mutations: dict[int, dict] = {}
+        self._duplicates: dict[int, float] = {}
+        self._second_host: dict | None = None
+        self._watchdog_cap_ms = np.full(N_JOINTS, WATCHDOG_MS_RANGE[1])
         self.stats = Counter()
 
     # Lifecycle ---------------------------------------------------------------------------------
@@ -179,10 +201,16 @@ class MrjSimulator:
 
     # Introspection (model radians) -------------------------------------------------------------
     def position_rad(self) -> np.ndarray:
-        """True joint angles in model radians (start-up mapping), whatever the stored zeros."""
+        """True joint angles in model radians (start-up mapping), whatever the stored zeros. While the
+        simulator's thread runs, as of its last step (at most a tick old; reading must not move its clock
+        past frames it has not handled yet); a simulator that is not started is integrated up to now."""
         with self._lock:
-            self._integrate(time.monotonic())
+            self._integrate_if_idle(time.monotonic())
             return self._zero_offset + self._dir * self._p
+
+    def _integrate_if_idle(self, now: float) -> None:
+        if self._thread is None:
+            self._integrate(now)
 
     def advance(self, now_s: float) -> None:
         """Run the joints' physics up to time now_s (time.monotonic() scale). The simulator's own thread
@@ -234,7 +262,7 @@ class MrjSimulator:
     def inject_error(self, joint: int, code: int = ErrorCode.OVERCURRENT) -> None:
         """Joint `joint` faults with error code `code`: it brakes, holds and reports it."""
         with self._lock:
-            self._integrate(time.monotonic())
+            self._integrate_if_idle(time.monotonic())
             i = _index(joint)
             if self._mode[i] != JointMode.ESTOP:
                 self._mode[i] = JointMode.FAULT
@@ -251,19 +279,88 @@ class MrjSimulator:
             self._bus_off = False
             self._bus_off_pending = False
 
+    def stick_joint(self, joint: int) -> None:
+        """Joint `joint` is blocked (stuck brake, collision, a trapped hand): it stays where it is whatever
+        its servo does, and reports and acknowledges as usual. free_joint() releases it."""
+        with self._lock:
+            self._stuck[_index(joint)] = True
+
+    def free_joint(self, joint: int) -> None:
+        with self._lock:
+            self._stuck[_index(joint)] = False
+
+    def drift_joint(self, joint: int, velocity_rad_s: float) -> None:
+        """An external force moves joint `joint` at velocity_rad_s (physical), whatever its mode (a slipping
+        brake, someone pushing the arm); 0 stops it."""
+        with self._lock:
+            self._drift[_index(joint)] = float(velocity_rad_s)
+
+    def mutate_feedback(self, joint: int, *, position_offset_rad: float = 0.0, position_mdeg: int | None = None,
+                        velocity_offset_rad_s: float = 0.0, velocity_deg_s: float | None = None,
+                        seq_offset: int = 0, count: int | None = None, after_ack: int | None = None) -> None:
+        """Corrupt what joint `joint` reports (not what it does): add position_offset_rad / velocity_offset_rad_s,
+        or replace the position (counts) / velocity, and add seq_offset to the sequence echo, for the next
+        `count` feedback frames (None: until clear_injections()). With after_ack (a CommandCode) the mutation
+        waits until the joint has acknowledged that command (e.g. a glitch in the first sample after ENABLE)."""
+        with self._lock:
+            self._mutations[_index(joint)] = dict(
+                dp=float(position_offset_rad), p=position_mdeg, dv=float(velocity_offset_rad_s), v=velocity_deg_s,
+                dseq=int(seq_offset), count=count, armed=after_ack is None, after_ack=after_ack)
+
+    def grow_delay(self, rate_s_per_s: float) -> None:
+        """The delay of every transmitted frame grows by rate_s_per_s per second from now (creeping latency:
+        a loaded bus or gateway), on top of delay_frames(). Order is kept."""
+        if not rate_s_per_s >= 0.0:
+            raise ValueError("rate_s_per_s must be >= 0")
+        with self._lock:
+            self._delay_s += self._delay_growth * (time.monotonic() - self._delay_growth_t0)
+            self._delay_growth, self._delay_growth_t0 = float(rate_s_per_s), time.monotonic()
+
+    def duplicate_joint(self, joint: int, offset_rad: float = math.radians(0.5)) -> None:
+        """A second device answers as joint `joint`: every feedback of that joint is followed by another one
+        with the same sequence echo from a device offset_rad away."""
+        with self._lock:
+            self._duplicates[_index(joint)] = float(offset_rad)
+
+    def second_host(self, joint: int = 1, period_s: float = 0.005, offset_rad: float = 0.0) -> None:
+        """Another host streams set-points to joint `joint` every period_s: the joint's position plus offset_rad,
+        with its own sequence numbers. The frames go on the bus (every node sees them) and the joint obeys
+        them as it obeys any set-point."""
+        with self._lock:
+            self._second_host = dict(i=_index(joint), period_s=float(period_s), offset_rad=float(offset_rad),
+                                     next_t=time.monotonic(), seq=int(self._rng.integers(0, 256)))
+
+    def clamp_watchdog(self, joint: int, max_ms: int) -> None:
+        """Joint `joint` applies at most max_ms of SET_WATCHDOG_MS (firmware with a shorter maximum) and echoes
+        the value it applied."""
+        with self._lock:
+            self._watchdog_cap_ms[_index(joint)] = int(max_ms)
+
     def clear_injections(self) -> None:
         with self._lock:
             self._drop_rx = self._drop_tx = self._delay_s = 0.0
+            self._delay_growth = 0.0
             self._silent[:] = False
             self._bus_off = self._bus_off_pending = False
+            self._stuck[:] = False
+            self._drift[:] = 0.0
+            self._mutations.clear()
+            self._duplicates.clear()
+            self._second_host = None
+            self._watchdog_cap_ms[:] = WATCHDOG_MS_RANGE[1]
 
     # Main loop ---------------------------------------------------------------------------------
     def _run(self) -> None:
         # Tick-based like a controller's servo cycle: sleep one tick, then take all queued frames.
         # One GIL hand-over per tick instead of one per frame keeps it responsive in a busy process.
         next_periodic = 0.0
+        next_offset, clock_offset_s = 0.0, 0.0
         while not self._stop.is_set():
             self._stop.wait(self.tick_s)
+            # The clock before draining: every frame sent later lands in the next batch, after this time.
+            now = time.monotonic()
+            if now >= next_offset:                # the clocks drift slowly: re-read twice a second
+                clock_offset_s, next_offset = self._bus_clock_offset(), now + 0.5
             batch = []
             try:
                 msg = self.bus.recv(timeout=0.0)
@@ -273,14 +370,33 @@ class MrjSimulator:
             except Exception:  # noqa: BLE001 - a broken bus must not kill the controller model
                 self.stats["rx_errors"] += 1
                 self._stop.wait(0.01)
-            now = time.monotonic()
             with self._lock:
-                self._integrate(now)
                 for msg in batch:
-                    self.handle_frame(msg, now)
+                    t_msg = msg.timestamp + clock_offset_s if msg.timestamp else now
+                    if abs(t_msg - now) > TIMESTAMP_TRUST_S:
+                        t_msg = now
+                    t_msg = max(t_msg, self._t)          # never back in time
+                    if t_msg - self._t > FRAME_TIME_RESOLUTION_S:
+                        self._integrate(t_msg, exact=True)
+                    self.handle_frame(msg, t_msg)
+                self._integrate(now)
                 if now >= next_periodic:  # watchdog, idle feedback, delayed frames
                     next_periodic = now + self.tick_s
                     self._periodic(now)
+
+    def _bus_clock_offset(self) -> float:
+        """time.monotonic() - time.time() (bus timestamps are time.time()), from the narrowest of a few reads so
+        that a thread switch between the two clock reads does not shift a whole batch."""
+        best = None
+        for _ in range(3):
+            t1 = time.monotonic()
+            wall = time.time()
+            t2 = time.monotonic()
+            if best is None or t2 - t1 < best[0]:
+                best = (t2 - t1, 0.5 * (t1 + t2) - wall)
+            if best[0] < 20e-6:
+                break
+        return best[1]
 
     def handle_frame(self, msg: can.Message, now: float | None = None) -> None:
         """Act on one received frame (public for tests: feed frames without a bus)."""
@@ -304,7 +420,7 @@ class MrjSimulator:
             elif isinstance(frame, Heartbeat):
                 self._hb_t = now
                 self.stats["heartbeats"] += 1
-            elif isinstance(frame, Estop):
+            elif isinstance(frame, Estop):      # data or remote frame: any frame on the E-STOP ID
                 self.stats["estops"] += 1
                 self._mode[:] = JointMode.ESTOP
                 self._error[:] = ErrorCode.ESTOP
@@ -329,6 +445,7 @@ class MrjSimulator:
                     self._lagged.append((now + self.following_lag_s, i, target))
                 else:
                     self._apply_setpoint(i, target, now)
+                self._applied_seq[i] = int(sp.seq)
                 self._speed_cap[i] = min(self.vmax_rad_s[i], math.radians(sp.speed_limit_deg_s))
                 self._last_sp_t[i] = now
         self._send_feedback(i, now)
@@ -356,7 +473,7 @@ class MrjSimulator:
                 result = AckResult.REJECTED_STATE
             elif not self._zeroed[i]:
                 result = AckResult.NOT_ZEROED
-            elif abs(self._v[i]) > 0.0035:  # rad/s, about 0.2 deg/s
+            elif abs(self._v[i]) > STANDSTILL_RAD_S:
                 result = AckResult.MOVING
             elif mode == JointMode.DISABLED:
                 self._mode[i] = JointMode.ENABLED
@@ -371,20 +488,25 @@ class MrjSimulator:
                 result = AckResult.REJECTED_STATE
             elif cmd.magic != SET_ZERO_MAGIC:
                 result = AckResult.BAD_MAGIC
+            elif abs(self._v[i]) > STANDSTILL_RAD_S:     # a zero taken while moving is off by v * latency
+                result = AckResult.MOVING
             else:
                 self._zero[i] = self._p[i]
                 self._sp[i] = self._p[i]
                 self._zeroed[i] = True
         elif cmd.code == CommandCode.SET_WATCHDOG_MS:
             if WATCHDOG_MS_RANGE[0] <= cmd.arg <= WATCHDOG_MS_RANGE[1]:
-                self._wd_s[i] = cmd.arg / 1000.0
-                arg = int(cmd.arg)
+                arg = min(int(cmd.arg), int(self._watchdog_cap_ms[i]))
+                self._wd_s[i] = arg / 1000.0
             else:
                 result = AckResult.BAD_ARGUMENT
         else:
             result = AckResult.UNKNOWN_COMMAND
         self._tx(self.codec.encode(Ack(cmd.joint, cmd.code, cmd.seq, int(result), int(self._mode[i]),
                                        int(self._error[i]), min(arg, 0xFFFF))), now)
+        mutation = self._mutations.get(i)
+        if mutation is not None and mutation["after_ack"] == cmd.code:
+            mutation["armed"] = True
         self._send_feedback(i, now)
 
     def _periodic(self, now: float) -> None:
@@ -410,6 +532,16 @@ class MrjSimulator:
         while self._delayed and self._delayed[0][0] <= now:
             _, _, msg = heapq.heappop(self._delayed)
             self._send_raw(msg)
+        host = self._second_host
+        if host is not None and now >= host["next_t"]:
+            host["next_t"] = max(host["next_t"] + host["period_s"], now)
+            host["seq"] = (host["seq"] + 1) & 0xFF
+            i = host["i"]
+            target_mdeg = int(round((self._p[i] + host["offset_rad"] - self._zero[i]) * MDEG_PER_RAD))
+            sp = Setpoint(i + 1, target_mdeg, float(np.rad2deg(self.vmax_rad_s[i])), host["seq"], False)
+            self._send_raw(self.codec.encode(sp))        # on the bus for everyone ...
+            self.stats["second_host_setpoints"] += 1
+            self._on_setpoint(sp, now)                   # ... and this joint obeys it
 
     # Physics -----------------------------------------------------------------------------------
     def _apply_setpoint(self, i: int, target: float, t: float) -> None:
@@ -422,9 +554,10 @@ class MrjSimulator:
     def _drop_lagged(self, i: int) -> None:
         self._lagged = collections.deque(x for x in self._lagged if x[1] != i)
 
-    def _integrate(self, now: float) -> None:
+    def _integrate(self, now: float, exact: bool = False) -> None:
+        """Physics up to `now`; with exact=False less than a tick is left for later."""
         dt_total = now - self._t
-        if dt_total < self.tick_s:
+        if dt_total <= 0.0 or (dt_total < self.tick_s and not exact):
             return
         t0 = self._t
         self._t = now
@@ -451,6 +584,10 @@ class MrjSimulator:
             b = self.brake_rad_s2 * dt
             v_brake = np.clip(0.0, self._v - b, self._v + b)
             self._v = np.where(servo, v_servo, v_brake)
+            if self._stuck.any():                              # blocked: no motion whatever the servo does
+                self._v = np.where(self._stuck, 0.0, self._v)
+            if self._drift.any():                              # moved by an outside force
+                self._v = np.where(self._drift != 0.0, self._drift, self._v)
             self._p = self._p + self._v * dt
         # A braked joint stays where it stopped; later set-points start from there.
         self._sp = np.where(servo, self._sp, self._p)
@@ -461,18 +598,47 @@ class MrjSimulator:
 
     # Transmit ----------------------------------------------------------------------------------
     def _send_feedback(self, i: int, now: float) -> None:
-        self._last_fb_t[i] = now
+        # The idle repeat counts from when this goes out (the thread's clock), not from the data time of a frame
+        # handled late.
+        self._last_fb_t[i] = time.monotonic() if self._thread is not None else now
         if self._silent[i]:
             self.stats["feedback_suppressed"] += 1
             return
         mode = int(self._mode[i])
-        pos = int(round((self._p[i] - self._zero[i]) * MDEG_PER_RAD))
-        pos = max(-(2**31), min(2**31 - 1, pos))
-        vel = max(-VELOCITY_MAX_DEG_S, min(VELOCITY_MAX_DEG_S, math.degrees(self._v[i])))
-        fb = Feedback(i + 1, pos, vel, mode == JointMode.ENABLED, bool(self._zeroed[i]), bool(self._limit_flag[i]),
-                      bool(self._wd_flag[i]), mode == JointMode.ESTOP, mode == JointMode.FAULT, int(self._error[i]))
+        p_rad, v_rad_s, seq = self._p[i], self._v[i], int(self._applied_seq[i])
+        mutation = self._mutations.get(i)
+        pos_mdeg = None
+        vel_deg_s = None
+        if mutation is not None and mutation["armed"]:
+            p_rad += mutation["dp"]
+            v_rad_s += mutation["dv"]
+            seq += mutation["dseq"]
+            pos_mdeg, vel_deg_s = mutation["p"], mutation["v"]
+            self.stats["feedback_mutated"] += 1
+            if mutation["count"] is not None:
+                mutation["count"] -= 1
+                if mutation["count"] <= 0:
+                    del self._mutations[i]
+        fb = self._feedback_frame(i, p_rad, v_rad_s, seq, mode, pos_mdeg, vel_deg_s)
         self._tx(self.codec.encode(fb), now)
         self.stats["feedback_sent"] += 1
+        if i in self._duplicates:                              # a second device with the same joint ID
+            dup = self._feedback_frame(i, self._p[i] + self._duplicates[i], self._v[i], int(self._applied_seq[i]),
+                                       mode)
+            self._tx(self.codec.encode(dup), now)
+            self.stats["duplicate_feedback_sent"] += 1
+
+    def _feedback_frame(self, i: int, p_rad: float, v_rad_s: float, seq: int, mode: int,
+                        pos_mdeg: int | None = None, vel_deg_s: float | None = None) -> Feedback:
+        if pos_mdeg is None:
+            pos_mdeg = int(round((p_rad - self._zero[i]) * MDEG_PER_RAD))
+        pos_mdeg = max(FB_POSITION_MIN_MDEG, min(FB_POSITION_MAX_MDEG, int(pos_mdeg)))
+        if vel_deg_s is None:
+            vel_deg_s = math.degrees(v_rad_s)
+        vel = max(-VELOCITY_MAX_DEG_S, min(VELOCITY_MAX_DEG_S, float(vel_deg_s)))
+        return Feedback(i + 1, pos_mdeg, vel, mode == JointMode.ENABLED, bool(self._zeroed[i]),
+                        bool(self._limit_flag[i]), bool(self._wd_flag[i]), mode == JointMode.ESTOP,
+                        mode == JointMode.FAULT, int(self._error[i]), seq & 0xFF)
 
     def _tx(self, msg: can.Message, now: float) -> None:
         if self._bus_off:
@@ -480,8 +646,9 @@ class MrjSimulator:
         if self._drop_tx and self._rng.random() < self._drop_tx:
             self.stats["tx_dropped"] += 1
             return
-        if self._delay_s > 0.0:
-            heapq.heappush(self._delayed, (now + self._delay_s, next(self._tie), msg))
+        delay_s = self._delay_s + (self._delay_growth * (now - self._delay_growth_t0) if self._delay_growth else 0.0)
+        if delay_s > 0.0:
+            heapq.heappush(self._delayed, (now + delay_s, next(self._tie), msg))
             return
         self._send_raw(msg)
 
