@@ -1,4 +1,5 @@
 """CanBridge against the simulated controller on python-can virtual buses (each test its own channel)."""
+import dataclasses
 import math
 import threading
 import time
@@ -17,6 +18,7 @@ from armangle_ik_ros.can_bridge import (
     JointMap,
     LimitError,
     MrjCodec,
+    SupervisionConfig,
     open_bus,
 )
 from armangle_ik_ros.can_bridge.protocol import (
@@ -37,9 +39,13 @@ ARM = ArmModel.preset("iiwa14")
 CODEC = MrjCodec()
 MDEG_RAD = math.pi / 180_000.0  # independent of the package constant
 # The suite shares a 2-core machine with other jobs, so the in-process simulator thread can be
-# starved for tens of ms. Functional tests therefore allow 20 cycles (100 ms) of feedback silence;
+# starved for tens of ms, at times 100+ ms. Functional tests therefore allow 40 cycles (200 ms) of feedback
+# silence and of data age (the sequence echo: stricter than silence, a starved simulator answers a batch late);
 # the 3-cycle default is exercised by test_stop_one_joint_feedback_faults_within_timeout_cycles.
-FUNCTIONAL_CFG = BridgeConfig(feedback_timeout_cycles=20)
+# Loop supervision likewise: a test thread that computes (a solve, 1e5 commands) or a loaded machine stalls the
+# stream thread for 100+ ms here, so 100 periods (0.5 s) rather than the default 10; test_can_supervision trips
+# it with a blocked recv.
+FUNCTIONAL_CFG = BridgeConfig(feedback_timeout_cycles=40, supervision=SupervisionConfig(loop_stall_periods=100))
 
 
 def wait_until(pred, timeout_s=2.0, step_s=0.005):
@@ -174,7 +180,7 @@ def test_enable_stream_reach_targets_disable(rig):
                     and m.data[0] == CommandCode.ENABLE)
         fb_i = next(i for i, m in enumerate(msgs) if i > ack_i and m.arbitration_id == FEEDBACK_BASE_ID + j)
         sp_i = next(i for i, m in enumerate(msgs) if i > ack_i and m.arbitration_id == SETPOINT_BASE_ID + j)
-        assert bytes(msgs[sp_i].data[:4]) == bytes(msgs[fb_i].data[:4])
+        assert CODEC.decode(msgs[sp_i]).offset_mdeg == CODEC.decode(msgs[fb_i]).position_mdeg
         assert msgs[sp_i].data[7] & 1  # Sp_First
     assert sim.stats["first_setpoint_mismatch"] == 0
     assert b.stats["frames_rejected"] == 0
@@ -184,7 +190,7 @@ def test_zero_offset_and_direction_end_to_end():
     zero = np.deg2rad([10, -20, 5, 30, 0, -5, 2])
     sign = (1, -1, 1, -1, 1, -1, 1)
     q0 = np.deg2rad([12, -15, 0, 25, 3, 0, 0])
-    r = Rig(BridgeConfig(zero_offset_rad=tuple(zero), direction=sign, feedback_timeout_cycles=20),
+    r = Rig(dataclasses.replace(FUNCTIONAL_CFG, zero_offset_rad=tuple(zero), direction=sign),
             dict(zero_offset_rad=zero, direction=sign, initial_position_rad=q0))
     try:
         b = r.bridge
@@ -326,8 +332,11 @@ def test_set_zero_only_when_disabled(rig):
     with pytest.raises(BridgeError):
         b.set_zero()
     b.disable()
+    q = b.measured().position_rad.copy()
     b.set_zero()
-    assert np.allclose(b.measured().position_rad, 0.0, atol=1e-9)  # offset 0 at the new zero
+    # Zeroed in place: the joints report offset 0 here, zero_offset_rad is this pose, the model frame is kept.
+    assert np.allclose(b.zero_offset_rad, q, atol=1e-9)
+    assert wait_until(lambda: np.allclose(b.measured().position_rad, q, atol=MDEG_RAD))
     assert abs(sim.position_rad()[0] - math.radians(10)) < 1e-4  # the arm did not move
 
 
@@ -456,6 +465,8 @@ def _random_frames(rng, n):
 
 
 def _expected_valid(m, known):
+    if m.is_remote_frame and m.arbitration_id == ESTOP_ID and not m.is_extended_id:
+        return True                    # any frame on the E-STOP ID is an E-STOP, remote frames too
     if m.is_extended_id or m.is_remote_frame or m.arbitration_id not in known:
         return False
     return m.arbitration_id == ESTOP_ID or m.dlc == 8

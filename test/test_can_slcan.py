@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from armangle_ik_ros.can_bridge import BridgeConfig, BridgeState, CanBridge, open_bus
+from armangle_ik_ros.can_bridge import BridgeConfig, BridgeState, CanBridge, SupervisionConfig, open_bus
 from armangle_ik_ros.kinematics.arm import ArmModel
 from armangle_ik_ros.mrj_sim import MrjSimulator
 from armangle_ik_ros.mrj_sim.slcan_link import ERROR, OK, SlcanPtyGateway, decode_frame, encode_frame
@@ -99,7 +99,10 @@ def test_feedback_stays_fresh_when_recv_returns_none_between_frames():
     sim = MrjSimulator(open_bus("virtual", ch), ARM).start()
     bus = AckingBus(open_bus("virtual", ch))
     try:
-        with CanBridge(bus, ARM, BridgeConfig(rate_hz=200.0, feedback_timeout_cycles=3)) as bridge:
+        # The 3-cycle staleness and data age default is the point here; loop supervision is relaxed (see
+        # test_can_bridge.FUNCTIONAL_CFG): a loaded machine stalls the stream thread, not the protocol.
+        with CanBridge(bus, ARM, BridgeConfig(rate_hz=200.0, feedback_timeout_cycles=3,
+                                              supervision=SupervisionConfig(loop_stall_periods=100))) as bridge:
             bridge.enable(timeout_s=2.0)
             target = ARM.mid_rad + 0.1 * ARM.half_range_rad
             bridge.command(target)
@@ -129,8 +132,10 @@ def test_bridge_drives_the_simulator_in_another_process_over_slcan(tmp_path):
         assert link.is_symlink(), "the simulator did not create its slcan link"
         bus = open_bus("slcan", str(link), 1_000_000, sleep_after_open=0)
         try:
-            # 10 stale cycles, not the default 3: two Python processes share 2 cores in CI.
-            with CanBridge(bus, ARM, BridgeConfig(rate_hz=200.0, feedback_timeout_cycles=10)) as bridge:
+            # 10 stale cycles, not the default 3: two Python processes share 2 cores in CI (loop supervision
+            # relaxed likewise).
+            with CanBridge(bus, ARM, BridgeConfig(rate_hz=200.0, feedback_timeout_cycles=10,
+                                                  supervision=SupervisionConfig(loop_stall_periods=100))) as bridge:
                 bridge.enable(timeout_s=3.0)
                 rng = np.random.default_rng(3)
                 for _ in range(2):

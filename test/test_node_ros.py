@@ -216,9 +216,14 @@ def test_services(system):
     assert client.call("clear_fault").success and node.bridge.state.name == "DISABLED"
     assert client.call("enable").success and node.bridge.state.name == "ENABLED"
     assert client.call("disable").success and node.bridge.state.name == "DISABLED"
+    assert wait_for(lambda: np.max(np.abs(client.latest_q() - node.bridge.measured().position_rad)) <= RAD_PER_MDEG,
+                    5.0)
+    q_before = client.latest_q()
     zeroed = client.call("set_zero")
     assert zeroed.success, zeroed.message
-    # The bridge documents that joints report offset 0 (model angle = zero_offset_rad = 0) after set_zero.
-    assert wait_for(lambda: np.max(np.abs(client.latest_q())) <= RAD_PER_MDEG, 5.0)
+    # set_zero zeroes in place (issue 11): the joints report offset 0 here and the bridge's zero_offset_rad becomes
+    # this pose, so the model frame, and joint_states, stay where they were.
+    assert np.max(np.abs(node.bridge.zero_offset_rad - q_before)) <= RAD_PER_MDEG
+    assert wait_for(lambda: np.max(np.abs(client.latest_q() - q_before)) <= RAD_PER_MDEG, 5.0)
     bridge_diag = [s for d in client.diagnostics[-3:] for s in d.status if s.name == "armangle_ik: bridge"]
     assert bridge_diag and values(bridge_diag[-1])["bridge_state"] == "DISABLED"

@@ -9,6 +9,7 @@ from .bridge import (
     BridgeState,
     CanBridge,
     CycleReference,
+    EstopSendError,
     JointStatus,
     Measured,
 )
@@ -16,7 +17,8 @@ from .bus import open_bus
 from .joint_map import JointMap, LimitError
 from .protocol import MrjCodec, ProtocolError
 from .reflex import STEP_REFLEX_ROUNDING_COUNTS, WireStepReflex
+from .supervision import REFLEXES, SupervisionConfig, Supervisor
 
-__all__ = ["STEP_REFLEX_ROUNDING_COUNTS", "BridgeConfig", "BridgeError", "BridgeState", "CanBridge", "CycleReference",
-           "JointMap", "JointStatus", "LimitError", "Measured", "MrjCodec", "ProtocolError", "WireStepReflex",
-           "open_bus"]
+__all__ = ["REFLEXES", "STEP_REFLEX_ROUNDING_COUNTS", "BridgeConfig", "BridgeError", "BridgeState", "CanBridge",
+           "CycleReference", "EstopSendError", "JointMap", "JointStatus", "LimitError", "Measured", "MrjCodec",
+           "ProtocolError", "SupervisionConfig", "Supervisor", "WireStepReflex", "open_bus"]

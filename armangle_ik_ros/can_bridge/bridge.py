@@ -10,6 +10,11 @@ blocking, checks staleness, then sends; between ticks it keeps receiving until t
 staleness check sees every frame already on the wire whatever the thread scheduling, acknowledgements are
 handled as they arrive, and a cycle needs the GIL a few times, not once per frame. Lock order: ``_tx_lock``
 (bus writes) is always taken before ``_lock`` (state), never the other way round.
+
+Supervision (supervision.py) checks that the arm does what it is told: every feedback sample (plausibility,
+sequence echo, following error against the expected servo response) and every cycle (data age). A second
+thread, the monitor, faults when the stream loop stalls (missed periods, a blocked recv). Each reflex that
+trips is a FAULT whose text starts with the reflex's name and names the joint.
 """
 from __future__ import annotations
 
@@ -20,9 +25,10 @@ import logging
 import math
 import threading
 import time
+import types
 import weakref
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import can
 import numpy as np
@@ -52,12 +58,18 @@ from .protocol import (
     stream_bus_load,
 )
 from .reflex import WireStepReflex
+from .supervision import SupervisionConfig, Supervisor
 
 log = logging.getLogger(__name__)
 
 
 class BridgeError(RuntimeError):
     """An operation the bridge could not do (wrong state, no acknowledgement, missing joint, ...)."""
+
+
+class EstopSendError(BridgeError):
+    """estop() latched E-STOP but could not put the frame on the bus (after retrying at once). The stream loop
+    keeps trying every cycle; the joints may still be moving until one goes out or their watchdog trips."""
 
 
 class BridgeState(enum.Enum):
@@ -125,11 +137,15 @@ class BridgeConfig:
     send_timeout_s: float = 0.01
     #: E-STOP frame repeat rate while in ESTOP (the first one goes out at once from estop()).
     estop_repeat_hz: float = 10.0
+    #: estop() tries this many sends at once before it raises EstopSendError (then the loop retries each cycle).
+    estop_send_attempts: int = 3
     #: How often the loop polls bus.state for bus-off.
     bus_state_poll_hz: float = 10.0
     #: Only for the bus-load warning; the bus itself is opened by open_bus().
     bitrate: int = 1_000_000
     dbc_path: str | None = None
+    #: Thresholds of the supervision reflexes (following error, plausibility, standstill, loop, recovery).
+    supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
 
 
 @dataclass(frozen=True)
@@ -175,8 +191,10 @@ class CanBridge:
                                             SPEED_LIMIT_MAX_DEG_S)
         if not cfg.stop_timeout_s > 0:
             raise ValueError(f"stop_timeout_s must be > 0, got {cfg.stop_timeout_s}")
-        if int(cfg.feedback_timeout_cycles) < 1:
-            raise ValueError("feedback_timeout_cycles must be >= 1")
+        if not 1 <= int(cfg.feedback_timeout_cycles) < 128:
+            raise ValueError("feedback_timeout_cycles must be 1..127 (the sequence echo is 8 bits)")
+        if int(cfg.estop_send_attempts) < 1:
+            raise ValueError("estop_send_attempts must be >= 1")
         if not (cfg.heartbeat_hz > 0 and cfg.estop_repeat_hz > 0 and cfg.bus_state_poll_hz > 0):
             raise ValueError("heartbeat_hz, estop_repeat_hz and bus_state_poll_hz must be > 0")
         wd = int(cfg.watchdog_ms)
@@ -192,6 +210,19 @@ class CanBridge:
                         cfg.rate_hz, 100 * load, cfg.bitrate)
         self.codec = MrjCodec(cfg.dbc_path)
         self._n_stale = int(cfg.feedback_timeout_cycles)
+        sup = cfg.supervision
+        #: Following error, plausibility, sequence echo, data age, standstill (supervision.py). The joints' own
+        #: velocity limits (the arm's) bound the plausible motion, whatever the wire is limited to.
+        self.supervisor = Supervisor(sup, self.period_s, self._n_stale, arm.velocity_limit_rad_s,
+                                     self.map.lower_rad, self.map.upper_rad)
+        #: Loop supervision: no completed cycle for this many periods while ENABLED -> FAULT.
+        self.loop_stall_periods = (int(sup.loop_stall_periods) if sup.loop_stall_periods is not None
+                                   else max(2, int(wd / 1000.0 / 2.0 / self.period_s)))
+        self._stall_limit_s = self.loop_stall_periods * self.period_s
+        # The stream objects of normal operation; recovery mode (enable(recovery=True)) swaps in slow ones.
+        self._normal_stream = (self.map, self.motion, self.reflex, self.speed_limit_deg_s)
+        self._stream_map = self.map
+        self._recovery = False
 
         self._lock = threading.RLock()
         self._tx_lock = threading.Lock()
@@ -228,9 +259,18 @@ class CanBridge:
         self._last_cycle: CycleReference | None = None
         self._sp_valid = False
         self._cycle_sends: collections.deque = collections.deque(maxlen=self._n_stale)
+        self._pending_setpoints: tuple | None = None     # (seq, cycle, q_rad) of the frames _cycle sends
         self._stats = collections.Counter()
         self._max_period_s = 0.0
         self._atexit = None
+        self._last_fault_t: float | None = None
+        self._last_tx_error = ""
+        self._estop_unsent = False
+        self._loop_tick_t = time.monotonic()
+        self._loop_where = ""
+        self._stall_reported = False
+        self._foreign_host_t = -math.inf
+        self._zero_unconfirmed: str | None = None
 
     # Public state ------------------------------------------------------------------------------
     @property
@@ -242,6 +282,29 @@ class CanBridge:
     def last_fault(self) -> str | None:
         with self._lock:
             return self._last_fault
+
+    @property
+    def last_fault_time_s(self) -> float | None:
+        """time.monotonic() when the bridge entered its current FAULT / ESTOP (None when not faulted)."""
+        with self._lock:
+            return self._last_fault_t
+
+    @property
+    def zero_offset_rad(self) -> np.ndarray:
+        """Model angle of each joint where its controller reports offset 0 (changes with set_zero())."""
+        with self._lock:
+            return self.map.zero_offset_rad.copy()
+
+    @property
+    def recovery(self) -> bool:
+        """True while ENABLED in recovery mode (enable(recovery=True))."""
+        with self._lock:
+            return self._recovery and self._state is BridgeState.ENABLED
+
+    def loop_alive(self) -> bool:
+        """The stream loop completed a cycle within the last loop_stall_periods periods."""
+        return self._started and self._state is not BridgeState.CLOSED and (
+            time.monotonic() - self._loop_tick_t <= self._stall_limit_s)
 
     @property
     def stats(self) -> dict:
@@ -315,7 +378,9 @@ class CanBridge:
             if self._started:
                 return self
             self._started = True
-        self._threads = [threading.Thread(target=self._loop, name="can-bridge", daemon=True)]
+        self._loop_tick_t = time.monotonic()
+        self._threads = [threading.Thread(target=self._loop, name="can-bridge", daemon=True),
+                         threading.Thread(target=self._monitor, name="can-bridge-monitor", daemon=True)]
         for t in self._threads:
             t.start()
         ref = weakref.ref(self)
@@ -396,6 +461,9 @@ class CanBridge:
             raise LimitError(f"path sample {k} outside the joint limits (joint {j + 1})")
         with self._lock:
             self._require_streaming("follow a path")
+            if self._recovery:
+                raise BridgeError("recovery mode: only command() moves back into range; disable() and enable() "
+                                  "normally to follow paths")
             path_id = self.motion.follow(path)
             self._pending_target = None
             self._stats["paths"] += 1
@@ -419,24 +487,58 @@ class CanBridge:
                               + (f" ({self._last_fault})" if self._last_fault else ""))
         if self._stopping:
             raise BridgeError(f"cannot {what}: stopping for disable")
+        gap = time.monotonic() - self._loop_tick_t
+        if gap > self._stall_limit_s:
+            raise BridgeError(f"cannot {what}: loop supervision: the stream loop has not run for "
+                              f"{1000 * gap:.0f} ms{' (' + self._loop_where + ')' if self._loop_where else ''}")
 
     def estop(self) -> None:
-        """E-STOP: the frame goes out from this thread at once, then repeats until clear_fault()."""
+        """E-STOP: the frame goes out from this thread at once, then repeats until clear_fault().
+
+        If the bus refuses the frame, estop() tries again at once (estop_send_attempts in all) and then raises
+        EstopSendError: E-STOP stays latched and the stream loop tries every cycle until a frame goes out, but
+        the caller must know that the joints have not been told yet."""
         with self._lock:
             if self._state is BridgeState.CLOSED:
                 raise BridgeError("bridge is closed")
+            if self._state is not BridgeState.ESTOP or self._last_fault_t is None:
+                self._last_fault_t = time.monotonic()
             self._state = BridgeState.ESTOP
             self._estop_latched = True
             self._last_fault = "E-STOP requested by host"
             self._estop_counter = (self._estop_counter + 1) & 0xFF
             counter = self._estop_counter
             self._cond.notify_all()
-        # E-STOP must not wait behind a stuck stream thread: after one period, send regardless.
-        self._mrj_estop_frame(counter, lock_timeout_s=self.period_s, send_unlocked_on_timeout=True)
+        attempts = int(self.config.estop_send_attempts)
+        for attempt in range(attempts):
+            # E-STOP must not wait behind a stuck stream thread: after one period, send regardless.
+            if self._mrj_estop_frame(counter, lock_timeout_s=self.period_s, send_unlocked_on_timeout=True):
+                with self._lock:
+                    self._estop_unsent = False
+                    if attempt:
+                        self._stats["estop_send_retries"] += attempt
+                return
+        with self._lock:
+            self._estop_unsent = True
+            self._stats["estop_send_retries"] += attempts - 1
+            self._stats["estop_send_failures"] += 1
+            self._last_fault = (f"E-STOP requested by host; E-STOP send: the frame could not be sent "
+                                f"({attempts} attempts, {self._last_tx_error or 'TX lock held'}); retrying every "
+                                "cycle")
+            reason = self._last_fault
+        log.error("CAN bridge: %s", reason)
+        raise EstopSendError(reason)
 
-    def enable(self, timeout_s: float = 1.0) -> None:
-        """DISABLED -> ENABLED: check fresh feedback from all joints, set the watchdog, ENABLE, and
-        start streaming from the measured position. Raises BridgeError on failure."""
+    def enable(self, timeout_s: float = 1.0, recovery: bool = False) -> None:
+        """DISABLED -> ENABLED: confirm a standstill of every joint (fresh, healthy, zeroed, >= standstill_samples
+        samples that agree), set the watchdog (each joint must echo it), ENABLE, check that each joint's report
+        after ENABLE agrees with its standstill, and start streaming from there. Raises BridgeError when any of it
+        fails; the joints are disabled again then.
+
+        A joint measured outside its limits is refused, unless recovery=True: then the whole stream runs at
+        supervision.recovery_speed_fraction of the limits, the range of the parked joints is widened to where
+        they stand (never further out), command() targets must lie inside the limits, and follow() is refused,
+        until disable()."""
         deadline = time.monotonic() + float(timeout_s)
         with self._op_lock:
             with self._lock:
@@ -444,19 +546,11 @@ class CanBridge:
                 if self._state is not BridgeState.DISABLED:
                     raise BridgeError(f"cannot enable in state {self._state.name}"
                                       + (f" ({self._last_fault})" if self._last_fault else ""))
-            # 1. every joint must be talking, healthy, zeroed and inside the limits.
-            max_age = self.config.enable_feedback_max_age_s
-            still = self.config.standstill_rad_s
+                if self._zero_unconfirmed:
+                    raise BridgeError(f"cannot enable: {self._zero_unconfirmed}; run set_zero() again")
+                self._require_one_master("enable")
+            q_still = self._wait_standstill_samples(deadline, "enable")
             with self._lock:
-                self._cond.wait_for(lambda: self._state is not BridgeState.DISABLED or (
-                    np.all(time.monotonic() - self._fb_stamp <= max_age)
-                    and np.all(np.abs(self._fb_vel) <= still)), max(0.0, deadline - time.monotonic()))
-                self._require_state(BridgeState.DISABLED, "enable")
-                age = time.monotonic() - self._fb_stamp
-                missing = [j for j in JOINTS if not age[j - 1] <= max_age]
-                if missing:
-                    self._enter_fault(f"joint {missing[0]}: no feedback (missing joint(s) {missing})")
-                    raise BridgeError(self._last_fault)
                 for j in JOINTS:
                     fb = self._fb_status[j - 1]
                     if fb.fault or fb.estop or fb.limit:
@@ -464,22 +558,52 @@ class CanBridge:
                                           f"(error {error_name(fb.error)}); call clear_fault()")
                     if not fb.zeroed:
                         raise BridgeError(f"joint {j}: not zeroed; call set_zero() first")
-                    if not abs(self._fb_vel[j - 1]) <= still:
-                        raise BridgeError(f"joint {j}: still moving ({math.degrees(self._fb_vel[j - 1]):.2f} deg/s)")
                 inside = self.map.wire_within_limits(self._fb_mdeg)
-                if not inside.all():
+                if not inside.all() and not recovery:
                     j = int(np.argmin(inside)) + 1
-                    raise BridgeError(f"joint {j}: measured {math.degrees(self._fb_pos[j - 1]):.3f} deg is "
-                                      "outside the joint limits; move it inside before enabling")
+                    lo, hi = np.degrees(self.map.lower_rad[j - 1]), np.degrees(self.map.upper_rad[j - 1])
+                    raise BridgeError(
+                        f"joint {j}: measured {math.degrees(self._fb_pos[j - 1]):.3f} deg is outside the joint limits "
+                        f"[{lo:.3f}, {hi:.3f}] deg; enable(recovery=True) moves it back at "
+                        f"{100 * self.config.supervision.recovery_speed_fraction:.0f} % of the limits")
             # 2. watchdog, then ENABLE, each acknowledged by every joint.
             try:
                 acked = self._mrj_enable_handshake(deadline)
-                self._finish_enable(acked, deadline)
+                self._finish_enable(acked, deadline, q_still, recovery)
             except BaseException:
                 self._mrj_disable_broadcast()      # some joints may have enabled: take them all down again
                 raise
 
-    def _finish_enable(self, acked: np.ndarray, deadline: float) -> None:
+    def _require_one_master(self, what: str) -> None:
+        """Caller holds _lock."""
+        quiet_s = self.config.supervision.second_host_quiet_s
+        ago = time.monotonic() - self._foreign_host_t
+        if ago < quiet_s:
+            raise BridgeError(f"cannot {what}: second host: another host sent frames on the bus {ago:.2f} s ago "
+                              f"(this bridge must be the only master; quiet for {quiet_s:.1f} s first)")
+
+    def _wait_standstill_samples(self, deadline: float, what: str) -> np.ndarray:
+        """Wait (until deadline) for a confirmed standstill of every joint; return its model positions. Raises
+        BridgeError (a joint with no fresh feedback at all is a FAULT, as before)."""
+        max_age = self.config.enable_feedback_max_age_s
+        still = self.config.standstill_rad_s
+        sup = self.supervisor
+        with self._lock:
+            self._cond.wait_for(lambda: self._state is not BridgeState.DISABLED or sup.standstill(
+                time.monotonic(), max_age, still)[0] is not None, max(0.0, deadline - time.monotonic()))
+            self._require_state(BridgeState.DISABLED, what)
+            age = time.monotonic() - self._fb_stamp
+            missing = [j for j in JOINTS if not age[j - 1] <= max_age]
+            if missing:
+                self._enter_fault(f"joint {missing[0]}: no feedback (missing joint(s) {missing})")
+                raise BridgeError(self._last_fault)
+            q, why = sup.standstill(time.monotonic(), max_age, still)
+            if q is None:
+                raise BridgeError(f"{what} refused: standstill: no confirmed standstill: {why}")
+            return q
+
+    def _finish_enable(self, acked: np.ndarray, deadline: float, q_still: np.ndarray | None = None,
+                       recovery: bool = False) -> None:
         # 3. the first set-point is the position measured after the joint acknowledged ENABLE.
         with self._lock:
             ok = self._cond.wait_for(lambda: self._state is not BridgeState.DISABLED or np.all(
@@ -494,13 +618,23 @@ class CanBridge:
             if not_on:
                 self._enter_fault(f"joint {not_on[0]}: acknowledged ENABLE but reports disabled")
                 raise BridgeError(self._last_fault)
-            if not self.map.wire_within_limits(self._fb_mdeg).all():
+            q_now = self.map.to_model(self._fb_mdeg)
+            if q_still is not None:
+                why = self.supervisor.agrees(q_still, q_now)
+                if why:          # a glitch, or the joint moved: never stream from a position nobody confirmed
+                    self._stats["enable_refused_standstill"] += 1
+                    raise BridgeError(f"ENABLE refused: {why}")
+            self._select_stream(recovery, q_now)
+            if not self._stream_map.wire_within_limits(self._fb_mdeg).all():
                 self._enter_fault("a joint moved outside the limits while enabling")
                 raise BridgeError(self._last_fault)
             self._last_sp = self._fb_mdeg.copy()
             self.motion.reset(self.map.to_model(self._last_sp))
             self._pending_target = None
             self.reflex.reset(self._last_sp)
+            self.supervisor.start(q_now, [fb.seq for fb in self._fb_status], time.monotonic(),
+                                  self._stream_map.lower_rad, self._stream_map.upper_rad,
+                                  np.deg2rad(self.speed_limit_deg_s))
             self._last_cycle = None
             self._enabled_cycles = 0
             self._stopping = False
@@ -508,7 +642,34 @@ class CanBridge:
             self._cycle_sends.clear()
             self._state = BridgeState.ENABLED
             self._last_fault = None
+            self._last_fault_t = None
             self._cond.notify_all()
+        if self._recovery:
+            log.warning("CAN bridge ENABLED in recovery mode: %.0f %% of the limits, range widened to %s deg",
+                        100 * self.config.supervision.recovery_speed_fraction,
+                        [f"[{a:.2f}, {b:.2f}]" for a, b in zip(np.degrees(self._stream_map.lower_rad),
+                                                              np.degrees(self._stream_map.upper_rad), strict=True)])
+
+    def _select_stream(self, recovery: bool, q_rad: np.ndarray) -> None:
+        """Caller holds _lock. The map, motion generator, reflex and speed field of this stream: the normal ones,
+        or in recovery mode slow ones whose range reaches the parked joints (two counts of slack) and no further."""
+        self._recovery = bool(recovery)
+        if not recovery:
+            self._stream_map, self.motion, self.reflex, self.speed_limit_deg_s = self._normal_stream
+            return
+        f = self.config.supervision.recovery_speed_fraction
+        slack = 2 * RAD_PER_MDEG
+        lo = np.minimum(self.map.lower_rad, q_rad - slack)
+        hi = np.maximum(self.map.upper_rad, q_rad + slack)
+        slow = JointLimits(self.limits.velocity_rad_s * f, self.limits.acceleration_rad_s2 * f,
+                           self.limits.jerk_rad_s3 * f)
+        self._stream_map = JointMap(types.SimpleNamespace(lower_rad=lo, upper_rad=hi), self.map.zero_offset_rad,
+                                    self.map.direction)
+        # The reflex holds the wire to the slow velocity; its acceleration bound stays the normal one (a tenth of
+        # it is below the wire's rounding), the slow acceleration is the planner's.
+        self.reflex = WireStepReflex(slow.velocity_rad_s, self.limits.acceleration_rad_s2, self.period_s)
+        self.motion = MotionGenerator(slow, self.period_s, lo, hi)
+        self.speed_limit_deg_s = np.floor(np.rad2deg(slow.velocity_rad_s) * 10.0) / 10.0
 
     def disable(self, timeout_s: float = 0.5) -> None:
         """Controlled stop, then DISABLE every joint (they brake and hold).
@@ -575,37 +736,97 @@ class CanBridge:
                     raise BridgeError("E-STOP requested again while clearing faults")
                 self._state = BridgeState.DISABLED
                 self._last_fault = None
+                self._last_fault_t = None
                 self._cond.notify_all()
 
-    def set_zero(self, joints: Sequence[int] | None = None, timeout_s: float = 1.0) -> None:
-        """Store the current position of the given joints (default all) as their zero. DISABLED only.
+    def set_zero(self, joints: Sequence[int] | None = None, pose_model_rad=None, timeout_s: float = 1.0) -> None:
+        """Zero the given joints (default all) where they stand. DISABLED and at a confirmed standstill only.
 
-        Afterwards the joints report offset 0 here: set zero_offset_rad to the model angles of this pose.
+        What zeroing means: each joint's controller stores its current position as its zero (it reports offset 0
+        there from now on), and the bridge's zero_offset_rad for that joint becomes the model angle of this pose,
+        so both sides agree and the limits stay in the model frame. That angle is pose_model_rad (7 angles, the
+        pose the arm is known to be in: a calibration), or by default the measured model angle (re-zeroing in
+        place: nothing moves in the model frame). The new zero_offset_rad is logged and in zero_offset_rad; put
+        it in the configuration (can.zero_offset_rad) for the next start.
+
+        Refused (BridgeError, nothing changed) when a joint is not at a confirmed standstill, the pose is outside
+        the limits, or a joint rejects SET_ZERO (the controller refuses while moving too). A joint that
+        acknowledges but does not then report offset 0 leaves the bridge unable to enable until set_zero()
+        succeeds.
         """
         deadline = time.monotonic() + float(timeout_s)
         joints = tuple(JOINTS if joints is None else (int(j) for j in joints))
         if not joints or any(j not in JOINTS for j in joints):
             raise ValueError(f"joints must be numbers in 1..{N_JOINTS}, got {joints}")
+        pose = None if pose_model_rad is None else self.map.validate(pose_model_rad)
         with self._op_lock:
             with self._lock:
                 self._require_running()
                 if self._state is not BridgeState.DISABLED:
                     raise BridgeError(f"set_zero needs DISABLED, state is {self._state.name}")
-            acked = self._mrj_set_zero(joints, deadline)
-            with self._lock:  # wait for feedback with the new zero so measured() is not stale
-                self._cond.wait_for(lambda: all(self._fb_rx[j - 1] > acked[j - 1] for j in joints),
+            q_still = self._wait_standstill_samples(deadline, "set_zero")
+            zero = self.map.zero_offset_rad.copy()
+            for j in joints:
+                zero[j - 1] = (q_still if pose is None else pose)[j - 1]
+            new_map = JointMap(self.arm, zero, self.map.direction)   # ValueError before anything is sent
+            acked, acks = self._mrj_set_zero(joints, deadline)
+            took = [j for j in joints if acks[j].result == AckResult.OK]
+            with self._lock:
+                if took:
+                    # The controllers that acknowledged store the zero at this pose now: the map follows them.
+                    keep = self.map.zero_offset_rad.copy()
+                    keep[[j - 1 for j in took]] = zero[[j - 1 for j in took]]
+                    self._set_map(JointMap(self.arm, keep, self.map.direction) if len(took) < len(joints)
+                                  else new_map)
+                # Feedback with the new zero, so that measured() is in the new frame and the zero is confirmed.
+                self._cond.wait_for(lambda: all(self._fb_rx[j - 1] > acked[j - 1] for j in took),
                                     max(0.0, deadline - time.monotonic()))
+                tol_counts = self.config.supervision.standstill_agreement_rad * MDEG_PER_RAD
+                off = [j for j in took if not (self._fb_rx[j - 1] > acked[j - 1]
+                                               and abs(int(self._fb_mdeg[j - 1])) <= tol_counts)]
+                if off:
+                    j = off[0]
+                    self._zero_unconfirmed = (f"zeroing: joint {j} acknowledged SET_ZERO but reports offset "
+                                              f"{int(self._fb_mdeg[j - 1])} counts, not 0")
+                    raise BridgeError(self._zero_unconfirmed)
+                self._zero_unconfirmed = None
+                zero_now = self.map.zero_offset_rad.tolist()
+            log.info("CAN bridge: joints %s zeroed; zero_offset_rad is now %s (set can.zero_offset_rad to keep it)",
+                     took, [round(z, 9) for z in zero_now])
+            rejected = [j for j in joints if j not in took]
+            if rejected:
+                j = rejected[0]
+                raise BridgeError(f"joint {j}: SET_ZERO rejected ({_ack_result_name(acks[j].result)}, error "
+                                  f"{error_name(acks[j].error)}); joints {took} were zeroed")
+
+    def _set_map(self, new_map: JointMap) -> None:
+        """Caller holds _lock, DISABLED: a new angle map (after set_zero); samples in the old frame are dropped."""
+        self.map = new_map
+        self._normal_stream = (new_map,) + self._normal_stream[1:]
+        self._stream_map = new_map
+        self._fb_pos = np.where(np.isfinite(self._fb_pos), new_map.to_model(self._fb_mdeg), np.nan)
+        self.supervisor.forget_samples()
 
     # MRJ-specific sequences (config/mrj_style.dbc, docs/can_protocol.md) -----------------------------
     def _mrj_enable_handshake(self, deadline: float) -> np.ndarray:
-        """SET_WATCHDOG_MS (the joints trip without set-points for that long once enabled), then ENABLE, each
-        acknowledged by every joint. Returns the reception index of each joint's ENABLE acknowledgement."""
-        self._command_all(CommandCode.SET_WATCHDOG_MS, deadline, arg=int(self.config.watchdog_ms))
+        """SET_WATCHDOG_MS (the joints trip without set-points for that long once enabled), each joint echoing
+        the value it applied (watchdog echo: a different one refuses ENABLE), then ENABLE, each acknowledged by
+        every joint. Returns the reception index of each joint's ENABLE acknowledgement."""
+        wd = int(self.config.watchdog_ms)
+        _, acks = self._command_all(CommandCode.SET_WATCHDOG_MS, deadline, arg=wd, reject_raises=True)
+        for n in JOINTS:
+            if int(acks[n].arg) != wd:
+                with self._lock:
+                    self._stats["watchdog_echo_mismatch"] += 1
+                raise BridgeError(f"ENABLE refused: watchdog echo: joint {n} applied SET_WATCHDOG_MS "
+                                  f"{int(acks[n].arg)} ms, {wd} ms were requested")
         return self._command_all(CommandCode.ENABLE, deadline)
 
-    def _mrj_set_zero(self, joints: Sequence[int], deadline: float) -> np.ndarray:
-        """SET_ZERO with its magic byte (a joint refuses a SET_ZERO without it), acknowledged per joint."""
-        return self._command_all(CommandCode.SET_ZERO, deadline, magic=SET_ZERO_MAGIC, joints=joints)
+    def _mrj_set_zero(self, joints: Sequence[int], deadline: float) -> tuple[np.ndarray, dict]:
+        """SET_ZERO with its magic byte (a joint refuses a SET_ZERO without it, or while it moves), acknowledged
+        per joint. Returns (reception indices, {joint: Ack}); a rejection does not raise."""
+        return self._command_all(CommandCode.SET_ZERO, deadline, magic=SET_ZERO_MAGIC, joints=joints,
+                                 reject_raises=False)
 
     def _mrj_clear_faults(self, deadline: float) -> None:
         """CLEAR_FAULT, then DISABLE, to every joint, whatever the bridge state meanwhile."""
@@ -648,10 +869,13 @@ class CanBridge:
             return self._cmd_seq
 
     def _command_all(self, code: CommandCode, deadline: float, arg: int = 0, magic: int = 0,
-                     joints: Sequence[int] = JOINTS, require_state: bool = True) -> np.ndarray:
+                     joints: Sequence[int] = JOINTS, require_state: bool = True, reject_raises: bool | None = None):
         """Send one command to the joints and wait for every acknowledgement. Returns, per joint,
         the reception index of its acknowledgement (0 for joints not addressed). Raises BridgeError
-        naming the first joint that failed."""
+        naming the first joint that failed (no acknowledgement, or a rejection).
+
+        With reject_raises given, returns (indices, {joint: Ack}) instead, and with reject_raises=False a
+        rejection does not raise (the caller reads each Ack's result)."""
         seq = self._next_cmd_seq()
         for n in joints:
             if not self._send_frame(Command(n, code, seq, magic, arg), fault_on_error=False):
@@ -669,6 +893,7 @@ class CanBridge:
                 raise BridgeError(f"{code.name} aborted: state is {self._state.name}"
                                   + (f" ({self._last_fault})" if self._last_fault else ""))
             acked = np.zeros(N_JOINTS, dtype=np.int64)
+            acks = {}
             for n in joints:
                 got = self._acks.get(n)
                 if got is None or got[0].seq != seq or got[0].cmd != code:
@@ -676,24 +901,25 @@ class CanBridge:
                         self._enter_fault(f"joint {n}: no acknowledgement of {code.name}")
                     raise BridgeError(f"joint {n}: no acknowledgement of {code.name}")
                 ack, rx_index = got
-                if ack.result != AckResult.OK:
-                    try:
-                        why = AckResult(ack.result).name
-                    except ValueError:
-                        why = f"result {ack.result}"
-                    raise BridgeError(f"joint {n}: {code.name} rejected ({why}, error {error_name(ack.error)})")
+                if ack.result != AckResult.OK and reject_raises is not False:
+                    raise BridgeError(f"joint {n}: {code.name} rejected ({_ack_result_name(ack.result)}, error "
+                                      f"{error_name(ack.error)})")
                 acked[n - 1] = rx_index
-            return acked
+                acks[n] = ack
+            return acked if reject_raises is None else (acked, acks)
 
     # Internals: faults -------------------------------------------------------------------------
     def _enter_fault(self, reason: str) -> None:
-        """Caller holds _lock. ESTOP stays ESTOP (more severe); the reason is kept either way."""
+        """Caller holds _lock. ESTOP stays ESTOP (more severe); in FAULT the first reason is kept (the cause;
+        what follows from it is logged and counted)."""
         if self._state is BridgeState.CLOSED:
             return
         self._stats["faults"] += 1
-        if self._state is not BridgeState.ESTOP:
+        if self._state not in (BridgeState.ESTOP, BridgeState.FAULT):
             self._state = BridgeState.FAULT
             self._last_fault = reason
+            self._last_fault_t = time.monotonic()
+            self.supervisor.stop()
         self._disable_pending = True
         self._cond.notify_all()
         log.error("CAN bridge FAULT: %s", reason)
@@ -725,6 +951,7 @@ class CanBridge:
         except (can.CanError, OSError, ValueError) as exc:
             with self._lock:
                 self._stats["tx_errors"] += 1
+                self._last_tx_error = f"{type(exc).__name__}: {exc}"
                 if fault_on_error:
                     self._enter_fault(f"bus error on send of 0x{msg.arbitration_id:03X}: {exc}")
             return False
@@ -754,26 +981,43 @@ class CanBridge:
         with self._lock:
             if isinstance(frame, Feedback):
                 self._fb_rx[frame.joint - 1] = rx_index
-                return self._on_feedback(frame, now)
+                return self._on_feedback(frame, now, msg.timestamp or now)
             if isinstance(frame, Ack):
                 self._acks[frame.joint] = (frame, rx_index)
                 self._stats["acks_received"] += 1
                 self._cond.notify_all()
                 return True
-            # Host-side frames from someone else: another host on this bus. Count, do not obey.
+            # Host-side frames from someone else (this bridge does not receive its own): another host on the bus.
             self._stats["frames_foreign"] += 1
-            if isinstance(frame, Estop) and self._state is BridgeState.ENABLED:
-                self._enter_fault("E-STOP frame from another node on the bus")
+            if isinstance(frame, Estop):
+                # Any frame on the E-STOP ID is an E-STOP (docs/can_protocol.md), remote frames too: the joints
+                # stop, and so does this bridge until clear_fault().
+                if self._state not in (BridgeState.CLOSED, BridgeState.ESTOP):
+                    self._state = BridgeState.ESTOP
+                    self._last_fault = ("E-STOP frame from another node on the bus"
+                                        + (" (remote frame)" if frame.remote else ""))
+                    self._last_fault_t = now
+                    self._disable_pending = True
+                    self.supervisor.stop()
+                    self._cond.notify_all()
+                    log.error("CAN bridge ESTOP: %s", self._last_fault)
+                return False
+            self._foreign_host_t = now
+            if self._state is BridgeState.ENABLED:
+                kind = type(frame).__name__.upper()
+                self._enter_fault(f"second host: {kind} frame 0x{msg.arbitration_id:03X} from another host on the "
+                                  "bus (this bridge must be the only master)")
             return False
 
-    def _on_feedback(self, fb: Feedback, now: float) -> bool:
+    def _on_feedback(self, fb: Feedback, now: float, stamp_s: float | None = None) -> bool:
         i = fb.joint - 1
         self._fb_mdeg[i] = fb.position_mdeg
-        self._fb_pos[i] = self.map.zero_offset_rad[i] + self.map.direction[i] * (fb.position_mdeg * RAD_PER_MDEG)
-        self._fb_vel[i] = self.map.direction[i] * math.radians(fb.velocity_deg_s)
+        self._fb_pos[i] = pos = self.map.zero_offset_rad[i] + self.map.direction[i] * (fb.position_mdeg * RAD_PER_MDEG)
+        self._fb_vel[i] = vel = self.map.direction[i] * math.radians(fb.velocity_deg_s)
         self._fb_stamp[i] = now
         self._fb_status[i] = fb
         self._stats["feedback_received"] += 1
+        self.supervisor.record(i, pos, vel, now)
         if self._state is BridgeState.ENABLED:
             if fb.estop:
                 self._state = BridgeState.ESTOP
@@ -786,6 +1030,11 @@ class CanBridge:
                                   f"(error {error_name(fb.error)})")
             elif not fb.enabled:
                 self._enter_fault(f"joint {fb.joint}: reports disabled while streaming")
+            else:
+                why = self.supervisor.on_feedback(i, pos, vel, fb.seq, now if stamp_s is None else stamp_s)
+                if why is not None:
+                    self._stats["supervision_trips"] += 1
+                    self._enter_fault(why)
         self._cond.notify_all()
         return True
 
@@ -795,7 +1044,9 @@ class CanBridge:
         for _ in range(max_frames):
             remaining = deadline - time.monotonic()
             try:
+                self._loop_where = "blocked in recv"
                 msg = self.bus.recv(timeout=max(0.0, remaining))
+                self._loop_where = ""
             except Exception as exc:  # noqa: BLE001 - any back-end failure is a bus error, never a crash
                 with self._lock:
                     self._stats["rx_errors"] += 1
@@ -827,7 +1078,11 @@ class CanBridge:
             now = time.monotonic()
             if last_start is not None:
                 self._max_period_s = max(self._max_period_s, now - last_start)
+                if now - last_start > self._stall_limit_s:
+                    self._on_loop_stall(now - last_start, "late")
+                self._stall_reported = False
             last_start = now
+            self._loop_tick_t = now
             try:
                 self._receive(now)  # drain what arrived since the last wait
                 self._cycle(time.monotonic())
@@ -836,14 +1091,21 @@ class CanBridge:
                     with self._lock:
                         self._hb_counter = (self._hb_counter + 1) & 0xFFFF
                         hb = Heartbeat(self._hb_counter, _HOST_STATE[self._state])
+                    self._loop_where = "blocked in send"
                     self._send_frame(hb)
-                if now >= next_estop:
+                    self._loop_where = ""
+                if now >= next_estop or self._estop_unsent:
                     next_estop = now + 1.0 / cfg.estop_repeat_hz
                     with self._lock:
                         repeat = self._estop_latched and self._state is not BridgeState.CLOSED
                         counter = self._estop_counter
-                    if repeat:
-                        self._mrj_estop_frame(counter)
+                    self._loop_where = "blocked in send"
+                    sent = repeat and self._mrj_estop_frame(counter)
+                    self._loop_where = ""
+                    if sent and self._estop_unsent:
+                        with self._lock:
+                            self._estop_unsent = False
+                        log.warning("CAN bridge: E-STOP frame sent by the stream loop after estop() could not")
                 if now >= next_poll:
                     next_poll = now + 1.0 / cfg.bus_state_poll_hz
                     self._poll_bus_state()
@@ -863,6 +1125,32 @@ class CanBridge:
                 # every transmit acknowledgement) cannot end a drain early and let feedback pile up.
                 self._receive(next_t)
 
+    def _on_loop_stall(self, gap_s: float, where: str) -> bool:
+        """The stream loop did not complete a cycle for gap_s. While ENABLED: FAULT (loop supervision); else
+        counted and logged. Returns True when it faulted (the caller sends DISABLE if the loop cannot)."""
+        with self._lock:
+            if self._stall_reported:
+                return False
+            self._stall_reported = True
+            self._stats["loop_stalls"] += 1
+            n = self.loop_stall_periods
+            text = (f"loop supervision: the stream loop has not completed a cycle for {1000 * gap_s:.0f} ms "
+                    f"(limit {n} periods, {1000 * self._stall_limit_s:.0f} ms){', ' + where if where else ''}")
+            if self._state is BridgeState.ENABLED:
+                self._enter_fault(text)
+                return True
+            if self._state is not BridgeState.CLOSED:
+                log.warning("CAN bridge (%s): %s", self._state.name, text)
+            return False
+
+    def _monitor(self) -> None:
+        """Second thread: FAULT when the stream loop stalls (blocked in recv or send, starved, or dead)."""
+        while not self._stop.wait(2.0 * self.period_s):
+            gap = time.monotonic() - self._loop_tick_t
+            if gap > self._stall_limit_s and self._on_loop_stall(gap, self._loop_where or "stalled"):
+                # The loop cannot send the DISABLE itself; do it from here (not waiting long for its TX lock).
+                self._mrj_disable_broadcast(lock_timeout_s=self.period_s, send_unlocked_on_timeout=True)
+
     def _cycle(self, now: float) -> None:
         with self._tx_lock:
             with self._lock:
@@ -880,9 +1168,25 @@ class CanBridge:
                         self._disable_pending = False
                 if send_disable:
                     msgs += self._mrj_disable_frames()
-            for m in msgs:
-                if not self._send_locked(m):
+                pending, self._pending_setpoints = self._pending_setpoints, None
+            # The joint samples its feedback when the set-point arrives: the supervisor dates it by the clock
+            # reads around each send.
+            t_send, t_sent = np.full(N_JOINTS, np.nan), np.full(N_JOINTS, np.nan)
+            self._loop_where = "blocked in send"
+            for k, m in enumerate(msgs):
+                stamp = pending is not None and k < N_JOINTS
+                if stamp:
+                    t_send[k] = time.monotonic()
+                ok = self._send_locked(m)
+                if stamp:
+                    t_sent[k] = time.monotonic()
+                if not ok:
                     break
+            self._loop_where = ""
+            if pending is not None and np.all(np.isfinite(t_sent)):
+                with self._lock:
+                    if self._state is BridgeState.ENABLED:
+                        self.supervisor.on_setpoint(*pending, t_send, t_sent)
 
     def _stream_frames(self, now: float) -> list[can.Message] | None:
         """Caller holds both locks. Returns the set-point frames of this cycle, or None on FAULT."""
@@ -894,6 +1198,11 @@ class CanBridge:
                 self._enter_fault(f"joint {j}: feedback timeout (none for {self._n_stale} cycles, "
                                   f"{1000.0 * (now - self._fb_stamp[j - 1]):.1f} ms)")
                 return None
+        why = self.supervisor.check_cycle(self._enabled_cycles)    # data age: the sequence echo
+        if why is not None:
+            self._stats["supervision_trips"] += 1
+            self._enter_fault(why)
+            return None
         self._cycle_sends.append(now)
         first = self._first_pending
         if first:
@@ -903,7 +1212,7 @@ class CanBridge:
             if self._pending_target is not None:
                 self._plan_pending()
             ref = self.motion.step()
-            nxt = self.map.to_counts(ref.position_rad)
+            nxt = self._stream_map.to_counts(ref.position_rad)
             trip = self.reflex.check(nxt)
             if trip is not None:                       # never on the wire: fault, DISABLE goes out instead
                 self._stats["reflex_trips"] += 1
@@ -916,6 +1225,7 @@ class CanBridge:
                                            self._sp_seq, first)) for n in JOINTS]
         self._last_sp = nxt
         self._sp_valid = True
+        self._pending_setpoints = (self._sp_seq, self._enabled_cycles, self.map.to_model(nxt))
         self._last_cycle = CycleReference(ref, nxt, now, self._enabled_cycles)
         self._enabled_cycles += 1
         if ref.mode is Mode.HOLD or ref.path_sample is not None:
@@ -942,5 +1252,12 @@ class CanBridge:
             self._fault("bus-off (bus state ERROR)")
 
 
-__all__ = ["BridgeConfig", "BridgeError", "BridgeState", "CanBridge", "CycleReference", "JointMap", "JointStatus",
-           "LimitError", "Measured"]
+def _ack_result_name(result: int) -> str:
+    try:
+        return AckResult(result).name
+    except ValueError:
+        return f"result {result}"
+
+
+__all__ = ["BridgeConfig", "BridgeError", "BridgeState", "CanBridge", "CycleReference", "EstopSendError", "JointMap",
+           "JointStatus", "LimitError", "Measured"]

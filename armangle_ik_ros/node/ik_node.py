@@ -345,8 +345,17 @@ class ArmAngleIkNode(Node):
         return self.bridge.disable()
 
     def _estop(self):
+        from ..can_bridge import EstopSendError
+
         self.worker.cancel()
-        return self.bridge.estop()
+        try:
+            return self.bridge.estop()
+        except EstopSendError as exc:
+            # E-STOP latched but the frame did not go out (the bridge retries every cycle): the joints may still
+            # move. An ERROR and /diagnostics now, then the service answers with the failure.
+            self.get_logger().error(f"E-STOP frame NOT sent: {exc}")
+            self._publish_diagnostics()
+            raise
 
     def _set_zero(self):
         state = _state_name(self.bridge)
