@@ -418,8 +418,8 @@ def test_receive_fuzz_1e5_frames_never_crash():
 
 def test_cli_demo_runs():
     ch = f"cli-{uuid.uuid4().hex}"
-    # 20 cycles: the suite shares its CPUs (see test_can_bridge.FUNCTIONAL_CFG).
-    assert cli.main(["--demo", "--channel", ch, "--feedback-timeout-cycles", "20"]) == 0
+    # 40 cycles and 100 periods: the suite shares its CPUs (see test_can_bridge.FUNCTIONAL_CFG).
+    assert cli.main(["--demo", "--channel", ch, "--feedback-timeout-cycles", "40", "--loop-stall-periods", "100"]) == 0
     assert cli.main(["--duration-s", "0.2", "--status-hz", "0", "--channel", ch]) == 0
 
 

@@ -38,15 +38,19 @@ def _parser() -> argparse.ArgumentParser:
                         "a symlink to it (the simulator itself then sits on a private virtual bus)")
     p.add_argument("--rate-hz", type=float, default=200.0, help="--demo stream rate")
     p.add_argument("--feedback-timeout-cycles", type=int, default=3, help="--demo bridge staleness limit")
+    p.add_argument("--loop-stall-periods", type=int, default=None,
+                   help="--demo bridge loop supervision limit (default: half the joint watchdog)")
     return p
 
 
-def _demo(bus_args: dict, arm, rate_hz: float, timeout_cycles: int) -> int:
-    from ..can_bridge import BridgeConfig, CanBridge, open_bus
+def _demo(bus_args: dict, arm, rate_hz: float, timeout_cycles: int, loop_stall_periods: int | None = None) -> int:
+    from ..can_bridge import BridgeConfig, CanBridge, SupervisionConfig, open_bus
 
     bus = open_bus(**bus_args)
+    cfg = BridgeConfig(rate_hz=rate_hz, feedback_timeout_cycles=timeout_cycles,
+                       supervision=SupervisionConfig(loop_stall_periods=loop_stall_periods))
     try:
-        with CanBridge(bus, arm, BridgeConfig(rate_hz=rate_hz, feedback_timeout_cycles=timeout_cycles)) as bridge:
+        with CanBridge(bus, arm, cfg) as bridge:
             bridge.enable(timeout_s=2.0)
             rng = np.random.default_rng(1)
             for k in range(3):
@@ -106,7 +110,7 @@ def main(argv=None) -> int:
         signal.signal(sig, _raise_interrupt)
     try:
         if args.demo:
-            return _demo(bus_args, arm, args.rate_hz, args.feedback_timeout_cycles)
+            return _demo(bus_args, arm, args.rate_hz, args.feedback_timeout_cycles, args.loop_stall_periods)
         t0 = time.monotonic()
         next_print = t0
         while args.duration_s <= 0 or time.monotonic() - t0 < args.duration_s:

@@ -62,8 +62,10 @@ SERVO_DAMPING = 0.8
 BRAKING_CURVE_FRACTION = 0.5
 #: A joint refuses ENABLE and SET_ZERO while it moves faster than this (rad/s, about 0.2 deg/s).
 STANDSTILL_RAD_S = 0.0035
-#: A frame whose bus timestamp is further than this from the clock is handled at reception (other clock).
-TIMESTAMP_TRUST_S = 1.0
+#: A frame whose bus timestamp lies more than TIMESTAMP_FUTURE_S ahead of the clock or TIMESTAMP_PAST_S behind it
+#: is handled at reception: its bus keeps another clock. (A starved thread sees frames seconds old, not minutes.)
+TIMESTAMP_FUTURE_S = 0.1
+TIMESTAMP_PAST_S = 60.0
 #: Frames closer than this to the physics clock are handled there (the frames of one stream cycle come together).
 FRAME_TIME_RESOLUTION_S = 0.0002
 
@@ -373,7 +375,7 @@ class MrjSimulator:
             with self._lock:
                 for msg in batch:
                     t_msg = msg.timestamp + clock_offset_s if msg.timestamp else now
-                    if abs(t_msg - now) > TIMESTAMP_TRUST_S:
+                    if not now - TIMESTAMP_PAST_S <= t_msg <= now + TIMESTAMP_FUTURE_S:
                         t_msg = now
                     t_msg = max(t_msg, self._t)          # never back in time
                     if t_msg - self._t > FRAME_TIME_RESOLUTION_S:
