@@ -261,8 +261,9 @@ class Supervisor:
             d.clear()
 
     def standstill(self, now_s: float, max_age_s: float, still_rad_s: float) -> tuple[np.ndarray | None, str]:
-        """(positions, "") when every joint's last standstill_samples samples are fresh, still and agree, else
-        (None, why) for the first joint that is not."""
+        """(positions, "") when every joint's last standstill_samples samples are fresh (the newest within
+        max_age_s, the others within one idle feedback period more each), still and agree, else (None, why) for
+        the first joint that is not."""
         cfg = self.cfg
         q = np.empty(N_JOINTS)
         for i, samples in enumerate(self._recent):
@@ -272,7 +273,8 @@ class Supervisor:
             t = np.array([s[0] for s in samples])
             p = np.array([s[1] for s in samples])
             v = np.array([s[2] for s in samples])
-            if np.any(now_s - t > max_age_s):
+            allowed = max_age_s + np.arange(len(t))[::-1] / IDLE_FEEDBACK_HZ
+            if np.any(now_s - t > allowed):
                 return None, f"joint {n}: samples up to {1000 * (now_s - t.min()):.0f} ms old"
             if np.any(np.abs(v) > still_rad_s):
                 return None, f"joint {n}: moving ({math.degrees(v[np.argmax(np.abs(v))]):.3f} deg/s)"
