@@ -410,9 +410,9 @@ def test_command_is_refused_while_the_loop_is_not_alive(rig):
         b.command(ARM.mid_rad)
 
 
-def test_loop_stall_default_is_half_the_joint_watchdog():
+def test_loop_stall_default_is_the_joint_watchdog():
     b = CanBridge(None, ARM, BridgeConfig())
-    assert b.loop_stall_periods == int(b.config.watchdog_ms / 1000 / 2 / b.period_s) == 10
+    assert b.loop_stall_periods == int(b.config.watchdog_ms / 1000 / b.period_s) == 20
 
 
 # Recovery from beyond the soft limit ---------------------------------------------------------------------

@@ -217,7 +217,7 @@ class CanBridge:
                                      self.map.lower_rad, self.map.upper_rad)
         #: Loop supervision: no completed cycle for this many periods while ENABLED -> FAULT.
         self.loop_stall_periods = (int(sup.loop_stall_periods) if sup.loop_stall_periods is not None
-                                   else max(2, int(wd / 1000.0 / 2.0 / self.period_s)))
+                                   else max(2, int(wd / 1000.0 / self.period_s)))
         self._stall_limit_s = self.loop_stall_periods * self.period_s
         # The stream objects of normal operation; recovery mode (enable(recovery=True)) swaps in slow ones.
         self._normal_stream = (self.map, self.motion, self.reflex, self.speed_limit_deg_s)

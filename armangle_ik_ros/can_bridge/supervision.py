@@ -76,9 +76,9 @@ class SupervisionConfig:
     #: second host: enable() is refused until no other host has sent on the bus for this long (s); while
     #: ENABLED any such frame is a FAULT.
     second_host_quiet_s: float = 1.0
-    #: loop supervision: the stream loop has not completed a cycle for this many periods -> FAULT. None: half
-    #: the joints' watchdog (BridgeConfig.watchdog_ms / 2; 10 periods = 50 ms at the defaults), so that the host
-    #: knows before its joints trip.
+    #: loop supervision: the stream loop has not completed a cycle for this many periods -> FAULT. None: the
+    #: joints' watchdog (BridgeConfig.watchdog_ms; 20 periods = 100 ms at the defaults): the host knows no later
+    #: than its joints do, and says why (a stall the joints ride through is not a fault).
     loop_stall_periods: int | None = None
     #: recovery mode: moves at this fraction of the velocity and acceleration limits.
     recovery_speed_fraction: float = 0.1

@@ -39,7 +39,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--rate-hz", type=float, default=200.0, help="--demo stream rate")
     p.add_argument("--feedback-timeout-cycles", type=int, default=3, help="--demo bridge staleness limit")
     p.add_argument("--loop-stall-periods", type=int, default=None,
-                   help="--demo bridge loop supervision limit (default: half the joint watchdog)")
+                   help="--demo bridge loop supervision limit (default: the joint watchdog)")
     return p
 
 
