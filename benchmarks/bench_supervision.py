@@ -120,32 +120,14 @@ def _inject_stuck(rig, k):
     return t
 
 
-def _inject_glitch(rig, k):
-    time.sleep(0.05)
-    t = time.monotonic()
-    rig.sim.mutate_feedback(2, position_offset_rad=30 * DEG, count=1)
-    return t
-
-
-def _inject_out_of_range(rig, k):
-    time.sleep(0.05)
-    t = time.monotonic()
-    rig.sim.mutate_feedback(5, position_mdeg=FB_POSITION_MAX_MDEG, count=1)
-    return t
-
-
-def _inject_velocity_garbage(rig, k):
-    time.sleep(0.05)
-    t = time.monotonic()
-    rig.sim.mutate_feedback(4, velocity_deg_s=3000.0, count=1)
-    return t
-
-
-def _inject_velocity_offset(rig, k):
-    time.sleep(0.1)
-    t = time.monotonic()
-    rig.sim.mutate_feedback(4, velocity_offset_rad_s=0.5)
-    return t
+def _after(settle_s, act):
+    """An injection: settle_s at rest, then act(rig); its time is the fault's."""
+    def inject(rig, k):
+        time.sleep(settle_s)
+        t = time.monotonic()
+        act(rig)
+        return t
+    return inject
 
 
 DELAY_RATE_S_PER_S = 0.2
@@ -153,46 +135,13 @@ DELAY_RATE_S_PER_S = 0.2
 
 def _inject_growing_delay(rig, k):
     """Latency grows by 0.2 s per second; the fault is the moment it passes the data age limit."""
-    time.sleep(0.05)
-    t = time.monotonic()
-    rig.sim.grow_delay(DELAY_RATE_S_PER_S)
+    t = _after(0.05, lambda r: r.sim.grow_delay(DELAY_RATE_S_PER_S))(rig, k)
     limit_s = rig.bridge.config.feedback_timeout_cycles * rig.bridge.period_s
     return t + limit_s / DELAY_RATE_S_PER_S
 
 
-def _inject_duplicate(rig, k):
-    time.sleep(0.05)
-    t = time.monotonic()
-    rig.sim.duplicate_joint(6)
-    return t
-
-
-def _inject_second_host(rig, k):
-    time.sleep(0.05)
-    t = time.monotonic()
-    rig.sim.second_host(joint=2)
-    return t
-
-
-def _inject_echo(rig, k):
-    time.sleep(0.05)
-    t = time.monotonic()
-    rig.sim.mutate_feedback(6, seq_offset=77, count=1)
-    return t
-
-
-def _inject_blocked_recv(rig, k):
-    time.sleep(0.05)
-    t = time.monotonic()
-    rig.bridge.bus.block.set()
-    return t
-
-
-def _inject_remote_estop(rig, k):
-    time.sleep(0.05)
-    t = time.monotonic()
+def _remote_estop(rig):
     rig.injector.send(can.Message(arbitration_id=ESTOP_ID, is_remote_frame=True, dlc=0, is_extended_id=False))
-    return t
 
 
 def _undo_blocked_recv(rig):
@@ -211,17 +160,22 @@ def _loop_cfg(cfg):
 FAULTS = [
     # name, reflex prefix, inject, rig options (cfg: the trial's config from the timing one), undo
     ("blocked joint (moving at v_max/2)", "following error", _inject_stuck, {}, None),
-    ("+30 deg glitch, one sample", "jump plausibility", _inject_glitch, {}, None),
-    ("position at the int24 extreme", "position plausibility", _inject_out_of_range, {}, None),
-    ("velocity 3000 deg/s, one sample", "velocity plausibility", _inject_velocity_garbage, {}, None),
-    ("velocity +0.5 rad/s, steady", "velocity plausibility", _inject_velocity_offset, {}, None),
+    ("+30 deg glitch, one sample", "jump plausibility",
+     _after(0.05, lambda r: r.sim.mutate_feedback(2, position_offset_rad=30 * DEG, count=1)), {}, None),
+    ("position at the int24 extreme", "position plausibility",
+     _after(0.05, lambda r: r.sim.mutate_feedback(5, position_mdeg=FB_POSITION_MAX_MDEG, count=1)), {}, None),
+    ("velocity 3000 deg/s, one sample", "velocity plausibility",
+     _after(0.05, lambda r: r.sim.mutate_feedback(4, velocity_deg_s=3000.0, count=1)), {}, None),
+    ("velocity +0.5 rad/s, steady", "velocity plausibility",
+     _after(0.1, lambda r: r.sim.mutate_feedback(4, velocity_offset_rad_s=0.5)), {}, None),
     ("latency growing 0.2 s/s", "data age", _inject_growing_delay, {"cfg": _data_age_cfg}, None),
-    ("second device on joint 6", "duplicate joint", _inject_duplicate, {}, None),
-    ("second host streaming joint 2", "second host", _inject_second_host, {}, None),
-    ("sequence echo +77", "sequence echo", _inject_echo, {}, None),
-    ("stream loop blocked in recv", "loop supervision", _inject_blocked_recv, {"blocking": True, "cfg": _loop_cfg},
-     _undo_blocked_recv),
-    ("remote frame on the E-STOP ID", "E-STOP frame from another node", _inject_remote_estop, {}, None),
+    ("second device on joint 6", "duplicate joint", _after(0.05, lambda r: r.sim.duplicate_joint(6)), {}, None),
+    ("second host streaming joint 2", "second host", _after(0.05, lambda r: r.sim.second_host(joint=2)), {}, None),
+    ("sequence echo +77", "sequence echo",
+     _after(0.05, lambda r: r.sim.mutate_feedback(6, seq_offset=77, count=1)), {}, None),
+    ("stream loop blocked in recv", "loop supervision", _after(0.05, lambda r: r.bridge.bus.block.set()),
+     {"blocking": True, "cfg": _loop_cfg}, _undo_blocked_recv),
+    ("remote frame on the E-STOP ID", "E-STOP frame from another node", _after(0.05, _remote_estop), {}, None),
 ]
 
 

@@ -660,15 +660,21 @@ def streamed_path(c, path, bridge):
     raise AssertionError("the path's samples are not on the wire one per cycle")
 
 
-def test_wire_eq54_path_streams_every_cycle(rig):
+def eq54_timed_path(bridge, n=300):
+    """(joint path, timed path) of the eq. 54 circle's first n points from the measured position, stamped at the
+    paper's 100 Hz. Solve before enabling: a solve in this process holds the GIL long enough to starve the
+    stream thread."""
     from armangle_ik_ros.motion import time_path
 
+    assert wait_until(lambda: np.all(np.isfinite(bridge.measured().position_rad)))
+    q = _eq54_joint_path(n, bridge.measured().position_rad)
+    return q, time_path(q, bridge.planning_limits, bridge.period_s, time_s=np.arange(len(q)) * 0.01,
+                        lower_rad=ARM.lower_rad, upper_rad=ARM.upper_rad)
+
+
+def test_wire_eq54_path_streams_every_cycle(rig):
     b = rig.bridge
-    # Solve before enabling: a solve in this process holds the GIL long enough to starve the stream thread.
-    assert wait_until(lambda: np.all(np.isfinite(b.measured().position_rad)))
-    q = _eq54_joint_path(300, b.measured().position_rad)
-    path = time_path(q, b.planning_limits, b.period_s, time_s=np.arange(len(q)) * 0.01,
-                     lower_rad=ARM.lower_rad, upper_rad=ARM.upper_rad)
+    q, path = eq54_timed_path(b)
     b.enable()
     assert 1.0 <= path.retime_factor < 1.05       # it only starts and ends at rest: stamps kept in between
     rig.drain()

@@ -107,15 +107,10 @@ def test_stuck_joint_trips_following_error_and_restarts_from_the_measured_state(
 def test_nominal_tracking_moves_and_a_path_trip_no_reflex(rig):
     """Pose sequences (a reversal at speed, random targets) and the eq. 54 path with every reflex at its default
     threshold: no fault, and the following error stays well inside its window."""
-    from test_can_bridge import _eq54_joint_path
-
-    from armangle_ik_ros.motion import time_path
+    from test_can_bridge import eq54_timed_path
 
     b = rig.bridge
-    assert wait_until(lambda: np.all(np.isfinite(b.measured().position_rad)))
-    q = _eq54_joint_path(300, b.measured().position_rad)
-    path = time_path(q, b.planning_limits, b.period_s, time_s=np.arange(len(q)) * 0.01,
-                     lower_rad=ARM.lower_rad, upper_rad=ARM.upper_rad)
+    _, path = eq54_timed_path(b)
     b.enable()
     a = np.deg2rad([40, 30, -40, 30, 50, -40, 60])
     b.command(a)
