@@ -132,9 +132,9 @@ def test_bridge_drives_the_simulator_in_another_process_over_slcan(tmp_path):
         assert link.is_symlink(), "the simulator did not create its slcan link"
         bus = open_bus("slcan", str(link), 1_000_000, sleep_after_open=0)
         try:
-            # 10 stale cycles, not the default 3: two Python processes share 2 cores in CI (loop supervision
-            # relaxed likewise).
-            with CanBridge(bus, ARM, BridgeConfig(rate_hz=200.0, feedback_timeout_cycles=10,
+            # 20 cycles of staleness and data age, not the default 3: two Python processes share 2 cores in CI and
+            # the pty adds latency spikes of tens of ms under load (loop supervision relaxed likewise).
+            with CanBridge(bus, ARM, BridgeConfig(rate_hz=200.0, feedback_timeout_cycles=20,
                                                   supervision=SupervisionConfig(loop_stall_periods=100))) as bridge:
                 bridge.enable(timeout_s=3.0)
                 rng = np.random.default_rng(3)

@@ -77,10 +77,14 @@ def host():
 
 
 def stream(host, joint, offsets_mdeg, period_s=0.005):
+    """Set-points every period_s; returns time.monotonic() just after the last one went out."""
+    t_sent = None
     for k, off in enumerate(offsets_mdeg):
         host.send(Setpoint(joint, int(off), 500.0, k & 0xFF, k == 0))
+        t_sent = time.monotonic()
         host.send(Heartbeat(k, 1))
         time.sleep(period_s)
+    return t_sent
 
 
 def test_enable_move_is_velocity_limited_and_reaches_target(host):
@@ -138,8 +142,8 @@ def test_feedback_after_every_setpoint_and_10hz_idle(host):
 def test_watchdog_holds_and_reports(host):
     sim = host.sim
     host.command(3, CommandCode.ENABLE)
-    stream(host, 3, np.arange(0, 40_000, 400), 0.005)  # ~80 deg/s ramp
-    t_last = time.monotonic()
+    # ~80 deg/s ramp; the watchdog counts from the last set-point's arrival (its bus timestamp)
+    t_last = stream(host, 3, np.arange(0, 40_000, 400), 0.005)
     fb = host.wait_for(lambda f: isinstance(f, Feedback) and f.joint == 3 and f.watchdog, 1.0)
     t_trip = time.monotonic()
     assert fb.fault and fb.error == ErrorCode.WATCHDOG
