@@ -469,3 +469,20 @@ def test_expected_servo_defaults_are_the_simulators():
     assert SUP.servo_accel_limit_rad_s2 == sig.parameters["accel_limit_rad_s2"].default
     assert SUP.servo_lag_s == sig.parameters["following_lag_s"].default
     assert SUP.servo_braking_fraction == sim_module.BRAKING_CURVE_FRACTION
+
+
+# Feedback timing -----------------------------------------------------------------------------------------
+def test_feedback_is_dated_by_its_bus_timestamp_on_the_monotonic_clock():
+    """A frame's reception time is its bus timestamp (time.time()) moved to the monotonic clock, where that is
+    plausible; another clock's stamp, or none, is the time the bridge took it; never later than that."""
+    from armangle_ik_ros.can_bridge.bus import TIMESTAMP_PAST_S, bus_clock_offset_s, monotonic_stamp
+
+    offset = bus_clock_offset_s()
+    now = time.monotonic()
+    assert abs((time.time() + offset) - time.monotonic()) < 0.01
+    wall = now - offset
+    assert monotonic_stamp(can.Message(timestamp=wall - 0.2), now, offset) == pytest.approx(now - 0.2, abs=1e-6)
+    assert monotonic_stamp(can.Message(timestamp=wall + 0.05), now, offset) == now      # not after the read
+    assert monotonic_stamp(can.Message(timestamp=wall + 5.0), now, offset) == now       # another clock
+    assert monotonic_stamp(can.Message(timestamp=wall - 2 * TIMESTAMP_PAST_S), now, offset) == now
+    assert monotonic_stamp(can.Message(timestamp=0.0), now, offset) == now              # unstamped

@@ -34,6 +34,7 @@ import can
 import numpy as np
 
 from ..motion import JointLimits, Mode, MotionGenerator, Reference, SampledPath
+from .bus import bus_clock_offset_s, monotonic_stamp
 from .joint_map import JointMap, LimitError
 from .protocol import (
     JOINTS,
@@ -270,6 +271,7 @@ class CanBridge:
         self._loop_where = ""
         self._stall_reported = False
         self._foreign_host_t = -math.inf
+        self._clock_offset_s, self._clock_offset_due = 0.0, -math.inf
         self._zero_unconfirmed: str | None = None
 
     # Public state ------------------------------------------------------------------------------
@@ -981,7 +983,9 @@ class CanBridge:
         with self._lock:
             if isinstance(frame, Feedback):
                 self._fb_rx[frame.joint - 1] = rx_index
-                return self._on_feedback(frame, now, msg.timestamp or now)
+                if now >= self._clock_offset_due:           # the two clocks drift slowly: re-read now and then
+                    self._clock_offset_s, self._clock_offset_due = bus_clock_offset_s(), now + 0.5
+                return self._on_feedback(frame, now, monotonic_stamp(msg, now, self._clock_offset_s))
             if isinstance(frame, Ack):
                 self._acks[frame.joint] = (frame, rx_index)
                 self._stats["acks_received"] += 1
@@ -1009,7 +1013,7 @@ class CanBridge:
                                   "bus (this bridge must be the only master)")
             return False
 
-    def _on_feedback(self, fb: Feedback, now: float, stamp_s: float | None = None) -> bool:
+    def _on_feedback(self, fb: Feedback, now: float, rx_s: float | None = None) -> bool:
         i = fb.joint - 1
         self._fb_mdeg[i] = fb.position_mdeg
         self._fb_pos[i] = pos = self.map.zero_offset_rad[i] + self.map.direction[i] * (fb.position_mdeg * RAD_PER_MDEG)
@@ -1031,7 +1035,7 @@ class CanBridge:
             elif not fb.enabled:
                 self._enter_fault(f"joint {fb.joint}: reports disabled while streaming")
             else:
-                why = self.supervisor.on_feedback(i, pos, vel, fb.seq, now if stamp_s is None else stamp_s)
+                why = self.supervisor.on_feedback(i, pos, vel, fb.seq, now if rx_s is None else rx_s)
                 if why is not None:
                     self._stats["supervision_trips"] += 1
                     self._enter_fault(why)

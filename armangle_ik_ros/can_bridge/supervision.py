@@ -16,9 +16,10 @@ Fb_Seq), and a joint samples what it reports when that set-point arrives. So the
 by the send time of the set-point it echoes, not by when the frame reached the bridge: plausibility and
 following error are computed on the joint's own timeline, and a late frame is late data, caught by the data
 age reflex, not a fast joint. The send time is known to lie between the clock read just before bus.send() and
-the one just after; where a thread switch makes that interval long, the checks allow for all of it: the expected
-servo runs twice, with every set-point taking effect at the earlier and at the later read, and a sample is
-compared with the span of both.
+the one just after, and the sample was taken after that, by up to the bus's transit time (sample_delay_max_s, no
+later than the feedback's reception): the checks allow for all of that interval. The expected servo runs twice,
+with every set-point taking effect at the earlier and at the later read, and a sample is compared with the span
+of both over its interval.
 
 Expected position. The reference the feedback is compared with is the set-point stream passed through the
 expected servo: a cascaded position/velocity loop (position gain w / (2 zeta), velocity gain 2 zeta w: a
@@ -58,6 +59,9 @@ class SupervisionConfig:
     servo_accel_limit_rad_s2: float = 20.0
     servo_braking_fraction: float | None = 0.5
     servo_lag_s: float = 0.0
+    #: A joint samples its feedback up to this long after the set-point's send (bus and adapter transit: a USB or
+    #: serial adapter's jitter; on SocketCAN well under 1 ms), and no later than the feedback's reception.
+    sample_delay_max_s: float = 0.01
     #: position plausibility: a measured position beyond the joint limits by more than this (rad).
     position_margin_rad: float = math.radians(1.0)
     #: jump plausibility: a step between two samples beyond jump_speed_factor * v_max * dt + jump_margin_rad.
@@ -67,7 +71,7 @@ class SupervisionConfig:
     #: or whose mean over velocity_window_s differs from the positions' mean slope by more than
     #: velocity_mismatch_rad_s (plus what sparse samples and uncertain sample times can explain).
     velocity_mismatch_rad_s: float = 0.2
-    velocity_window_s: float = 0.05
+    velocity_window_s: float = 0.1
     #: standstill (enable, set_zero): this many consecutive samples per joint (>= 2), each |v| <= the bridge's
     #: standstill_rad_s, within standstill_agreement_rad of each other; after ENABLE the joint's report must
     #: agree with them within the same distance.
@@ -132,6 +136,8 @@ def validate_config(cfg: SupervisionConfig) -> None:
             raise ValueError(f"{name} must be > 0, got {v}")
     if cfg.servo_braking_fraction is not None and not 0 < cfg.servo_braking_fraction <= 1:
         raise ValueError(f"servo_braking_fraction must be in (0, 1] or None, got {cfg.servo_braking_fraction}")
+    if not (math.isfinite(cfg.sample_delay_max_s) and cfg.sample_delay_max_s >= 0):
+        raise ValueError(f"sample_delay_max_s must be >= 0, got {cfg.sample_delay_max_s}")
     if not (math.isfinite(cfg.servo_lag_s) and cfg.servo_lag_s >= 0):
         raise ValueError(f"servo_lag_s must be >= 0, got {cfg.servo_lag_s}")
     if not cfg.jump_speed_factor >= 1.0:
@@ -329,7 +335,7 @@ class Supervisor:
                                        maxlen=max(self.HISTORY, self.data_age_cycles + 8))
         # Plausibility: the previous sample per joint, and the velocity integral over the last samples.
         self._prev_t, self._prev_p, self._prev_v = [t0] * N_JOINTS, list(ql), [0.0] * N_JOINTS   # t: earliest
-        self._vel_hist = [collections.deque([(t0, ql[i], 0.0, 0.0, 0.0)], maxlen=self.n_velocity + 1)
+        self._vel_hist = [collections.deque([(t0, ql[i], 0.0, 0.0, 0.0, 0.0, 0.0)], maxlen=self.n_velocity + 1)
                           for i in range(N_JOINTS)]
         self._fe_since = [None] * N_JOINTS
         self._max_err = [0.0] * N_JOINTS
@@ -367,9 +373,9 @@ class Supervisor:
                 return self.servo.propagate_one(k, p[k], v[k], r[k], s - t[k], sp[k])
         return self._hist[0][1][k]            # before the history (only at the start): where it started
 
-    def on_feedback(self, i: int, p_rad: float, v_rad_s: float, echo: int, stamp_s: float = 0.0) -> str | None:
-        """One feedback sample of joint i while streaming (stamp_s: the frame's bus timestamp, or its reception
-        time). Returns the fault, or None."""
+    def on_feedback(self, i: int, p_rad: float, v_rad_s: float, echo: int, rx_s: float) -> str | None:
+        """One feedback sample of joint i while streaming; rx_s: when its frame arrived (time.monotonic() scale:
+        the bus's reception timestamp, or when the bridge took it). Returns the fault, or None."""
         n = i + 1
         cfg = self.cfg
         if not self._lo[i] <= p_rad <= self._hi[i]:
@@ -394,17 +400,18 @@ class Supervisor:
         if cycle == last:
             # The joint repeats itself when no set-point came for an idle period (a stalled host); a second
             # answer within half of that is a second device.
-            if stamp_s - self._last_answer_stamp[i] >= 0.5 / IDLE_FEEDBACK_HZ:
-                self._last_answer_stamp[i] = stamp_s
+            if rx_s - self._last_answer_stamp[i] >= 0.5 / IDLE_FEEDBACK_HZ:
+                self._last_answer_stamp[i] = rx_s
                 return None
             return (f"duplicate joint: joint {n}: answered twice for set-point seq {echo} within "
-                    f"{1000 * (stamp_s - self._last_answer_stamp[i]):.1f} ms (two devices with one joint ID?)")
-        self._last_answer_stamp[i] = stamp_s
+                    f"{1000 * (rx_s - self._last_answer_stamp[i]):.1f} ms (two devices with one joint ID?)")
+        self._last_answer_stamp[i] = rx_s
         self._answered[i] = True
         self._last_echo_cycle[i] = cycle
         self._last_echo_cycle_arr[i] = cycle
         t_b, t_a = self._seq_t[echo]
-        t, t_late = t_b[i], t_a[i]                          # the sample lies in [t, t_late]
+        t = t_b[i]                                          # the sample lies in [t, t_late]
+        t_late = max(t_a[i], min(rx_s, t + cfg.sample_delay_max_s))
         uncertain = t_late - t > self.SEND_TIME_RESOLUTION_S
         # Jump: what v_max allows since the previous sample (on the joint's timeline, the longest it can be).
         dt = max(t_late - self._prev_t[i], 0.0)
@@ -414,27 +421,35 @@ class Supervisor:
             return (f"jump plausibility: joint {n}: moved {math.degrees(step):.3f} deg in {1000 * dt:.1f} ms "
                     f"(v_max allows {math.degrees(allowed):.3f} deg)")
         # Velocity against the positions: the reported velocity integrated (trapezoid) over the window against the
-        # distance moved. Each interval adds what it can explain: a_servo dt^2 / 4 (the most a velocity within the
-        # servo's acceleration limit can leave the trapezoid) and v_max times the sample times' uncertainty.
-        # Across a gap of more than VELOCITY_GAP_PERIODS (a stalled host) the window starts again.
+        # distance moved, allowing what the sampling can explain if the reported velocities are true: a_servo h^2 / 4
+        # per interval (the most a velocity within the servo's acceleration limit can leave the trapezoid), and for
+        # sample times late by up to u, what summation by parts leaves of the trapezoid's time errors:
+        # u_0 |v_0 + v_1| / 2 + u_n |v_n + v_n-1| / 2 + u_max sum |v_k - v_k-1| (the reported velocities, so a
+        # joint at rest is held to the bare velocity_mismatch_rad_s). Across a gap of more than
+        # VELOCITY_GAP_PERIODS the window starts again.
         hist = self._vel_hist[i]
         unc = t_late - t
         if not hist or t - hist[-1][0] > self.VELOCITY_GAP_PERIODS * self.period_s:
             hist.clear()
-            hist.append((t, p_rad, 0.0, 0.0, unc))
+            hist.append((t, p_rad, 0.0, 0.0, unc, v_rad_s, 0.0))
         else:
-            t_prev, _, integral_prev, bound_prev, unc_prev = hist[-1]
+            t_prev, _, integral_prev, trap_prev, _, v_prev, dv_prev = hist[-1]
             h = max(t - t_prev, 0.0)
-            integral = integral_prev + 0.5 * (v_rad_s + self._prev_v[i]) * h
-            bound = bound_prev + 0.25 * self.servo.a_limit * h * h + self.v_max_rad_s[i] * (unc + unc_prev)
-            hist.append((t, p_rad, integral, bound, unc))
+            integral = integral_prev + 0.5 * (v_rad_s + v_prev) * h
+            hist.append((t, p_rad, integral, trap_prev + 0.25 * self.servo.a_limit * h * h, unc, v_rad_s,
+                         dv_prev + abs(v_rad_s - v_prev)))
         if len(hist) == hist.maxlen:
-            t0, p0, i0, b0, _ = hist[0]
-            _, _, integral, bound, _ = hist[-1]
+            t0, p0, i0, b0, u0, v0, dv0 = hist[0]
+            v1 = hist[1][5]
+            v_before = hist[-2][5]
+            _, _, integral, trap, _, _, dv = hist[-1]
             span = t - t0
             if span > 0.5 * cfg.velocity_window_s:
+                u_max = max(x[4] for x in hist)
+                slack = ((trap - b0) + 0.5 * u0 * abs(v0 + v1) + 0.5 * unc * abs(v_rad_s + v_before)
+                         + u_max * (dv - dv0))
                 mismatch = ((integral - i0) - (p_rad - p0)) / span
-                if abs(mismatch) > cfg.velocity_mismatch_rad_s + (bound - b0) / span:
+                if abs(mismatch) > cfg.velocity_mismatch_rad_s + slack / span:
                     return (f"velocity plausibility: joint {n}: reported velocity averages "
                             f"{math.degrees((integral - i0) / span):.2f} deg/s over {1000 * span:.0f} ms, the "
                             f"positions moved at {math.degrees((p_rad - p0) / span):.2f} deg/s")

@@ -23,6 +23,7 @@ from collections import Counter
 import can
 import numpy as np
 
+from ..can_bridge.bus import TIMESTAMP_FUTURE_S, TIMESTAMP_PAST_S, bus_clock_offset_s
 from ..can_bridge.protocol import (
     FB_POSITION_MAX_MDEG,
     FB_POSITION_MIN_MDEG,
@@ -62,10 +63,6 @@ SERVO_DAMPING = 0.8
 BRAKING_CURVE_FRACTION = 0.5
 #: A joint refuses ENABLE and SET_ZERO while it moves faster than this (rad/s, about 0.2 deg/s).
 STANDSTILL_RAD_S = 0.0035
-#: A frame whose bus timestamp lies more than TIMESTAMP_FUTURE_S ahead of the clock or TIMESTAMP_PAST_S behind it
-#: is handled at reception: its bus keeps another clock. (A starved thread sees frames seconds old, not minutes.)
-TIMESTAMP_FUTURE_S = 0.1
-TIMESTAMP_PAST_S = 60.0
 #: Frames closer than this to the physics clock are handled there (the frames of one stream cycle come together).
 FRAME_TIME_RESOLUTION_S = 0.0002
 
@@ -362,7 +359,7 @@ class MrjSimulator:
             # The clock before draining: every frame sent later lands in the next batch, after this time.
             now = time.monotonic()
             if now >= next_offset:                # the clocks drift slowly: re-read twice a second
-                clock_offset_s, next_offset = self._bus_clock_offset(), now + 0.5
+                clock_offset_s, next_offset = bus_clock_offset_s(), now + 0.5
             batch = []
             try:
                 msg = self.bus.recv(timeout=0.0)
@@ -374,9 +371,10 @@ class MrjSimulator:
                 self._stop.wait(0.01)
             with self._lock:
                 for msg in batch:
+                    # (after `now` for a frame sent during the drain)
                     t_msg = msg.timestamp + clock_offset_s if msg.timestamp else now
                     if not now - TIMESTAMP_PAST_S <= t_msg <= now + TIMESTAMP_FUTURE_S:
-                        t_msg = now
+                        t_msg = now                      # another clock's timestamp
                     t_msg = max(t_msg, self._t)          # never back in time
                     if t_msg - self._t > FRAME_TIME_RESOLUTION_S:
                         self._integrate(t_msg, exact=True)
@@ -385,20 +383,6 @@ class MrjSimulator:
                 if now >= next_periodic:  # watchdog, idle feedback, delayed frames
                     next_periodic = now + self.tick_s
                     self._periodic(now)
-
-    def _bus_clock_offset(self) -> float:
-        """time.monotonic() - time.time() (bus timestamps are time.time()), from the narrowest of a few reads so
-        that a thread switch between the two clock reads does not shift a whole batch."""
-        best = None
-        for _ in range(3):
-            t1 = time.monotonic()
-            wall = time.time()
-            t2 = time.monotonic()
-            if best is None or t2 - t1 < best[0]:
-                best = (t2 - t1, 0.5 * (t1 + t2) - wall)
-            if best[0] < 20e-6:
-                break
-        return best[1]
 
     def handle_frame(self, msg: can.Message, now: float | None = None) -> None:
         """Act on one received frame (public for tests: feed frames without a bus)."""
