@@ -343,6 +343,28 @@ def test_set_zero_at_a_calibration_pose_moves_the_frame_as_asked(rig):
         b.set_zero(pose_model_rad=np.full(7, 3.0))       # outside the limits: refused, nothing sent
 
 
+def test_a_joint_refuses_set_zero_while_moving_even_when_the_bridge_would_not():
+    """The controller's own refusal: with the bridge's standstill thresholds opened up (50 mrad/s, samples within
+    10 mrad) a joint drifting at 10 mrad/s passes the bridge's check, the joint answers MOVING, and nothing changes
+    on either side."""
+    r = Rig(dataclasses.replace(CFG, standstill_rad_s=0.05, supervision=dataclasses.replace(
+        CFG.supervision, standstill_agreement_rad=0.01)))
+    try:
+        b, sim = r.bridge, r.sim
+        assert wait_until(lambda: np.all(np.isfinite(b.measured().position_rad)))
+        zero_before = b.zero_offset_rad.copy()
+        sim.drift_joint(6, 0.01)
+        time.sleep(0.25)
+        with pytest.raises(BridgeError, match=r"joint 6: SET_ZERO rejected \(MOVING"):
+            b.set_zero(joints=(6,))
+        assert np.array_equal(b.zero_offset_rad, zero_before)
+        sim.drift_joint(6, 0.0)
+        time.sleep(0.1)
+        assert abs(b.measured().position_rad[5] - sim.position_rad()[5]) <= 2 * MDEG_RAD   # frames still agree
+    finally:
+        r.close()
+
+
 # SET_WATCHDOG_MS echo ------------------------------------------------------------------------------------
 def test_watchdog_echo_that_differs_refuses_enable(rig):
     b, sim = rig.bridge, rig.sim
@@ -458,6 +480,43 @@ def test_every_reflex_has_a_readme_line_with_its_thresholds():
         assert item, f"README safety section has no item for {reflex.name!r}"
         for field in reflex.thresholds:
             assert f"`{field}`" in item[0], (reflex.name, field)
+
+
+#: The test(s) that trip each reflex of REFLEXES through the simulator's fault injection (or the bus).
+TRIPPED_BY = {
+    "wire step limit": ["test_can_bridge.test_wire_step_limit_reflex_trips_on_a_bad_reference"],
+    "following error": ["test_stuck_joint_trips_following_error_and_restarts_from_the_measured_state"],
+    "position plausibility": ["test_position_beyond_the_limits_trips_position_plausibility"],
+    "jump plausibility": ["test_one_glitched_sample_trips_jump_plausibility_and_moves_nothing"],
+    "velocity plausibility": ["test_velocity_inconsistent_with_positions_trips_velocity_plausibility"],
+    "data age": ["test_creeping_latency_trips_data_age_at_its_limit",
+                 "test_can_bridge.test_stop_one_joint_feedback_faults_within_timeout_cycles"],
+    "sequence echo": ["test_feedback_contradicting_the_sequence_echo_trips_sequence_echo"],
+    "duplicate joint": ["test_second_device_on_a_joint_id_trips_duplicate_joint"],
+    "second host": ["test_second_host_trips_a_fault_and_blocks_enable_until_quiet"],
+    "standstill": ["test_glitch_in_the_sample_after_enable_refuses_enable",
+                   "test_a_moving_joint_is_refused_enable_and_set_zero"],
+    "watchdog echo": ["test_watchdog_echo_that_differs_refuses_enable"],
+    "loop supervision": ["test_blocked_stream_loop_trips_loop_supervision_and_refuses_commands",
+                         "test_command_is_refused_while_the_loop_is_not_alive"],
+    "E-STOP send": ["test_estop_that_cannot_be_sent_retries_at_once_raises_and_goes_out_later",
+                    "test_node_logs_an_unsent_estop_as_error_and_publishes_it"],
+    "recovery mode": ["test_joint_parked_beyond_its_limit_recovers_slowly_into_range"],
+    "zeroing": ["test_a_moving_joint_is_refused_enable_and_set_zero",
+                "test_a_joint_refuses_set_zero_while_moving_even_when_the_bridge_would_not",
+                "test_set_zero_away_from_zero_keeps_the_limits_in_the_model_frame"],
+    "E-STOP frame": ["test_remote_frame_on_the_estop_id_is_an_estop_for_bridge_and_simulator"],
+}
+
+
+def test_every_reflex_has_a_test_that_trips_it():
+    import test_can_bridge
+
+    assert set(TRIPPED_BY) == {r.name for r in REFLEXES}
+    for reflex, tests in TRIPPED_BY.items():
+        for name in tests:
+            module, _, func = name.rpartition(".")
+            assert callable(getattr(test_can_bridge, func, None) if module else globals().get(func)), (reflex, name)
 
 
 def test_expected_servo_defaults_are_the_simulators():

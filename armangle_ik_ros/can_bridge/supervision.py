@@ -118,6 +118,10 @@ REFLEXES = (
     Reflex("loop supervision", ("loop_stall_periods",), "the stream loop stalled (missed periods, blocked recv)"),
     Reflex("E-STOP send", ("estop_send_attempts",), "estop() retries at once and raises if the frame did not go"),
     Reflex("recovery mode", ("recovery_speed_fraction",), "a joint parked beyond its limit moves back slowly"),
+    Reflex("zeroing", ("standstill_samples", "standstill_rad_s"),
+           "SET_ZERO only at a confirmed standstill (bridge and joint both refuse otherwise); the zeroed pose "
+           "becomes zero_offset_rad, so the limits stay in the model frame"),
+    Reflex("E-STOP frame", (), "any frame on the E-STOP ID from another node, data or remote, is an E-STOP"),
 )
 
 
