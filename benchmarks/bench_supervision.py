@@ -15,6 +15,11 @@ the data age limit) to the bridge's FAULT / ESTOP stamp (CanBridge.last_fault_ti
 detected only when the fault names the expected reflex; anything else is counted and shown. Then clear_fault(),
 the injection is removed, and the next trial starts from the measured state.
 
+Refusals (the reflexes that refuse a request instead of faulting a stream: watchdog echo, a glitch right after
+ENABLE, set_zero while a joint moves, an E-STOP the bus will not take) run as many trials each: the time from the
+request to its refusal (the exception, with the reflex's text; set_zero waits its timeout_s for a standstill that
+does not come, 0.5 s here), and for the E-STOP that the bridge is in ESTOP when estop() raises.
+
 The soak streams nominal motion (random targets, reversals at speed, the paper's eq. 54 path) for --soak-s
 seconds and counts every fault, with its text: nominal tracking must give none. It also reports the largest
 following error against the expected servo, the largest data age, the longest loop period and late cycles.
@@ -38,8 +43,16 @@ from can.interfaces.virtual import VirtualBus
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from armangle_ik_ros.can_bridge import BridgeConfig, BridgeState, CanBridge, SupervisionConfig, open_bus
-from armangle_ik_ros.can_bridge.protocol import ESTOP_ID, FB_POSITION_MAX_MDEG
+from armangle_ik_ros.can_bridge import (
+    BridgeConfig,
+    BridgeError,
+    BridgeState,
+    CanBridge,
+    EstopSendError,
+    SupervisionConfig,
+    open_bus,
+)
+from armangle_ik_ros.can_bridge.protocol import ESTOP_ID, FB_POSITION_MAX_MDEG, CommandCode
 from armangle_ik_ros.kinematics.arm import ArmModel
 from armangle_ik_ros.mrj_sim import MrjSimulator
 
@@ -64,12 +77,26 @@ class BlockingRecvBus(VirtualBus):
         return super()._recv_internal(timeout)
 
 
+class FailingSendBus(VirtualBus):
+    """send() raises while `fail_send` is set: a full transmit buffer or bus-off (E-STOP send)."""
+
+    def __init__(self, channel):
+        super().__init__(channel=channel)
+        self.fail_send = False
+
+    def send(self, msg, timeout=None):
+        if self.fail_send:
+            raise can.CanOperationError("simulated: transmit buffer full / bus-off")
+        super().send(msg, timeout)
+
+
 class Rig:
-    def __init__(self, arm, cfg, sim_kwargs=None, blocking=False):
+    def __init__(self, arm, cfg, sim_kwargs=None, blocking=False, bus_cls=None):
         self.channel = f"bench-sup-{uuid.uuid4().hex}"
         self.buses = [open_bus("virtual", self.channel)]
         self.sim = MrjSimulator(self.buses[0], arm, **(sim_kwargs or {})).start()
-        bus = BlockingRecvBus(self.channel) if blocking else open_bus("virtual", self.channel)
+        bus_cls = bus_cls or (BlockingRecvBus if blocking else None)
+        bus = bus_cls(self.channel) if bus_cls else open_bus("virtual", self.channel)
         self.buses.append(bus)
         self.injector = open_bus("virtual", self.channel)
         self.buses.append(self.injector)
@@ -227,6 +254,103 @@ def run_faults(arm, trials: int, cfg: BridgeConfig) -> list[dict]:
     return out
 
 
+# Refusals: a request the driver must refuse (or, for the E-STOP, report) -------------------------------------
+def _refuse_watchdog_echo(rig):
+    rig.sim.clamp_watchdog(3, 50)                 # joint 3 applies 50 ms whatever it is sent
+    return lambda: rig.bridge.enable(timeout_s=1.0)
+
+
+def _refuse_glitch_after_enable(rig):
+    rig.sim.mutate_feedback(2, position_offset_rad=30 * DEG, count=1, after_ack=CommandCode.ENABLE)
+    return lambda: rig.bridge.enable(timeout_s=1.0)
+
+
+def _refuse_zero_while_moving(rig):
+    rig.sim.drift_joint(6, 0.01)                  # 10 mrad/s, above standstill_rad_s
+    time.sleep(0.25)
+    return lambda: rig.bridge.set_zero(timeout_s=0.5)
+
+
+def _estop_unsendable(rig):
+    _enable(rig)
+
+    def request():
+        rig.bridge.bus.fail_send = True
+        rig.bridge.estop()
+    return request
+
+
+def _estop_sendable_again(rig):
+    rig.bridge.bus.fail_send = False
+
+
+REFUSALS = [
+    # name, what the refusal starts with / contains, exception, arm the fault (returns the request), rig options,
+    # undo
+    ("watchdog echo clamped to 50 ms", "watchdog echo", BridgeError, _refuse_watchdog_echo, {}, None),
+    ("+30 deg glitch after ENABLE", "ENABLE refused: standstill", BridgeError, _refuse_glitch_after_enable, {},
+     None),
+    ("set_zero, joint 6 at 10 mrad/s", "set_zero refused: standstill", BridgeError, _refuse_zero_while_moving, {},
+     None),
+    ("E-STOP the bus will not take", "E-STOP send", EstopSendError, _estop_unsendable, {"bus_cls": FailingSendBus},
+     _estop_sendable_again),
+]
+
+
+def run_refusals(arm, trials: int, cfg: BridgeConfig) -> list[dict]:
+    """Each refusal `trials` times: the time from the request to its refusal (the exception), and that it came
+    with the right reflex's text (and, for the E-STOP, that the bridge is in ESTOP)."""
+    out = []
+    for name, reflex, exc_type, arm_fault, rig_kwargs, undo in REFUSALS:
+        rig = Rig(arm, cfg, bus_cls=rig_kwargs.get("bus_cls"))
+        times_ms, other = [], Counter()
+        try:
+            _wait(lambda rig=rig: np.all(np.isfinite(rig.bridge.measured().position_rad)), 2.0)
+            for _ in range(trials):
+                b = rig.bridge
+                try:
+                    if b.state is not BridgeState.DISABLED:
+                        b.clear_fault(timeout_s=1.0)
+                    if b.state is not BridgeState.DISABLED:
+                        b.disable()
+                    request = arm_fault(rig)
+                except Exception as exc:  # noqa: BLE001 - count it and go on
+                    other[f"setup failed: {exc}"[:90]] += 1
+                    rig.sim.clear_injections()
+                    continue
+                t0 = time.monotonic()
+                try:
+                    request()
+                    why = None
+                except exc_type as exc:
+                    why = str(exc)
+                except Exception as exc:  # noqa: BLE001 - the wrong refusal: counted
+                    why = f"{type(exc).__name__}: {exc}"
+                dt_ms = 1000.0 * (time.monotonic() - t0)
+                if undo is not None:
+                    undo(rig)
+                rig.sim.clear_injections()
+                ok = why is not None and reflex in why and (exc_type is not EstopSendError
+                                                              or b.state is BridgeState.ESTOP)
+                if ok:
+                    times_ms.append(dt_ms)
+                else:
+                    other[(why or "not refused")[:90]] += 1
+                time.sleep(0.15)                  # the idle feedback shows the undone injection
+        finally:
+            rig.close()
+        t = np.array(times_ms)
+        row = {"fault": name, "reflex": reflex, "trials": trials, "refused": len(times_ms),
+               "p50_ms": round(float(np.percentile(t, 50)), 1) if t.size else None,
+               "p99_ms": round(float(np.percentile(t, 99)), 1) if t.size else None,
+               "max_ms": round(float(t.max()), 1) if t.size else None, "other": dict(other)}
+        out.append(row)
+        print(f"{name:36s} {reflex:32s} {row['refused']:3d}/{trials:<3d} p50 {row['p50_ms']} ms  "
+              f"p99 {row['p99_ms']} ms  max {row['max_ms']} ms (request to refusal)"
+              + (f"  other: {dict(other)}" if other else ""), flush=True)
+    return out
+
+
 def soak(arm, duration_s: float, cfg: BridgeConfig) -> dict:
     """Nominal motion for duration_s: moves (random targets, reversals at speed) and the eq. 54 path."""
     from armangle_ik_ros.kinematics import solve_path
@@ -290,7 +414,7 @@ def soak(arm, duration_s: float, cfg: BridgeConfig) -> dict:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--trials", type=int, default=50, help="trials per fault (0: none)")
+    p.add_argument("--trials", type=int, default=50, help="trials per fault and per refusal (0: none)")
     p.add_argument("--soak-s", type=float, default=0.0, help="nominal soak duration (600 for the 10-minute soak)")
     p.add_argument("--arm", default="iiwa14")
     p.add_argument("--timing", choices=("node", "relaxed"), default="node",
@@ -306,6 +430,7 @@ def main(argv=None) -> int:
           f" loop_stall_periods {cfg.supervision.loop_stall_periods or 'default (the watchdog)'}", flush=True)
     if args.trials > 0:
         result["faults"] = run_faults(arm, args.trials, cfg)
+        result["refusals"] = run_refusals(arm, args.trials, cfg)
     if args.soak_s > 0:
         s = soak(arm, args.soak_s, cfg)
         result["soak"] = s
