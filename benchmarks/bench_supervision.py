@@ -362,7 +362,7 @@ def soak(arm, duration_s: float, cfg: BridgeConfig) -> dict:
     faults = Counter()
     max_err = np.zeros(7)
     max_age = 0
-    n_moves = n_paths = 0
+    n_moves = n_paths = enable_retries = 0
     rng = np.random.default_rng(0)
     try:
         _wait(lambda: np.all(np.isfinite(b.measured().position_rad)), 2.0)
@@ -374,7 +374,10 @@ def soak(arm, duration_s: float, cfg: BridgeConfig) -> dict:
         t_end = time.monotonic() + duration_s
         while time.monotonic() < t_end:
             try:
-                if b.state is not BridgeState.ENABLED:
+                if b.state is BridgeState.DISABLED:        # a re-enable after a fault that did not take
+                    enable_retries += 1
+                    _enable(rig)
+                elif b.state is not BridgeState.ENABLED:
                     faults[(b.last_fault or b.state.name)[:120]] += 1
                     max_err = np.maximum(max_err, b.supervisor.following_errors_rad())
                     max_age = max(max_age, b.supervisor.max_data_age_cycles)
@@ -398,7 +401,7 @@ def soak(arm, duration_s: float, cfg: BridgeConfig) -> dict:
             except Exception as exc:  # noqa: BLE001 - a refused command after a fault: counted above
                 if b.state is BridgeState.ENABLED:
                     faults[f"error: {exc}"[:120]] += 1
-        if b.state is not BridgeState.ENABLED:
+        if b.state not in (BridgeState.ENABLED, BridgeState.DISABLED):
             faults[(b.last_fault or b.state.name)[:120]] += 1
         max_err = np.maximum(max_err, b.supervisor.following_errors_rad())
         max_age = max(max_age, b.supervisor.max_data_age_cycles)
@@ -406,7 +409,7 @@ def soak(arm, duration_s: float, cfg: BridgeConfig) -> dict:
     finally:
         rig.close()
     return {"duration_s": duration_s, "moves": n_moves, "paths": n_paths, "cycles": stats.get("cycles", 0),
-            "faults": sum(faults.values()), "fault_texts": dict(faults),
+            "faults": sum(faults.values()), "fault_texts": dict(faults), "enable_retries": enable_retries,
             "max_following_error_deg": np.round(np.degrees(max_err), 4).tolist(),
             "max_data_age_cycles": int(max_age), "max_loop_period_ms": round(1000 * stats["max_period_s"], 1),
             "late_cycles": stats.get("late_cycles", 0)}

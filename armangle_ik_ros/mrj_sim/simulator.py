@@ -607,6 +607,10 @@ class MrjSimulator:
                     del self._mutations[i]
         fb = self._feedback_frame(i, p_rad, v_rad_s, seq, mode, pos_mdeg, vel_deg_s)
         self._tx(self.codec.encode(fb), now)
+        if self._thread is not None:
+            # Again once it is out: a thread preempted before bus.send() stamps the frame late, and an idle repeat
+            # timed from before would follow it closer than a controller's (the bridge sees a second device).
+            self._last_fb_t[i] = time.monotonic()
         self.stats["feedback_sent"] += 1
         if i in self._duplicates:                              # a second device with the same joint ID
             dup = self._feedback_frame(i, self._p[i] + self._duplicates[i], self._v[i], int(self._applied_seq[i]),
