@@ -206,9 +206,11 @@ FAULTS = [
 ]
 
 
-def run_faults(arm, trials: int, cfg: BridgeConfig) -> list[dict]:
+def run_faults(arm, trials: int, cfg: BridgeConfig, only: str | None = None) -> list[dict]:
     out = []
     for name, reflex, inject, rig_kwargs, undo in FAULTS:
+        if only and only not in name:
+            continue
         trial_cfg = rig_kwargs.get("cfg", lambda c: c)(cfg)
         rig = Rig(arm, trial_cfg, blocking=rig_kwargs.get("blocking", False))
         times_ms, other, delay_ms = [], Counter(), []
@@ -236,6 +238,10 @@ def run_faults(arm, trials: int, cfg: BridgeConfig) -> list[dict]:
                     other[(why or "no fault within 5 s")[:90]] += 1
                 if name.startswith("second host"):
                     time.sleep(rig.bridge.config.supervision.second_host_quiet_s + 0.05)
+                if inject is _inject_growing_delay:
+                    # Frames still in flight at the removed delay arrive after the next ENABLE with an old
+                    # sequence echo (the bridge rightly faults on them): let them land first.
+                    time.sleep(0.5)
         finally:
             rig.close()
         t = np.array(times_ms)
@@ -297,11 +303,13 @@ REFUSALS = [
 ]
 
 
-def run_refusals(arm, trials: int, cfg: BridgeConfig) -> list[dict]:
+def run_refusals(arm, trials: int, cfg: BridgeConfig, only: str | None = None) -> list[dict]:
     """Each refusal `trials` times: the time from the request to its refusal (the exception), and that it came
     with the right reflex's text (and, for the E-STOP, that the bridge is in ESTOP)."""
     out = []
     for name, reflex, exc_type, arm_fault, rig_kwargs, undo in REFUSALS:
+        if only and only not in name:
+            continue
         rig = Rig(arm, cfg, bus_cls=rig_kwargs.get("bus_cls"))
         times_ms, other = [], Counter()
         try:
@@ -422,6 +430,7 @@ def main(argv=None) -> int:
     p.add_argument("--arm", default="iiwa14")
     p.add_argument("--timing", choices=("node", "relaxed"), default="node",
                    help="timing limits of the runs (see the module docstring)")
+    p.add_argument("--only", help="run only the faults and refusals whose name contains this")
     p.add_argument("--json", help="write the results here")
     args = p.parse_args(argv)
     sys.setswitchinterval(0.0005)                         # as the node (ik_node.GIL_SWITCH_INTERVAL_S)
@@ -432,8 +441,8 @@ def main(argv=None) -> int:
     print(f"timing {args.timing}: feedback_timeout_cycles {cfg.feedback_timeout_cycles}, watchdog {cfg.watchdog_ms} ms,"
           f" loop_stall_periods {cfg.supervision.loop_stall_periods or 'default (the watchdog)'}", flush=True)
     if args.trials > 0:
-        result["faults"] = run_faults(arm, args.trials, cfg)
-        result["refusals"] = run_refusals(arm, args.trials, cfg)
+        result["faults"] = run_faults(arm, args.trials, cfg, args.only)
+        result["refusals"] = run_refusals(arm, args.trials, cfg, args.only)
     if args.soak_s > 0:
         s = soak(arm, args.soak_s, cfg)
         result["soak"] = s
