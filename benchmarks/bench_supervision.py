@@ -367,7 +367,7 @@ def soak(arm, duration_s: float, cfg: BridgeConfig) -> dict:
 
     rig = Rig(arm, cfg)
     b = rig.bridge
-    faults = Counter()
+    faults, refused = Counter(), Counter()
     max_err = np.zeros(7)
     max_age = 0
     n_moves = n_paths = enable_retries = 0
@@ -408,7 +408,10 @@ def soak(arm, duration_s: float, cfg: BridgeConfig) -> dict:
                 time.sleep(rng.uniform(0.0, 0.3))
             except Exception as exc:  # noqa: BLE001 - a refused command after a fault: counted above
                 if b.state is BridgeState.ENABLED:
-                    faults[f"error: {exc}"[:120]] += 1
+                    # Refused while still ENABLED (loop supervision: the loop is not alive, the monitor's FAULT
+                    # is on its way): one event, counted once, not once per retry.
+                    refused[f"{exc}"[:120]] += 1
+                    _wait(lambda: b.state is not BridgeState.ENABLED or b.loop_alive(), 2.0)
         if b.state not in (BridgeState.ENABLED, BridgeState.DISABLED):
             faults[(b.last_fault or b.state.name)[:120]] += 1
         max_err = np.maximum(max_err, b.supervisor.following_errors_rad())
@@ -418,6 +421,7 @@ def soak(arm, duration_s: float, cfg: BridgeConfig) -> dict:
         rig.close()
     return {"duration_s": duration_s, "moves": n_moves, "paths": n_paths, "cycles": stats.get("cycles", 0),
             "faults": sum(faults.values()), "fault_texts": dict(faults), "enable_retries": enable_retries,
+            "refused_while_enabled": dict(refused),
             "max_following_error_deg": np.round(np.degrees(max_err), 4).tolist(),
             "max_data_age_cycles": int(max_age), "max_loop_period_ms": round(1000 * stats["max_period_s"], 1),
             "late_cycles": stats.get("late_cycles", 0)}
@@ -450,7 +454,7 @@ def main(argv=None) -> int:
               f"{s['cycles']} cycles, {s['faults']} faults {s['fault_texts'] or ''}; largest following error "
               f"{max(s['max_following_error_deg']):.3f} deg {s['max_following_error_deg']}, data age "
               f"{s['max_data_age_cycles']} cycles, loop period max {s['max_loop_period_ms']} ms, "
-              f"{s['late_cycles']} late cycles", flush=True)
+              f"{s['late_cycles']} late cycles; refused while ENABLED {s['refused_while_enabled'] or 0}", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
     return 0

@@ -1,6 +1,7 @@
 """CanBridge against the simulated controller on python-can virtual buses (each test its own channel)."""
 import dataclasses
 import math
+import re
 import threading
 import time
 import uuid
@@ -259,7 +260,9 @@ def _check_stop_feedback(rig):
     time.sleep(0.1)
     sim.stop_feedback(3)
     assert wait_until(lambda: b.state is BridgeState.FAULT, 1.0)
-    assert "joint 3" in b.last_fault and "feedback timeout" in b.last_fault
+    # Silence is a feedback timeout; when joint 3's last answers were already late (a loaded machine), its echo
+    # ages past the same limit first and the data age reflex names it: either way joint 3, within N cycles.
+    assert re.match(r"(joint 3: feedback timeout|data age: joint 3:)", b.last_fault), b.last_fault
     time.sleep(0.05)
     msgs = rig.drain()
     last_fb = max(i for i, m in enumerate(msgs) if m.arbitration_id == FEEDBACK_BASE_ID + 3)
