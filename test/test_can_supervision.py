@@ -545,3 +545,17 @@ def test_feedback_is_dated_by_its_bus_timestamp_on_the_monotonic_clock():
     assert monotonic_stamp(can.Message(timestamp=wall + 5.0), now, offset) == now       # another clock
     assert monotonic_stamp(can.Message(timestamp=wall - 2 * TIMESTAMP_PAST_S), now, offset) == now
     assert monotonic_stamp(can.Message(timestamp=0.0), now, offset) == now              # unstamped
+
+
+def test_bus_clock_keeps_its_estimate_through_a_preempted_read(monkeypatch):
+    """A clock read that a thread switch widened (every one of a few, on a loaded machine) is off by up to half its
+    width: BusClock keeps the narrower estimate it has, and takes a good read when one comes."""
+    from armangle_ik_ros.can_bridge import bus
+
+    reads = iter([(100.0, 10e-6), (100.020, 0.040), (100.0003, 20e-6)])
+    monkeypatch.setattr(bus, "measure_clock_offset", lambda: next(reads))
+    clock = bus.BusClock()
+    t = time.monotonic()
+    assert clock.offset(t) == 100.0
+    assert clock.offset(t + bus.BusClock.REFRESH_S + 0.01) == 100.0          # the 40 ms wide read: ignored
+    assert clock.offset(t + 2 * bus.BusClock.REFRESH_S + 0.02) == 100.0003   # a narrow one: taken

@@ -34,7 +34,7 @@ import can
 import numpy as np
 
 from ..motion import JointLimits, Mode, MotionGenerator, Reference, SampledPath
-from .bus import bus_clock_offset_s, monotonic_stamp
+from .bus import BusClock, monotonic_stamp
 from .joint_map import JointMap, LimitError
 from .protocol import (
     JOINTS,
@@ -271,7 +271,7 @@ class CanBridge:
         self._loop_where = ""
         self._stall_reported = False
         self._foreign_host_t = -math.inf
-        self._clock_offset_s, self._clock_offset_due = 0.0, -math.inf
+        self._bus_clock = BusClock()
         self._zero_unconfirmed: str | None = None
 
     # Public state ------------------------------------------------------------------------------
@@ -983,9 +983,7 @@ class CanBridge:
         with self._lock:
             if isinstance(frame, Feedback):
                 self._fb_rx[frame.joint - 1] = rx_index
-                if now >= self._clock_offset_due:           # the two clocks drift slowly: re-read now and then
-                    self._clock_offset_s, self._clock_offset_due = bus_clock_offset_s(), now + 0.5
-                return self._on_feedback(frame, now, monotonic_stamp(msg, now, self._clock_offset_s))
+                return self._on_feedback(frame, now, monotonic_stamp(msg, now, self._bus_clock.offset(now)))
             if isinstance(frame, Ack):
                 self._acks[frame.joint] = (frame, rx_index)
                 self._stats["acks_received"] += 1

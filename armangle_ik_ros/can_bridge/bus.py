@@ -37,10 +37,10 @@ def open_bus(interface: str = "virtual", channel: str = "mrj0", bitrate: int = 1
             f"cannot open CAN bus interface={interface!r} channel={channel!r} bitrate={bitrate}: {exc}") from exc
 
 
-def bus_clock_offset_s() -> float:
-    """time.monotonic() - time.time(): python-can stamps frames with time.time() (virtual, slcan, SocketCAN),
-    the driver's clock is monotonic. From the narrowest of a few reads, so that a thread switch between the two
-    clock reads does not shift the estimate."""
+def measure_clock_offset() -> tuple[float, float]:
+    """(time.monotonic() - time.time(), the width of the read it came from): python-can stamps frames with
+    time.time() (virtual, slcan, SocketCAN), the driver's clock is monotonic. From the narrowest of a few reads:
+    a thread switch between the clock reads widens one, and the estimate is off by up to half its width."""
     best = None
     for _ in range(5):
         t1 = time.monotonic()
@@ -50,11 +50,38 @@ def bus_clock_offset_s() -> float:
             best = (t2 - t1, 0.5 * (t1 + t2) - wall)
         if best[0] < 20e-6:
             break
-    return best[1]
+    return best[1], best[0]
+
+
+def bus_clock_offset_s() -> float:
+    """time.monotonic() - time.time() (see measure_clock_offset)."""
+    return measure_clock_offset()[0]
+
+
+class BusClock:
+    """The offset between the bus timestamps' clock and time.monotonic(), re-read every REFRESH_S (the clocks drift
+    slowly). A read wider than MAX_READ_WIDTH_S (the thread preempted between the clock reads: on a loaded machine
+    every one of a few reads can be) keeps the previous estimate unless it is narrower still; a 20 ms error here
+    dates every frame 20 ms off, which at speed is a following error of degrees."""
+
+    REFRESH_S = 0.5
+    MAX_READ_WIDTH_S = 0.001
+
+    def __init__(self) -> None:
+        self.offset_s, self.width_s = measure_clock_offset()
+        self._due = time.monotonic() + self.REFRESH_S
+
+    def offset(self, now_s: float) -> float:
+        if now_s >= self._due:
+            self._due = now_s + self.REFRESH_S
+            offset_s, width_s = measure_clock_offset()
+            if width_s <= self.MAX_READ_WIDTH_S or width_s < self.width_s:
+                self.offset_s, self.width_s = offset_s, width_s
+        return self.offset_s
 
 
 def monotonic_stamp(msg: can.Message, now_s: float, offset_s: float) -> float:
-    """When `msg` arrived on the time.monotonic() scale: its bus timestamp (plus offset_s, bus_clock_offset_s())
+    """When `msg` arrived on the time.monotonic() scale: its bus timestamp (plus offset_s, BusClock.offset())
     where that is plausible, else now_s (when it was taken from the bus); never later than now_s."""
     if msg.timestamp:
         t = msg.timestamp + offset_s

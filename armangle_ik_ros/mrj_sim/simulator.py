@@ -23,7 +23,7 @@ from collections import Counter
 import can
 import numpy as np
 
-from ..can_bridge.bus import TIMESTAMP_FUTURE_S, TIMESTAMP_PAST_S, bus_clock_offset_s
+from ..can_bridge.bus import TIMESTAMP_FUTURE_S, TIMESTAMP_PAST_S, BusClock
 from ..can_bridge.protocol import (
     FB_POSITION_MAX_MDEG,
     FB_POSITION_MIN_MDEG,
@@ -353,13 +353,12 @@ class MrjSimulator:
         # Tick-based like a controller's servo cycle: sleep one tick, then take all queued frames.
         # One GIL hand-over per tick instead of one per frame keeps it responsive in a busy process.
         next_periodic = 0.0
-        next_offset, clock_offset_s = 0.0, 0.0
+        bus_clock = BusClock()
         while not self._stop.is_set():
             self._stop.wait(self.tick_s)
             # The clock before draining: every frame sent later lands in the next batch, after this time.
             now = time.monotonic()
-            if now >= next_offset:                # the clocks drift slowly: re-read twice a second
-                clock_offset_s, next_offset = bus_clock_offset_s(), now + 0.5
+            clock_offset_s = bus_clock.offset(now)
             batch = []
             try:
                 msg = self.bus.recv(timeout=0.0)
