@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: demo test lint venv bench clean
+.PHONY: demo test lint venv bench clean interfaces
 
 $(STAMP): requirements.txt requirements-test.txt setup.py
 	$(PYTHON) -m venv $(VENV)
@@ -20,7 +20,11 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m armangle_ik_ros.demo
 
-test: $(STAMP)
+# The control_msgs stand-in for the action tests (built once into build/control_msgs/, then reused).
+interfaces: $(STAMP)
+	$(PY) tools/build_control_msgs.py
+
+test: $(STAMP) interfaces
 	$(PY) -m pytest -q test
 
 lint: $(STAMP)

@@ -23,3 +23,24 @@ def pytest_runtest_makereport(item, call):
     if report.skipped and os.environ.get("ARMANGLE_IK_REQUIRE_ALL") == "1":
         report.outcome = "failed"
         report.longrepr = f"skipped, but ARMANGLE_IK_REQUIRE_ALL=1 requires it to run: {report.longrepr}"
+
+
+@pytest.fixture(scope="session")
+def control_msgs_env():
+    """control_msgs' FollowJointTrajectory importable in this process and in the processes it starts: apt's
+    on a ROS machine, else the stand-in that tools/build_control_msgs.py builds (once; cached in
+    build/control_msgs/). Returns the environment for child processes."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
+    import build_control_msgs as build
+
+    if build.system_package_available():
+        return dict(os.environ)
+    try:
+        paths = build.ensure_built()
+    except build.BuildError as exc:
+        pytest.skip(f"control_msgs is not installed and could not be built: {exc}")
+    build.activate(paths)
+    return paths.env()
