@@ -54,3 +54,12 @@
     diagnostics_rate_hz: 1.0
     quaternion_tolerance: 1.0e-6 # non-unit quaternions beyond this are normalized with a warning
     run_duration_s: 0.0          # 0 = run until shut down
+    trajectory:                  # the joint_trajectory topic and the FollowJointTrajectory action
+      action_name: ~/follow_joint_trajectory
+      stream_rate_hz: 100.0      # samples streamed per second
+      feedback_rate_hz: 20.0     # action feedback and tolerance checks, >= 10
+      path_tolerance_rad: 0.1    # defaults where a goal gives none (0) per joint; -1 in a goal = unchecked
+      goal_tolerance_rad: 0.002
+      stopped_velocity_tolerance_rad_s: 0.01
+      goal_time_tolerance_s: 0.5
+      start_tolerance_rad: 0.01  # a point at t = 0 must be this close to the measured joints

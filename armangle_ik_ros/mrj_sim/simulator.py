@@ -148,6 +148,7 @@ class MrjSimulator:
         self._drop_tx = 0.0
         self._delay_s = 0.0
         self._silent = np.zeros(N_JOINTS, dtype=bool)
+        self._speed_factor = np.ones(N_JOINTS)
         self._bus_off = False
         self._bus_off_pending = False
         self._delayed: list = []
@@ -241,6 +242,15 @@ class MrjSimulator:
             self._error[i] = int(code)
             self._last_fb_t[i] = -np.inf  # report at once
 
+    def slow_joint(self, joint: int, speed_factor: float) -> None:
+        """Joint `joint` (1..7) moves at most speed_factor times its speed limit (0: stuck, e.g. a dragging brake
+        or a collision), silently: it reports no fault and keeps acknowledging."""
+        if not 0.0 <= speed_factor <= 1.0:
+            raise ValueError("speed_factor must be in [0, 1]")
+        with self._lock:
+            self._integrate(time.monotonic())
+            self._speed_factor[_index(joint)] = float(speed_factor)
+
     def go_bus_off(self) -> None:
         """Emit a bus-off error frame, then neither send nor receive until recover_bus()."""
         with self._lock:
@@ -255,6 +265,7 @@ class MrjSimulator:
         with self._lock:
             self._drop_rx = self._drop_tx = self._delay_s = 0.0
             self._silent[:] = False
+            self._speed_factor[:] = 1.0
             self._bus_off = self._bus_off_pending = False
 
     # Main loop ---------------------------------------------------------------------------------
@@ -431,7 +442,7 @@ class MrjSimulator:
         n = min(int(math.ceil(dt_total / self.tick_s)), 2000)
         dt = dt_total / n
         servo = self._mode == JointMode.ENABLED
-        vlim = np.minimum(self.vmax_rad_s, self._speed_cap)
+        vlim = np.minimum(self.vmax_rad_s, self._speed_cap) * self._speed_factor
         a_servo = self.accel_rad_s2
         kp, kv = self.position_gain_1_s, self.velocity_gain_1_s
         for k in range(n):

@@ -22,6 +22,8 @@ from ..kinematics.arm import N_JOINTS, ArmModel
 if TYPE_CHECKING:
     from rclpy.node import Node
 
+    from .joint_trajectory import TrajectoryOptions
+
 
 class ParameterError(ValueError):
     """An invalid node parameter; the message names the parameter and what is allowed."""
@@ -87,6 +89,20 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "quaternion_tolerance": (1e-6, "A quaternion whose norm differs from 1 by more is normalized with a "
                                    "warning."),
     "run_duration_s": (0.0, "Stop the node after this long, s; 0 = run until shut down."),
+    # Joint trajectories: the joint_trajectory topic and the FollowJointTrajectory action (joint_trajectory.py).
+    "trajectory.action_name": ("~/follow_joint_trajectory", "Name of the FollowJointTrajectory action server."),
+    "trajectory.stream_rate_hz": (100.0, "Rate at which a joint trajectory is sampled and streamed, Hz."),
+    "trajectory.feedback_rate_hz": (20.0, "Rate of action feedback and of the tolerance checks, Hz; >= 10."),
+    "trajectory.path_tolerance_rad": (0.1, "Default path tolerance per joint (|desired - measured| while the "
+                                           "trajectory runs), rad; a goal's path_tolerance overrides it."),
+    "trajectory.goal_tolerance_rad": (0.002, "Default goal tolerance per joint (|final point - measured| at the "
+                                             "end), rad; a goal's goal_tolerance overrides it."),
+    "trajectory.stopped_velocity_tolerance_rad_s": (0.01, "Default goal velocity tolerance (|measured velocity| "
+                                                          "at the end), rad/s."),
+    "trajectory.goal_time_tolerance_s": (0.5, "Default time after the last point within which the goal "
+                                              "tolerances must hold, s; a goal's goal_time_tolerance overrides it."),
+    "trajectory.start_tolerance_rad": (0.01, "A trajectory whose point at t = 0 is further than this from the "
+                                             "measured joints is refused, rad."),
 }
 
 ARM_DEPENDENT = ("joint_names", "can.v_max_rad_s", "can.a_max_rad_s2", "can.j_max_rad_s3",
@@ -214,6 +230,7 @@ class NodeParams:
     diagnostics_rate_hz: float
     quaternion_tolerance: float
     run_duration_s: float
+    trajectory: TrajectoryOptions
     path_timing: str = "retime"
     path_max_retime_factor: float = 10.0
 
@@ -442,7 +459,14 @@ def params_from_values(values: dict[str, Any], arm: ArmModel | None = None) -> N
         run_duration_s=_number(merged, "run_duration_s", non_negative=True),
         path_timing=timing,
         path_max_retime_factor=retime_max,
+        trajectory=_trajectory_options(merged),
     )
+
+
+def _trajectory_options(values: dict[str, Any]) -> TrajectoryOptions:
+    from .joint_trajectory import TrajectoryOptions  # here: joint_trajectory imports ParameterError from us
+
+    return TrajectoryOptions.from_values(values)
 
 
 def declare(node: Node) -> dict[str, Any]:

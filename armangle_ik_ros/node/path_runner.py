@@ -38,6 +38,11 @@ class _Job:
     T: np.ndarray | None = None
     Ts: np.ndarray | None = None
     step_s: np.ndarray | None = None
+    # kind "joints" (submit_joints): set-points streamed as they are, no solving
+    q: np.ndarray | None = None
+    start_at_s: float | None = None
+    on_start: Callable[[float], None] | None = None
+    on_done: Callable[[Report], None] | None = None
 
 
 @dataclass
@@ -56,7 +61,8 @@ class MotionWorker:
     path_timing: str = "retime"                      # or "reject" (parameters.PATH_TIMINGS)
     path_max_retime_factor: float = 10.0
     stats: dict = field(default_factory=lambda: {
-        "poses": 0, "paths": 0, "conflated": 0, "paths_cancelled": 0, "commands": 0, "rejected": 0})
+        "poses": 0, "paths": 0, "joint_trajectories": 0, "conflated": 0, "paths_cancelled": 0,
+        "joint_trajectories_cancelled": 0, "commands": 0, "rejected": 0})
 
     def __post_init__(self) -> None:
         self._lock = threading.Lock()
@@ -66,6 +72,7 @@ class MotionWorker:
         self._stopping = False
         self._thread = threading.Thread(target=self._run, name="armangle_ik_motion", daemon=True)
         self._busy = False
+        self._current: _Job | None = None
         self._solver = None                  # SolverProcess when solver_process, else in-thread
         self._last_target: np.ndarray | None = None
         self.ready = threading.Event()       # set once the solver is warm (imports, JIT) and serving
@@ -104,12 +111,40 @@ class MotionWorker:
         self._submit(_Job("path", self.clock() if received_s is None else received_s,
                           Ts=np.asarray(Ts, float), step_s=np.asarray(step_s, float)))
 
+    def submit_joints(self, q_rad: np.ndarray, due_s: np.ndarray, on_done: Callable[[Report], None],
+                      on_start: Callable[[float], None] | None = None, start_at_s: float | None = None) -> object:
+        """Stream joint set-points q_rad (M, 7) as they are (no solving): set-point i is sent when set-point
+        i-1 is due, and due at due_s[i] after the start (not before start_at_s, on self.clock). It takes the
+        slot like any target (latest wins). on_start(t0) is called when streaming starts, on_done(report)
+        when it ends (streamed, cancelled or refused). Returns a token for stop_job()."""
+        job = _Job("joints", self.clock(), q=np.array(q_rad, dtype=float), step_s=np.asarray(due_s, dtype=float),
+                   start_at_s=start_at_s, on_start=on_start, on_done=on_done)
+        self._submit(job)
+        return job
+
+    def stop_job(self, token: object) -> None:
+        """Stop the job submit_joints returned, if it is still pending or streaming (others are untouched):
+        no further set-points; the bridge holds the last one."""
+        with self._lock:
+            if self._pending is token:
+                self._pending = None
+                done = token
+            else:
+                done = None
+                if self._current is token:
+                    self._cancel.set()
+        if done is not None and done.on_done is not None:
+            done.on_done(Report("joint_trajectory", False, ReportStatus.CANCELLED, "stopped before it started"))
+
     def cancel(self) -> None:
         """Drop a pending target and stop a path being streamed (disable / estop)."""
         with self._lock:
-            self._pending = None
+            dropped, self._pending = self._pending, None
             self._last_target = None
             self._cancel.set()
+        if dropped is not None and dropped.on_done is not None:
+            dropped.on_done(Report("joint_trajectory", False, ReportStatus.CANCELLED, "cancelled before it started "
+                                   "(disable or estop)"))
 
     def idle(self) -> bool:
         with self._lock:
@@ -117,11 +152,15 @@ class MotionWorker:
 
     def _submit(self, job: _Job) -> None:
         with self._lock:
-            if self._pending is not None:
+            dropped = self._pending
+            if dropped is not None:
                 self.stats["conflated"] += 1
             self._pending = job
             self._cancel.set()          # a path being streamed yields to the newer target
             self._wake.notify()
+        if dropped is not None and dropped.on_done is not None:
+            dropped.on_done(Report("joint_trajectory", False, ReportStatus.CANCELLED, "replaced by a newer target "
+                                   "before it started"))
 
     # Worker thread --------------------------------------------------------------------------------------
     def _run(self) -> None:
@@ -140,10 +179,14 @@ class MotionWorker:
                 job, self._pending = self._pending, None
                 self._cancel.clear()
                 self._busy = True
+                self._current = job
             try:
                 if job.kind == "pose":
                     self.stats["poses"] += 1
                     self._do_pose(job)
+                elif job.kind == "joints":
+                    self.stats["joint_trajectories"] += 1
+                    self._do_joints(job)
                 else:
                     self.stats["paths"] += 1
                     self._do_path(job)
@@ -153,6 +196,7 @@ class MotionWorker:
             finally:
                 with self._lock:
                     self._busy = False
+                    self._current = None
 
     def _current_q(self) -> np.ndarray | None:
         """Where the arm is heading: our last target (not the bridge's set-point, which moves and
@@ -311,3 +355,49 @@ class MotionWorker:
             self.on_trajectory(q[None, :], np.zeros(1))
             rep.message = "path of 1 point: moving to it"
         self.on_report(rep)
+
+    def _stream(self, rep: Report, q: np.ndarray, due_s: np.ndarray, start: float) -> bool:
+        """Send q[i] when q[i-1] is due (due_s after start). False (reported) if cancelled or refused."""
+        n = len(q)
+        send_at = start + np.concatenate([[0.0], due_s[:-1]])
+        for i in range(n):
+            delay = send_at[i] - self.clock()
+            if delay > 0 and self._cancel.wait(delay) or self._cancel.is_set():
+                self.stats["paths_cancelled" if rep.kind == "path" else "joint_trajectories_cancelled"] += 1
+                rep.ok, rep.status = False, ReportStatus.CANCELLED
+                rep.message = (f"{rep.kind.replace('_', ' ')} cancelled at point {i} of {n} (newer target, stop, "
+                               "disable, estop or shutdown)")
+                self.on_report(rep)
+                return False
+            err = self._command(q[i])
+            if err is not None:
+                rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, i
+                rep.message = f"{rep.kind.replace('_', ' ')} stopped at point {i} of {n}: {err}"
+                self.stats["rejected"] += 1
+                self.on_report(rep)
+                return False
+        return True
+
+    def _do_joints(self, job: _Job) -> None:
+        n = len(job.q)
+        rep = Report("joint_trajectory", True, ReportStatus.OK, "", n_points=n)
+        try:
+            start = self.clock()
+            if job.start_at_s is not None and job.start_at_s > start:
+                if self._cancel.wait(job.start_at_s - start):
+                    rep.ok, rep.status = False, ReportStatus.CANCELLED
+                    rep.message = "joint trajectory cancelled before its start time"
+                    self.on_report(rep)
+                    return
+                start = self.clock()
+            if job.on_start is not None:
+                job.on_start(start)
+            if self._stream(rep, job.q, job.step_s, start):
+                rep.message = f"joint trajectory of {n} set-points streamed in {self.clock() - start:.3f} s"
+                self.on_report(rep)
+        except Exception as exc:
+            rep.ok, rep.status, rep.message = False, ReportStatus.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}"
+            raise
+        finally:
+            if job.on_done is not None:
+                job.on_done(rep)
