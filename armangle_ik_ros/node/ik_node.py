@@ -43,6 +43,8 @@ from .frames import FrameResolver
 from .parameters import NodeParams, ParameterError, coerce, declare, load_arm, params_from_values
 from .path_runner import MotionWorker
 from .report import Report, ReportStatus
+from .trajectory_action import JointTrajectoryInterface
+from .trajectory_executor import WorkerExecutor
 
 if TYPE_CHECKING:
     import can
@@ -154,6 +156,10 @@ class ArmAngleIkNode(Node):
         targets = MutuallyExclusiveCallbackGroup()
         self.create_subscription(PoseStamped, "target_pose", self._on_pose, TARGET_POSE_QOS, callback_group=targets)
         self.create_subscription(Path, "target_path", self._on_path, 10, callback_group=targets)
+        # joint_trajectory topic and FollowJointTrajectory action (trajectory_action.py), through the worker.
+        self.trajectories = JointTrajectoryInterface(
+            self, p.trajectory, p.arm, p.can.v_max_rad_s, self.bridge,
+            WorkerExecutor(self.worker, self.bridge, 1.0 / p.trajectory.stream_rate_hz), self._on_report)
 
         # Services in their own group: enable may wait for the controller without stalling joint_states.
         services = MutuallyExclusiveCallbackGroup()
@@ -180,6 +186,10 @@ class ArmAngleIkNode(Node):
             f"CAN {p.can.interface}:{p.can.channel}"
             f"{' with the simulated controller' if self.simulator is not None else ''}; "
             f"bridge {_state_name(self.bridge)}")
+        if self.trajectories.server is not None:
+            self.get_logger().info(self.trajectories.status_line)
+        else:
+            self.get_logger().warning(self.trajectories.status_line)
 
     # Inputs: convert, check, hand to the worker (O(1), never blocks) -----------------------------------
     # A target is the tool point in base_frame_id (after the frame's transform); the solver gets the flange in
@@ -404,6 +414,7 @@ class ArmAngleIkNode(Node):
         self.finished.set()
 
     def destroy_node(self) -> None:
+        self.trajectories.close()
         self.worker.stop()
         try:
             state = self.bridge.state.name
@@ -450,7 +461,8 @@ class RunningNode:
         except Exception:
             self._shutdown_rclpy()
             raise
-        self.executor = MultiThreadedExecutor(num_threads=2, context=context)
+        # 4 threads: a FollowJointTrajectory goal holds one for its duration (two while one preempts another).
+        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
         self._spinning = True
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name="armangle_ik_executor", daemon=True)

@@ -1,0 +1,305 @@
+"""Joint trajectories into the node: the `joint_trajectory` topic and the FollowJointTrajectory action server
+(`~/follow_joint_trajectory` by default, parameter trajectory.action_name), the action MoveIt's simple
+controller manager and ros2_control's joint_trajectory_controller speak.
+
+Checks and timing are joint_trajectory.py's; execution goes through trajectory_executor.py. control_msgs is
+imported guarded: without it (it is not on PyPI) the topic works and the node says at start that the action
+is off.
+
+Goals: every goal is accepted and checked at once, so that a refused one gets its result code
+(INVALID_JOINTS, INVALID_GOAL, OLD_HEADER_TIMESTAMP) and an error_string, and never disturbs the goal being
+executed. A valid goal preempts the one being executed (aborted, "preempted"), as does a joint_trajectory
+message, a target_pose or target_path, disable or estop. While it runs, feedback (desired, actual, error)
+goes out at trajectory.feedback_rate_hz and the path tolerances are checked at the same rate; after the last
+point the goal tolerances must hold within goal_time_tolerance. Cancel stops the arm (the executor's
+controlled stop) and then reports CANCELED. A bridge that leaves ENABLED (FAULT, ESTOP, disable) aborts the
+goal, naming the state and the fault.
+
+Result codes where Jazzy's FollowJointTrajectory has none of its own (preempted, bridge fault, superseded):
+INVALID_GOAL, as joint_trajectory_controller does, with the reason in error_string.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from rclpy.callback_groups import ReentrantCallbackGroup
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from . import joint_trajectory as jt
+from .conversions import seconds_to_duration, stamp_to_ns
+from .report import Report, ReportStatus
+from .trajectory_executor import Execution, WorkerExecutor
+
+#: A header stamp up to this far in the past counts as "now" (the sender's clock and the network).
+PAST_STAMP_GRACE_S = 0.1
+
+
+def load_follow_joint_trajectory() -> tuple[Any | None, str]:
+    """(FollowJointTrajectory action type, "") or (None, why it cannot be imported)."""
+    try:
+        from control_msgs.action import FollowJointTrajectory
+    except ImportError as exc:
+        return None, f"{type(exc).__name__}: {exc}"
+    return FollowJointTrajectory, ""
+
+
+@dataclass
+class _Goal:
+    handle: Any
+    plan: jt.StreamPlan | None = None
+    tolerances: jt.Tolerances | None = None
+    rejected: jt.TrajectoryRejected | None = None
+    preempted_by: str | None = None
+    execution: Execution | None = None
+
+
+class JointTrajectoryInterface:
+    """The topic and the action server on `node`; executes through `executor`; logs through the node."""
+
+    def __init__(self, node, options: jt.TrajectoryOptions, arm, v_max_rad_s: np.ndarray, bridge,
+                 executor: WorkerExecutor, on_report: Callable[[Report], None]) -> None:
+        self.node = node
+        self.options = options
+        self.joint_names = tuple(arm.joint_names)
+        self.lower_rad, self.upper_rad = np.asarray(arm.lower_rad), np.asarray(arm.upper_rad)
+        self.v_max_rad_s = np.asarray(v_max_rad_s, dtype=float)
+        self.bridge = bridge
+        self.executor = executor
+        self.on_report = on_report
+        self._lock = threading.Lock()
+        self._active: _Goal | None = None
+        self._goals: dict[bytes, _Goal] = {}
+        self._closing = False
+        self.group = ReentrantCallbackGroup()     # execute callbacks block for a trajectory's duration
+        node.create_subscription(JointTrajectory, "joint_trajectory", self._on_topic, 10, callback_group=self.group)
+        self.action_type, why = load_follow_joint_trajectory()
+        self.server = None
+        if self.action_type is None:
+            self.status_line = (f"FollowJointTrajectory action OFF: control_msgs cannot be imported ({why}); "
+                                "install ros-jazzy-control-msgs (apt). The joint_trajectory topic works.")
+            return
+        from rclpy.action import ActionServer, CancelResponse, GoalResponse
+
+        self._cancel_accept = CancelResponse.ACCEPT
+        self.server = ActionServer(node, self.action_type, options.action_name, execute_callback=self._execute,
+                                   goal_callback=lambda request: GoalResponse.ACCEPT,
+                                   handle_accepted_callback=self._accepted,
+                                   cancel_callback=lambda handle: self._cancel_accept, callback_group=self.group)
+        self.status_line = f"FollowJointTrajectory action on {self.action_name()}; joint_trajectory topic"
+
+    def action_name(self) -> str:
+        name = self.options.action_name
+        if name.startswith("~"):
+            ns = self.node.get_namespace().rstrip("/")
+            return f"{ns}/{self.node.get_name()}{name[1:]}"
+        return name if name.startswith("/") else f"{self.node.get_namespace().rstrip('/')}/{name}"
+
+    def close(self) -> None:
+        """Stop executing goals (the node shuts down); each is aborted with that reason."""
+        self._closing = True
+        with self._lock:
+            goals = list(self._goals.values())
+        for goal in goals:
+            if goal.execution is not None:
+                goal.execution.stop()
+        if self.server is not None:
+            self.server.destroy()
+
+    # Checks (shared by the topic and the action) ------------------------------------------------------
+    def _plan(self, trajectory) -> jt.StreamPlan:
+        state = self.bridge.state
+        if getattr(state, "name", str(state)) != "ENABLED":
+            fault = self.bridge.last_fault
+            raise jt.TrajectoryRejected(jt.INVALID_GOAL, f"bridge is {getattr(state, 'name', state)}"
+                                        + (f" (last fault: {fault})" if fault else "")
+                                        + "; call the enable service first")
+        traj = jt.trajectory_from_msg(trajectory, self.joint_names, self.lower_rad, self.upper_rad, self.v_max_rad_s)
+        if traj.stamp_ns:
+            late_s = (stamp_to_ns(self.node.get_clock().now().to_msg()) - traj.stamp_ns) * 1e-9
+            if late_s > traj.duration_s:
+                raise jt.TrajectoryRejected(jt.OLD_HEADER_TIMESTAMP, f"header stamp is {late_s:.3f} s old: the "
+                                            f"trajectory ({traj.duration_s:.3f} s) ended before it arrived")
+            if late_s > PAST_STAMP_GRACE_S:
+                raise jt.TrajectoryRejected(jt.OLD_HEADER_TIMESTAMP, f"header stamp is {late_s:.3f} s in the past: "
+                                            "it would start part-way through; stamp it 0 (start now) or later")
+        return jt.plan_stream(traj, self.executor.current_position(), self.executor.sample_period_s, self.lower_rad,
+                              self.upper_rad, self.v_max_rad_s, self.options.start_tolerance_rad, self.joint_names)
+
+    def _start_at_s(self, plan: jt.StreamPlan) -> float | None:
+        if not plan.stamp_ns:
+            return None
+        ahead_s = (plan.stamp_ns - stamp_to_ns(self.node.get_clock().now().to_msg())) * 1e-9
+        return self.executor.clock() + ahead_s if ahead_s > 0 else None
+
+    def _preempt_active(self, by: str) -> None:
+        with self._lock:
+            old, self._active = self._active, None
+        if old is not None:
+            old.preempted_by = by
+
+    # Topic ----------------------------------------------------------------------------------------------
+    def _on_topic(self, msg: JointTrajectory) -> None:
+        try:
+            plan = self._plan(msg)
+        except jt.TrajectoryRejected as exc:
+            self.on_report(Report("input", False, ReportStatus.INVALID_INPUT, f"joint_trajectory rejected: {exc}"))
+            return
+        self._preempt_active("a joint_trajectory message")
+        self.executor.start(plan, self._start_at_s(plan))
+
+    # Action ---------------------------------------------------------------------------------------------
+    def _accepted(self, handle) -> None:
+        goal = _Goal(handle)
+        request = handle.request
+        try:
+            if len(request.multi_dof_trajectory.joint_names) or len(request.multi_dof_trajectory.points):
+                raise jt.TrajectoryRejected(jt.INVALID_JOINTS, "multi_dof_trajectory is not empty: this arm has no "
+                                            f"multi-DOF joints (its joints are {list(self.joint_names)})")
+            comp = [t.joint_name for t in (*request.component_path_tolerance, *request.component_goal_tolerance)]
+            if comp:
+                raise jt.TrajectoryRejected(jt.INVALID_JOINTS, f"component tolerances name multi-DOF joints {comp}; "
+                                            "this arm has none")
+            goal.tolerances = jt.tolerances_from_goal(request, self.joint_names, self.options)
+            goal.plan = self._plan(request.trajectory)
+        except jt.TrajectoryRejected as exc:
+            goal.rejected = exc
+        with self._lock:
+            self._goals[bytes(handle.goal_id.uuid)] = goal
+        if goal.rejected is None:
+            self._preempt_active("a newer goal")
+            with self._lock:
+                self._active = goal
+        handle.execute()
+
+    def _result(self, code: str, text: str):
+        result = self.action_type.Result()
+        result.error_code = int(getattr(self.action_type.Result, code))
+        result.error_string = text
+        return result
+
+    def _execute(self, handle):
+        key = bytes(handle.goal_id.uuid)
+        with self._lock:
+            goal = self._goals.get(key)
+        try:
+            code, text, outcome = self._run(goal) if goal is not None and goal.rejected is None else (
+                goal.rejected.code if goal is not None else jt.INVALID_GOAL,
+                str(goal.rejected) if goal is not None else "unknown goal", "abort")
+        except Exception as exc:  # noqa: BLE001 - an internal error must still end the goal, with its reason
+            code, text, outcome = jt.INVALID_GOAL, f"internal error: {type(exc).__name__}: {exc}", "abort"
+            if goal is not None and goal.execution is not None:
+                goal.execution.stop()
+        finally:
+            with self._lock:
+                self._goals.pop(key, None)
+                if self._active is goal:
+                    self._active = None
+        log = self.node.get_logger()
+        if outcome == "succeed":
+            handle.succeed()
+            log.info(f"follow_joint_trajectory: SUCCEEDED: {text}")
+        elif outcome == "canceled":
+            handle.canceled()
+            log.warning(f"follow_joint_trajectory: CANCELED: {text}")
+        else:
+            handle.abort()
+            log.error(f"follow_joint_trajectory: ABORTED ({code}): {text}")
+        return self._result(code, text)
+
+    def _run(self, goal: _Goal) -> tuple[str, str, str]:
+        """Execute and supervise one valid goal. Returns (result code name, error_string, outcome)."""
+        plan, tol = goal.plan, goal.tolerances
+        names = self.joint_names
+        if tol.acceleration_ignored:
+            self.node.get_logger().warning(f"follow_joint_trajectory: acceleration tolerances of "
+                                           f"{list(tol.acceleration_ignored)} are not checked (the controller "
+                                           "reports no acceleration)")
+        execution = goal.execution = self.executor.start(plan, self._start_at_s(plan))
+        period_s = 1.0 / self.options.feedback_rate_hz
+        final_q = plan.trajectory.q_rad[-1]
+        clock = self.executor.clock
+        next_tick = clock()
+        while True:
+            stopped = self._stop_reason(goal, execution)
+            if stopped is not None:
+                return stopped
+            if execution.started.is_set():
+                t = clock() - execution.t0_s
+                desired = plan.trajectory.at(t)
+                measured = self.executor.measured()
+                if measured is not None:
+                    self._publish_feedback(goal.handle, t, desired, measured)
+                    if t <= plan.duration_s:
+                        bad = jt.path_violation(tol, names, desired[0], desired[1], measured[0], measured[1], t)
+                        if bad is not None:
+                            self._stop(execution)
+                            return jt.PATH_TOLERANCE_VIOLATED, f"{bad}; stopped", "abort"
+                    else:
+                        bad = jt.goal_violation(tol, names, final_q, measured[0], measured[1])
+                        if bad is None:
+                            return "SUCCESSFUL", (f"trajectory of {plan.duration_s:.3f} s done, every joint within "
+                                                  f"its goal tolerance {t - plan.duration_s:.3f} s after its end"), \
+                                "succeed"
+                        if t > plan.duration_s + tol.goal_time_s:
+                            return jt.GOAL_TOLERANCE_VIOLATED, (f"{bad}, {t - plan.duration_s:.3f} s after the "
+                                                                f"trajectory's end (goal_time_tolerance "
+                                                                f"{tol.goal_time_s:g} s)"), "abort"
+            next_tick += period_s
+            time.sleep(max(0.0, next_tick - clock()))
+            next_tick = max(next_tick, clock() - period_s)
+
+    def _stop(self, execution: Execution, timeout_s: float = 2.0) -> None:
+        execution.stop()
+        execution.done.wait(timeout_s)
+
+    def _stop_reason(self, goal: _Goal, execution: Execution) -> tuple[str, str, str] | None:
+        """Why this goal must end now (cancel, preemption, bridge state, its stream ended early), or None."""
+        if goal.handle.is_cancel_requested:
+            self._stop(execution)
+            where = self.executor.current_position()
+            at = "" if where is None else f" at {np.array2string(where, precision=4)} rad"
+            return "SUCCESSFUL", f"cancelled by the client: the arm stopped{at}", "canceled"
+        if goal.preempted_by is not None:
+            return jt.INVALID_GOAL, f"preempted by {goal.preempted_by}", "abort"
+        if self._closing:
+            self._stop(execution)
+            return jt.INVALID_GOAL, "the node is shutting down", "abort"
+        state = self.bridge.state
+        state_name = getattr(state, "name", str(state))
+        if state_name != "ENABLED":
+            self._stop(execution)
+            fault = self.bridge.last_fault
+            return jt.INVALID_GOAL, (f"bridge {state_name}" + (f": {fault}" if fault else "")
+                                     + "; trajectory aborted, the joints hold where they stopped"), "abort"
+        if execution.done.is_set() and execution.report is not None and not execution.report.ok:
+            return jt.INVALID_GOAL, (f"execution ended early ({execution.report.status}): "
+                                     f"{execution.report.message}"), "abort"
+        return None
+
+    def _publish_feedback(self, handle, t_s: float, desired, measured) -> None:
+        fb = self.action_type.Feedback()
+        fb.header.stamp = self.node.get_clock().now().to_msg()
+        fb.joint_names = list(self.joint_names)
+        q_d, v_d, a_d = desired
+        q_a, v_a = measured
+        fb.desired = _point(q_d, v_d, a_d, t_s)
+        fb.actual = _point(q_a, v_a, None, t_s)
+        fb.error = _point(q_d - q_a, v_d - v_a, None, t_s)
+        handle.publish_feedback(fb)
+
+
+def _point(q, v, a, t_s: float) -> JointTrajectoryPoint:
+    from builtin_interfaces.msg import Duration
+
+    p = JointTrajectoryPoint()
+    p.positions = [float(x) for x in q]
+    p.velocities = [float(x) for x in v]
+    if a is not None:
+        p.accelerations = [float(x) for x in a]
+    p.time_from_start = seconds_to_duration(max(0.0, t_s), Duration())
+    return p

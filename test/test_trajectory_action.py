@@ -1,0 +1,387 @@
+"""FollowJointTrajectory and the joint_trajectory topic, cross-process: the node (with its simulated controller)
+runs in a process of its own (trajectory_node_host.py, fault injection on its stdin), this process is the
+client with a real rclpy ActionClient, as MoveIt's simple controller manager would be.
+
+One node for the module; the tests run in file order and leave the bridge ENABLED (the host's `recover`).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from builtin_interfaces.msg import Duration  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
+from rclpy.action import ActionClient  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
+
+from armangle_ik_ros.can_bridge.protocol import RAD_PER_MDEG  # noqa: E402
+from armangle_ik_ros.kinematics import ArmModel, forward_kinematics  # noqa: E402
+from armangle_ik_ros.kinematics.error_bounds import fk_position_bound_m  # noqa: E402
+from armangle_ik_ros.node.client import NodeClient, wait_for  # noqa: E402
+from armangle_ik_ros.node.conversions import seconds_to_duration  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+ARM = ArmModel.preset("iiwa14")
+NAMES = list(ARM.joint_names)
+ACTION = "/armangle_ik/follow_joint_trajectory"
+# Relaxed CAN timing on a shared 2-core machine, as in test_node_ros.py; the bridge's tests cover its defaults.
+NODE_PARAMS = {"auto_enable": True, "can.channel": "test_trajectory_action", "can.watchdog_ms": 500,
+               "can.feedback_timeout_cycles": 40}
+
+
+def _env(base: dict[str, str]) -> dict[str, str]:
+    env = dict(base)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *[p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]])
+    return env
+
+
+class Host:
+    """The node process: start, send fault-injection commands, read its log."""
+
+    def __init__(self, env: dict[str, str], log_path: Path, params: dict) -> None:
+        self.log_path = log_path
+        self._log = log_path.open("w")
+        host = str(REPO / "test" / "trajectory_node_host.py")
+        self.proc = subprocess.Popen([sys.executable, host, json.dumps(params)], cwd=REPO, env=_env(env),
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, text=True,
+                                     bufsize=1)
+        line = self.proc.stdout.readline()
+        assert line.strip() == "READY", f"node host did not start: {line!r}\n{self.log()}"
+
+    def command(self, text: str) -> str:
+        self.proc.stdin.write(text + "\n")
+        self.proc.stdin.flush()
+        answer = self.proc.stdout.readline().strip()
+        assert answer.startswith("OK"), f"{text}: {answer}\n{self.log()}"
+        return answer
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text()[-4000:]
+
+    def close(self) -> int:
+        try:
+            self.proc.stdin.write("quit\n")
+            self.proc.stdin.flush()
+            rc = self.proc.wait(timeout=30)
+        except (subprocess.TimeoutExpired, BrokenPipeError, OSError):
+            self.proc.kill()
+            rc = self.proc.wait()
+        self._log.close()
+        return rc
+
+
+class Client:
+    """ActionClient + joint_states/feedback recorder, spinning its own executor."""
+
+    def __init__(self, action_type) -> None:
+        self.F = action_type
+        self.node = rclpy.create_node("armangle_ik_trajectory_test_client")
+        self.lock = threading.Lock()
+        self.joint_states: list[JointState] = []
+        self.node.create_subscription(JointState, "joint_states", self._on_js, 50)
+        self.action = ActionClient(self.node, action_type, ACTION)
+        self.topic = self.node.create_publisher(JointTrajectory, "joint_trajectory", 10)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def _on_js(self, msg):
+        with self.lock:
+            self.joint_states.append(msg)
+
+    def q(self) -> np.ndarray:
+        with self.lock:
+            return np.array(self.joint_states[-1].position)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=2.0)
+        self.action.destroy()
+        self.node.destroy_node()
+
+    def send(self, goal, timeout_s: float = 10.0):
+        feedback: list[tuple[float, object]] = []
+        future = self.action.send_goal_async(goal, feedback_callback=lambda m: feedback.append((time.monotonic(),
+                                                                                                 m.feedback)))
+        assert wait_for(future.done, timeout_s), "goal not answered"
+        handle = future.result()
+        assert handle.accepted, "the server accepts every goal and answers with a result code"
+        return handle, feedback
+
+    def result(self, handle, timeout_s: float = 30.0):
+        future = handle.get_result_async()
+        assert wait_for(future.done, timeout_s), "no result"
+        return future.result()
+
+    def run(self, goal, timeout_s: float = 30.0):
+        handle, feedback = self.send(goal)
+        res = self.result(handle, timeout_s)
+        return res.status, res.result, feedback
+
+
+def trajectory(points: list[tuple[float, np.ndarray]], names=NAMES, velocities=None) -> JointTrajectory:
+    msg = JointTrajectory()
+    msg.joint_names = list(names)
+    for k, (t, q) in enumerate(points):
+        p = JointTrajectoryPoint()
+        p.positions = [float(x) for x in q]
+        if velocities is not None:
+            p.velocities = [float(x) for x in velocities[k]]
+        p.time_from_start = seconds_to_duration(t, Duration())
+        msg.points.append(p)
+    return msg
+
+
+def _target(k: float) -> np.ndarray:
+    return ARM.mid_rad + k * ARM.half_range_rad * np.array([1, 0.5, -1, 1, 0.5, -0.5, 1.0])
+
+
+@pytest.fixture(scope="module")
+def system(control_msgs_env, tmp_path_factory):
+    from control_msgs.action import FollowJointTrajectory
+
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    host = Host(control_msgs_env, tmp_path_factory.mktemp("trajectory") / "node.log", NODE_PARAMS)
+    context_ok = not rclpy.ok()
+    if context_ok:
+        rclpy.init()
+    client = Client(FollowJointTrajectory)
+    try:
+        assert client.action.wait_for_server(timeout_sec=30.0), "no action server\n" + host.log()
+        assert wait_for(lambda: len(client.joint_states) > 0, 20.0), "no joint_states\n" + host.log()
+        yield host, client
+    finally:
+        client.close()
+        if context_ok:
+            rclpy.shutdown()
+        rc = host.close()
+    assert rc == 0, host.log()
+
+
+def _goal(F, points, **kw):
+    goal = F.Goal()
+    goal.trajectory = trajectory(points, **{k: v for k, v in kw.items() if k in ("names", "velocities")})
+    return goal
+
+
+def test_goal_succeeds_and_fk_of_measured_joints_matches(system):
+    host, client = system
+    F = client.F
+    q_mid, q_end = _target(0.15), _target(0.3)
+    # Positions and velocities, as MoveIt sends them: cubic segments through the points.
+    v_mid = (q_end - client.q()) / 2.0
+    goal = _goal(F, [(1.0, q_mid), (2.0, q_end)], velocities=[v_mid, np.zeros(7)])
+    # A tight goal tolerance, so that success means the measured joints are at the last point.
+    tol = 2 * RAD_PER_MDEG
+    for name in NAMES:
+        goal.goal_tolerance.append(_tolerance(name, tol))
+    t0 = time.monotonic()
+    status, result, feedback = client.run(goal)
+    assert status == 4 and result.error_code == F.Result.SUCCESSFUL, (status, result.error_string, host.log())
+    q_meas = client.q()
+    assert np.max(np.abs(q_meas - q_end)) <= tol + RAD_PER_MDEG       # joint_states lag one message at most
+    # FK of the measured joints matches FK of the last point within what the joint error allows.
+    err = np.linalg.norm(forward_kinematics(ARM, q_meas)[:3, 3] - forward_kinematics(ARM, q_end)[:3, 3])
+    assert err <= fk_position_bound_m(ARM, q_end, tol + RAD_PER_MDEG) + 1e-9, err
+    # Feedback at >= 10 Hz while it ran, each with desired, actual and error = desired - actual.
+    times = np.array([t for t, _ in feedback])
+    assert len(times) >= 10 * 2.0 * 0.9, len(times)
+    assert np.max(np.diff(times)) <= 0.25, np.max(np.diff(times))
+    for _, fb in feedback:
+        assert list(fb.joint_names) == NAMES
+        d, a, e = (np.array(p.positions) for p in (fb.desired, fb.actual, fb.error))
+        np.testing.assert_allclose(e, d - a, atol=1e-12)
+    # The desired positions pass through the trajectory's points at their times.
+    fb_t = np.array([fb.desired.time_from_start.sec + 1e-9 * fb.desired.time_from_start.nanosec for _, fb in feedback])
+    last = [fb for (_, fb), t in zip(feedback, fb_t, strict=True) if t >= 2.0]
+    assert last and np.allclose(last[0].desired.positions, q_end, atol=1e-12)
+    assert time.monotonic() - t0 >= 2.0
+
+
+def _tolerance(name: str, position: float, velocity: float = 0.0):
+    from control_msgs.msg import JointTolerance
+
+    return JointTolerance(name=name, position=float(position), velocity=float(velocity), acceleration=0.0)
+
+
+def test_each_invalid_goal_gets_its_code_and_moves_nothing(system):
+    host, client = system
+    F = client.F
+    q_now = client.q()
+    q1 = _target(0.2)
+    over = q1.copy()
+    over[3] = ARM.upper_rad[3] + 0.05
+    old = _goal(F, [(0.5, q1)])
+    old.trajectory.header.stamp = client.node.get_clock().now().to_msg()
+    old.trajectory.header.stamp.sec -= 10
+    late = _goal(F, [(1.0, q1)])                              # stamped 0.5 s ago: it would start part-way
+    late.trajectory.header.stamp = (client.node.get_clock().now() - rclpy.duration.Duration(seconds=0.5)).to_msg()
+    unknown_tol = _goal(F, [(1.0, q1)])
+    unknown_tol.path_tolerance.append(_tolerance("elbow", 0.1))
+    cases = [
+        ("unknown joint", _goal(F, [(1.0, q1)], names=[*NAMES[:6], "wrist"]), F.Result.INVALID_JOINTS, "unknown joint"),
+        ("missing joint", _goal_missing(F, q1), F.Result.INVALID_JOINTS, "missing joint"),
+        ("unknown tolerance joint", unknown_tol, F.Result.INVALID_JOINTS, "elbow"),
+        ("times not increasing", _goal(F, [(1.0, q1), (1.0, q1)]), F.Result.INVALID_GOAL, "times must increase"),
+        ("outside the limits", _goal(F, [(1.0, over)]), F.Result.INVALID_GOAL, "outside its limits"),
+        ("too fast", _goal(F, [(0.05, _target(0.5))]), F.Result.INVALID_GOAL, "too fast"),
+        ("no points", _goal(F, []), F.Result.INVALID_GOAL, "no points"),
+        ("start not here", _goal(F, [(0.0, q1), (1.0, q1)]), F.Result.INVALID_GOAL, "starts at t = 0"),
+        ("old stamp", old, F.Result.OLD_HEADER_TIMESTAMP, "ended before it arrived"),
+        ("late stamp", late, F.Result.OLD_HEADER_TIMESTAMP, "in the past"),
+    ]
+    for name, goal, code, words in cases:
+        status, result, feedback = client.run(goal)
+        assert status == 6, f"{name}: status {status}"                      # ABORTED
+        assert result.error_code == code, f"{name}: {result.error_code} {result.error_string}"
+        assert words in result.error_string, f"{name}: {result.error_string}"
+        assert not feedback, name
+    time.sleep(0.3)
+    assert np.max(np.abs(client.q() - q_now)) <= RAD_PER_MDEG, "a refused goal moved the arm"
+
+
+def _goal_missing(F, q1):
+    goal = _goal(F, [(1.0, q1[:6])], names=NAMES[:6])
+    return goal
+
+
+def test_cancel_stops_the_arm(system):
+    host, client = system
+    F = client.F
+    q_start, q_end = client.q(), _target(-0.3)
+    handle, feedback = client.send(_goal(F, [(4.0, q_end)]))
+    assert wait_for(lambda: len(feedback) >= 10, 10.0)
+    moving = np.array(feedback[-1][1].actual.velocities)
+    assert np.max(np.abs(moving)) > 0.05, "the arm should be moving when cancelled"
+    cancel = handle.cancel_goal_async()
+    assert wait_for(cancel.done, 5.0)
+    res = client.result(handle)
+    assert res.status == 5, (res.status, res.result.error_string)                       # CANCELED
+    assert "cancelled" in res.result.error_string
+    # Stopped part-way: neither at the start nor at the end, and it stays there.
+    time.sleep(0.5)
+    q_stop = client.q()
+    time.sleep(0.5)
+    assert np.max(np.abs(client.q() - q_stop)) <= RAD_PER_MDEG
+    assert np.max(np.abs(q_stop - q_end)) > 0.1 and np.max(np.abs(q_stop - q_start)) > 0.05
+    assert len(feedback) < 4.0 * 20 * 0.6
+
+
+def test_new_goal_preempts_the_old_one(system):
+    host, client = system
+    F = client.F
+    first, _ = client.send(_goal(F, [(4.0, _target(0.3))]))
+    time.sleep(0.8)
+    q_end = _target(0.1)
+    second, _ = client.send(_goal(F, [(2.5, q_end)]))
+    res1 = client.result(first)
+    assert res1.status == 6 and "preempted by a newer goal" in res1.result.error_string, res1.result.error_string
+    res2 = client.result(second)
+    assert res2.status == 4 and res2.result.error_code == F.Result.SUCCESSFUL, res2.result.error_string
+    assert np.max(np.abs(client.q() - q_end)) <= 0.002 + RAD_PER_MDEG
+
+
+def test_slowed_joint_violates_the_path_tolerance(system):
+    host, client = system
+    F = client.F
+    q_end = _target(-0.2)
+    goal = _goal(F, [(3.0, q_end)])
+    goal.path_tolerance.append(_tolerance(NAMES[3], 0.05))
+    host.command("slow 4 0.1")            # joint 4 at a tenth of its speed, reporting no fault
+    try:
+        status, result, feedback = client.run(goal)
+    finally:
+        host.command("recover")
+    assert status == 6 and result.error_code == F.Result.PATH_TOLERANCE_VIOLATED, result.error_string
+    assert f"joint {NAMES[3]} position error" in result.error_string and "0.05 rad" in result.error_string
+    # It was caught within a feedback period or two of the error passing 0.05 rad.
+    errors = [abs(fb.error.positions[3]) for _, fb in feedback]
+    assert max(errors[:-1]) <= 0.05 and len(feedback) < 3.0 * 20
+
+
+def test_stuck_joint_violates_the_goal_tolerance_after_goal_time(system):
+    host, client = system
+    F = client.F
+    q_start = client.q()
+    q_end = q_start.copy()
+    q_end[5] += 0.2
+    goal = _goal(F, [(1.0, q_end)])
+    goal.path_tolerance.append(_tolerance(NAMES[5], -1.0))     # no path check on this joint: the goal catches it
+    goal.goal_time_tolerance = seconds_to_duration(0.7, Duration())
+    host.command("slow 6 0.0")
+    try:
+        t0 = time.monotonic()
+        status, result, feedback = client.run(goal)
+        elapsed = time.monotonic() - t0
+    finally:
+        host.command("recover")
+    assert status == 6 and result.error_code == F.Result.GOAL_TOLERANCE_VIOLATED, result.error_string
+    assert f"joint {NAMES[5]} position error" in result.error_string
+    assert "goal_time_tolerance 0.7 s" in result.error_string
+    assert 1.0 + 0.7 <= elapsed <= 1.0 + 0.7 + 2.0
+
+
+def test_bridge_fault_aborts_with_the_fault(system):
+    host, client = system
+    F = client.F
+    handle, feedback = client.send(_goal(F, [(3.0, _target(0.25))]))
+    assert wait_for(lambda: len(feedback) >= 5, 10.0)
+    host.command("fault 3")
+    try:
+        res = client.result(handle)
+    finally:
+        host.command("recover")
+    assert res.status == 6, res.result.error_string
+    assert "bridge FAULT" in res.result.error_string and "joint 3" in res.result.error_string, res.result.error_string
+
+
+def test_joint_trajectory_topic(system, tmp_path):
+    host, client = system
+    q_end = _target(0.05)
+    diag = NodeClient("armangle_ik_trajectory_topic_watch")
+    try:
+        assert wait_for(lambda: client.topic.get_subscription_count() > 0, 10.0)
+        seq = diag.last_report_seq()
+        bad = trajectory([(1.0, q_end)], names=[*NAMES[:6], "wrist"])
+        client.topic.publish(bad)
+        status = diag.wait_report(seq, lambda s: s.level == DiagnosticStatus.ERROR, 10.0)
+        assert status is not None and "joint_trajectory rejected" in status.message and "wrist" in status.message
+        client.topic.publish(trajectory([(1.5, q_end)]))
+        assert wait_for(lambda: np.max(np.abs(client.q() - q_end)) <= RAD_PER_MDEG, 15.0), client.q() - q_end
+        done = diag.wait_report(seq, lambda s: "joint trajectory of" in s.message and "streamed" in s.message, 10.0)
+        assert done is not None and done.level == DiagnosticStatus.OK
+    finally:
+        diag.close()
+
+
+def test_without_control_msgs_the_node_says_the_action_is_off(control_msgs_env, tmp_path):
+    # control_msgs is importable here (apt or the stand-in): the node process is started with it blocked.
+    code = ("import importlib.abc, sys\n"
+            "class NoControlMsgs(importlib.abc.MetaPathFinder):\n"
+            "    def find_spec(self, name, path, target=None):\n"
+            "        if name.split('.')[0] == 'control_msgs':\n"
+            "            raise ImportError('control_msgs blocked by the test')\n"
+            "sys.meta_path.insert(0, NoControlMsgs())\n"
+            "from armangle_ik_ros.node.ik_node import main\n"
+            "sys.exit(main(['ik_node', '--duration-s', '1.0', '--ros-args', '-p', 'can.channel:=no_control_msgs']))\n")
+    log = tmp_path / "node.log"
+    with log.open("w") as out:
+        proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=_env(control_msgs_env), stdout=out,
+                              stderr=subprocess.STDOUT, timeout=120)
+    text = log.read_text()
+    assert proc.returncode == 0, text[-3000:]
+    assert "FollowJointTrajectory action OFF: control_msgs cannot be imported" in text, text[-3000:]
+    assert "[WARN]" in text

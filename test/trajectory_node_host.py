@@ -1,0 +1,50 @@
+"""The node in a process of its own for the FollowJointTrajectory tests, with the simulator's fault injection
+on its standard input (the simulator is a peer on the node's virtual bus, so it lives in this process).
+
+    python test/trajectory_node_host.py '{"auto_enable": true, ...}'
+    stdin:  slow JOINT FACTOR | fault JOINT | recover | quit        stdout: READY, then OK/ERR per command
+"""
+from __future__ import annotations
+
+import json
+import sys
+import traceback
+
+from armangle_ik_ros.node.ik_node import RunningNode
+
+
+def main() -> int:
+    params = json.loads(sys.argv[1]) if len(sys.argv) > 1 else {}
+    running = RunningNode(params)
+    node, sim = running.node, running.node.simulator
+    print("READY", flush=True)
+    try:
+        for line in sys.stdin:
+            words = line.split()
+            if not words:
+                continue
+            try:
+                if words[0] == "quit":
+                    break
+                if words[0] == "slow":
+                    sim.slow_joint(int(words[1]), float(words[2]))
+                elif words[0] == "fault":
+                    sim.inject_error(int(words[1]))
+                elif words[0] == "recover":
+                    sim.clear_injections()
+                    if node.bridge.state.name != "ENABLED":
+                        node.worker.cancel()
+                        node.bridge.clear_fault()
+                        node.bridge.enable(timeout_s=5.0)
+                else:
+                    raise ValueError(f"unknown command {words[0]!r}")
+                print(f"OK {node.bridge.state.name}", flush=True)
+            except Exception:  # noqa: BLE001 - tell the test, keep serving
+                print("ERR " + traceback.format_exc().replace("\n", " | "), flush=True)
+    finally:
+        running.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
