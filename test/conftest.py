@@ -30,12 +30,16 @@ def control_msgs_env():
     """control_msgs' FollowJointTrajectory importable in this process and in the processes it starts: apt's
     on a ROS machine, else the stand-in that tools/build_control_msgs.py builds (once; cached in
     build/control_msgs/). Returns the environment for child processes."""
+    import importlib.util
     import sys
     from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
-    import build_control_msgs as build
-
+    # Loaded by path: tools/ on sys.path would make tools/control_msgs/ a namespace package named control_msgs.
+    spec = importlib.util.spec_from_file_location(
+        "build_control_msgs", Path(__file__).resolve().parent.parent / "tools" / "build_control_msgs.py")
+    build = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = build
+    spec.loader.exec_module(build)
     if build.system_package_available():
         return dict(os.environ)
     try:

@@ -142,6 +142,10 @@ def system_package_available() -> bool:
     try:
         from control_msgs.action import FollowJointTrajectory  # noqa: F401
     except ImportError:
+        # Forget what the failed import cached (e.g. a namespace package), so that a later import after
+        # activate() finds the built package.
+        for name in [m for m in sys.modules if m == PACKAGE or m.startswith(PACKAGE + ".")]:
+            del sys.modules[name]
         return False
     return True
 
