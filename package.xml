@@ -22,6 +22,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>tf2_ros</exec_depend>
+  <!-- FollowJointTrajectory action (imported guarded: without it the node runs and says the action is off) -->
+  <exec_depend>control_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <!-- cantools is not packaged for Ubuntu; rosdep installs it with pip. -->
