@@ -9,14 +9,14 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Duration
+from builtin_interfaces.msg import Time
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from armangle_ik_ros.kinematics import ArmModel
 from armangle_ik_ros.node import joint_trajectory as jt
-from armangle_ik_ros.node.conversions import seconds_to_duration
+from armangle_ik_ros.node.conversions import fill_joint_trajectory, seconds_to_duration
 from armangle_ik_ros.node.parameters import ParameterError, default_values, params_from_values
 
 ARM = ArmModel.preset("iiwa14")
@@ -25,17 +25,11 @@ VMAX = ARM.velocity_limit_rad_s
 OPTIONS = params_from_values({}).trajectory
 
 
-def _msg(points, names=NAMES, velocities=None, stamp_ns=0):
-    msg = JointTrajectory()
-    msg.joint_names = list(names)
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-    for k, (t, q) in enumerate(points):
-        p = JointTrajectoryPoint()
-        p.positions = [float(x) for x in q]
-        if velocities is not None:
-            p.velocities = [float(x) for x in velocities[k]]
-        p.time_from_start = seconds_to_duration(t, Duration())
-        msg.points.append(p)
+def _msg(points, names=NAMES, velocities=None):
+    """A JointTrajectory of (time_from_start_s, positions) points, optionally with velocities."""
+    msg = fill_joint_trajectory(JointTrajectory(), names, Time(), "", [q for _, q in points], [t for t, _ in points])
+    for p, v in zip(msg.points, [] if velocities is None else velocities, strict=velocities is not None):
+        p.velocities = [float(x) for x in v]
     return msg
 
 

@@ -19,18 +19,18 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from builtin_interfaces.msg import Duration  # noqa: E402
+from builtin_interfaces.msg import Duration, Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from armangle_ik_ros.can_bridge.protocol import RAD_PER_MDEG  # noqa: E402
 from armangle_ik_ros.kinematics import ArmModel, forward_kinematics  # noqa: E402
 from armangle_ik_ros.kinematics.error_bounds import fk_position_bound_m  # noqa: E402
 from armangle_ik_ros.node.client import NodeClient, wait_for  # noqa: E402
-from armangle_ik_ros.node.conversions import seconds_to_duration  # noqa: E402
+from armangle_ik_ros.node.conversions import fill_joint_trajectory, seconds_to_duration  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 ARM = ArmModel.preset("iiwa14")
@@ -133,15 +133,10 @@ class Client:
 
 
 def trajectory(points: list[tuple[float, np.ndarray]], names=NAMES, velocities=None) -> JointTrajectory:
-    msg = JointTrajectory()
-    msg.joint_names = list(names)
-    for k, (t, q) in enumerate(points):
-        p = JointTrajectoryPoint()
-        p.positions = [float(x) for x in q]
-        if velocities is not None:
-            p.velocities = [float(x) for x in velocities[k]]
-        p.time_from_start = seconds_to_duration(t, Duration())
-        msg.points.append(p)
+    """A JointTrajectory of (time_from_start_s, positions) points, optionally with velocities."""
+    msg = fill_joint_trajectory(JointTrajectory(), names, Time(), "", [q for _, q in points], [t for t, _ in points])
+    for p, v in zip(msg.points, [] if velocities is None else velocities, strict=velocities is not None):
+        p.velocities = [float(x) for x in v]
     return msg
 
 
