@@ -261,7 +261,9 @@ def test_worker_streams_joint_setpoints_on_time_and_stops_on_request():
         n0 = len(bridge.sent)
         done.clear()
         token = w.submit_joints(q[::-1], np.arange(21) * 0.05, on_done=lambda r: (reports.append(r), done.set()))
-        time.sleep(0.2)
+        deadline = time.monotonic() + 10.0
+        while len(bridge.sent) < n0 + 2 and time.monotonic() < deadline:
+            time.sleep(0.005)
         w.stop_job(object())
         w.stop_job(token)
         assert done.wait(5.0) and reports[-1].status == "CANCELLED"
@@ -303,19 +305,30 @@ def test_simulator_slowed_and_stuck_joint():
             sim.slow_joint(2, 0.1)
             sim.slow_joint(5, 0.0)
             target = q0 + 0.2
+            t0 = time.monotonic()
             bridge.command(target)
-            time.sleep(0.6)
-            q = sim.position_rad()
-            assert abs(q[0] - target[0]) < 1e-3                       # a healthy joint got there
-            assert 0.0 < q[1] - q0[1] <= 0.1 * VMAX[1] * 0.6 + 1e-3   # a tenth of its speed
-            assert abs(q[4] - q0[4]) < 1e-9                            # stuck
-            assert bridge.state.name == "ENABLED"                      # and nothing tells the bridge
+            deadline = t0 + 10.0
+            while abs(sim.position_rad()[0] - target[0]) > 1e-4 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            q, elapsed = sim.position_rad(), time.monotonic() - t0
+            assert abs(q[0] - target[0]) <= 1e-4                             # a healthy joint got there
+            assert 0.0 < q[1] - q0[1] <= 0.1 * VMAX[1] * elapsed + 1e-3     # a tenth of its speed at most
+            assert abs(q[4] - q0[4]) < 1e-9                                   # stuck
+            assert bridge.state.name == "ENABLED", bridge.last_fault          # and nothing tells the bridge
             sim.clear_injections()
-            time.sleep(0.6)
-            assert np.max(np.abs(sim.position_rad() - target)) < 1e-3
+            while np.max(np.abs(sim.position_rad() - target)) > 1e-4 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert np.max(np.abs(sim.position_rad() - target)) <= 1e-4
             with pytest.raises(ValueError):
                 sim.slow_joint(1, 1.5)
     finally:
         sim.stop()
         sim_bus.shutdown()
         bus.shutdown()
+
+
+def test_a_single_point_here_is_one_sample():
+    q_here = _q(0.1)
+    plan = _plan(_msg([(0.0, q_here)]), q_here)
+    assert plan.duration_s == 0.0 and plan.sample_t_s.tolist() == [0.0]
+    np.testing.assert_array_equal(plan.sample_q_rad, [q_here])

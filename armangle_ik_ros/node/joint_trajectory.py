@@ -334,7 +334,7 @@ def plan_stream(traj: JointTrajectoryInput, q_start_rad, dt_s: float, lower_rad,
                                                    f"({off[j]:.6g} rad away, start tolerance {start_tolerance_rad:g}"
                                                    " rad); start at the current position or later than t = 0")
     timed = TimedTrajectory(t, q, v)
-    n = max(1, int(math.ceil(timed.duration_s / dt_s - 1e-9)))
+    n = int(math.ceil(timed.duration_s / dt_s - 1e-9))     # 0 for a single point at t = 0: one sample
     ts = np.minimum(np.arange(n + 1) * dt_s, timed.duration_s)
     qs = timed.at(ts)[0]
     qs[-1] = q[-1]

@@ -99,14 +99,17 @@ class JointTrajectoryInterface:
             return f"{ns}/{self.node.get_name()}{name[1:]}"
         return name if name.startswith("/") else f"{self.node.get_namespace().rstrip('/')}/{name}"
 
-    def close(self) -> None:
-        """Stop executing goals (the node shuts down); each is aborted with that reason."""
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop executing goals (the node shuts down): each is aborted with that reason, then the server goes."""
         self._closing = True
         with self._lock:
             goals = list(self._goals.values())
         for goal in goals:
             if goal.execution is not None:
                 goal.execution.stop()
+        deadline = time.monotonic() + timeout_s
+        while self._goals and time.monotonic() < deadline:     # their execute callbacks answer first
+            time.sleep(0.01)
         if self.server is not None:
             self.server.destroy()
 
