@@ -190,9 +190,12 @@ class JointTrajectoryInterface:
         with self._lock:
             goal = self._goals.get(key)
         try:
-            code, text, outcome = self._run(goal) if goal is not None and goal.rejected is None else (
-                goal.rejected.code if goal is not None else jt.INVALID_GOAL,
-                str(goal.rejected) if goal is not None else "unknown goal", "abort")
+            if goal is None:
+                code, text, outcome = jt.INVALID_GOAL, "unknown goal", "abort"
+            elif goal.rejected is not None:
+                code, text, outcome = goal.rejected.code, str(goal.rejected), "abort"
+            else:
+                code, text, outcome = self._run(goal)
         except Exception as exc:  # noqa: BLE001 - an internal error must still end the goal, with its reason
             code, text, outcome = jt.INVALID_GOAL, f"internal error: {type(exc).__name__}: {exc}", "abort"
             if goal is not None and goal.execution is not None:
