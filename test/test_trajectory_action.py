@@ -371,11 +371,13 @@ def test_joint_trajectory_topic(system, tmp_path):
     diag = NodeClient("armangle_ik_trajectory_topic_watch")
     try:
         assert wait_for(lambda: client.topic.get_subscription_count() > 0, 10.0)
+        # The node re-publishes its last report every second: take the sequence number it has reached first.
+        assert wait_for(lambda: diag.last_report_seq() > 0, 10.0)
         seq = diag.last_report_seq()
         bad = trajectory([(1.0, q_end)], names=[*NAMES[:6], "wrist"])
         client.topic.publish(bad)
-        status = diag.wait_report(seq, lambda s: s.level == DiagnosticStatus.ERROR, 10.0)
-        assert status is not None and "joint_trajectory rejected" in status.message and "wrist" in status.message
+        status = diag.wait_report(seq, lambda s: "joint_trajectory rejected" in s.message, 10.0)
+        assert status is not None and status.level == DiagnosticStatus.ERROR and "wrist" in status.message
         client.topic.publish(trajectory([(1.5, q_end)]))
         assert wait_for(lambda: np.max(np.abs(client.q() - q_end)) <= RAD_PER_MDEG, 15.0), client.q() - q_end
         done = diag.wait_report(seq, lambda s: "joint trajectory of" in s.message and "streamed" in s.message, 10.0)
