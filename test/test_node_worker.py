@@ -178,6 +178,25 @@ def test_too_fast_path_is_retimed_or_rejected(arm, policy):
         w.stop()
 
 
+def test_a_bridge_fault_ends_a_streaming_path_at_once(arm):
+    """A faulted bridge stops stepping its reference (path_progress keeps the last sample): the worker must report the
+    fault and be free for the next target, not wait for the path's end."""
+    bridge = FakeBridge()
+    w, reports, commands = _worker(arm, bridge)
+    try:
+        w.submit_path(_path_poses(arm, 5), np.full(5, 0.5))        # 0.5 s per point: a 2 s path
+        assert _wait(lambda: len(commands) == 1)
+        t0 = time.monotonic()
+        bridge.state = type("State", (), {"name": "FAULT"})()
+        bridge.last_fault = "joint 3: reports fault (error OVERCURRENT)"
+        assert _wait(lambda: w.idle(), 1.0), "the worker still watches a path that no longer streams"
+        assert time.monotonic() - t0 < 1.0
+        last = reports[-1]
+        assert last.status == "BRIDGE_REFUSED" and "bridge FAULT (joint 3" in last.message and not last.ok
+    finally:
+        w.stop()
+
+
 def test_refused_command_is_reported_and_not_published(arm):
     bridge = FakeBridge(refuse=True)
     w, reports, commands = _worker(arm, bridge)

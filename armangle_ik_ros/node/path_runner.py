@@ -307,8 +307,12 @@ class MotionWorker:
             if self._cancel.wait(period):
                 self._cancelled(rep, published, n)
                 return
+            # A bridge that stops streaming (FAULT, ESTOP) no longer steps its reference: path_progress would keep
+            # the last sample, and this loop would wait until the next target (then report the path cancelled).
+            if getattr(self.bridge.state, "name", str(self.bridge.state)) != "ENABLED":
+                break
             k = self.bridge.path_progress(path_id)
-            if k is None:                            # finished, or streaming stopped
+            if k is None:                            # finished
                 break
             while published < n and point_sample[published] <= k:
                 self._published(q[published])
