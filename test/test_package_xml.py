@@ -14,7 +14,7 @@ ROSDEP_KEY = {
     "rclpy": "rclpy", "rcl_interfaces": "rcl_interfaces", "builtin_interfaces": "builtin_interfaces",
     "ament_index_python": "ament_index_python", "std_msgs": "std_msgs", "geometry_msgs": "geometry_msgs",
     "sensor_msgs": "sensor_msgs", "nav_msgs": "nav_msgs", "trajectory_msgs": "trajectory_msgs",
-    "diagnostic_msgs": "diagnostic_msgs", "std_srvs": "std_srvs", "tf2_ros": "tf2_ros",
+    "diagnostic_msgs": "diagnostic_msgs", "std_srvs": "std_srvs", "tf2_ros": "tf2_ros", "control_msgs": "control_msgs",
     "launch": "launch", "launch_ros": "launch_ros",
     "numpy": "python3-numpy", "can": "python3-can", "cantools": "python3-cantools-pip", "yaml": "python3-yaml",
     "matplotlib": "python3-matplotlib", "scipy": "python3-scipy",
