@@ -56,7 +56,6 @@
     run_duration_s: 0.0          # 0 = run until shut down
     trajectory:                  # the joint_trajectory topic and the FollowJointTrajectory action
       action_name: ~/follow_joint_trajectory
-      stream_rate_hz: 100.0      # samples streamed per second
       feedback_rate_hz: 20.0     # action feedback and tolerance checks, >= 10
       path_tolerance_rad: 0.1    # defaults where a goal gives none (0) per joint; -1 in a goal = unchecked
       goal_tolerance_rad: 0.002

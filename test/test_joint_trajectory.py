@@ -1,5 +1,7 @@
-"""Joint trajectories without a ROS graph: checks and their codes, tolerances, timing and samples
-(node/joint_trajectory.py), the worker's joint stream (path_runner.MotionWorker.submit_joints) and the
+"""Joint trajectories without a ROS graph: checks and their codes, tolerances, the points to time
+(node/joint_trajectory.py); their timing by the motion layer (trajectory_executor.MotionExecutor.time); the worker's
+joint-trajectory job (path_runner.MotionWorker.submit_joint_trajectory) against a recording bridge and against the
+real bridge and simulator on a virtual bus (the wire within the limits, a controlled stop, a FAULT); the
 simulator's slowed / stuck joint."""
 from __future__ import annotations
 
@@ -10,8 +12,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from trajectory_msgs.msg import JointTrajectory
 
 from armangle_ik_ros.kinematics import ArmModel
@@ -133,160 +133,344 @@ def test_violations_name_the_worst_joint():
     assert f"joint {NAMES[2]} velocity" in jt.goal_violation(tol, NAMES, desired, desired, moving)
 
 
-@settings(max_examples=30, deadline=None)
-@given(st.lists(st.floats(0.05, 1.0), min_size=2, max_size=6), st.integers(0, 2**31 - 1))
-def test_hermite_segments_pass_through_points_with_their_velocities(steps, seed):
-    rng = np.random.default_rng(seed)
-    t = np.concatenate([[0.0], np.cumsum(steps)])
-    q = rng.uniform(-1, 1, (len(t), 7))
-    v = rng.uniform(-1, 1, (len(t), 7))
-    timed = jt.TimedTrajectory(t, q, v)
-    qq, vv, _ = timed.at(t)
-    np.testing.assert_allclose(qq, q, atol=1e-12)
-    np.testing.assert_allclose(vv, v, atol=1e-9)
-    # Velocity and acceleration are the derivatives of position (central differences inside segments).
-    tm = 0.5 * (t[:-1] + t[1:])
-    h = 1e-6
-    qa, va, aa = timed.at(tm)
-    np.testing.assert_allclose((timed.at(tm + h)[0] - timed.at(tm - h)[0]) / (2 * h), va, atol=1e-5)
-    np.testing.assert_allclose((timed.at(tm + h)[1] - timed.at(tm - h)[1]) / (2 * h), aa, atol=1e-3)
-    # After the end: at rest at the last point.
-    q_end, v_end, a_end = timed.at(t[-1] + 1.0)
-    np.testing.assert_array_equal(q_end, q[-1])
-    assert not v_end.any() and not a_end.any()
+def _points(msg, q_measured, q_reference=None):
+    return jt.points_to_time(_read(msg), q_measured, q_reference, OPTIONS.start_tolerance_rad, NAMES)
 
 
-def test_positions_only_are_joined_linearly():
-    timed = jt.TimedTrajectory(np.array([0.0, 2.0]), np.vstack([np.zeros(7), np.ones(7)]), None)
-    q, v, a = timed.at(0.5)
-    np.testing.assert_allclose(q, 0.25)
-    np.testing.assert_allclose(v, 0.5)
-    assert not a.any()
-
-
-def _plan(msg, q_start, dt_s=0.01):
-    return jt.plan_stream(_read(msg), q_start, dt_s, ARM.lower_rad, ARM.upper_rad, VMAX, OPTIONS.start_tolerance_rad,
-                          NAMES)
-
-
-def test_stream_starts_where_the_arm_is_and_ends_on_the_last_point():
-    q_here, q_goal = _q(0.0), _q(0.2)
-    plan = _plan(_msg([(1.0, _q(0.1)), (2.0, q_goal)]), q_here)
-    assert plan.prepended_start and plan.duration_s == 2.0
-    np.testing.assert_array_equal(plan.sample_q_rad[0], q_here)
-    np.testing.assert_array_equal(plan.sample_q_rad[-1], q_goal)
-    assert plan.sample_t_s[-1] == 2.0 and np.allclose(np.diff(plan.sample_t_s), 0.01)
-    np.testing.assert_allclose(plan.trajectory.at(1.0)[0], _q(0.1), atol=1e-12)
+def test_points_start_where_the_arm_is():
+    q_meas, q_goal = _q(0.0), _q(0.2)
+    q_ref = q_meas + 1e-4                          # the stream's reference: the servo lags it a little
+    pts = _points(_msg([(1.0, _q(0.1)), (2.0, q_goal)]), q_meas, q_ref)
+    assert pts.prepended_start and pts.time_s.tolist() == [0.0, 1.0, 2.0] and pts.duration_s == 2.0
+    np.testing.assert_array_equal(pts.q_rad[0], q_ref)                  # reached from where the stream is
+    np.testing.assert_array_equal(pts.final_q_rad, q_goal)
+    np.testing.assert_array_equal(_points(_msg([(1.0, q_goal)]), q_meas).q_rad[0], q_meas)   # no stream yet
     # A point at t = 0 must be where the arm is; within start_tolerance_rad it is taken as is.
-    near = q_here + 0.5 * OPTIONS.start_tolerance_rad
-    plan = _plan(_msg([(0.0, near), (1.0, q_goal)]), q_here)
-    assert not plan.prepended_start and np.array_equal(plan.sample_q_rad[0], near)
+    near = q_meas + 0.5 * OPTIONS.start_tolerance_rad
+    pts = _points(_msg([(0.0, near), (1.0, q_goal)]), q_meas, q_ref)
+    assert not pts.prepended_start and np.array_equal(pts.q_rad[0], near) and pts.time_s.tolist() == [0.0, 1.0]
     with pytest.raises(jt.TrajectoryRejected, match="starts at t = 0") as err:
-        _plan(_msg([(0.0, q_here + 2 * OPTIONS.start_tolerance_rad), (1.0, q_goal)]), q_here)
+        _points(_msg([(0.0, q_meas + 2 * OPTIONS.start_tolerance_rad), (1.0, q_goal)]), q_meas, q_ref)
     assert err.value.code == jt.INVALID_GOAL
-
-
-def test_stream_refuses_what_the_arm_cannot_follow():
-    q_here = _q(0.0)
-    # Faster than v_max on the way from the arm's position: the factor it would take is named.
-    far = _q(0.5)
-    need = np.max(np.abs(far - q_here) / VMAX)
-    with pytest.raises(jt.TrajectoryRejected, match="too fast") as err:
-        _plan(_msg([(0.5 * need, far)]), q_here)
-    assert err.value.code == jt.INVALID_GOAL and "from the arm's position" in str(err.value)
-    assert _plan(_msg([(1.1 * need, far)]), q_here).duration_s == pytest.approx(1.1 * need)
-    # Cubic segments that swing past a limit between points: joint 4 passes 2 mrad below its limit still
-    # going up at 0.05 rad/s, and overshoots by about 4 mrad before it turns back.
-    q_low, q_high = q_here.copy(), q_here.copy()
-    q_low[3], q_high[3] = ARM.upper_rad[3] - 0.01, ARM.upper_rad[3] - 0.002
-    v_up = np.zeros(7)
-    v_up[3] = 0.05
-    swing = _msg([(0.0, q_low), (1.0, q_high), (2.0, q_low)], velocities=[np.zeros(7), v_up, np.zeros(7)])
-    with pytest.raises(jt.TrajectoryRejected, match=f"leaves the limits of joint {NAMES[3]}"):
-        _plan(swing, q_low)
     with pytest.raises(jt.TrajectoryRejected, match="not known yet"):
-        _plan(_msg([(1.0, q_high)]), None)
+        _points(_msg([(1.0, q_goal)]), None)
+
+
+# Timing (the motion layer) and the worker's job, against a recording bridge ----------------------------
+class RecordingBridge:
+    """Plays a followed path in wall time, one sample per period, as the stream would; a perfect arm (measured =
+    reference). stop_motion() holds where the path was; a FAULT freezes the reference, as the real bridge's."""
+
+    def __init__(self, q_here):
+        from armangle_ik_ros.can_bridge import CanBridge
+
+        real = CanBridge(None, ARM)                # limits and period only, no bus
+        self.planning_limits, self.limits, self.period_s = real.planning_limits, real.limits, real.period_s
+        self.state, self.last_fault = SimpleNamespace(name="ENABLED"), None
+        self.paths, self.stops, self.targets = [], 0, []
+        self._lock = threading.Lock()
+        self._q = np.array(q_here, dtype=float)
+        self._path = None                          # (id, SampledPath, start time)
+
+    def _sample(self):
+        """Caller holds _lock: the sample being played (updates the hold position at the end)."""
+        if self._path is None:
+            return None
+        path_id, path, t0 = self._path
+        k = int((time.monotonic() - t0) / self.period_s)
+        if self.state.name != "ENABLED":
+            k = self._frozen_k
+        self._frozen_k = k
+        if k >= len(path.q_rad) - 1:
+            self._q, self._path = path.q_rad[-1].copy(), None
+            return None
+        return path_id, k, path
+
+    def follow(self, path):
+        with self._lock:
+            self.paths.append(path)
+            self._path = (len(self.paths), path, time.monotonic())
+            return len(self.paths)
+
+    def path_progress(self, path_id):
+        with self._lock:
+            now = self._sample()
+            return None if now is None or now[0] != path_id else now[1]
+
+    def stop_motion(self):
+        with self._lock:
+            now = self._sample()
+            if now is not None:
+                self._q = now[2].q_rad[now[1]].copy()
+            self._path = None
+            self.stops += 1
+        return 0.0
+
+    def command(self, q):
+        with self._lock:
+            self._path, self._q = None, np.array(q, dtype=float)
+            self.targets.append(self._q.copy())
+
+    def reference(self):
+        from armangle_ik_ros.motion import Mode, Reference
+
+        with self._lock:
+            now = self._sample()
+            zero = np.zeros(7)
+            if now is None:
+                ref = Reference(self._q.copy(), zero, zero, Mode.HOLD, 0)
+            else:
+                path_id, k, path = now
+                ref = Reference(path.q_rad[k], path.v_rad_s[k], path.a_rad_s2[k], Mode.PATH, k, path_id, k)
+        return SimpleNamespace(reference=ref)
+
+    def commanded(self):
+        return self.reference().reference.position_rad
+
+    def measured(self):
+        return SimpleNamespace(position_rad=self.commanded(), velocity_rad_s=np.zeros(7), stamp_s=np.zeros(7))
+
+
+def _worker(bridge, path_timing="retime"):
+    from armangle_ik_ros.node.path_runner import MotionWorker
+    from armangle_ik_ros.node.trajectory_executor import MotionExecutor
+
+    p = params_from_values({})
+    out = SimpleNamespace(reports=[], targets=[], trajectories=[])
+    w = MotionWorker(ARM, p.solver, p.can.v_max_rad_s, bridge, on_report=out.reports.append,
+                     on_command=out.targets.append, on_trajectory=lambda q, t: out.trajectories.append((q, t)),
+                     solver_process=False, path_timing=path_timing)
+    w.start()
+    assert w.ready.wait(120.0)
+    return w, MotionExecutor(w, bridge), out
+
+
+def _wait(pred, timeout_s=10.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not pred():
+        time.sleep(0.005)
+    return pred()
+
+
+def test_stamps_are_kept_when_the_limits_allow_them():
+    from armangle_ik_ros.motion import discrete_ratios
+
+    bridge = RecordingBridge(_q(0.0))
+    w, executor, _ = _worker(bridge)
+    try:
+        timed = executor.time(_read(_msg([(1.0, _q(0.05)), (2.0, _q(0.1))])), OPTIONS.start_tolerance_rad, NAMES)
+        s = timed.sampled
+        assert s.stamps_kept and timed.retime_factor == 1.0 and timed.timing == "stamps kept"
+        np.testing.assert_allclose(s.point_time_s, [0.0, 1.0, 2.0], atol=1e-12)
+        # The samples pass the points at their stamps, start at the reference and end at rest on the last point.
+        np.testing.assert_allclose(s.q_rad[s.point_sample()], [_q(0.0), _q(0.05), _q(0.1)], atol=1e-12)
+        assert not s.v_rad_s[-1].any() and s.duration_s == pytest.approx(2.0)
+        rv, ra = discrete_ratios(s.q_rad, s.dt_s, bridge.planning_limits)
+        assert rv <= 1.0 and ra <= 1.0
+    finally:
+        w.stop()
+
+
+@pytest.mark.parametrize("policy", ["retime", "reject"])
+def test_too_fast_is_retimed_or_rejected_as_path_timing_says(policy):
+    from armangle_ik_ros.motion import discrete_ratios
+
+    bridge = RecordingBridge(_q(0.0))
+    w, executor, _ = _worker(bridge, path_timing=policy)
+    try:
+        far = _q(0.5)
+        need_s = float(np.max(np.abs(far - _q(0.0)) / ARM.velocity_limit_rad_s))   # at v_max all the way
+        msg = _msg([(0.5 * need_s, far)])
+        if policy == "reject":
+            with pytest.raises(jt.TrajectoryRejected, match="too fast") as err:
+                executor.time(_read(msg), OPTIONS.start_tolerance_rad, NAMES)
+            assert err.value.code == jt.INVALID_GOAL and "rejected" in str(err.value)
+            return
+        timed = executor.time(_read(msg), OPTIONS.start_tolerance_rad, NAMES)
+        assert timed.retime_factor > 2.0 and "retimed" in timed.timing and timed.duration_s > need_s
+        rv, ra = discrete_ratios(timed.sampled.q_rad, timed.sampled.dt_s, bridge.planning_limits)
+        assert rv <= 1.0 and ra <= 1.0
+        np.testing.assert_array_equal(timed.sampled.q_rad[-1], far)
+    finally:
+        w.stop()
+
+
+def test_a_spline_that_would_leave_the_limits_is_refused():
+    """The spline through (0, low), (1, high), (2, high) swings about 11 % of the step past `high` before it settles:
+    with `high` 2 mrad below joint 4's upper limit and a 0.1 rad step, past the limit."""
+    q_low = _q(0.0).copy()
+    q_low[3] = ARM.upper_rad[3] - 0.1
+    q_high = q_low.copy()
+    q_high[3] = ARM.upper_rad[3] - 0.002
+    bridge = RecordingBridge(q_low)
+    w, executor, _ = _worker(bridge)
+    try:
+        with pytest.raises(jt.TrajectoryRejected, match="leaves the limits of joint 4") as err:
+            executor.time(_read(_msg([(1.0, q_high), (2.0, q_high)])), OPTIONS.start_tolerance_rad, NAMES)
+        assert err.value.code == jt.INVALID_GOAL
+    finally:
+        w.stop()
+
+
+def test_one_point_here_is_held():
+    bridge = RecordingBridge(_q(0.1))
+    w, executor, _ = _worker(bridge)
+    try:
+        near = _q(0.1) + 0.5 * OPTIONS.start_tolerance_rad
+        timed = executor.time(_read(_msg([(0.0, near)])), OPTIONS.start_tolerance_rad, NAMES)
+        # Two samples at the point: the bridge's approach (a jerk-limited move) takes the arm the rest of the way.
+        np.testing.assert_array_equal(timed.sampled.q_rad, [near, near])
+        assert timed.retime_factor == 1.0 and not timed.sampled.v_rad_s.any()
+    finally:
+        w.stop()
 
 
 def test_trajectory_parameters_are_checked():
     values = default_values(ARM)
     for name, bad in (("trajectory.feedback_rate_hz", 5.0), ("trajectory.path_tolerance_rad", 0.0),
-                      ("trajectory.action_name", "has space"), ("trajectory.stream_rate_hz", -1.0)):
+                      ("trajectory.action_name", "has space")):
         with pytest.raises(ParameterError, match=name.replace(".", r"\.")):
             params_from_values({**{k: v for k, v in values.items() if k.startswith("trajectory.")}, name: bad})
 
 
-# The worker's joint stream (no ROS) --------------------------------------------------------------------
-class _Bridge:
-    def __init__(self):
-        self.sent, self.times = [], []
-
-    def command(self, q):
-        self.sent.append(np.array(q))
-        self.times.append(time.monotonic())
-
-    def commanded(self):
-        return self.sent[-1] if self.sent else np.full(7, np.nan)
-
-    def measured(self):
-        return None
-
-
-def _worker():
-    from armangle_ik_ros.node.path_runner import MotionWorker
-
-    p = params_from_values({})
-    bridge = _Bridge()
-    w = MotionWorker(ARM, p.solver, p.can.v_max_rad_s, bridge, on_report=lambda r: None, on_command=lambda q: None,
-                     on_trajectory=lambda q, t: None, solver_process=False)
-    w.start()
-    return w, bridge
-
-
-def test_worker_streams_joint_setpoints_on_time_and_stops_on_request():
-    w, bridge = _worker()
+def test_worker_follows_a_joint_trajectory_and_publishes_its_points():
+    bridge = RecordingBridge(_q(0.0))
+    w, executor, out = _worker(bridge)
     try:
-        assert w.ready.wait(60.0)
-        q = np.linspace(_q(0.0), _q(0.1), 21)
-        due = np.arange(21) * 0.02
-        started, done = [], threading.Event()
-        reports = []
-        w.submit_joints(q, due, on_done=lambda r: (reports.append(r), done.set()), on_start=started.append)
-        assert done.wait(10.0) and reports[0].ok, reports
-        np.testing.assert_array_equal(np.array(bridge.sent), q)
-        # Set-point i goes out when set-point i-1 is due (never late by more than scheduling noise).
-        sent_at = np.array(bridge.times) - started[0]
-        assert np.all(sent_at[1:] >= due[:-1] - 1e-3)
-        # stop_job: no further set-points; a token of another job is ignored.
-        n0 = len(bridge.sent)
-        done.clear()
-        token = w.submit_joints(q[::-1], np.arange(21) * 0.05, on_done=lambda r: (reports.append(r), done.set()))
-        deadline = time.monotonic() + 10.0
-        while len(bridge.sent) < n0 + 2 and time.monotonic() < deadline:
-            time.sleep(0.005)
-        w.stop_job(object())
-        w.stop_job(token)
-        assert done.wait(5.0) and reports[-1].status == "CANCELLED"
-        assert 1 <= len(bridge.sent) - n0 < 21
+        timed = executor.time(_read(_msg([(0.3, _q(0.05)), (0.6, _q(0.1))])), OPTIONS.start_tolerance_rad, NAMES)
+        t0 = time.monotonic()
+        execution = executor.start(timed)
+        assert execution.done.wait(10.0) and execution.report.ok, execution.report
+        assert execution.started.is_set() and execution.path_id == 1 and bridge.paths == [timed.sampled]
+        assert execution.end_s - t0 >= timed.duration_s - 0.02          # when the stream passed the last sample
+        # joint_target: the trajectory's points (not the arm's start); planned_trajectory: all, with their times.
+        np.testing.assert_array_equal(np.array(out.targets), [_q(0.05), _q(0.1)])
+        q, t = out.trajectories[-1]
+        np.testing.assert_array_equal(q, timed.points.q_rad)
+        np.testing.assert_allclose(t, [0.0, 0.3, 0.6], atol=1e-12)
+        assert "joint trajectory of 2 points streamed (its stamps kept)" in execution.report.message
+        assert w.stats["joint_trajectories"] == 1 and bridge.stops == 0
     finally:
         w.stop()
 
 
-def test_a_newer_target_ends_a_joint_stream():
-    w, bridge = _worker()
+def test_stop_and_newer_targets_end_a_joint_trajectory_with_a_controlled_stop():
+    from armangle_ik_ros.kinematics import forward_kinematics
+
+    bridge = RecordingBridge(_q(0.0))
+    w, executor, out = _worker(bridge)
     try:
-        assert w.ready.wait(60.0)
-        done = threading.Event()
-        reports = []
-        w.submit_joints(np.linspace(_q(0.0), _q(0.1), 50), np.arange(50) * 0.05,
-                        on_done=lambda r: (reports.append(r), done.set()))
+        slow = _read(_msg([(5.0, _q(0.2))]))
+        execution = executor.start(executor.time(slow, OPTIONS.start_tolerance_rad, NAMES))
+        assert execution.started.wait(10.0)
         time.sleep(0.2)
-        from armangle_ik_ros.kinematics import forward_kinematics
-
-        w.submit_pose(forward_kinematics(ARM, _q(0.2)))
-        assert done.wait(10.0) and reports[0].status == "CANCELLED" and "newer target" in reports[0].message
+        execution.stop()
+        assert execution.done.wait(5.0) and execution.report.status == "CANCELLED"
+        assert bridge.stops == 1 and "controlled stop" in execution.report.message
+        # A newer pose ends the next one the same way.
+        execution = executor.start(executor.time(slow, OPTIONS.start_tolerance_rad, NAMES))
+        assert execution.started.wait(10.0)
+        w.submit_pose(forward_kinematics(ARM, _q(0.1)))
+        assert execution.done.wait(10.0) and execution.report.status == "CANCELLED"
+        assert "newer target" in execution.report.message and bridge.stops == 2
+        assert _wait(lambda: len(bridge.targets) == 1)                 # and the pose moves on from there
+        # One that never ran is told so: replaced before it started, or dropped by cancel (disable / estop).
+        done = []
+        w.submit_joint_trajectory(_q(0.1)[None].repeat(2, 0), bridge.paths[-1], on_done=done.append,
+                                  start_at_s=time.monotonic() + 60.0)
+        assert _wait(lambda: w.stats["joint_trajectories"] == 3)        # waiting for its start time
+        w.cancel()
+        token = w.submit_joint_trajectory(_q(0.1)[None].repeat(2, 0), bridge.paths[-1], on_done=done.append)
+        w.stop_job(token)
+        assert _wait(lambda: len(done) == 2) and all(r.status == "CANCELLED" for r in done)
     finally:
         w.stop()
+
+
+def test_a_bridge_fault_ends_a_joint_trajectory_at_once():
+    """The bridge's reference stays where it was when it faults (nothing steps it): the worker must not wait for
+    the trajectory's end, nor report it streamed (paths: test_node_worker.py)."""
+    bridge = RecordingBridge(_q(0.0))
+    w, executor, out = _worker(bridge)
+    try:
+        execution = executor.start(executor.time(_read(_msg([(5.0, _q(0.2))])), OPTIONS.start_tolerance_rad, NAMES))
+        assert _wait(lambda: bridge.paths and bridge.path_progress(len(bridge.paths)) not in (None, -1))
+        t0 = time.monotonic()
+        bridge.last_fault = "joint 3: reports fault (error OVERCURRENT)"
+        bridge.state.name = "FAULT"
+        assert execution.done.wait(2.0), "the worker still watches a trajectory that no longer streams"
+        assert time.monotonic() - t0 < 1.0 and w.idle()
+        assert execution.report.status == "BRIDGE_REFUSED" and "bridge FAULT (joint 3" in execution.report.message
+    finally:
+        w.stop()
+
+
+# On the wire: the real bridge and simulator ---------------------------------------------------------
+@pytest.fixture
+def wire():
+    from test_can_bridge import Rig
+
+    rig = Rig()
+    rig.bridge.enable(timeout_s=5.0)
+    w, executor, out = _worker(rig.bridge)
+    rig.drain()
+    yield SimpleNamespace(rig=rig, bridge=rig.bridge, worker=w, executor=executor, out=out)
+    w.stop()
+    rig.close()
+
+
+def test_joint_trajectory_on_the_wire(wire):
+    """Stamps kept: the set-points pass the points at their stamps, every cycle within v_max and a_max, and the
+    measured joints end on the last point."""
+    from test_can_bridge import MDEG_RAD, assert_wire_within, wire_cycles
+
+    b = wire.bridge
+    q0 = b.measured().position_rad.copy()
+    q1, q2 = q0 + np.array([0.1, -0.1, 0.2, 0.1, -0.2, 0.1, 0.3]), q0 + np.array([0.2, 0.0, 0.3, 0.2, 0.0, 0.2, 0.5])
+    timed = wire.executor.time(_read(_msg([(1.0, q1), (1.5, q2)])), OPTIONS.start_tolerance_rad, NAMES)
+    assert timed.sampled.stamps_kept
+    execution = wire.executor.start(timed)
+    assert execution.done.wait(15.0) and execution.report.ok, execution.report
+    assert b.wait_motion_done(timeout_s=2.0) and b.state.name == "ENABLED", b.last_fault
+    c = wire_cycles(wire.rig.drain())
+    assert_wire_within(c, b)
+    # The stream starts where the arm is (no approach): the sampled path cycle by cycle.
+    start = int(np.argmax(np.any(c != c[0], axis=1))) - 1
+    streamed = c[start:start + len(timed.sampled.q_rad)]
+    expect = np.round(timed.sampled.q_rad / MDEG_RAD)
+    assert np.max(np.abs(streamed - expect)) <= 1
+    assert _wait(lambda: np.max(np.abs(b.measured().position_rad - q2)) <= 2 * MDEG_RAD, 3.0)
+
+
+def test_stop_on_the_wire_is_a_controlled_stop(wire):
+    from test_can_bridge import assert_wire_within, wire_cycles
+
+    b = wire.bridge
+    q0 = b.measured().position_rad.copy()
+    q_end = q0 + np.array([0.6, -0.4, 0.8, 0.5, -0.6, 0.5, 0.9])
+    execution = wire.executor.start(wire.executor.time(_read(_msg([(3.0, q_end)])), OPTIONS.start_tolerance_rad,
+                                                       NAMES))
+    assert _wait(lambda: b.reference() is not None and np.max(np.abs(b.reference().reference.velocity_rad_s)) > 0.2)
+    execution.stop()
+    assert execution.done.wait(5.0) and execution.report.status == "CANCELLED"
+    assert b.wait_motion_done(timeout_s=2.0) and b.state.name == "ENABLED", b.last_fault
+    c = wire_cycles(wire.rig.drain())
+    assert_wire_within(c, b, jerk_stride=8)                        # the stop within a_max and j_max too
+    assert np.all(c[-1] == c[-2])                                  # at rest, part-way
+    q_stop = b.commanded()
+    assert np.all(np.abs(q_stop - q0) > 0.01) and np.all(np.abs(q_end - q_stop) > 0.05)
+
+
+def test_fault_on_the_wire_ends_the_trajectory(wire):
+    b = wire.bridge
+    q_end = b.measured().position_rad + 0.3
+    execution = wire.executor.start(wire.executor.time(_read(_msg([(3.0, q_end)])), OPTIONS.start_tolerance_rad,
+                                                       NAMES))
+    assert _wait(lambda: b.reference() is not None and np.max(np.abs(b.reference().reference.velocity_rad_s)) > 0.05)
+    wire.rig.sim.inject_error(3)
+    assert execution.done.wait(2.0), "the worker still watches a path the bridge no longer streams"
+    assert execution.report.status == "BRIDGE_REFUSED" and "bridge FAULT (joint 3" in execution.report.message
+    assert execution.end_s is None
 
 
 # The simulator's slowed and stuck joint ----------------------------------------------------------------
@@ -327,8 +511,3 @@ def test_simulator_slowed_and_stuck_joint():
         bus.shutdown()
 
 
-def test_a_single_point_here_is_one_sample():
-    q_here = _q(0.1)
-    plan = _plan(_msg([(0.0, q_here)]), q_here)
-    assert plan.duration_s == 0.0 and plan.sample_t_s.tolist() == [0.0]
-    np.testing.assert_array_equal(plan.sample_q_rad, [q_here])

@@ -3,10 +3,15 @@ runs in a process of its own (trajectory_node_host.py, fault injection on its st
 client with a real rclpy ActionClient, as MoveIt's simple controller manager would be.
 
 One node for the module; the tests run in file order and leave the bridge ENABLED (the host's `recover`).
+
+The tolerance tests test the action's own supervision, not the drive's: the slowed or stuck joint stays within a
+drive's following-error window (issue 11's supervision: 1 deg by default) while it leaves the goal's path or goal
+tolerance, so that a bridge supervising its joints would not fault first.
 """
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -191,7 +196,7 @@ def test_goal_succeeds_and_fk_of_measured_joints_matches(system):
     host, client = system
     F = client.F
     q_mid, q_end = _target(0.15), _target(0.3)
-    # Positions and velocities, as MoveIt sends them: cubic segments through the points.
+    # Positions and velocities, as MoveIt sends them (the motion layer's spline through the points sets its own).
     v_mid = (q_end - client.q()) / 2.0
     goal = _goal(F, [(1.0, q_mid), (2.0, q_end)], velocities=[v_mid, np.zeros(7)])
     # A tight goal tolerance, so that success means the measured joints are at the last point.
@@ -207,6 +212,7 @@ def test_goal_succeeds_and_fk_of_measured_joints_matches(system):
     # FK of the measured joints matches FK of the last point within what the joint error allows.
     err = np.linalg.norm(forward_kinematics(ARM, q_meas)[:3, 3] - forward_kinematics(ARM, q_end)[:3, 3])
     assert err <= fk_position_bound_m(ARM, q_end, tol + RAD_PER_MDEG) + 1e-9, err
+    assert "stamps kept" in result.error_string, result.error_string
     # Feedback at >= 10 Hz while it ran (counted over the run: single gaps measure the shared machine's stalls
     # of two processes), each with desired, actual and error = desired - actual.
     times = np.array([t for t, _ in feedback])
@@ -215,10 +221,16 @@ def test_goal_succeeds_and_fk_of_measured_joints_matches(system):
         assert list(fb.joint_names) == NAMES
         d, a, e = (np.array(p.positions) for p in (fb.desired, fb.actual, fb.error))
         np.testing.assert_allclose(e, d - a, atol=1e-12)
-    # The desired positions pass through the trajectory's points at their times.
+        # desired is the motion layer's reference: position, velocity and acceleration within the limits.
+        assert np.all(np.abs(fb.desired.velocities) <= ARM.velocity_limit_rad_s)
+        assert np.all(np.abs(fb.desired.accelerations) <= ARM.acceleration_limit_rad_s2)
+    # The reference starts where the arm was and reaches the last point at its time, at rest.
     fb_t = np.array([fb.desired.time_from_start.sec + 1e-9 * fb.desired.time_from_start.nanosec for _, fb in feedback])
+    assert np.all(np.diff(fb_t) >= 0) and fb_t[0] < 0.2
+    moving = [fb for (_, fb), t in zip(feedback, fb_t, strict=True) if 0.5 <= t <= 1.5]
+    assert moving and max(np.max(np.abs(fb.desired.velocities)) for fb in moving) > 0.05
     last = [fb for (_, fb), t in zip(feedback, fb_t, strict=True) if t >= 2.0]
-    assert last and np.allclose(last[0].desired.positions, q_end, atol=1e-12)
+    assert last and np.allclose(last[0].desired.positions, q_end, atol=1e-12) and not any(last[0].desired.velocities)
     assert time.monotonic() - t0 >= 2.0
 
 
@@ -251,7 +263,6 @@ def test_each_invalid_goal_gets_its_code_and_moves_nothing(system):
         ("unknown tolerance joint", unknown_tol, F.Result.INVALID_JOINTS, "elbow"),
         ("times not increasing", _goal(F, [(1.0, q1), (1.0, q1)]), F.Result.INVALID_GOAL, "times must increase"),
         ("outside the limits", _goal(F, [(1.0, over)]), F.Result.INVALID_GOAL, "outside its limits"),
-        ("too fast", _goal(F, [(0.05, _target(0.5))]), F.Result.INVALID_GOAL, "too fast"),
         ("no points", _goal(F, []), F.Result.INVALID_GOAL, "no points"),
         ("start not here", _goal(F, [(0.0, q1), (1.0, q1)]), F.Result.INVALID_GOAL, "starts at t = 0"),
         ("old stamp", old, F.Result.OLD_HEADER_TIMESTAMP, "ended before it arrived"),
@@ -309,34 +320,58 @@ def test_new_goal_preempts_the_old_one(system):
     assert np.max(np.abs(client.q() - q_end)) <= 0.002 + RAD_PER_MDEG
 
 
+# issue 11's default following-error window of the drive supervision (can_bridge/supervision.py on its branch)
+DRIVE_FOLLOWING_WINDOW_RAD = math.radians(1.0)
+
+
+def _one_joint_move(client, joint: int, distance_rad: float):
+    q_start = client.q()
+    q_end = q_start.copy()
+    q_end[joint] += distance_rad
+    return q_start, q_end
+
+
 def test_slowed_joint_violates_the_path_tolerance(system):
+    """Joint 4 moves 0.06 rad in 2 s (the motion layer's rest-to-rest cubic: peak 1.5 * 0.06 / 2 = 0.045 rad/s) and
+    is slowed to 70 % of that peak: it falls behind the reference by at most 0.0099 rad (the area where the
+    reference is faster), within the drive's 1 deg window, and beyond the goal's path tolerance of 0.005 rad."""
     host, client = system
     F = client.F
-    q_end = _target(-0.2)
-    goal = _goal(F, [(3.0, q_end)])
-    goal.path_tolerance.append(_tolerance(NAMES[3], 0.05))
-    host.command("slow 4 0.1")            # joint 4 at a tenth of its speed, reporting no fault
+    joint, distance, duration = 3, 0.06, 2.0
+    _, q_end = _one_joint_move(client, joint, distance)
+    cap = 0.7 * 1.5 * distance / duration
+    tolerance = 0.005
+    goal = _goal(F, [(duration, q_end)])
+    goal.path_tolerance.append(_tolerance(NAMES[joint], tolerance))
+    host.command(f"slow {joint + 1} {cap / ARM.velocity_limit_rad_s[joint]:.6f}")   # silent: no fault reported
     try:
         status, result, feedback = client.run(goal)
     finally:
         host.command("recover")
     assert status == 6 and result.error_code == F.Result.PATH_TOLERANCE_VIOLATED, result.error_string
-    assert f"joint {NAMES[3]} position error" in result.error_string and "0.05 rad" in result.error_string
-    # It was caught within a feedback period or two of the error passing 0.05 rad.
-    errors = [abs(fb.error.positions[3]) for _, fb in feedback]
-    assert max(errors[:-1]) <= 0.05 and len(feedback) < 3.0 * 20
+    assert f"joint {NAMES[joint]} position error" in result.error_string and f"{tolerance:g} rad" in result.error_string
+    assert "controlled stop" in result.error_string
+    # Caught at the first feedback beyond the tolerance (the last one sent; it may arrive after the result), before
+    # the end, and the joint stayed within the drive's window.
+    assert wait_for(lambda: any(abs(fb.error.positions[joint]) > tolerance for _, fb in feedback), 2.0)
+    errors = np.array([abs(fb.error.positions[joint]) for _, fb in feedback])
+    assert errors[-1] > tolerance and np.all(errors[:-1] <= tolerance), errors
+    assert errors.max() < DRIVE_FOLLOWING_WINDOW_RAD
+    assert len(feedback) < duration * 20
 
 
 def test_stuck_joint_violates_the_goal_tolerance_after_goal_time(system):
+    """Joint 6 is stuck for a 0.012 rad move: 0.012 rad behind at the end (within the drive's 1 deg window), six
+    times the default goal tolerance; no path tolerance on it, so the goal check must catch it, after
+    goal_time_tolerance."""
     host, client = system
     F = client.F
-    q_start = client.q()
-    q_end = q_start.copy()
-    q_end[5] += 0.2
+    joint, distance = 5, 0.012
+    _, q_end = _one_joint_move(client, joint, distance)
     goal = _goal(F, [(1.0, q_end)])
-    goal.path_tolerance.append(_tolerance(NAMES[5], -1.0))     # no path check on this joint: the goal catches it
+    goal.path_tolerance.append(_tolerance(NAMES[joint], -1.0))     # no path check on this joint: the goal catches it
     goal.goal_time_tolerance = seconds_to_duration(0.7, Duration())
-    host.command("slow 6 0.0")
+    host.command(f"slow {joint + 1} 0.0")
     try:
         t0 = time.monotonic()
         status, result, feedback = client.run(goal)
@@ -344,9 +379,31 @@ def test_stuck_joint_violates_the_goal_tolerance_after_goal_time(system):
     finally:
         host.command("recover")
     assert status == 6 and result.error_code == F.Result.GOAL_TOLERANCE_VIOLATED, result.error_string
-    assert f"joint {NAMES[5]} position error" in result.error_string
+    assert f"joint {NAMES[joint]} position error 0.01" in result.error_string
     assert "goal_time_tolerance 0.7 s" in result.error_string
     assert 1.0 + 0.7 <= elapsed <= 1.0 + 0.7 + 2.0
+    errors = np.array([abs(fb.error.positions[joint]) for _, fb in feedback])
+    assert errors.max() <= distance + 1e-6 < DRIVE_FOLLOWING_WINDOW_RAD
+
+
+def test_too_fast_goal_is_retimed_within_the_limits(system):
+    """path_timing 'retime' (the default, as for target_path): a goal faster than the joints can go runs slower,
+    within v_max and a_max, and says by how much; with 'reject' it is refused (test_joint_trajectory.py)."""
+    host, client = system
+    F = client.F
+    q_start, q_end = client.q(), _target(0.3)
+    stamped_s = 0.05
+    goal = _goal(F, [(stamped_s, q_end)])
+    t0 = time.monotonic()
+    status, result, feedback = client.run(goal)
+    elapsed = time.monotonic() - t0
+    assert status == 4 and result.error_code == F.Result.SUCCESSFUL, result.error_string
+    assert "retimed" in result.error_string and f"the stamped {stamped_s:.3f} s" in result.error_string
+    need_s = float(np.max(np.abs(q_end - q_start) / ARM.velocity_limit_rad_s))   # at v_max throughout
+    assert elapsed > 10 * stamped_s and elapsed > 0.5 * need_s
+    for _, fb in feedback:
+        assert np.all(np.abs(fb.desired.velocities) <= ARM.velocity_limit_rad_s)
+    assert np.max(np.abs(client.q() - q_end)) <= 0.002 + RAD_PER_MDEG
 
 
 def test_bridge_fault_aborts_with_the_fault(system):

@@ -44,7 +44,7 @@ from .parameters import NodeParams, ParameterError, coerce, declare, load_arm, p
 from .path_runner import MotionWorker
 from .report import Report, ReportStatus
 from .trajectory_action import JointTrajectoryInterface
-from .trajectory_executor import WorkerExecutor
+from .trajectory_executor import MotionExecutor
 
 if TYPE_CHECKING:
     import can
@@ -156,10 +156,10 @@ class ArmAngleIkNode(Node):
         targets = MutuallyExclusiveCallbackGroup()
         self.create_subscription(PoseStamped, "target_pose", self._on_pose, TARGET_POSE_QOS, callback_group=targets)
         self.create_subscription(Path, "target_path", self._on_path, 10, callback_group=targets)
-        # joint_trajectory topic and FollowJointTrajectory action (trajectory_action.py), through the worker.
-        self.trajectories = JointTrajectoryInterface(
-            self, p.trajectory, p.arm, p.can.v_max_rad_s, self.bridge,
-            WorkerExecutor(self.worker, self.bridge, 1.0 / p.trajectory.stream_rate_hz), self._on_report)
+        # joint_trajectory topic and FollowJointTrajectory action (trajectory_action.py): timed by the motion layer
+        # in the solver process, followed by the bridge through the worker's slot (trajectory_executor.py).
+        self.trajectories = JointTrajectoryInterface(self, p.trajectory, p.arm, p.can.v_max_rad_s, self.bridge,
+                                                     MotionExecutor(self.worker, self.bridge), self._on_report)
 
         # Services in their own group: enable may wait for the controller without stalling joint_states.
         services = MutuallyExclusiveCallbackGroup()
@@ -252,9 +252,10 @@ class ArmAngleIkNode(Node):
             self._last_report = rep
         if rep.ok:
             self.get_logger().debug(f"{rep.kind}: {rep.status} {rep.message}")
-            if rep.kind == "path" and rep.retime_factor is not None and rep.retime_factor > 1.0 + 1e-9:
+            timed = rep.kind in ("path", "joint_trajectory")
+            if timed and rep.retime_factor is not None and rep.retime_factor > 1.0 + 1e-9:
                 self.get_logger().warning(rep.message)      # retimed: slower than its stamps asked
-            elif rep.kind == "path":
+            elif timed:
                 self.get_logger().info(rep.message)
         elif rep.is_warning:              # the host's decision (a cancelled path), not a failure
             self.get_logger().warning(f"{rep.kind}: {rep.status}: {rep.message}")

@@ -1,13 +1,15 @@
 """Joint trajectories in (trajectory_msgs/JointTrajectory, FollowJointTrajectory goals): checks, name mapping,
-tolerances, timing and the samples to stream. No rclpy here; messages are read by their fields.
+tolerances and the points to time. No rclpy here; messages are read by their fields.
 
 A trajectory is refused with a TrajectoryRejected naming the problem and carrying the FollowJointTrajectory
 error code that fits it (INVALID_JOINTS, INVALID_GOAL, OLD_HEADER_TIMESTAMP), so that the topic and the action
 refuse the same things with the same words.
 
-Timing and interpolation follow joint_trajectory_controller's conventions: positions only are joined linearly,
-positions and velocities by cubic Hermite segments; a first point later than t = 0 is reached from where the
-arm is; a first point at t = 0 must be where the arm is (within start_tolerance_rad).
+Timing and interpolation are the motion layer's (motion.time_path, as for a target_path): the C2 spline through
+the points, from rest to rest, its stamps kept when the joints' velocity and acceleration limits allow them.
+As joint_trajectory_controller does, a first point later than t = 0 is reached from where the arm is (that
+position becomes the point at t = 0), and a first point at t = 0 must be where the arm is (within
+start_tolerance_rad). Velocities in the message are checked against the limits; the spline sets its own.
 """
 from __future__ import annotations
 
@@ -47,7 +49,6 @@ class TrajectoryOptions:
     goal_time_tolerance_s: float
     start_tolerance_rad: float
     feedback_rate_hz: float
-    stream_rate_hz: float
 
     #: feedback and tolerance checks at no less than this (the issue: >= 10 Hz)
     MIN_FEEDBACK_RATE_HZ = 10.0
@@ -72,8 +73,7 @@ class TrajectoryOptions:
                    goal_tolerance_rad=positive("trajectory.goal_tolerance_rad"),
                    stopped_velocity_tolerance_rad_s=positive("trajectory.stopped_velocity_tolerance_rad_s"),
                    goal_time_tolerance_s=positive("trajectory.goal_time_tolerance_s"),
-                   start_tolerance_rad=positive("trajectory.start_tolerance_rad"), feedback_rate_hz=rate,
-                   stream_rate_hz=positive("trajectory.stream_rate_hz"))
+                   start_tolerance_rad=positive("trajectory.start_tolerance_rad"), feedback_rate_hz=rate)
 
 
 # Reading a JointTrajectory ------------------------------------------------------------------------------
@@ -246,112 +246,44 @@ def goal_violation(tol: Tolerances, joint_names, final_q, actual_q, actual_v) ->
     return None
 
 
-# Timing and samples -------------------------------------------------------------------------------------
-class TimedTrajectory:
-    """The trajectory as a function of time from its start: linear between points given by position only,
-    cubic Hermite where velocities are given; at rest at the last point after its time."""
-
-    def __init__(self, t_s: np.ndarray, q_rad: np.ndarray, v_rad_s: np.ndarray | None) -> None:
-        self.t_s = np.asarray(t_s, dtype=float)
-        self.q_rad = np.asarray(q_rad, dtype=float)
-        self.v_rad_s = None if v_rad_s is None else np.asarray(v_rad_s, dtype=float)
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.t_s[-1])
-
-    def at(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Position, velocity and acceleration at times t_s (scalar or (K,)): each (7,) or (K, 7)."""
-        t = np.atleast_1d(np.asarray(t_s, dtype=float))
-        scalar = np.ndim(t_s) == 0
-        if len(self.t_s) == 1:
-            q = np.broadcast_to(self.q_rad[0], (len(t), self.q_rad.shape[1])).copy()
-            v, a = np.zeros_like(q), np.zeros_like(q)
-        else:
-            tc = np.clip(t, self.t_s[0], self.t_s[-1])
-            k = np.clip(np.searchsorted(self.t_s, tc, side="right") - 1, 0, len(self.t_s) - 2)
-            h = (self.t_s[k + 1] - self.t_s[k])[:, None]
-            s = ((tc - self.t_s[k])[:, None]) / h
-            q0, q1 = self.q_rad[k], self.q_rad[k + 1]
-            if self.v_rad_s is None:
-                q = q0 + s * (q1 - q0)
-                v = (q1 - q0) / h
-                a = np.zeros_like(q)
-            else:
-                m0, m1 = self.v_rad_s[k] * h, self.v_rad_s[k + 1] * h
-                # Cubic Hermite basis on s in [0, 1]; velocities scaled by the segment length h.
-                q = ((2 * s**3 - 3 * s**2 + 1) * q0 + (s**3 - 2 * s**2 + s) * m0 + (-2 * s**3 + 3 * s**2) * q1
-                     + (s**3 - s**2) * m1)
-                v = ((6 * s**2 - 6 * s) * q0 + (3 * s**2 - 4 * s + 1) * m0 + (-6 * s**2 + 6 * s) * q1
-                     + (3 * s**2 - 2 * s) * m1) / h
-                a = ((12 * s - 6) * q0 + (6 * s - 4) * m0 + (-12 * s + 6) * q1 + (6 * s - 2) * m1) / h**2
-            after = (t > self.t_s[-1])[:, None]
-            v = np.where(after, 0.0, v)
-            a = np.where(after | (t < self.t_s[0])[:, None], 0.0, a)
-        if scalar:
-            return q[0], v[0], a[0]
-        return q, v, a
-
-
+# The points to time ------------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class StreamPlan:
-    """What to stream: samples every dt_s of the timed trajectory (the last one exactly at its end)."""
+class TrajectoryPoints:
+    """What motion.time_path times: the trajectory's points from t = 0, where the arm is (N, 7) and (N,)."""
 
-    trajectory: TimedTrajectory
-    sample_t_s: np.ndarray        # (K,) from 0 to trajectory.duration_s
-    sample_q_rad: np.ndarray      # (K, 7)
+    q_rad: np.ndarray
+    time_s: np.ndarray
     stamp_ns: int                 # header stamp (0: start on receipt)
-    prepended_start: bool         # True when the arm's position was added as the point at t = 0
+    prepended_start: bool         # the arm's position was added as the point at t = 0
+
+    @property
+    def final_q_rad(self) -> np.ndarray:
+        return self.q_rad[-1]
 
     @property
     def duration_s(self) -> float:
-        return self.trajectory.duration_s
+        """As stamped (the motion layer may retime it slower)."""
+        return float(self.time_s[-1])
 
 
-def plan_stream(traj: JointTrajectoryInput, q_start_rad, dt_s: float, lower_rad, upper_rad, v_max_rad_s,
-                start_tolerance_rad: float, joint_names) -> StreamPlan:
-    """Time the trajectory from the arm's position q_start_rad and sample it every dt_s; checks the samples
-    against the joint limits and v_max (the bridge would clamp a faster one; the motion layer will retime
-    instead). Raises TrajectoryRejected(INVALID_GOAL)."""
+def points_to_time(traj: JointTrajectoryInput, q_measured_rad, q_reference_rad, start_tolerance_rad: float,
+                   joint_names) -> TrajectoryPoints:
+    """The points of a checked trajectory from where the arm is: q_measured_rad (what the joints report, for
+    the start tolerance) and q_reference_rad (where the stream is, the point a later first point is reached
+    from; None: the measured position). Raises TrajectoryRejected(INVALID_GOAL)."""
     names = list(joint_names)
-    q, v, t = traj.q_rad, traj.v_rad_s, traj.time_from_start_s
-    q_start = None if q_start_rad is None else np.asarray(q_start_rad, dtype=float)
-    prepended = False
+    q, t = traj.q_rad, traj.time_from_start_s
+    here = None if q_measured_rad is None else np.asarray(q_measured_rad, dtype=float)
+    if here is None or here.shape != (len(names),) or not np.all(np.isfinite(here)):
+        raise TrajectoryRejected(INVALID_GOAL, "the arm's position is not known yet (no feedback from every joint)")
     if t[0] > 0:
-        if q_start is None or not np.all(np.isfinite(q_start)):
-            raise TrajectoryRejected(INVALID_GOAL, "the arm's position is not known yet (no feedback): cannot reach "
-                                                   "the first point")
-        q = np.vstack([q_start, q])
-        v = None if v is None else np.vstack([np.zeros(len(q_start)), v])
-        t = np.concatenate([[0.0], t])
-        prepended = True
-    elif q_start is not None and np.all(np.isfinite(q_start)):
-        off = np.abs(q[0] - q_start)
-        if np.any(off > start_tolerance_rad):
-            j = int(np.argmax(off))
-            raise TrajectoryRejected(INVALID_GOAL, f"the trajectory starts at t = 0 with joint {names[j]} at "
-                                                   f"{q[0, j]:.6g} rad, but it is at {q_start[j]:.6g} rad "
-                                                   f"({off[j]:.6g} rad away, start tolerance {start_tolerance_rad:g}"
-                                                   " rad); start at the current position or later than t = 0")
-    timed = TimedTrajectory(t, q, v)
-    n = int(math.ceil(timed.duration_s / dt_s - 1e-9))     # 0 for a single point at t = 0: one sample
-    ts = np.minimum(np.arange(n + 1) * dt_s, timed.duration_s)
-    qs = timed.at(ts)[0]
-    qs[-1] = q[-1]
-    lower, upper = np.asarray(lower_rad, dtype=float), np.asarray(upper_rad, dtype=float)
-    out = (qs < lower - 1e-12) | (qs > upper + 1e-12)
-    if out.any():
-        k, j = (int(x) for x in np.argwhere(out)[0])
-        raise TrajectoryRejected(INVALID_GOAL, f"between its points the trajectory leaves the limits of joint "
-                                               f"{names[j]} ({_fmt_deg(qs[k, j])} at t = {ts[k]:.3f} s)")
-    if len(ts) > 1:
-        speed = np.abs(np.diff(qs, axis=0)) / np.diff(ts)[:, None]
-        ratio = speed / np.asarray(v_max_rad_s, dtype=float)
-        if np.max(ratio) > 1 + 1e-9:
-            k, j = (int(x) for x in np.unravel_index(int(np.argmax(ratio)), ratio.shape))
-            where = ("from the arm's position to the first point" if prepended and ts[k] < t[1]
-                     else f"at t = {ts[k]:.3f} s")
-            raise TrajectoryRejected(INVALID_GOAL, f"too fast: joint {names[j]} needs {speed[k, j]:.6g} rad/s "
-                                                   f"{where}, its limit is {v_max_rad_s[j]:.6g} rad/s; slow the "
-                                                   f"trajectory down by {np.max(ratio):.3f}x or more")
-    return StreamPlan(timed, ts, qs, traj.stamp_ns, prepended)
+        start = here if q_reference_rad is None else np.asarray(q_reference_rad, dtype=float)
+        return TrajectoryPoints(np.vstack([start, q]), np.concatenate([[0.0], t]), traj.stamp_ns, True)
+    off = np.abs(q[0] - here)
+    if np.any(off > start_tolerance_rad):
+        j = int(np.argmax(off))
+        raise TrajectoryRejected(INVALID_GOAL, f"the trajectory starts at t = 0 with joint {names[j]} at "
+                                               f"{q[0, j]:.6g} rad, but it is at {here[j]:.6g} rad "
+                                               f"({off[j]:.6g} rad away, start tolerance {start_tolerance_rad:g}"
+                                               " rad); start at the current position or later than t = 0")
+    return TrajectoryPoints(q.copy(), t.copy(), traj.stamp_ns, False)

@@ -91,16 +91,16 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "run_duration_s": (0.0, "Stop the node after this long, s; 0 = run until shut down."),
     # Joint trajectories: the joint_trajectory topic and the FollowJointTrajectory action (joint_trajectory.py).
     "trajectory.action_name": ("~/follow_joint_trajectory", "Name of the FollowJointTrajectory action server."),
-    "trajectory.stream_rate_hz": (100.0, "Rate at which a joint trajectory is sampled and streamed, Hz."),
     "trajectory.feedback_rate_hz": (20.0, "Rate of action feedback and of the tolerance checks, Hz; >= 10."),
-    "trajectory.path_tolerance_rad": (0.1, "Default path tolerance per joint (|desired - measured| while the "
+    "trajectory.path_tolerance_rad": (0.1, "Default path tolerance per joint (|reference - measured| while the "
                                            "trajectory runs), rad; a goal's path_tolerance overrides it."),
     "trajectory.goal_tolerance_rad": (0.002, "Default goal tolerance per joint (|final point - measured| at the "
                                              "end), rad; a goal's goal_tolerance overrides it."),
     "trajectory.stopped_velocity_tolerance_rad_s": (0.01, "Default goal velocity tolerance (|measured velocity| "
                                                           "at the end), rad/s."),
-    "trajectory.goal_time_tolerance_s": (0.5, "Default time after the last point within which the goal "
-                                              "tolerances must hold, s; a goal's goal_time_tolerance overrides it."),
+    "trajectory.goal_time_tolerance_s": (0.5, "Default time after the last sample streamed within which the "
+                                              "goal tolerances must hold, s; a goal's goal_time_tolerance "
+                                              "overrides it."),
     "trajectory.start_tolerance_rad": (0.01, "A trajectory whose point at t = 0 is further than this from the "
                                              "measured joints is refused, rad."),
 }

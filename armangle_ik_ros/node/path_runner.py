@@ -7,7 +7,9 @@ streamed (stats["paths_cancelled"]: a controlled stop, from which the newer targ
 reaches the bridge unless the solve succeeded. A pose becomes one jerk-limited move (bridge.command); a
 path is solved, timed within the velocity and acceleration limits (motion.time_path: its stamps kept when
 feasible, else retimed or rejected by path_timing) and streamed by the bridge one sample per cycle
-(bridge.follow), while the worker publishes each path point as the stream passes it.
+(bridge.follow), while the worker publishes each path point as the stream passes it. A joint trajectory
+(submit_joint_trajectory: the joint_trajectory topic and the FollowJointTrajectory action, already timed with
+time_path) takes the same slot and streams the same way; stop_job() ends it with a controlled stop.
 
 The solver runs in a child process by default (solver_process=True): it is CPU-bound Python/numpy, and
 in this process it would hold the GIL for milliseconds at a time while the CAN bridge's stream and
@@ -25,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..kinematics.arm import ArmModel
+from ..motion import SampledPath
 from .parameters import SolverOptions
 from .report import Report, ReportStatus
 from .solver_jobs import JOBS
@@ -38,11 +41,13 @@ class _Job:
     T: np.ndarray | None = None
     Ts: np.ndarray | None = None
     step_s: np.ndarray | None = None
-    # kind "joints" (submit_joints): set-points streamed as they are, no solving
-    q: np.ndarray | None = None
+    # kind "joint_trajectory" (submit_joint_trajectory): timed already, no solving
+    q: np.ndarray | None = None                       # its points (N, 7)
+    sampled: SampledPath | None = None
+    first_point: int = 0                              # points before it are where the arm was (not published)
     start_at_s: float | None = None
-    on_start: Callable[[float], None] | None = None
-    on_done: Callable[[Report], None] | None = None
+    on_start: Callable[[int], None] | None = None     # called with the bridge's path id once it follows
+    on_done: Callable[[Report], None] | None = None   # called once, however the job ends
 
 
 @dataclass
@@ -74,17 +79,28 @@ class MotionWorker:
         self._busy = False
         self._current: _Job | None = None
         self._solver = None                  # SolverProcess when solver_process, else in-thread
+        self._solve_lock = threading.Lock()  # time_path() is called from other threads too
         self._last_target: np.ndarray | None = None
         self.ready = threading.Event()       # set once the solver is warm (imports, JIT) and serving
         self.warm_up_s: float | None = None
 
     def _solve(self, job: str, *args: object) -> Any:
-        if self._solver is None:
-            return JOBS[job](*args)
-        if not self._solver.alive():          # it died: the next target gets a fresh one
-            self._solver.close()
-            self._solver = SolverProcess()
-        return self._solver.call(job, *args)
+        with self._solve_lock:
+            if self._solver is None:
+                return JOBS[job](*args)
+            if not self._solver.alive():          # it died: the next target gets a fresh one
+                self._solver.close()
+                self._solver = SolverProcess()
+            return self._solver.call(job, *args)
+
+    def time_path(self, q_rad: np.ndarray, time_s: np.ndarray) -> dict:
+        """motion.time_path of joint points q_rad (N >= 2, 7) stamped time_s, within the bridge's planning limits,
+        at its stream period, with this worker's path_timing policy; in the solver process (blocks the caller
+        while the solver is busy). Returns solver_jobs.time_path_job's dict (ok, message, factor, path)."""
+        lim = self.bridge.planning_limits
+        return self._solve("time_path", np.asarray(q_rad, dtype=float),
+                           (lim.velocity_rad_s, lim.acceleration_rad_s2, lim.jerk_rad_s3), self.bridge.period_s,
+                           np.asarray(time_s, dtype=float), self.path_timing, self.arm.lower_rad, self.arm.upper_rad)
 
     # Called from ROS callbacks: O(1), never blocks on the solver ---------------------------------------
     def start(self) -> None:
@@ -96,8 +112,10 @@ class MotionWorker:
     def stop(self, timeout_s: float = 2.0) -> None:
         with self._lock:
             self._stopping = True
+            dropped, self._pending = self._pending, None
             self._cancel.set()
             self._wake.notify_all()
+        _drop(dropped, "the node is shutting down")
         if self._thread.is_alive():
             self._thread.join(timeout_s)
         if self._solver is not None:
@@ -111,20 +129,21 @@ class MotionWorker:
         self._submit(_Job("path", self.clock() if received_s is None else received_s,
                           Ts=np.asarray(Ts, float), step_s=np.asarray(step_s, float)))
 
-    def submit_joints(self, q_rad: np.ndarray, due_s: np.ndarray, on_done: Callable[[Report], None],
-                      on_start: Callable[[float], None] | None = None, start_at_s: float | None = None) -> object:
-        """Stream joint set-points q_rad (M, 7) as they are (no solving): set-point i is sent when set-point
-        i-1 is due, and due at due_s[i] after the start (not before start_at_s, on self.clock). It takes the
-        slot like any target (latest wins). on_start(t0) is called when streaming starts, on_done(report)
-        when it ends (streamed, cancelled or refused). Returns a token for stop_job()."""
-        job = _Job("joints", self.clock(), q=np.array(q_rad, dtype=float), step_s=np.asarray(due_s, dtype=float),
-                   start_at_s=start_at_s, on_start=on_start, on_done=on_done)
+    def submit_joint_trajectory(self, q_rad: np.ndarray, sampled: SampledPath, on_done: Callable[[Report], None],
+                                on_start: Callable[[int], None] | None = None, start_at_s: float | None = None,
+                                first_point: int = 0) -> object:
+        """Follow a timed joint trajectory: its points q_rad (N, 7) and their samples (time_path), not before
+        start_at_s (self.clock). It takes the slot like any target (latest wins). on_start(path_id) is called when
+        the bridge follows it, on_done(report) once when it ends (streamed to its end, cancelled, refused). Points
+        before first_point (where the arm was) are not published on joint_target. Returns a token for stop_job()."""
+        job = _Job("joint_trajectory", self.clock(), q=np.array(q_rad, dtype=float), sampled=sampled,
+                   first_point=int(first_point), start_at_s=start_at_s, on_start=on_start, on_done=on_done)
         self._submit(job)
         return job
 
     def stop_job(self, token: object) -> None:
-        """Stop the job submit_joints returned, if it is still pending or streaming (others are untouched):
-        no further set-points; the bridge holds the last one."""
+        """Stop the job submit_joint_trajectory returned, if it is still pending or running (others are untouched):
+        a controlled stop (bridge.stop_motion), after which the bridge holds where it stopped."""
         with self._lock:
             if self._pending is token:
                 self._pending = None
@@ -133,8 +152,7 @@ class MotionWorker:
                 done = None
                 if self._current is token:
                     self._cancel.set()
-        if done is not None and done.on_done is not None:
-            done.on_done(Report("joint_trajectory", False, ReportStatus.CANCELLED, "stopped before it started"))
+        _drop(done, "stopped before it started")
 
     def cancel(self) -> None:
         """Drop a pending target and stop a path being streamed (disable / estop)."""
@@ -142,9 +160,7 @@ class MotionWorker:
             dropped, self._pending = self._pending, None
             self._last_target = None
             self._cancel.set()
-        if dropped is not None and dropped.on_done is not None:
-            dropped.on_done(Report("joint_trajectory", False, ReportStatus.CANCELLED, "cancelled before it started "
-                                   "(disable or estop)"))
+        _drop(dropped, "cancelled before it started (disable or estop)")
 
     def idle(self) -> bool:
         with self._lock:
@@ -158,9 +174,7 @@ class MotionWorker:
             self._pending = job
             self._cancel.set()          # a path being streamed yields to the newer target
             self._wake.notify()
-        if dropped is not None and dropped.on_done is not None:
-            dropped.on_done(Report("joint_trajectory", False, ReportStatus.CANCELLED, "replaced by a newer target "
-                                   "before it started"))
+        _drop(dropped, "replaced by a newer target before it started")
 
     # Worker thread --------------------------------------------------------------------------------------
     def _run(self) -> None:
@@ -184,9 +198,9 @@ class MotionWorker:
                 if job.kind == "pose":
                     self.stats["poses"] += 1
                     self._do_pose(job)
-                elif job.kind == "joints":
+                elif job.kind == "joint_trajectory":
                     self.stats["joint_trajectories"] += 1
-                    self._do_joints(job)
+                    self._do_joint_trajectory(job)
                 else:
                     self.stats["paths"] += 1
                     self._do_path(job)
@@ -266,10 +280,7 @@ class MotionWorker:
         if n == 1:                                   # nothing to time: a move to the one point
             self._stream_one_point(rep, q[0])
             return
-        lim = self.bridge.planning_limits
-        timed = self._solve("time_path", q, (lim.velocity_rad_s, lim.acceleration_rad_s2, lim.jerk_rad_s3),
-                            self.bridge.period_s, np.cumsum(steps), self.path_timing, self.arm.lower_rad,
-                            self.arm.upper_rad)
+        timed = self.time_path(q, np.cumsum(steps))
         rep.retime_factor = timed["factor"]
         if not timed["ok"]:
             rep.ok, rep.status = False, ReportStatus.PATH_TOO_FAST
@@ -297,19 +308,23 @@ class MotionWorker:
         rep.message = (f"path of {n} points solved and timed ({timed['message']}); streaming for "
                        f"{sampled.duration_s:.3f} s after the move to its first point")
         self.on_report(rep)
-        self._watch_path(rep, path_id, q, sampled.point_sample())
+        if self._watch_path(rep, path_id, q, sampled.point_sample()):
+            rep.message = (f"path of {n} points streamed ({_kept(rep)}); largest joint step "
+                           f"{rep.max_joint_step_rad:.6g} rad; {rep.config_changes} configuration changes")
+            self.on_report(rep)
 
-    def _watch_path(self, rep: Report, path_id: int, q: np.ndarray, point_sample: np.ndarray) -> None:
-        """Publish each point as the stream passes it; stop in a controlled way if cancelled."""
+    def _watch_path(self, rep: Report, path_id: int, q: np.ndarray, point_sample: np.ndarray) -> bool:
+        """Publish each point as the stream passes it; stop in a controlled way if cancelled. True once the
+        stream has passed the last point; False (reported) if cancelled or streaming stopped (FAULT, ESTOP)."""
         n, published = len(q), 0
         period = float(self.bridge.period_s)
         while True:
             if self._cancel.wait(period):
                 self._cancelled(rep, published, n)
-                return
+                return False
             # A bridge that stops streaming (FAULT, ESTOP) no longer steps its reference: path_progress would keep
             # the last sample, and this loop would wait until the next target (then report the path cancelled).
-            if getattr(self.bridge.state, "name", str(self.bridge.state)) != "ENABLED":
+            if _state_name(self.bridge) != "ENABLED":
                 break
             k = self.bridge.path_progress(path_id)
             if k is None:                            # finished
@@ -317,22 +332,18 @@ class MotionWorker:
             while published < n and point_sample[published] <= k:
                 self._published(q[published])
                 published += 1
-        state = getattr(self.bridge.state, "name", str(self.bridge.state))
+        state = _state_name(self.bridge)
         if state != "ENABLED":
             rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, published
-            rep.message = (f"path stopped at point {published} of {n}: bridge {state}"
+            rep.message = (f"{_what(rep)} stopped at point {published} of {n}: bridge {state}"
                            + (f" ({self.bridge.last_fault})" if getattr(self.bridge, "last_fault", None) else ""))
             self.stats["rejected"] += 1
             self.on_report(rep)
-            return
+            return False
         while published < n:                         # the last samples: at the end, at rest
             self._published(q[published])
             published += 1
-        kept = "its stamps kept" if not rep.retime_factor or rep.retime_factor <= 1.0 + 1e-9 else (
-            f"retimed {rep.retime_factor:.3f}x")
-        rep.message = (f"path of {n} points streamed ({kept}); largest joint step {rep.max_joint_step_rad:.6g} rad; "
-                       f"{rep.config_changes} configuration changes")
-        self.on_report(rep)
+        return True
 
     def _published(self, q: np.ndarray) -> None:
         self.stats["commands"] += 1
@@ -344,9 +355,10 @@ class MotionWorker:
             self.bridge.stop_motion()                # controlled; a newer target continues from the stop
         except Exception:  # noqa: BLE001 - not streaming (disabled, estop, closed): nothing to stop
             pass
-        self.stats["paths_cancelled"] += 1
+        self.stats["paths_cancelled" if rep.kind == "path" else "joint_trajectories_cancelled"] += 1
         rep.ok, rep.status = False, ReportStatus.CANCELLED
-        rep.message = f"path cancelled at point {at} of {n} (newer target, disable, estop or shutdown)"
+        rep.message = (f"{_what(rep)} cancelled at point {at} of {n} (newer target, stop, disable, estop or "
+                       "shutdown); a controlled stop")
         self.on_report(rep)
 
     def _stream_one_point(self, rep: Report, q: np.ndarray) -> None:
@@ -360,44 +372,31 @@ class MotionWorker:
             rep.message = "path of 1 point: moving to it"
         self.on_report(rep)
 
-    def _stream(self, rep: Report, q: np.ndarray, due_s: np.ndarray, start: float) -> bool:
-        """Send q[i] when q[i-1] is due (due_s after start). False (reported) if cancelled or refused."""
+    def _do_joint_trajectory(self, job: _Job) -> None:
+        sampled, q = job.sampled, job.q[job.first_point:]
         n = len(q)
-        send_at = start + np.concatenate([[0.0], due_s[:-1]])
-        for i in range(n):
-            delay = send_at[i] - self.clock()
+        rep = Report("joint_trajectory", True, ReportStatus.OK, "", n_points=n, retime_factor=sampled.retime_factor)
+        try:
+            delay = 0.0 if job.start_at_s is None else job.start_at_s - self.clock()
             if delay > 0 and self._cancel.wait(delay) or self._cancel.is_set():
-                self.stats["paths_cancelled" if rep.kind == "path" else "joint_trajectories_cancelled"] += 1
-                rep.ok, rep.status = False, ReportStatus.CANCELLED
-                rep.message = (f"{rep.kind.replace('_', ' ')} cancelled at point {i} of {n} (newer target, stop, "
-                               "disable, estop or shutdown)")
-                self.on_report(rep)
-                return False
-            err = self._command(q[i])
-            if err is not None:
-                rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, i
-                rep.message = f"{rep.kind.replace('_', ' ')} stopped at point {i} of {n}: {err}"
+                self._cancelled(rep, 0, n)
+                return
+            self.on_trajectory(job.q, sampled.point_time_s)
+            try:
+                path_id = self.bridge.follow(sampled)
+            except Exception as exc:  # noqa: BLE001 - LimitError, ValueError, or a bridge state refusal
+                rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
+                rep.message = f"joint trajectory not streamed: bridge refused it: {type(exc).__name__}: {exc}"
                 self.stats["rejected"] += 1
                 self.on_report(rep)
-                return False
-        return True
-
-    def _do_joints(self, job: _Job) -> None:
-        n = len(job.q)
-        rep = Report("joint_trajectory", True, ReportStatus.OK, "", n_points=n)
-        try:
-            start = self.clock()
-            if job.start_at_s is not None and job.start_at_s > start:
-                if self._cancel.wait(job.start_at_s - start):
-                    rep.ok, rep.status = False, ReportStatus.CANCELLED
-                    rep.message = "joint trajectory cancelled before its start time"
-                    self.on_report(rep)
-                    return
-                start = self.clock()
+                return
             if job.on_start is not None:
-                job.on_start(start)
-            if self._stream(rep, job.q, job.step_s, start):
-                rep.message = f"joint trajectory of {n} set-points streamed in {self.clock() - start:.3f} s"
+                job.on_start(path_id)
+            rep.message = (f"joint trajectory of {n} points timed ({_kept(rep)}); streaming for "
+                           f"{sampled.duration_s:.3f} s after the move to its first point")
+            self.on_report(rep)
+            if self._watch_path(rep, path_id, q, sampled.point_sample()[job.first_point:]):
+                rep.message = f"joint trajectory of {n} points streamed ({_kept(rep)})"
                 self.on_report(rep)
         except Exception as exc:
             rep.ok, rep.status, rep.message = False, ReportStatus.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}"
@@ -405,3 +404,24 @@ class MotionWorker:
         finally:
             if job.on_done is not None:
                 job.on_done(rep)
+
+
+def _state_name(bridge: object) -> str:
+    state = bridge.state
+    return getattr(state, "name", str(state))
+
+
+def _what(rep: Report) -> str:
+    return rep.kind.replace("_", " ")
+
+
+def _kept(rep: Report) -> str:
+    if not rep.retime_factor or rep.retime_factor <= 1.0 + 1e-9:
+        return "its stamps kept"
+    return f"retimed {rep.retime_factor:.3f}x slower than its stamps"
+
+
+def _drop(job: _Job | None, why: str) -> None:
+    """A job that never ran: tell whoever waits for it."""
+    if job is not None and job.on_done is not None:
+        job.on_done(Report(job.kind, False, ReportStatus.CANCELLED, f"{job.kind.replace('_', ' ')} {why}"))

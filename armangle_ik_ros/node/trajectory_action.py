@@ -2,18 +2,20 @@
 (`~/follow_joint_trajectory` by default, parameter trajectory.action_name), the action MoveIt's simple
 controller manager and ros2_control's joint_trajectory_controller speak.
 
-Checks and timing are joint_trajectory.py's; execution goes through trajectory_executor.py. control_msgs is
-imported guarded: without it (it is not on PyPI) the topic works and the node says at start that the action
-is off.
+Checks are joint_trajectory.py's; timing and execution are the motion layer's, through trajectory_executor.py
+(motion.time_path, then bridge.follow; the path_timing policy of target_path applies). control_msgs is imported
+guarded: without it (it is not on PyPI) the topic works and the node says at start that the action is off.
 
-Goals: every goal is accepted and checked at once, so that a refused one gets its result code
+Goals: every goal is accepted and checked (and timed) at once, so that a refused one gets its result code
 (INVALID_JOINTS, INVALID_GOAL, OLD_HEADER_TIMESTAMP) and an error_string, and never disturbs the goal being
 executed. A valid goal preempts the one being executed (aborted, "preempted"), as does a joint_trajectory
-message, a target_pose or target_path, disable or estop. While it runs, feedback (desired, actual, error)
-goes out at trajectory.feedback_rate_hz and the path tolerances are checked at the same rate; after the last
-point the goal tolerances must hold within goal_time_tolerance. Cancel stops the arm (the executor's
-controlled stop) and then reports CANCELED. A bridge that leaves ENABLED (FAULT, ESTOP, disable) aborts the
-goal, naming the state and the fault.
+message, a target_pose or target_path, disable or estop. While it runs, feedback goes out at
+trajectory.feedback_rate_hz: desired = the motion layer's reference of the latest stream cycle (the set-point
+it sent), actual = the measured joints, error = desired - actual; the path tolerances are checked against the
+same at that rate. Once the stream has passed the last sample, the goal tolerances (final point, standstill)
+must hold within goal_time_tolerance. Cancel stops the arm (a controlled stop within a_max and j_max) and
+reports CANCELED once the reference is at rest. A bridge that leaves ENABLED (FAULT, ESTOP, disable) aborts
+the goal, naming the state and the fault.
 
 Result codes where Jazzy's FollowJointTrajectory has none of its own (preempted, bridge fault, superseded):
 INVALID_GOAL, as joint_trajectory_controller does, with the reason in error_string.
@@ -33,7 +35,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from . import joint_trajectory as jt
 from .conversions import seconds_to_duration, stamp_to_ns
 from .report import Report, ReportStatus
-from .trajectory_executor import Execution, WorkerExecutor
+from .trajectory_executor import Execution, MotionExecutor, TimedTrajectory
 
 #: A header stamp up to this far in the past counts as "now" (the sender's clock and the network).
 PAST_STAMP_GRACE_S = 0.1
@@ -51,7 +53,7 @@ def load_follow_joint_trajectory() -> tuple[Any | None, str]:
 @dataclass
 class _Goal:
     handle: Any
-    plan: jt.StreamPlan | None = None
+    plan: TimedTrajectory | None = None
     tolerances: jt.Tolerances | None = None
     rejected: jt.TrajectoryRejected | None = None
     preempted_by: str | None = None
@@ -62,7 +64,7 @@ class JointTrajectoryInterface:
     """The topic and the action server on `node`; executes through `executor`; logs through the node."""
 
     def __init__(self, node, options: jt.TrajectoryOptions, arm, v_max_rad_s: np.ndarray, bridge,
-                 executor: WorkerExecutor, on_report: Callable[[Report], None]) -> None:
+                 executor: MotionExecutor, on_report: Callable[[Report], None]) -> None:
         self.node = node
         self.options = options
         self.joint_names = tuple(arm.joint_names)
@@ -114,7 +116,7 @@ class JointTrajectoryInterface:
             self.server.destroy()
 
     # Checks (shared by the topic and the action) ------------------------------------------------------
-    def _plan(self, trajectory) -> jt.StreamPlan:
+    def _plan(self, trajectory) -> TimedTrajectory:
         state = self.bridge.state
         if getattr(state, "name", str(state)) != "ENABLED":
             fault = self.bridge.last_fault
@@ -130,13 +132,18 @@ class JointTrajectoryInterface:
             if late_s > PAST_STAMP_GRACE_S:
                 raise jt.TrajectoryRejected(jt.OLD_HEADER_TIMESTAMP, f"header stamp is {late_s:.3f} s in the past: "
                                             "it would start part-way through; stamp it 0 (start now) or later")
-        return jt.plan_stream(traj, self.executor.current_position(), self.executor.sample_period_s, self.lower_rad,
-                              self.upper_rad, self.v_max_rad_s, self.options.start_tolerance_rad, self.joint_names)
+        try:
+            return self.executor.time(traj, self.options.start_tolerance_rad, self.joint_names)
+        except jt.TrajectoryRejected:
+            raise
+        except Exception as exc:  # e.g. the solver process lost: refuse, with the reason
+            raise jt.TrajectoryRejected(jt.INVALID_GOAL, f"internal error while timing the trajectory: "
+                                        f"{type(exc).__name__}: {exc}") from exc
 
-    def _start_at_s(self, plan: jt.StreamPlan) -> float | None:
-        if not plan.stamp_ns:
+    def _start_at_s(self, plan: TimedTrajectory) -> float | None:
+        if not plan.points.stamp_ns:
             return None
-        ahead_s = (plan.stamp_ns - stamp_to_ns(self.node.get_clock().now().to_msg())) * 1e-9
+        ahead_s = (plan.points.stamp_ns - stamp_to_ns(self.node.get_clock().now().to_msg())) * 1e-9
         return self.executor.clock() + ahead_s if ahead_s > 0 else None
 
     def _preempt_active(self, by: str) -> None:
@@ -221,55 +228,63 @@ class JointTrajectoryInterface:
         """Execute and supervise one valid goal. Returns (result code name, error_string, outcome)."""
         plan, tol = goal.plan, goal.tolerances
         names = self.joint_names
+        log = self.node.get_logger()
         if tol.acceleration_ignored:
-            self.node.get_logger().warning(f"follow_joint_trajectory: acceleration tolerances of "
-                                           f"{list(tol.acceleration_ignored)} are not checked (the controller "
-                                           "reports no acceleration)")
+            log.warning(f"follow_joint_trajectory: acceleration tolerances of {list(tol.acceleration_ignored)} are "
+                        "not checked (the controller reports no acceleration)")
         execution = goal.execution = self.executor.start(plan, self._start_at_s(plan))
         period_s = 1.0 / self.options.feedback_rate_hz
-        final_q = plan.trajectory.q_rad[-1]
+        dt_s = self.executor.period_s
+        final_q = plan.final_q_rad
+        at_rest = (final_q, np.zeros_like(final_q), np.zeros_like(final_q))
         clock = self.executor.clock
         next_tick = clock()
         while True:
             stopped = self._stop_reason(goal, execution)
             if stopped is not None:
                 return stopped
-            if execution.started.is_set():
-                t = clock() - execution.t0_s
-                desired = plan.trajectory.at(t)
-                measured = self.executor.measured()
-                if measured is not None:
+            measured = self.executor.measured()
+            if execution.end_s is not None and measured is not None:
+                # Streamed to its end: the reference holds the final point; the goal tolerances must hold.
+                late_s = clock() - execution.end_s
+                self._publish_feedback(goal.handle, plan.duration_s + late_s, at_rest, measured)
+                bad = jt.goal_violation(tol, names, final_q, measured[0], measured[1])
+                if bad is None:
+                    return "SUCCESSFUL", (f"trajectory of {plan.duration_s:.3f} s done ({plan.timing}), every "
+                                          f"joint within its goal tolerance {late_s:.3f} s after its end"), "succeed"
+                if late_s > tol.goal_time_s:
+                    return jt.GOAL_TOLERANCE_VIOLATED, (f"{bad}, {late_s:.3f} s after the trajectory's end "
+                                                        f"(goal_time_tolerance {tol.goal_time_s:g} s)"), "abort"
+            elif execution.started.is_set() and measured is not None:
+                ref = self.executor.reference()
+                if ref is not None and ref.path_id == execution.path_id:   # its approach or its samples
+                    t = 0.0 if ref.path_sample is None else ref.path_sample * dt_s
+                    desired = (ref.position_rad, ref.velocity_rad_s, ref.acceleration_rad_s2)
                     self._publish_feedback(goal.handle, t, desired, measured)
-                    if t <= plan.duration_s:
-                        bad = jt.path_violation(tol, names, desired[0], desired[1], measured[0], measured[1], t)
-                        if bad is not None:
-                            self._stop(execution)
-                            return jt.PATH_TOLERANCE_VIOLATED, f"{bad}; stopped", "abort"
-                    else:
-                        bad = jt.goal_violation(tol, names, final_q, measured[0], measured[1])
-                        if bad is None:
-                            return "SUCCESSFUL", (f"trajectory of {plan.duration_s:.3f} s done, every joint within "
-                                                  f"its goal tolerance {t - plan.duration_s:.3f} s after its end"), \
-                                "succeed"
-                        if t > plan.duration_s + tol.goal_time_s:
-                            return jt.GOAL_TOLERANCE_VIOLATED, (f"{bad}, {t - plan.duration_s:.3f} s after the "
-                                                                f"trajectory's end (goal_time_tolerance "
-                                                                f"{tol.goal_time_s:g} s)"), "abort"
+                    bad = jt.path_violation(tol, names, desired[0], desired[1], measured[0], measured[1], t)
+                    if bad is not None:
+                        self._stop(execution)
+                        return jt.PATH_TOLERANCE_VIOLATED, f"{bad}; stopped (controlled stop)", "abort"
             next_tick += period_s
             time.sleep(max(0.0, next_tick - clock()))
             next_tick = max(next_tick, clock() - period_s)
 
     def _stop(self, execution: Execution, timeout_s: float = 2.0) -> None:
+        """Controlled stop; returns once the reference is at rest (or after timeout_s)."""
         execution.stop()
         execution.done.wait(timeout_s)
+        try:
+            self.bridge.wait_motion_done(timeout_s=timeout_s)
+        except Exception:  # noqa: BLE001 - not streaming any more: nothing moves
+            pass
 
     def _stop_reason(self, goal: _Goal, execution: Execution) -> tuple[str, str, str] | None:
         """Why this goal must end now (cancel, preemption, bridge state, its stream ended early), or None."""
         if goal.handle.is_cancel_requested:
             self._stop(execution)
-            where = self.executor.current_position()
-            at = "" if where is None else f" at {np.array2string(where, precision=4)} rad"
-            return "SUCCESSFUL", f"cancelled by the client: the arm stopped{at}", "canceled"
+            ref = self.executor.reference()
+            at = "" if ref is None else f" at {np.array2string(ref.position_rad, precision=4)} rad"
+            return "SUCCESSFUL", f"cancelled by the client: controlled stop, the arm holds{at}", "canceled"
         if goal.preempted_by is not None:
             return jt.INVALID_GOAL, f"preempted by {goal.preempted_by}", "abort"
         if self._closing:

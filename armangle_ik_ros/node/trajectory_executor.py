@@ -1,61 +1,95 @@
-"""The one interface between joint-trajectory handling (topic and action) and what moves the arm.
+"""The one interface between joint-trajectory handling (topic and action) and the motion layer.
 
-    execution = executor.start(plan, start_at_s)    # plan: joint_trajectory.StreamPlan
-    execution.started.wait(); execution.t0_s        # when the trajectory's t = 0 is (executor.clock)
-    execution.stop()                                # controlled stop; execution.done / .report tell the end
+    timed = executor.time(points)                  # motion.time_path, in the solver process; TrajectoryRejected
+    execution = executor.start(timed, start_at_s)  # the bridge follows it (bridge.follow), through the worker
+    execution.started.wait(); execution.path_id
+    executor.reference()                           # the motion layer's reference of the latest stream cycle
+    execution.stop()                               # controlled stop (bridge.stop_motion), within a_max and j_max
+    execution.done, .report, .end_s                # how it ended; when the stream passed its last sample
 
-WorkerExecutor streams the plan's samples through the node's MotionWorker (path_runner.py), which keeps the
-node's one-target-at-a-time rule: a newer pose, path or trajectory, disable, estop or shutdown ends it. Its
-stop holds the last set-point sent (the bridge ramps to it, one sample period ahead at most). When the motion
-layer (issue "Motion generation") is in the node, an executor for it replaces this class, and the stop becomes
-its jerk-limited controlled stop; the topic and action code stay as they are.
+Timing is the path timing of a target_path (motion.time_path: the stamps kept when the velocity and acceleration
+limits allow them, else retimed slower with a warning giving the factor, or refused with path_timing 'reject').
+It runs in the worker's solver process: TOPP-RA is Python-heavy and would take the GIL from the CAN bridge's
+stream thread. Execution goes through the node's MotionWorker (path_runner.py), which keeps the node's
+one-target-at-a-time rule: a newer pose, path or trajectory, disable, estop or shutdown ends it with a
+controlled stop.
 """
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-from .joint_trajectory import StreamPlan
+from ..motion import Reference, SampledPath
+from . import joint_trajectory as jt
 from .report import Report
+
+
+@dataclass(frozen=True)
+class TimedTrajectory:
+    """A trajectory's points and the motion layer's samples of them (one per stream cycle)."""
+
+    points: jt.TrajectoryPoints
+    sampled: SampledPath
+    timing: str                     # "stamps kept", or how it was retimed
+
+    @property
+    def duration_s(self) -> float:
+        """As it will run (the stamped duration times the retime factor)."""
+        return self.sampled.duration_s
+
+    @property
+    def retime_factor(self) -> float:
+        return self.sampled.retime_factor
+
+    @property
+    def final_q_rad(self) -> np.ndarray:
+        return self.points.final_q_rad
 
 
 class Execution:
     """One trajectory being executed."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Callable[[], float]) -> None:
+        self._clock = clock
         self.started = threading.Event()
-        self.t0_s: float | None = None            # clock time of the trajectory's t = 0
+        self.path_id: int | None = None           # the bridge's id for it (in each cycle's Reference)
         self.done = threading.Event()
-        self.report: Report | None = None         # how it ended (ok: every set-point was sent)
+        self.report: Report | None = None         # how it ended (ok: streamed to its last sample)
+        self.end_s: float | None = None           # clock time the stream was seen past its last sample
         self._stop: Callable[[], None] = lambda: None
 
     def stop(self) -> None:
-        """Stop sending set-points (controlled stop); done is set when the executor has stopped."""
+        """Controlled stop; done is set once the executor has stopped (or if it had ended)."""
         self._stop()
 
-    def _on_start(self, t0_s: float) -> None:
-        self.t0_s = t0_s
+    def _on_start(self, path_id: int) -> None:
+        self.path_id = path_id
         self.started.set()
 
     def _on_done(self, report: Report) -> None:
+        if report.ok:
+            self.end_s = self._clock()
         self.report = report
         self.done.set()
 
 
-class WorkerExecutor:
-    """Executes a StreamPlan through MotionWorker.submit_joints, sampled every sample_period_s."""
+class MotionExecutor:
+    """Times trajectories with the worker's solver process and runs them through its slot."""
 
-    def __init__(self, worker, bridge, sample_period_s: float) -> None:
+    def __init__(self, worker, bridge) -> None:
         self.worker = worker
         self.bridge = bridge
-        self.sample_period_s = float(sample_period_s)
 
     @property
     def clock(self) -> Callable[[], float]:
-        return getattr(self.worker, "clock", time.monotonic)
+        return self.worker.clock
+
+    @property
+    def period_s(self) -> float:
+        return float(self.bridge.period_s)
 
     def measured(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Measured (position_rad, velocity_rad_s), each (7,), or None until every joint has reported."""
@@ -68,13 +102,33 @@ class WorkerExecutor:
             return None
         return q, v
 
-    def current_position(self) -> np.ndarray | None:
-        m = self.measured()
-        return None if m is None else m[0]
+    def reference(self) -> Reference | None:
+        """The motion layer's reference of the latest stream cycle (None before the first set-point)."""
+        cycle = self.bridge.reference()
+        return None if cycle is None else cycle.reference
 
-    def start(self, plan: StreamPlan, start_at_s: float | None = None) -> Execution:
-        execution = Execution()
-        token = self.worker.submit_joints(plan.sample_q_rad, plan.sample_t_s, on_done=execution._on_done,
-                                          on_start=execution._on_start, start_at_s=start_at_s)
+    def time(self, traj: jt.JointTrajectoryInput, start_tolerance_rad: float, joint_names) -> TimedTrajectory:
+        """The points from where the arm is (jt.points_to_time), timed by the motion layer. Raises
+        TrajectoryRejected (INVALID_GOAL: start too far, too fast with path_timing 'reject', a spline that would
+        leave the joint limits)."""
+        measured = self.measured()
+        ref = self.reference()
+        points = jt.points_to_time(traj, None if measured is None else measured[0],
+                                   None if ref is None else ref.position_rad, start_tolerance_rad, joint_names)
+        if len(points.q_rad) == 1:          # one point at t = 0, where the arm is: the approach moves there
+            q = np.repeat(points.q_rad, 2, axis=0)
+            zero = np.zeros_like(q)
+            held = SampledPath(self.period_s, q, zero, zero.copy(), np.zeros(1), 0.0, stamps_kept=True, timing="stamps")
+            return TimedTrajectory(points, held, "one point, where the arm is")
+        res = self.worker.time_path(points.q_rad, points.time_s)
+        if not res["ok"]:
+            raise jt.TrajectoryRejected(jt.INVALID_GOAL, f"cannot time the trajectory: {res['message']}")
+        return TimedTrajectory(points, res["path"], res["message"])
+
+    def start(self, timed: TimedTrajectory, start_at_s: float | None = None) -> Execution:
+        execution = Execution(self.clock)
+        token = self.worker.submit_joint_trajectory(timed.points.q_rad, timed.sampled, on_done=execution._on_done,
+                                                    on_start=execution._on_start, start_at_s=start_at_s,
+                                                    first_point=1 if timed.points.prepended_start else 0)
         execution._stop = lambda: self.worker.stop_job(token)
         return execution
