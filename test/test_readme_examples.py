@@ -75,6 +75,8 @@ COVERED_ELSEWHERE = {
         "a ROS 2 apt machine; test_package_xml checks the keys against the imports",
     'python3 -m pip install --user --break-system-packages "cantools>=39" "ruckig>=0.12" "toppra>=0.6"':
         "would change this machine's Python",
+    "sudo apt install ros-jazzy-control-msgs":
+        "a ROS 2 apt machine; the action tests build a stand-in control_msgs instead (conftest control_msgs_env)",
     "colcon build --packages-select armangle_ik_ros && source install/setup.bash":
         "test_colcon_layout runs colcon build and sources install/setup.sh",
     "ros2 run armangle_ik_ros ik_node --self-test":
