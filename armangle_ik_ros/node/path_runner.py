@@ -297,13 +297,8 @@ class MotionWorker:
         if self._cancel.is_set():
             self._cancelled(rep, 0, n)
             return
-        try:
-            path_id = self.bridge.follow(sampled)
-        except Exception as exc:  # noqa: BLE001 - LimitError, ValueError, or a bridge state refusal
-            rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
-            rep.message = f"path of {n} points not streamed: bridge refused it: {type(exc).__name__}: {exc}"
-            self.stats["rejected"] += 1
-            self.on_report(rep)
+        path_id = self._follow(rep, sampled, n)
+        if path_id is None:
             return
         rep.message = (f"path of {n} points solved and timed ({timed['message']}); streaming for "
                        f"{sampled.duration_s:.3f} s after the move to its first point")
@@ -312,6 +307,17 @@ class MotionWorker:
             rep.message = (f"path of {n} points streamed ({_kept(rep)}); largest joint step "
                            f"{rep.max_joint_step_rad:.6g} rad; {rep.config_changes} configuration changes")
             self.on_report(rep)
+
+    def _follow(self, rep: Report, sampled: SampledPath, n: int) -> int | None:
+        """bridge.follow(sampled): the path id, or None (reported) if the bridge refused it."""
+        try:
+            return self.bridge.follow(sampled)
+        except Exception as exc:  # noqa: BLE001 - LimitError, ValueError, or a bridge state refusal
+            rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
+            rep.message = f"{_what(rep)} of {n} points not streamed: bridge refused it: {type(exc).__name__}: {exc}"
+            self.stats["rejected"] += 1
+            self.on_report(rep)
+            return None
 
     def _watch_path(self, rep: Report, path_id: int, q: np.ndarray, point_sample: np.ndarray) -> bool:
         """Publish each point as the stream passes it; stop in a controlled way if cancelled. True once the
@@ -382,13 +388,8 @@ class MotionWorker:
                 self._cancelled(rep, 0, n)
                 return
             self.on_trajectory(job.q, sampled.point_time_s)
-            try:
-                path_id = self.bridge.follow(sampled)
-            except Exception as exc:  # noqa: BLE001 - LimitError, ValueError, or a bridge state refusal
-                rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
-                rep.message = f"joint trajectory not streamed: bridge refused it: {type(exc).__name__}: {exc}"
-                self.stats["rejected"] += 1
-                self.on_report(rep)
+            path_id = self._follow(rep, sampled, n)
+            if path_id is None:
                 return
             if job.on_start is not None:
                 job.on_start(path_id)
