@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -31,9 +32,11 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
+from armangle_ik_ros.can_bridge import CanBridge  # noqa: E402
 from armangle_ik_ros.can_bridge.protocol import RAD_PER_MDEG  # noqa: E402
 from armangle_ik_ros.kinematics import ArmModel, forward_kinematics  # noqa: E402
 from armangle_ik_ros.kinematics.error_bounds import fk_position_bound_m  # noqa: E402
+from armangle_ik_ros.motion import time_path  # noqa: E402
 from armangle_ik_ros.node.client import NodeClient, wait_for  # noqa: E402
 from armangle_ik_ros.node.conversions import fill_joint_trajectory, seconds_to_duration  # noqa: E402
 
@@ -91,12 +94,15 @@ class Host:
 class Client:
     """ActionClient + joint_states/feedback recorder, spinning its own executor."""
 
-    def __init__(self, action_type) -> None:
+    def __init__(self, action_type, log: Callable[[], str] = lambda: "") -> None:
         self.F = action_type
+        self.log = log                                     # the node's log, for failure messages
         self.node = rclpy.create_node("armangle_ik_trajectory_test_client")
         self.lock = threading.Lock()
         self.joint_states: list[JointState] = []
+        self.joint_command: JointState | None = None       # the wire set-point, latest
         self.node.create_subscription(JointState, "joint_states", self._on_js, 50)
+        self.node.create_subscription(JointState, "joint_command", self._on_command, 50)
         self.action = ActionClient(self.node, action_type, ACTION)
         self.topic = self.node.create_publisher(JointTrajectory, "joint_trajectory", 10)
         self.executor = SingleThreadedExecutor()
@@ -108,9 +114,30 @@ class Client:
         with self.lock:
             self.joint_states.append(msg)
 
+    def _on_command(self, msg):
+        with self.lock:
+            self.joint_command = msg
+
+    def q_command(self) -> np.ndarray:
+        with self.lock:
+            return np.array(self.joint_command.position)
+
     def q(self) -> np.ndarray:
+        """The latest joint_states received: on a loaded machine it may be well behind the arm (messages queue)."""
         with self.lock:
             return np.array(self.joint_states[-1].position)
+
+    def q_now(self, timeout_s: float = 5.0) -> np.ndarray:
+        """The joints as of now: the first joint_states stamped at or after this call (the node's clock and ours
+        are the same system clock)."""
+        now_ns = self.node.get_clock().now().nanoseconds
+
+        def fresh():
+            with self.lock:
+                return next((m for m in reversed(self.joint_states)
+                             if m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec >= now_ns), None)
+        assert wait_for(lambda: fresh() is not None, timeout_s), f"no joint_states newer than now\n{self.log()}"
+        return np.array(fresh().position)
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=2.0)
@@ -121,14 +148,14 @@ class Client:
         feedback: list[tuple[float, object]] = []
         future = self.action.send_goal_async(goal, feedback_callback=lambda m: feedback.append((time.monotonic(),
                                                                                                  m.feedback)))
-        assert wait_for(future.done, timeout_s), "goal not answered"
+        assert wait_for(future.done, timeout_s), f"goal not answered in {timeout_s} s\n{self.log()}"
         handle = future.result()
         assert handle.accepted, "the server accepts every goal and answers with a result code"
         return handle, feedback
 
     def result(self, handle, timeout_s: float = 30.0):
         future = handle.get_result_async()
-        assert wait_for(future.done, timeout_s), "no result"
+        assert wait_for(future.done, timeout_s), f"no result in {timeout_s} s\n{self.log()}"
         return future.result()
 
     def run(self, goal, timeout_s: float = 30.0):
@@ -149,6 +176,12 @@ def _target(k: float) -> np.ndarray:
     return ARM.mid_rad + k * ARM.half_range_rad * np.array([1, 0.5, -1, 1, 0.5, -0.5, 1.0])
 
 
+def _far_target(q_now: np.ndarray, k: float = 0.3) -> np.ndarray:
+    """_target(k) or _target(-k), whichever is further from q_now: a move of at least k * half range on the joint
+    that moves most, wherever an earlier test left the arm."""
+    return max((_target(k), _target(-k)), key=lambda q: float(np.max(np.abs(q - q_now))))
+
+
 @pytest.fixture(scope="module")
 def system(control_msgs_env, tmp_path_factory):
     from control_msgs.action import FollowJointTrajectory
@@ -158,7 +191,7 @@ def system(control_msgs_env, tmp_path_factory):
     context_ok = not rclpy.ok()
     if context_ok:
         rclpy.init()
-    client = Client(FollowJointTrajectory)
+    client = Client(FollowJointTrajectory, host.log)
     try:
         assert client.action.wait_for_server(timeout_sec=30.0), "no action server\n" + host.log()
         assert wait_for(lambda: len(client.joint_states) > 0, 20.0), "no joint_states\n" + host.log()
@@ -204,11 +237,14 @@ def test_goal_succeeds_and_fk_of_measured_joints_matches(system):
     for name in NAMES:
         goal.goal_tolerance.append(_tolerance(name, tol))
     goal.goal_time_tolerance = seconds_to_duration(5.0, Duration())   # a loaded machine stalls; tested elsewhere
+    # Where the stream holds the arm (the trajectory starts there): the wire set-point, within its rounding.
+    assert wait_for(lambda: client.joint_command is not None, 5.0), "no joint_command"
+    q_hold = client.q_command()
     t0 = time.monotonic()
     status, result, feedback = client.run(goal)
     assert status == 4 and result.error_code == F.Result.SUCCESSFUL, (status, result.error_string, host.log())
-    q_meas = client.q()
-    assert np.max(np.abs(q_meas - q_end)) <= tol + RAD_PER_MDEG       # joint_states lag one message at most
+    q_meas = client.q_now()
+    assert np.max(np.abs(q_meas - q_end)) <= tol + RAD_PER_MDEG       # it holds there: still within, a message later
     # FK of the measured joints matches FK of the last point within what the joint error allows.
     err = np.linalg.norm(forward_kinematics(ARM, q_meas)[:3, 3] - forward_kinematics(ARM, q_end)[:3, 3])
     assert err <= fk_position_bound_m(ARM, q_end, tol + RAD_PER_MDEG) + 1e-9, err
@@ -232,6 +268,22 @@ def test_goal_succeeds_and_fk_of_measured_joints_matches(system):
     last = [fb for (_, fb), t in zip(feedback, fb_t, strict=True) if t >= 2.0]
     assert last and np.allclose(last[0].desired.positions, q_end, atol=1e-12) and not any(last[0].desired.velocities)
     assert time.monotonic() - t0 >= 2.0
+    # desired is the motion layer's reference: at time_from_start t, sample t / dt of motion.time_path through where
+    # the arm was held and the goal's points at their stamps (its spline, not the goal's velocities, not an
+    # interpolation of the node's own, not the measured joints, which lag it).
+    bridge = CanBridge(None, ARM)
+    expect = time_path(np.vstack([q_hold, q_mid, q_end]), bridge.planning_limits, bridge.period_s,
+                       time_s=[0.0, 1.0, 2.0], lower_rad=ARM.lower_rad, upper_rad=ARM.upper_rad)
+    assert expect.stamps_kept
+    worst_q = worst_v = lag = 0.0
+    for (_, fb), t in zip(feedback, fb_t, strict=True):
+        k = min(round(t / bridge.period_s), len(expect.q_rad) - 1)
+        worst_q = max(worst_q, np.max(np.abs(np.array(fb.desired.positions) - expect.q_rad[k])))
+        worst_v = max(worst_v, np.max(np.abs(np.array(fb.desired.velocities) - expect.v_rad_s[k])))
+        lag = max(lag, np.max(np.abs(fb.error.positions)))
+    # The hold set-point is rounded to 0.001 deg; the spline moves its samples by no more than that.
+    assert worst_q <= 2 * RAD_PER_MDEG and worst_v <= 1e-3, (worst_q, worst_v)
+    assert lag > 10 * worst_q, "the measured joints lag the reference: desired must not be the measured position"
 
 
 def _tolerance(name: str, position: float, velocity: float = 0.0):
@@ -243,7 +295,7 @@ def _tolerance(name: str, position: float, velocity: float = 0.0):
 def test_each_invalid_goal_gets_its_code_and_moves_nothing(system):
     host, client = system
     F = client.F
-    q_now = client.q()
+    q_now = client.q_now()
     q1 = _target(0.2)
     over = q1.copy()
     over[3] = ARM.upper_rad[3] + 0.05
@@ -275,7 +327,7 @@ def test_each_invalid_goal_gets_its_code_and_moves_nothing(system):
         assert words in result.error_string, f"{name}: {result.error_string}"
         assert not feedback, name
     time.sleep(0.3)
-    assert np.max(np.abs(client.q() - q_now)) <= RAD_PER_MDEG, "a refused goal moved the arm"
+    assert np.max(np.abs(client.q_now() - q_now)) <= RAD_PER_MDEG, "a refused goal moved the arm"
 
 
 def _goal_missing(F, q1):
@@ -286,7 +338,7 @@ def _goal_missing(F, q1):
 def test_cancel_stops_the_arm(system):
     host, client = system
     F = client.F
-    q_start, q_end = client.q(), _target(-0.3)
+    q_start, q_end = client.q_now(), _target(-0.3)
     handle, feedback = client.send(_goal(F, [(4.0, q_end)]))
     def moving_and_away():
         return feedback and (np.max(np.abs(feedback[-1][1].actual.velocities)) > 0.05
@@ -299,9 +351,9 @@ def test_cancel_stops_the_arm(system):
     assert "cancelled" in res.result.error_string
     # Stopped part-way: neither at the start nor at the end, and it stays there.
     time.sleep(0.5)
-    q_stop = client.q()
+    q_stop = client.q_now()
     time.sleep(0.5)
-    assert np.max(np.abs(client.q() - q_stop)) <= RAD_PER_MDEG
+    assert np.max(np.abs(client.q_now() - q_stop)) <= RAD_PER_MDEG
     assert np.max(np.abs(q_stop - q_end)) > 0.1 and np.max(np.abs(q_stop - q_start)) > 0.05
     assert len(feedback) < 4.0 * 20 * 0.6
 
@@ -317,7 +369,7 @@ def test_new_goal_preempts_the_old_one(system):
     assert res1.status == 6 and "preempted by a newer goal" in res1.result.error_string, res1.result.error_string
     res2 = client.result(second)
     assert res2.status == 4 and res2.result.error_code == F.Result.SUCCESSFUL, res2.result.error_string
-    assert np.max(np.abs(client.q() - q_end)) <= 0.002 + RAD_PER_MDEG
+    assert np.max(np.abs(client.q_now() - q_end)) <= 0.002 + RAD_PER_MDEG
 
 
 # issue 11's default following-error window of the drive supervision (can_bridge/supervision.py on its branch)
@@ -325,7 +377,7 @@ DRIVE_FOLLOWING_WINDOW_RAD = math.radians(1.0)
 
 
 def _one_joint_move(client, joint: int, distance_rad: float):
-    q_start = client.q()
+    q_start = client.q_now()
     q_end = q_start.copy()
     q_end[joint] += distance_rad
     return q_start, q_end
@@ -391,7 +443,8 @@ def test_too_fast_goal_is_retimed_within_the_limits(system):
     within v_max and a_max, and says by how much; with 'reject' it is refused (test_joint_trajectory.py)."""
     host, client = system
     F = client.F
-    q_start, q_end = client.q(), _target(0.3)
+    q_start = client.q_now()
+    q_end = _far_target(q_start)
     stamped_s = 0.05
     goal = _goal(F, [(stamped_s, q_end)])
     t0 = time.monotonic()
@@ -403,7 +456,26 @@ def test_too_fast_goal_is_retimed_within_the_limits(system):
     assert elapsed > 10 * stamped_s and elapsed > 0.5 * need_s
     for _, fb in feedback:
         assert np.all(np.abs(fb.desired.velocities) <= ARM.velocity_limit_rad_s)
-    assert np.max(np.abs(client.q() - q_end)) <= 0.002 + RAD_PER_MDEG
+    assert np.max(np.abs(client.q_now() - q_end)) <= 0.002 + RAD_PER_MDEG
+
+
+def test_too_fast_goal_is_refused_with_path_timing_reject(system):
+    """path_timing 'reject' (a node started with it): the same too-fast goal is refused as INVALID_GOAL with the
+    factor it would need, and nothing moves."""
+    host, client = system
+    F = client.F
+    q_start = client.q_now()
+    q_end = _far_target(q_start)
+    host.command("timing reject")
+    try:
+        status, result, feedback = client.run(_goal(F, [(0.05, q_end)]))
+    finally:
+        host.command("timing retime")
+    assert status == 6 and result.error_code == F.Result.INVALID_GOAL, result.error_string
+    assert "too fast" in result.error_string and "rejected (path timing policy 'reject')" in result.error_string
+    assert "x the stamped 0.050 s" in result.error_string and not feedback
+    time.sleep(0.3)
+    assert np.max(np.abs(client.q_now() - q_start)) <= RAD_PER_MDEG, "a refused goal moved the arm"
 
 
 def test_bridge_fault_aborts_with_the_fault(system):

@@ -2,7 +2,11 @@
 on its standard input (the simulator is a peer on the node's virtual bus, so it lives in this process).
 
     python test/trajectory_node_host.py '{"auto_enable": true, ...}'
-    stdin:  slow JOINT FACTOR | fault JOINT | recover | quit        stdout: READY, then OK/ERR per command
+    stdin:  slow JOINT FACTOR | fault JOINT | recover | timing retime|reject | quit
+    stdout: READY, then OK/ERR per command
+
+`timing` sets the worker's path_timing policy, as a node started with that (read-only) parameter has it: one
+node serves both cases.
 """
 from __future__ import annotations
 
@@ -11,6 +15,7 @@ import sys
 import traceback
 
 from armangle_ik_ros.node.ik_node import RunningNode
+from armangle_ik_ros.node.parameters import PATH_TIMINGS
 
 
 def main() -> int:
@@ -30,6 +35,10 @@ def main() -> int:
                     sim.slow_joint(int(words[1]), float(words[2]))
                 elif words[0] == "fault":
                     sim.inject_error(int(words[1]))
+                elif words[0] == "timing":
+                    if words[1] not in PATH_TIMINGS:
+                        raise ValueError(f"timing must be one of {PATH_TIMINGS}")
+                    node.worker.path_timing = words[1]
                 elif words[0] == "recover":
                     sim.clear_injections()
                     if node.bridge.state.name != "ENABLED":
