@@ -244,11 +244,11 @@ class MrjSimulator:
 
     def slow_joint(self, joint: int, speed_factor: float) -> None:
         """Joint `joint` (1..7) moves at most speed_factor times its speed limit (0: stuck, e.g. a dragging brake
-        or a collision), silently: it reports no fault and keeps acknowledging."""
+        or a collision), silently: it reports no fault and keeps acknowledging. It takes effect from the physics'
+        last step (at most a tick ago): integrating up to now from this thread would move the simulator's clock."""
         if not 0.0 <= speed_factor <= 1.0:
             raise ValueError("speed_factor must be in [0, 1]")
         with self._lock:
-            self._integrate(time.monotonic())
             self._speed_factor[_index(joint)] = float(speed_factor)
 
     def go_bus_off(self) -> None:
