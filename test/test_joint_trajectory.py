@@ -410,13 +410,28 @@ def test_a_bridge_fault_ends_a_joint_trajectory_at_once():
 def wire():
     from test_can_bridge import Rig
 
-    rig = Rig()
+    from armangle_ik_ros.can_bridge import BridgeConfig
+
+    # Relaxed CAN timing, as the node tests have it: in-process solver and simulator share the GIL with the
+    # bridge on a loaded 2-core machine (the bridge's own tests cover the defaults).
+    rig = Rig(cfg=BridgeConfig(feedback_timeout_cycles=40, watchdog_ms=500), sim_kwargs={"watchdog_ms": 500})
     rig.bridge.enable(timeout_s=5.0)
     w, executor, out = _worker(rig.bridge)
     rig.drain()
     yield SimpleNamespace(rig=rig, bridge=rig.bridge, worker=w, executor=executor, out=out)
     w.stop()
     rig.close()
+
+
+def _whole_cycles(msgs):
+    """The frames without a first stream cycle cut short: the bridge streams (hold) set-points all the time, so
+    the drain before may have taken the first joints of the first cycle seen here."""
+    from test_can_bridge import SETPOINT_BASE_ID
+
+    seqs = [(i, m.data[6]) for i, m in enumerate(msgs) if SETPOINT_BASE_ID < m.arbitration_id <= SETPOINT_BASE_ID + 7]
+    if not seqs or sum(seq == seqs[0][1] for _, seq in seqs) == 7:
+        return msgs
+    return msgs[next((i for i, seq in seqs if seq != seqs[0][1]), len(msgs)):]
 
 
 def test_joint_trajectory_on_the_wire(wire):
@@ -429,17 +444,24 @@ def test_joint_trajectory_on_the_wire(wire):
     q1, q2 = q0 + np.array([0.1, -0.1, 0.2, 0.1, -0.2, 0.1, 0.3]), q0 + np.array([0.2, 0.0, 0.3, 0.2, 0.0, 0.2, 0.5])
     timed = wire.executor.time(_read(_msg([(1.0, q1), (1.5, q2)])), OPTIONS.start_tolerance_rad, NAMES)
     assert timed.sampled.stamps_kept
+    cycles = b.stats["cycles"]                    # a few hold cycles recorded first (the first may be cut)
+    assert _wait(lambda: b.stats["cycles"] >= cycles + 3)
     execution = wire.executor.start(timed)
     assert execution.done.wait(15.0) and execution.report.ok, execution.report
     assert b.wait_motion_done(timeout_s=2.0) and b.state.name == "ENABLED", b.last_fault
-    c = wire_cycles(wire.rig.drain())
-    assert_wire_within(c, b)
-    # The stream starts where the arm is (no approach): the sampled path cycle by cycle.
-    start = int(np.argmax(np.any(c != c[0], axis=1))) - 1
-    streamed = c[start:start + len(timed.sampled.q_rad)]
-    expect = np.round(timed.sampled.q_rad / MDEG_RAD)
-    assert np.max(np.abs(streamed - expect)) <= 1
     assert _wait(lambda: np.max(np.abs(b.measured().position_rad - q2)) <= 2 * MDEG_RAD, 3.0)
+    c = wire_cycles(_whole_cycles(wire.rig.drain()))        # (the hold after the end is recorded too)
+    assert_wire_within(c, b)
+    # The stream is the sampled path cycle by cycle, from where the arm was held (no approach move) to where it
+    # holds at the end. Where it begins is found by its shape: a cycle off gives errors of v dt, tens of counts.
+    expect = np.round(timed.sampled.q_rad / MDEG_RAD)
+    m = len(expect)
+    assert len(c) > m, f"{len(c)} cycles recorded for a path of {m} samples"
+    err = [np.max(np.abs(c[k:k + m] - expect)) for k in range(len(c) - m + 1)]
+    k = int(np.argmin(err))
+    assert err[k] <= 1, f"no cycle from which the stream is the sampled path (best: {err[k]} counts at cycle {k})"
+    assert k >= 1 and np.max(np.abs(c[:k] - expect[0])) <= 1                  # held where it was, then the path
+    assert np.max(np.abs(c[k + m:] - expect[-1]), initial=0) <= 1             # and held at its end
 
 
 def test_stop_on_the_wire_is_a_controlled_stop(wire):
@@ -454,7 +476,7 @@ def test_stop_on_the_wire_is_a_controlled_stop(wire):
     execution.stop()
     assert execution.done.wait(5.0) and execution.report.status == "CANCELLED"
     assert b.wait_motion_done(timeout_s=2.0) and b.state.name == "ENABLED", b.last_fault
-    c = wire_cycles(wire.rig.drain())
+    c = wire_cycles(_whole_cycles(wire.rig.drain()))
     assert_wire_within(c, b, jerk_stride=8)                        # the stop within a_max and j_max too
     assert np.all(c[-1] == c[-2])                                  # at rest, part-way
     q_stop = b.commanded()

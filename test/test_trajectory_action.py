@@ -144,17 +144,32 @@ class Client:
         self.action.destroy()
         self.node.destroy_node()
 
+    def _in_spin(self, request, *args, **kwargs):
+        """Call an ActionClient request (send_goal_async, get_result_async, cancel_goal_async) on the executor's
+        thread and return its future. rclpy's ActionClient registers the future after it sends the request, so
+        from another thread the answer can arrive in between; the client then drops it ("Ignoring unexpected goal
+        response") and the future never completes (seen under load)."""
+        task = self.executor.create_task(request, *args, **kwargs)
+        assert wait_for(task.done, 10.0), f"executor did not run the request\n{self.log()}"
+        return task.result()
+
     def send(self, goal, timeout_s: float = 10.0):
         feedback: list[tuple[float, object]] = []
-        future = self.action.send_goal_async(goal, feedback_callback=lambda m: feedback.append((time.monotonic(),
-                                                                                                 m.feedback)))
+        future = self._in_spin(self.action.send_goal_async, goal,
+                               feedback_callback=lambda m: feedback.append((time.monotonic(), m.feedback)))
         assert wait_for(future.done, timeout_s), f"goal not answered in {timeout_s} s\n{self.log()}"
         handle = future.result()
         assert handle.accepted, "the server accepts every goal and answers with a result code"
         return handle, feedback
 
+    def result_async(self, handle):
+        return self._in_spin(handle.get_result_async)
+
+    def cancel_async(self, handle):
+        return self._in_spin(handle.cancel_goal_async)
+
     def result(self, handle, timeout_s: float = 30.0):
-        future = handle.get_result_async()
+        future = self.result_async(handle)
         assert wait_for(future.done, timeout_s), f"no result in {timeout_s} s\n{self.log()}"
         return future.result()
 
@@ -344,7 +359,7 @@ def test_cancel_stops_the_arm(system):
         return feedback and (np.max(np.abs(feedback[-1][1].actual.velocities)) > 0.05
                              and np.max(np.abs(np.array(feedback[-1][1].actual.positions) - q_start)) > 0.1)
     assert wait_for(moving_and_away, 10.0), "the arm should be moving, and away from its start, when cancelled"
-    cancel = handle.cancel_goal_async()
+    cancel = client.cancel_async(handle)
     assert wait_for(cancel.done, 5.0)
     res = client.result(handle)
     assert res.status == 5, (res.status, res.result.error_string)                       # CANCELED
@@ -482,7 +497,7 @@ def test_bridge_fault_aborts_with_the_fault(system):
     host, client = system
     F = client.F
     handle, feedback = client.send(_goal(F, [(3.0, _target(0.25))]))
-    result = handle.get_result_async()
+    result = client.result_async(handle)
     assert wait_for(lambda: len(feedback) >= 5 or result.done(), 10.0)
     assert not result.done(), f"ended before the fault: {result.result().result.error_string}\n{host.log()}"
     host.command("fault 3")
