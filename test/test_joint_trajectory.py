@@ -499,13 +499,18 @@ def test_fault_on_the_wire_ends_the_trajectory(wire):
 def test_simulator_slowed_and_stuck_joint():
     can = pytest.importorskip("can")
     from armangle_ik_ros.can_bridge import BridgeConfig, CanBridge
+    from armangle_ik_ros.can_bridge.supervision import SupervisionConfig
     from armangle_ik_ros.mrj_sim import MrjSimulator
 
     sim_bus = can.Bus(interface="virtual", channel="slow_joint_test")
     bus = can.Bus(interface="virtual", channel="slow_joint_test")
     sim = MrjSimulator(sim_bus, ARM).start()
     try:
-        with CanBridge(bus, ARM, BridgeConfig(feedback_timeout_cycles=40, watchdog_ms=500)) as bridge:
+        # The joint itself reports nothing; the bridge's following-error reflex would (it has its own tests in
+        # test_can_supervision.py), so its window is opened here to watch the simulated joints alone.
+        quiet = SupervisionConfig(following_error_window_rad=10.0)
+        with CanBridge(bus, ARM, BridgeConfig(feedback_timeout_cycles=40, watchdog_ms=500,
+                                              supervision=quiet)) as bridge:
             bridge.enable(timeout_s=5.0)
             q0 = bridge.measured().position_rad.copy()
             sim.slow_joint(2, 0.1)
@@ -520,7 +525,7 @@ def test_simulator_slowed_and_stuck_joint():
             assert abs(q[0] - target[0]) <= 1e-4                             # a healthy joint got there
             assert 0.0 < q[1] - q0[1] <= 0.1 * VMAX[1] * elapsed + 1e-3     # a tenth of its speed at most
             assert abs(q[4] - q0[4]) < 1e-9                                   # stuck
-            assert bridge.state.name == "ENABLED", bridge.last_fault          # and nothing tells the bridge
+            assert bridge.state.name == "ENABLED", bridge.last_fault          # and the joint reports no fault
             sim.clear_injections()
             while np.max(np.abs(sim.position_rad() - target)) > 1e-4 and time.monotonic() < deadline:
                 time.sleep(0.01)

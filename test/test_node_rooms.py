@@ -45,7 +45,7 @@ def test_node_modules_import_no_cycle():
 
 def test_solver_process_runs_the_one_job_table():
     from armangle_ik_ros.node import solver_jobs
-    from armangle_ik_ros.node.solver_process import SolverProcess
+    from armangle_ik_ros.node.solver_process import SOLVER_NICENESS, SolverProcess
 
     arm = ArmModel.preset("iiwa14")
     q = arm.mid_rad + 0.2 * arm.half_range_rad
@@ -53,6 +53,9 @@ def test_solver_process_runs_the_one_job_table():
     proc = SolverProcess()
     try:
         remote = proc.call("pose", arm, T, q, None, {})
+        # Below the node in CPU priority, so that solving and JIT never starve the bridge's stream loop.
+        expected = min(os.getpriority(os.PRIO_PROCESS, 0) + SOLVER_NICENESS, 19)     # 19: nice's ceiling
+        assert os.getpriority(os.PRIO_PROCESS, proc.pid) == expected
     finally:
         proc.close()
     local = solver_jobs.JOBS["pose"](arm, T, q, None, {})

@@ -3,6 +3,11 @@
 A plain `python -m armangle_ik_ros.node.solver_process` child speaking pickles over its stdin/stdout:
 unlike multiprocessing's spawn, it does not re-import the parent's __main__ (a demo script without an
 `if __name__ == "__main__"` guard would otherwise start a second node). One request at a time.
+
+The child runs SOLVER_NICENESS steps below the node in CPU priority: solving (and, on a fresh install, compiling
+the numba kernels: minutes of CPU) must never take the CPU from the bridge's 200 Hz stream and feedback loop,
+whose watchdogs fault the arm within 100 ms. On a 2-core machine a first path compile starved the stream into a
+feedback timeout.
 """
 from __future__ import annotations
 
@@ -15,6 +20,10 @@ import traceback
 from pathlib import Path
 
 from .solver_jobs import JOBS
+
+#: How much lower the solver child's CPU priority is than the node's (os.nice increment; Linux CFS gives a
+#: nice-10 process about a tenth of the CPU share of a nice-0 one when both want it).
+SOLVER_NICENESS = 10
 
 
 class SolverProcessError(RuntimeError):
@@ -46,6 +55,10 @@ class SolverProcess:
             raise SolverProcessError(value)
         return value
 
+    @property
+    def pid(self) -> int:
+        return self._proc.pid
+
     def alive(self) -> bool:
         return self._proc.poll() is None
 
@@ -63,6 +76,10 @@ class SolverProcess:
 
 
 def main() -> int:
+    try:
+        os.nice(SOLVER_NICENESS)          # below the node's stream loop (module docstring)
+    except OSError:                       # a platform without nice(): keep running, at the node's priority
+        pass
     # Our stdout is the reply channel: keep a private handle to it and send prints to stderr.
     replies = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
