@@ -6,8 +6,7 @@ unlike multiprocessing's spawn, it does not re-import the parent's __main__ (a d
 
 The child runs SOLVER_NICENESS steps below the node in CPU priority: solving (and, on a fresh install, compiling
 the numba kernels: minutes of CPU) must never take the CPU from the bridge's 200 Hz stream and feedback loop,
-whose watchdogs fault the arm within 100 ms. On a 2-core machine a first path compile starved the stream into a
-feedback timeout.
+whose watchdogs fault the arm within 100 ms.
 """
 from __future__ import annotations
 
