@@ -11,10 +11,12 @@ import os
 
 import numpy as np
 
-from .arm_angle import (
-    AXIS_TOL_M,
+from .constants import (
+    AXIS_TOL_M,  # noqa: F401  (documented threshold; the kernel uses atan2 for any rho > 0)
+    COSINE_ROWS,
     CS2,
     CS6,
+    CUT_TOL_RAD,
     FD1,
     FD3,
     FD5,
@@ -23,29 +25,40 @@ from .arm_angle import (
     FN3,
     FN5,
     FN7,
+    FULL_CIRCLE_TOL,
+    LAST_ROW_TOL,
+    LIMIT_TOL_RAD,
+    ORTHONORMAL_TOL,
     REACH_TOL,
+    ROOT_TOL,
     SD13,
     SD57,
+    SEAM_TOL_RAD,
     SHOULDER_TOL_M,
     SINGULAR_SIN,
     SN13,
     SN57,
+    SUM_ROWS,
+    TANGENT_ROWS,
+    ZERO_WIDTH_RAD,
 )
-from .feasibility import LIMIT_TOL_RAD, ZERO_WIDTH_RAD
-from .search import CUT_TOL_RAD
 
-AVAILABLE = False
-if os.environ.get("ARMANGLE_IK_NO_NUMBA", "") not in ("1", "true", "yes"):
+AVAILABLE = False  # numba importable and not disabled: solve(backend="auto") then uses these kernels
+UNAVAILABLE_WHY = ""
+if os.environ.get("ARMANGLE_IK_NO_NUMBA", "") in ("1", "true", "yes"):
+    UNAVAILABLE_WHY = "ARMANGLE_IK_NO_NUMBA is set"
+else:
     try:
         from numba import njit, prange
 
         AVAILABLE = True
-    except ImportError:  # pragma: no cover - numba is an optional accelerator
-        pass
+    except ImportError as _exc:  # pragma: no cover - numba is an optional accelerator
+        UNAVAILABLE_WHY = f"numba is not importable: {_exc}"
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
 MAX_ROOTS = 32
+ARC_CAP = 2 * MAX_ROOTS + 12   # partition pieces (<= 2 MAX_ROOTS + 1) plus up to 8 seam cuts
 
 if AVAILABLE:
 
@@ -73,7 +86,7 @@ if AVAILABLE:
         vx = d_ew * math.sin(t4)
         vz = d_se + d_ew * math.cos(t4)
         rho = math.hypot(px, py)
-        t1 = math.atan2(py, px) if rho > AXIS_TOL_M else 0.0
+        t1 = math.atan2(py, px) if rho > 0.0 else 0.0  # exact for any rho > 0 (see arm_angle.coefficients)
         t2 = math.atan2(rho, pz) - math.atan2(vx, vz)
         c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
         buf = np.empty((14, 3, 3))  # one allocation for all the 3x3 work matrices (hot path)
@@ -251,7 +264,7 @@ if AVAILABLE:
     @njit(cache=True, inline="always")
     def _add_roots(A, B, C, roots, m):
         R = math.hypot(A, B)
-        if R > 1e-14:
+        if R > ROOT_TOL:
             x = -C / R
             if abs(x) <= 1.0:
                 sx = math.asin(x)
@@ -283,26 +296,17 @@ if AVAILABLE:
         roots = np.empty(2 * MAX_ROOTS)
         m = 0
         for jj in range(2):
-            j = 1 if jj == 0 else 5
-            row = CS2 if jj == 0 else CS6
+            j = COSINE_ROWS[jj, 0]
+            row = COSINE_ROWS[jj, 1]
             for lam in (1.0, -1.0):
                 mlo, mhi = _cos_window(lo[j], hi[j], lam)
                 if mlo <= mhi:
                     for z in (math.cos(mhi), math.cos(mlo)):
                         m = _add_roots(K[row, 0], K[row, 1], K[row, 2] - z, roots, m)
         for e in range(6):
-            if e == 0:
-                j, rn, rd = 0, FN1, FD1
-            elif e == 1:
-                j, rn, rd = 2, FN3, FD3
-            elif e == 2:
-                j, rn, rd = 4, FN5, FD5
-            elif e == 3:
-                j, rn, rd = 6, FN7, FD7
-            elif e == 4:
-                j, rn, rd = 0, SN13, SD13
-            else:
-                j, rn, rd = 6, SN57, SD57
+            tab = TANGENT_ROWS if e < 4 else SUM_ROWS
+            ee = e if e < 4 else e - 4
+            j, rn, rd = tab[ee, 0], tab[ee, 1], tab[ee, 2]
             for lim in (lo[j], hi[j]):
                 sl, cl = math.sin(lim), math.cos(lim)
                 m = _add_roots(sl * K[rd, 0] - cl * K[rn, 0], sl * K[rd, 1] - cl * K[rn, 1],
@@ -352,7 +356,7 @@ if AVAILABLE:
         """Feasible arcs of one configuration on a shared partition (see feasibility.elementary_arcs and
         arcs_from_mask). Returns the count."""
         for jj in range(2):
-            j = 1 if jj == 0 else 5
+            j = COSINE_ROWS[jj, 0]
             mlo, mhi = _cos_window(lo[j], hi[j], l2 if jj == 0 else l6)
             if mlo > mhi:
                 return 0
@@ -396,10 +400,11 @@ if AVAILABLE:
         """Feasible arcs of one configuration; returns their number (written to arcs_lo/arcs_hi)."""
         if t4 < lo[3] - LIMIT_TOL_RAD or t4 > hi[3] + LIMIT_TOL_RAD:
             return 0
-        bounds = np.empty(2 * MAX_ROOTS + 2)
-        masks = np.empty(2 * MAX_ROOTS + 1, dtype=np.int64)
+        bounds = np.empty(ARC_CAP)
+        masks = np.empty(ARC_CAP, dtype=np.int64)
         E = partition(K, t4, lo, hi, bounds, masks)
-        return arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi)
+        n = arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi)
+        return cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n)
 
     @njit(cache=True)
     def _fk_error(d, alpha, q, Td):
@@ -434,20 +439,24 @@ if AVAILABLE:
     @njit(cache=True)
     def precheck_one(T, geom):
         """Well-formedness and wrist reach of one pose (see solver.validate_poses / wrist_geometry).
-        Returns (code, |p_SW|, cos t4, rho): code 0 ok, 1 invalid input, 2 wrist at the shoulder, 3 out of reach."""
+        Returns (code, |p_SW|, cos t4, rho, max |R^T R - I|): code 0 ok, 1 invalid input, 2 wrist at the
+        shoulder, 3 out of reach."""
         for i in range(4):
             for j in range(4):
                 if not math.isfinite(T[i, j]):
-                    return 1, 0.0, 0.0, 0.0
+                    return 1, 0.0, 0.0, 0.0, 0.0
+        orth = 0.0
         for i in range(3):
             for j in range(3):
                 dot = T[0, i] * T[0, j] + T[1, i] * T[1, j] + T[2, i] * T[2, j]
-                if abs(dot - (1.0 if i == j else 0.0)) > 1e-6:
-                    return 1, 0.0, 0.0, 0.0
+                orth = max(orth, abs(dot - (1.0 if i == j else 0.0)))
+        if orth > ORTHONORMAL_TOL:
+            return 1, 0.0, 0.0, 0.0, orth
         det = (T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1]) - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
                + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0]))
-        if det <= 0.0 or abs(T[3, 0]) > 1e-9 or abs(T[3, 1]) > 1e-9 or abs(T[3, 2]) > 1e-9 or abs(T[3, 3] - 1.0) > 1e-9:
-            return 1, 0.0, 0.0, 0.0
+        if det <= 0.0 or abs(T[3, 0]) > LAST_ROW_TOL or abs(T[3, 1]) > LAST_ROW_TOL or abs(T[3, 2]) > LAST_ROW_TOL \
+                or abs(T[3, 3] - 1.0) > LAST_ROW_TOL:
+            return 1, 0.0, 0.0, 0.0, orth
         d_bs, d_se, d_ew, d_wt = geom[0], geom[1], geom[2], geom[3]
         px = T[0, 3] - d_wt * T[0, 2]
         py = T[1, 3] - d_wt * T[1, 2]
@@ -456,105 +465,14 @@ if AVAILABLE:
         c4 = (dist * dist - d_se * d_se - d_ew * d_ew) / (2.0 * d_se * d_ew)
         rho = math.hypot(px, py)
         if dist < SHOULDER_TOL_M:
-            return 2, dist, c4, rho
+            return 2, dist, c4, rho, orth
         if abs(c4) > 1.0 + REACH_TOL:
-            return 3, dist, c4, rho
-        return 0, dist, c4, rho
+            return 3, dist, c4, rho, orth
+        return 0, dist, c4, rho, orth
 
     @njit(cache=True, inline="always")
     def _in_arc(r, a, b):
         return (r - a) - TWO_PI * math.floor((r - a) / TWO_PI) <= b - a
-
-    @njit(cache=True)
-    def _tangent_range(K, rn, rd, lam, a, b, lo_j, hi_j):
-        """Range of t = atan2(lam f_n, lam f_d) over the arc [a, b]: endpoints and the stationary points of
-        eq. 35. An arc in which t passes the atan2 cut (+-pi) or a 0/0 point gets the whole limit range."""
-        an, bn, cn = K[rn, 0], K[rn, 1], K[rn, 2]
-        ad, bd, cd = K[rd, 0], K[rd, 1], K[rd, 2]
-        roots = np.empty(2)
-        # where f_n = 0 inside the arc with lam f_d <= 0, t is at the cut or undefined
-        m = _add_roots(an, bn, cn, roots, 0)
-        for i in range(m):
-            if _in_arc(roots[i], a, b):
-                sr, cr = math.sin(roots[i]), math.cos(roots[i])
-                if lam * (ad * sr + bd * cr + cd) <= 1e-9:
-                    return lo_j, hi_j
-        tmin = np.inf
-        tmax = -np.inf
-        for psi in (a, b):
-            sp, cp = math.sin(psi), math.cos(psi)
-            t = math.atan2(lam * (an * sp + bn * cp + cn), lam * (ad * sp + bd * cp + cd))
-            tmin = min(tmin, t)
-            tmax = max(tmax, t)
-        m = _add_roots(bd * cn - bn * cd, an * cd - ad * cn, an * bd - ad * bn, roots, 0)
-        for i in range(m):
-            if _in_arc(roots[i], a, b):
-                sp, cp = math.sin(roots[i]), math.cos(roots[i])
-                t = math.atan2(lam * (an * sp + bn * cp + cn), lam * (ad * sp + bd * cp + cd))
-                tmin = min(tmin, t)
-                tmax = max(tmax, t)
-        return tmin, tmax
-
-    @njit(cache=True)
-    def _cosine_range(K, row, lam, a, b):
-        """Range of t = lam acos(a sin + b cos + c) over the arc: endpoints and the extremes of the sinusoid."""
-        ka, kb, kc = K[row, 0], K[row, 1], K[row, 2]
-        fmin = np.inf
-        fmax = -np.inf
-        for psi in (a, b):
-            f = ka * math.sin(psi) + kb * math.cos(psi) + kc
-            fmin = min(fmin, f)
-            fmax = max(fmax, f)
-        peak = math.atan2(ka, kb)  # maximum of ka sin + kb cos
-        R = math.hypot(ka, kb)
-        if _in_arc(peak, a, b):
-            fmax = max(fmax, kc + R)
-        if _in_arc(peak + PI, a, b):
-            fmin = min(fmin, kc - R)
-        fmin = min(1.0, max(-1.0, fmin))
-        fmax = min(1.0, max(-1.0, fmax))
-        if lam > 0:
-            return math.acos(fmax), math.acos(fmin)
-        return -math.acos(fmin), -math.acos(fmax)
-
-    @njit(cache=True)
-    def arc_lower_bound(K, t4, l2, l6, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma):
-        """A lower bound of the search objective on the arc, from each joint's exact range over it.
-        f = beta ||x|| + gamma ||dx|| >= beta ||x_closest|| + gamma ||dx_closest||. Returns 0 (no pruning)
-        near the shoulder/wrist singularities, where the singular fallback may reshape t1, t3 / t5, t7."""
-        qmin = np.empty(7)
-        qmax = np.empty(7)
-        qmin[1], qmax[1] = _cosine_range(K, CS2, l2, a, b)
-        qmin[5], qmax[5] = _cosine_range(K, CS6, l6, a, b)
-        if min(abs(qmin[1]), abs(qmax[1])) < 1e-6 or min(abs(qmin[5]), abs(qmax[5])) < 1e-6:
-            return 0.0
-        qmin[0], qmax[0] = _tangent_range(K, FN1, FD1, l2, a, b, lo[0], hi[0])
-        qmin[2], qmax[2] = _tangent_range(K, FN3, FD3, l2, a, b, lo[2], hi[2])
-        qmin[4], qmax[4] = _tangent_range(K, FN5, FD5, l6, a, b, lo[4], hi[4])
-        qmin[6], qmax[6] = _tangent_range(K, FN7, FD7, l6, a, b, lo[6], hi[6])
-        qmin[3] = t4
-        qmax[3] = t4
-        acc = 0.0
-        dacc = 0.0
-        for j in range(7):
-            if qmin[j] > mid[j]:
-                x = (qmin[j] - mid[j]) / half[j]
-                acc += x * x
-            elif qmax[j] < mid[j]:
-                x = (mid[j] - qmax[j]) / half[j]
-                acc += x * x
-            if has_prev:
-                if qmin[j] > qprev[j]:
-                    x = (qmin[j] - qprev[j]) / half[j]
-                    dacc += x * x
-                elif qmax[j] < qprev[j]:
-                    x = (qprev[j] - qmax[j]) / half[j]
-                    dacc += x * x
-        lb = beta * math.sqrt(acc)
-        if has_prev:
-            lb += gamma * math.sqrt(dacc)
-        # Keep a margin for rounding so that a bound never cuts an arc that ties the best.
-        return max(0.0, lb * (1.0 - 1e-9) - 1e-12)
 
     # Per elbow branch, the arc-independent parts of the joint-range analysis, so that a bound costs
     # only membership tests: per tangent joint (1, 3, 5, 7) the zeros of f_n (with f_d there) and the
@@ -566,8 +484,8 @@ if AVAILABLE:
     def branch_spec(K, spec):
         roots = np.empty(2)
         for e in range(4):
-            rn = FN1 if e == 0 else (FN3 if e == 1 else (FN5 if e == 2 else FN7))
-            rd = FD1 if e == 0 else (FD3 if e == 1 else (FD5 if e == 2 else FD7))
+            rn = TANGENT_ROWS[e, 1]
+            rd = TANGENT_ROWS[e, 2]
             an, bn, cn = K[rn, 0], K[rn, 1], K[rn, 2]
             ad, bd, cd = K[rd, 0], K[rd, 1], K[rd, 2]
             o = 10 * e
@@ -583,7 +501,7 @@ if AVAILABLE:
                 spec[o + 6 + 2 * i] = roots[i]
                 spec[o + 7 + 2 * i] = math.atan2(an * sp + bn * cp + cn, ad * sp + bd * cp + cd)
         for e in range(2):
-            row = CS2 if e == 0 else CS6
+            row = COSINE_ROWS[e, 1]
             ka, kb, kc = K[row, 0], K[row, 1], K[row, 2]
             R = math.hypot(ka, kb)
             peak = math.atan2(ka, kb)
@@ -662,16 +580,17 @@ if AVAILABLE:
     def search_arc(K, t4, l2, l6, a0, b0, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q,
                    bound_total, spec):
         """Algorithm 1 on one arc (see search.interval_search) and the FK/limit check of its optimum.
-        Writes the joints into q; returns (total objective, psi), total = inf if nothing verified.
+        Writes the joints into q; returns (total objective, psi, fallback flags), total = inf if nothing
+        verified (psi = nan if the search itself was cut short).
 
         bound_total: the best total of the arcs searched before. Once this arc's best is no better and the
         lower bound on its remaining window exceeds it, the rest of the search cannot change the answer
         and is skipped (returns inf)."""
-        aw, beta, gamma = opts[0], opts[1], opts[2]
+        beta, gamma = opts[1], opts[2]
         n = int(opts[3])
-        eps, pos_tol, rot_tol = opts[4], opts[5], opts[6]
+        eps = opts[4]
         a, b = a0, b0
-        full = b0 - a0 >= TWO_PI - 1e-12
+        full = b0 - a0 >= TWO_PI - FULL_CIRCLE_TOL
         psi_opt = 0.5 * (a + b)
         f_opt = np.inf
         skip_left = False
@@ -703,7 +622,7 @@ if AVAILABLE:
                 qb = np.empty(7)
                 if window_bound(K, t4, l2, l6, spec, w_lo, w_hi, lo, hi, mid, half, qprev, has_prev, beta,
                                 gamma, qa, qb) > bound_total:
-                    return np.inf, np.nan
+                    return np.inf, np.nan, 0
             if full:  # a full circle has no ends: the window may cross +-pi
                 a = psi_opt - h
                 b = psi_opt + h
@@ -717,27 +636,285 @@ if AVAILABLE:
                 a = max(a, a0)
                 b = min(b, b0)
         if not f_opt < np.inf:
-            return np.inf, np.nan
-        psi_w = _wrap(psi_opt)
-        joints_one(K, t4, l2, l6, psi_w, True, q)
+            return np.inf, np.nan, 0
+        return _finalize(K, t4, l2, l6, psi_opt, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q)
+
+    @njit(cache=True)
+    def _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev):
+        for j in range(7):
+            if q[j] < lo[j] - LIMIT_TOL_RAD or q[j] > hi[j] + LIMIT_TOL_RAD:
+                return np.inf
+        acc = 0.0
+        dacc = 0.0
+        for j in range(7):
+            x = (q[j] - mid[j]) / half[j]
+            acc += x * x
+            if has_prev:
+                dx = (q[j] - qprev[j]) / half[j]
+                dacc += dx * dx
+        f = beta * math.sqrt(acc)
+        if has_prev and gamma != 0.0:
+            f += gamma * math.sqrt(dacc)
+        return f
+
+    @njit(cache=True)
+    def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev):
+        """See solver.resplit_singular: where only t1 + t3 (t5 + t7) is defined, take the split nearest q_prev,
+        nearest the limits' middle, or the fallback's, whichever has the lowest objective within limits."""
+        c = np.empty(7)
+        best = np.empty(7)
+        for pair in range(2):
+            if (flags & (1 << pair)) == 0:
+                continue
+            ia = 0 if pair == 0 else 4
+            ib = 2 if pair == 0 else 6
+            total = q[ia] + q[ib]
+            best[:] = q
+            f_best = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+            wa = half[ia] * half[ia] / (half[ia] * half[ia] + half[ib] * half[ib])
+            for ref in range(2 if has_prev else 1):
+                ra = mid[ia] if ref == 0 else qprev[ia]
+                rb = mid[ib] if ref == 0 else qprev[ib]
+                delta = _wrap(total - ra - rb)
+                c[:] = q
+                c[ia] = _wrap(ra + wa * delta)
+                c[ib] = _wrap(rb + (1.0 - wa) * delta)
+                f = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                if f < f_best:
+                    f_best = f
+                    best[:] = c
+            q[:] = best
+
+    @njit(cache=True)
+    def _finalize(K, t4, l2, l6, psi, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q):
+        """The joints at psi in their well-conditioned form (the plain one if rounding put that a hair
+        outside a limit), the singular split, then the FK and limit check. Writes q; returns (total objective,
+        psi wrapped, fallback flags), total = inf if the candidate does not verify."""
+        aw, beta, gamma, pos_tol, rot_tol = opts[0], opts[1], opts[2], opts[5], opts[6]
+        psi_w = _wrap(psi)
+        flags = joints_one(K, t4, l2, l6, psi_w, True, q)
         _resolve_cut(q, lo, hi, qprev, has_prev)
         inside = True
         for j in range(7):
             inside &= lo[j] - LIMIT_TOL_RAD <= q[j] <= hi[j] + LIMIT_TOL_RAD
         if not inside:
-            joints_one(K, t4, l2, l6, psi_w, False, q)
+            flags = joints_one(K, t4, l2, l6, psi_w, False, q)
             _resolve_cut(q, lo, hi, qprev, has_prev)
-            inside = True
-            for j in range(7):
-                inside &= lo[j] - LIMIT_TOL_RAD <= q[j] <= hi[j] + LIMIT_TOL_RAD
-            if not inside:
-                return np.inf, np.nan
+        if flags != 0:
+            resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+        for j in range(7):
+            if not (lo[j] - LIMIT_TOL_RAD <= q[j] <= hi[j] + LIMIT_TOL_RAD):
+                return np.inf, psi_w, flags
         for j in range(7):
             q[j] = min(max(q[j], lo[j]), hi[j])
         pos, ang, fro = _fk_error(d, alpha, q, Td)
         if pos > pos_tol or ang > rot_tol:
-            return np.inf, np.nan
-        return f_opt + aw * fro, psi_w
+            return np.inf, psi_w, flags
+        f = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+        return f + aw * fro, psi_w, flags
+
+    @njit(cache=True)
+    def cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n):
+        """Cut arcs where a tangent-type joint whose limits allow both +pi and -pi reaches +-pi (see
+        feasibility.seam_roots): passing there is a 360 degree turn of the real joint. Returns the count."""
+        seams = np.empty(8)
+        ns = 0
+        roots = np.empty(2)
+        for e in range(4):
+            j, rn, rd = TANGENT_ROWS[e, 0], TANGENT_ROWS[e, 1], TANGENT_ROWS[e, 2]
+            if lo[j] > -PI + SEAM_TOL_RAD or hi[j] < PI - SEAM_TOL_RAD:
+                continue
+            lam = l2 if j < 3 else l6
+            m = _add_roots(K[rn, 0], K[rn, 1], K[rn, 2], roots, 0)
+            for i in range(m):
+                if lam * _row(K, rd, math.sin(roots[i]), math.cos(roots[i])) < 0.0:
+                    seams[ns] = roots[i]
+                    ns += 1
+        if ns == 0:
+            return n
+        for i in range(n):
+            a, b = arcs_lo[i], arcs_hi[i]
+            if b - a >= TWO_PI - FULL_CIRCLE_TOL:
+                # a full circle cut at its first seam: one arc from there round to there + 2 pi
+                arcs_lo[i] = seams[0]
+                arcs_hi[i] = seams[0] + TWO_PI
+        k = 0
+        while k < n:
+            a, b = arcs_lo[k], arcs_hi[k]
+            cut = np.inf
+            for i in range(ns):
+                x = a + (seams[i] - a) - TWO_PI * math.floor((seams[i] - a) / TWO_PI)
+                if a + ZERO_WIDTH_RAD < x < b - ZERO_WIDTH_RAD and x < cut:
+                    cut = x
+            if cut < np.inf and n < arcs_lo.shape[0]:
+                arcs_hi[k] = cut
+                arcs_lo[n] = cut
+                arcs_hi[n] = b
+                n += 1
+            else:
+                k += 1
+        return n
+
+    # ---- the global search: branch and bound over monotone pieces, then local refinement -------------
+    # Pieces: an unexpanded feasible arc (kind 0) or a piece of one between critical points (kind 1), on which
+    # every joint is monotone, so that its exact range is that of its two end values (a box bound).
+    D_LEAF = 0.02        # box diagonal (objective units) below which a piece is searched locally
+    W_MIN_RAD = 1e-11    # narrowest piece that is still split
+    PRUNE_TOL = 1e-13    # a piece whose bound is within this of the best cannot improve it (beyond rounding)
+    POOL = 384
+    N_CAND = 24
+
+    @njit(cache=True, inline="always")
+    def _eval_f(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, q):
+        joints_sc(K, t4, l2, l6, math.sin(psi), math.cos(psi), False, q)
+        return _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+
+    @njit(cache=True)
+    def _fprime(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, side, q):
+        """d f / d psi at psi (one-sided, side +1 / -1, where ||q - q_prev|| = 0), from the closed-form joint
+        rates: eq. 35's numerator over f_n^2 + f_d^2 for the tangent joints, -lambda g' / |sin t| for the
+        cosine joints (|sin t2| = hypot(f_n1, f_d1), |sin t6| = hypot(f_n5, f_d5))."""
+        s, c = math.sin(psi), math.cos(psi)
+        joints_sc(K, t4, l2, l6, s, c, False, q)
+        _resolve_cut(q, lo, hi, qprev, has_prev)
+        dq = np.empty(7)
+        den0 = 0.0
+        den2 = 0.0
+        for e in range(4):
+            j, rn, rd = TANGENT_ROWS[e, 0], TANGENT_ROWS[e, 1], TANGENT_ROWS[e, 2]
+            an, bn, cn = K[rn, 0], K[rn, 1], K[rn, 2]
+            ad, bd, cd = K[rd, 0], K[rd, 1], K[rd, 2]
+            fn = an * s + bn * c + cn
+            fd = ad * s + bd * c + cd
+            den = fn * fn + fd * fd
+            num = (bd * cn - bn * cd) * s + (an * cd - ad * cn) * c + (an * bd - ad * bn)
+            dq[j] = num / den if den > 0.0 else 0.0
+            if e == 0:
+                den0 = den
+            elif e == 2:
+                den2 = den
+        for e in range(2):
+            j, row = COSINE_ROWS[e, 0], COSINE_ROWS[e, 1]
+            gp = K[row, 0] * c - K[row, 1] * s
+            den = den0 if e == 0 else den2
+            lam = l2 if e == 0 else l6
+            dq[j] = -lam * gp / math.sqrt(den) if den > 0.0 else 0.0
+        dq[3] = 0.0
+        acc = 0.0
+        gx = 0.0
+        dacc = 0.0
+        gdx = 0.0
+        vv = 0.0
+        for j in range(7):
+            v = dq[j] / half[j]
+            x = (q[j] - mid[j]) / half[j]
+            acc += x * x
+            gx += x * v
+            vv += v * v
+            if has_prev:
+                dx = (q[j] - qprev[j]) / half[j]
+                dacc += dx * dx
+                gdx += dx * v
+        nx = math.sqrt(acc)
+        fp = beta * (gx / nx if nx > 0.0 else side * math.sqrt(vv))
+        if has_prev and gamma != 0.0:
+            ndx = math.sqrt(dacc)
+            fp += gamma * (gdx / ndx if ndx > 1e-300 else side * math.sqrt(vv))
+        return fp
+
+    @njit(cache=True)
+    def _box_bound(qa, qb, lo, hi, mid, half, qprev, has_prev, beta, gamma):
+        """Lower bound of the objective on a piece where every joint is monotone: each joint within the range
+        of its two end values. Next to t2 = 0 (t6 = 0) the fallback may reshape joints 1, 3 (5, 7): there
+        their whole limit range is used. Returns (bound, box diagonal in objective units)."""
+        acc = 0.0
+        dacc = 0.0
+        diag = 0.0
+        sing2 = min(abs(qa[1]), abs(qb[1])) < 1e-6
+        sing6 = min(abs(qa[5]), abs(qb[5])) < 1e-6
+        for j in range(7):
+            tmin = min(qa[j], qb[j])
+            tmax = max(qa[j], qb[j])
+            if (sing2 and (j == 0 or j == 2)) or (sing6 and (j == 4 or j == 6)):
+                tmin = lo[j]
+                tmax = hi[j]
+            w = (tmax - tmin) / half[j]
+            diag += w * w
+            if tmin > mid[j]:
+                x = (tmin - mid[j]) / half[j]
+                acc += x * x
+            elif tmax < mid[j]:
+                x = (mid[j] - tmax) / half[j]
+                acc += x * x
+            if has_prev:
+                if tmin > qprev[j]:
+                    x = (tmin - qprev[j]) / half[j]
+                    dacc += x * x
+                elif tmax < qprev[j]:
+                    x = (qprev[j] - tmax) / half[j]
+                    dacc += x * x
+        lb = beta * math.sqrt(acc)
+        if has_prev:
+            lb += gamma * math.sqrt(dacc)
+        return max(0.0, lb * (1.0 - 1e-9) - 1e-12), (beta + gamma) * math.sqrt(diag)
+
+    @njit(cache=True)
+    def _refine(K, t4, l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev, has_prev, q):
+        """The zero of f' on [a, b] where f'(a) < 0 < f'(b): Illinois regula falsi (bisection-safeguarded).
+        Returns the arm angle."""
+        side = 0
+        x = 0.5 * (a + b)
+        for _ in range(60):
+            x = (a * db - b * da) / (db - da)
+            if not (a < x < b):
+                x = 0.5 * (a + b)
+            fx = _fprime(K, t4, l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, q)
+            if fx == 0.0:
+                break
+            if fx < 0.0:
+                a = x
+                da = fx
+                if side == -1:
+                    db *= 0.5
+                side = -1
+            else:
+                b = x
+                db = fx
+                if side == 1:
+                    da *= 0.5
+                side = 1
+            if b - a <= 1e-12 * (1.0 + abs(x)):
+                break
+        return x
+
+    @njit(cache=True)
+    def _critical_points(spec, psi_prev, has_psi_prev, out):
+        """The branch's critical points (see search.critical_points) and psi_prev, sorted into out."""
+        m = 0
+        for e in range(4):
+            o = 10 * e
+            for i in range(int(spec[o + 5])):
+                out[m] = spec[o + 6 + 2 * i]
+                m += 1
+        for e in range(2):
+            o = 40 + 4 * e
+            out[m] = _wrap(spec[o])
+            out[m + 1] = _wrap(spec[o + 2])
+            m += 2
+        if has_psi_prev:
+            out[m] = _wrap(psi_prev)
+            m += 1
+        out[:m] = np.sort(out[:m])
+        return m
+
+    @njit(cache=True)
+    def _arm_angle_of(K, q):
+        """See arm_angle.arm_angle_of: the arm angle whose elbow is nearest that of q."""
+        s2 = math.sin(q[1])
+        ex, ey, ez = math.cos(q[0]) * s2, math.sin(q[0]) * s2, math.cos(q[1])
+        a = K[FD1, 0] * ex + K[FN1, 0] * ey + K[CS2, 0] * ez
+        b = K[FD1, 1] * ex + K[FN1, 1] * ey + K[CS2, 1] * ez
+        return math.atan2(a, b)
 
     # nogil: the CAN bridge's streaming thread must keep its period while a pose is being solved.
     @njit(cache=True, nogil=True)
@@ -745,30 +922,29 @@ if AVAILABLE:
                       q_out, out_info):
         """One pose over the configurations (C, 3) flagged in use_stage (C,): the best verified solution.
 
-        Every feasible arc of every configuration gets a closed-form lower bound of the objective; arcs are
-        searched best bound first and an arc whose bound exceeds the best total found is skipped, since
-        Algorithm 1 cannot return a lower value there. Ties go to the lower configuration index.
-        Writes q_out (7,) and out_info = (config index or -1, total, psi, position error m, angle error rad)."""
+        opts[7] selects the search: 0 global (branch and bound over monotone pieces, every local minimum),
+        1 interval (Algorithm 1 per arc, arcs pruned by a closed-form lower bound). Ties go to the lower
+        configuration index. Writes q_out (7,) and out_info = (config index or -1, total, psi, position
+        error m, angle error rad, singular-fallback flags, feasible arcs, candidates that failed the check)."""
         C = configs.shape[0]
         K = np.empty((2, 14, 3))
         t4 = np.empty(2)
         done = np.zeros(2, dtype=np.bool_)
-        cap = C * (2 * MAX_ROOTS + 2)
+        cap = C * ARC_CAP
         arc_lo = np.empty(cap)
         arc_hi = np.empty(cap)
         arc_cfg = np.empty(cap, dtype=np.int64)
         arc_lb = np.empty(cap)
-        tmp_lo = np.empty(2 * MAX_ROOTS + 2)
-        tmp_hi = np.empty(2 * MAX_ROOTS + 2)
+        arc_qa = np.empty((cap, 7))
+        arc_qb = np.empty((cap, 7))
+        tmp_lo = np.empty(ARC_CAP)
+        tmp_hi = np.empty(ARC_CAP)
         n_all = 0
         beta, gamma = opts[1], opts[2]
-        bounds = np.empty((2, 2 * MAX_ROOTS + 2))
-        masks = np.empty((2, 2 * MAX_ROOTS + 1), dtype=np.int64)
+        bounds = np.empty((2, ARC_CAP))
+        masks = np.empty((2, ARC_CAP), dtype=np.int64)
         n_pieces = np.zeros(2, dtype=np.int64)
         spec = np.empty((2, N_SPEC))
-        qa = np.empty(7)
-        qb = np.empty(7)
-        qm = np.empty(7)
         for ic in range(C):
             if not use_stage[ic]:
                 continue
@@ -784,27 +960,50 @@ if AVAILABLE:
                 continue
             l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
             na = arcs_of_config(bounds[bb], n_pieces[bb], masks[bb], l2, l6, lo, hi, tmp_lo, tmp_hi)
+            na = cut_at_seams(K[bb], lo, hi, l2, l6, tmp_lo, tmp_hi, na)
             for ia in range(na):
                 arc_lo[n_all] = tmp_lo[ia]
                 arc_hi[n_all] = tmp_hi[ia]
                 arc_cfg[n_all] = ic
                 arc_lb[n_all] = window_bound(K[bb], t4[bb], l2, l6, spec[bb], tmp_lo[ia], tmp_hi[ia], lo, hi,
-                                             mid, half, qprev, has_prev, beta, gamma, qa, qb)
+                                             mid, half, qprev, has_prev, beta, gamma, arc_qa[n_all], arc_qb[n_all])
                 n_all += 1
+        out_info[6] = n_all
+        out_info[7] = 0
+        if opts[7] == 1:
+            _interval_configs(T, K, t4, spec, configs, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+                              arc_lo, arc_hi, arc_cfg, arc_lb, n_all, q_out, out_info)
+        else:
+            _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+                            arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, n_all, q_out, out_info)
+        if out_info[0] >= 0:
+            pos, ang, fro = _fk_error(d, alpha, q_out, T)
+            out_info[3] = pos
+            out_info[4] = ang
+
+    @njit(cache=True)
+    def _interval_configs(T, K, t4, spec, configs, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+                          arc_lo, arc_hi, arc_cfg, arc_lb, n_all, q_out, out_info):
+        """Algorithm 1 on every arc, best bound first; an arc whose bound exceeds the best total found is
+        skipped, since Algorithm 1 cannot return a lower value there."""
+        beta, gamma = opts[1], opts[2]
         order = np.argsort(arc_lb[:n_all], kind="mergesort")
         best_total = np.inf
         best_ic = -1
         best_psi = np.nan
+        best_flags = 0
         q = np.empty(7)
+        qa = np.empty(7)
+        qm = np.empty(7)
         for k in range(n_all):
             i = order[k]
             if arc_lb[i] > best_total:
                 break
             ic = arc_cfg[i]
             bb = 0 if configs[ic, 1] > 0 else 1
+            l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
             if best_total < np.inf:
                 # Before paying for a search, tighten this arc's bound on four sub-arcs.
-                l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
                 lb = np.inf
                 w = (arc_hi[i] - arc_lo[i]) / 4.0
                 joints_one(K[bb], t4[bb], l2, l6, arc_lo[i], False, qa)
@@ -816,25 +1015,255 @@ if AVAILABLE:
                     qa[:] = qm
                 if lb > best_total:
                     continue
-            total, psi = search_arc(K[bb], t4[bb], float(configs[ic, 0]), float(configs[ic, 2]), arc_lo[i],
-                                    arc_hi[i], lo, hi, mid, half, qprev, has_prev, T, d, alpha, opts, q,
-                                    best_total, spec[bb])
+            total, psi, flags = search_arc(K[bb], t4[bb], l2, l6, arc_lo[i], arc_hi[i], lo, hi, mid, half, qprev,
+                                           has_prev, T, d, alpha, opts, q, best_total, spec[bb])
+            if total == np.inf and psi == psi:
+                out_info[7] += 1
             if total < best_total or (total == best_total and total < np.inf and ic < best_ic):
                 best_total = total
                 best_ic = ic
                 best_psi = psi
+                best_flags = flags
                 q_out[:] = q
         out_info[0] = best_ic
         out_info[1] = best_total
         out_info[2] = best_psi
-        if best_ic >= 0:
-            pos, ang, fro = _fk_error(d, alpha, q_out, T)
-            out_info[3] = pos
-            out_info[4] = ang
+        out_info[5] = best_flags
+
+    @njit(cache=True)
+    def _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+                        arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, n_all, q_out, out_info):
+        """Branch and bound over the arcs of all configurations at once, with every joint's exact range as
+        the bound: an arc is split at the critical points of its joints (eq. 35 stationary points, cos t2 /
+        cos t6 extremes, q_prev's arm angle) into monotone pieces; a piece whose bound cannot beat the best
+        value found is dropped, a wide one is bisected, a narrow one is searched for the zero of f' (a local
+        minimum) where f' changes sign across it. Candidates: q_prev itself (where it solves the pose), every
+        arc end, critical point, bisection point and local minimum."""
+        beta, gamma = opts[1], opts[2]
+        C = configs.shape[0]
+        q = np.empty(7)
+        qm = np.empty(7)
+        # candidates, recorded whenever the best value improves: (f, psi, config) -- psi = nan: q_prev itself
+        cand_f = np.empty(N_CAND)
+        cand_psi = np.empty(N_CAND)
+        cand_ic = np.empty(N_CAND, dtype=np.int64)
+        n_cand = 0
+        ub = np.inf
+        # q_prev itself: with gamma >= beta the global optimum whenever it solves the pose (triangle inequality).
+        prev_ic = -1
+        if has_prev:
+            for ic in range(C):
+                if use_stage[ic] and ((qprev[1] >= 0.0) == (configs[ic, 0] > 0)) and \
+                        ((qprev[3] >= 0.0) == (configs[ic, 1] > 0)) and ((qprev[5] >= 0.0) == (configs[ic, 2] > 0)):
+                    prev_ic = ic
+            if prev_ic >= 0:
+                inside = True
+                for j in range(7):
+                    inside &= lo[j] - LIMIT_TOL_RAD <= qprev[j] <= hi[j] + LIMIT_TOL_RAD
+                if inside:
+                    pos, ang, fro = _fk_error(d, alpha, qprev, T)
+                    if pos <= 0.1 * opts[5] and ang <= 0.1 * opts[6]:
+                        ub = _pair_objective(qprev, lo, hi, mid, half, beta, gamma, qprev, True)
+                        cand_f[0] = ub
+                        cand_psi[0] = np.nan
+                        cand_ic[0] = prev_ic
+                        n_cand = 1
+        # critical points per branch
+        crit = np.empty((2, 16))
+        n_crit = np.zeros(2, dtype=np.int64)
+        psi_prev = np.zeros(2)
+        for bb in range(2):
+            if has_prev:
+                psi_prev[bb] = _arm_angle_of(K[bb], qprev)
+        seen = np.zeros(2, dtype=np.bool_)
+        # the pool: kind 0 unexpanded arc, 1 monotone piece, -1 free
+        P_a = np.empty(POOL)
+        P_b = np.empty(POOL)
+        P_lb = np.empty(POOL)
+        P_ic = np.empty(POOL, dtype=np.int64)
+        P_kind = np.full(POOL, -1, dtype=np.int64)
+        P_qa = np.empty((POOL, 7))
+        P_qb = np.empty((POOL, 7))
+        P_da = np.empty(POOL)
+        P_db = np.empty(POOL)
+        n_pool = 0
+        for i in range(n_all):
+            ic = arc_cfg[i]
+            bb = 0 if configs[ic, 1] > 0 else 1
+            if not seen[bb]:
+                n_crit[bb] = _critical_points(spec[bb], psi_prev[bb], has_prev, crit[bb])
+                seen[bb] = True
+            l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
+            # the arc's ends (joints from window_bound) are candidates
+            for end in range(2):
+                qe = arc_qa[i] if end == 0 else arc_qb[i]
+                q[:] = qe
+                f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                if f < ub and n_cand < N_CAND:
+                    ub = f
+                    cand_f[n_cand] = f
+                    cand_psi[n_cand] = arc_lo[i] if end == 0 else arc_hi[i]
+                    cand_ic[n_cand] = ic
+                    n_cand += 1
+            if has_prev:  # q_prev's own arm angle, in closed form
+                x = arc_lo[i] + _wrap(psi_prev[bb] - arc_lo[i] - PI) + PI
+                if x <= arc_hi[i]:
+                    f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
+                    if f < ub and n_cand < N_CAND:
+                        ub = f
+                        cand_f[n_cand] = f
+                        cand_psi[n_cand] = x
+                        cand_ic[n_cand] = ic
+                        n_cand += 1
+            if n_pool < POOL:
+                P_a[n_pool] = arc_lo[i]
+                P_b[n_pool] = arc_hi[i]
+                P_lb[n_pool] = arc_lb[i]
+                P_ic[n_pool] = ic
+                P_kind[n_pool] = 0
+                P_qa[n_pool] = arc_qa[i]
+                P_qb[n_pool] = arc_qb[i]
+                n_pool += 1
+        cuts = np.empty(20)
+        for _ in range(4 * POOL):
+            # the piece with the lowest bound
+            k = -1
+            lbk = np.inf
+            for i in range(n_pool):
+                if P_kind[i] >= 0 and P_lb[i] < lbk:
+                    lbk = P_lb[i]
+                    k = i
+            if k < 0 or lbk >= ub - PRUNE_TOL:
+                break
+            ic = P_ic[k]
+            bb = 0 if configs[ic, 1] > 0 else 1
+            l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
+            a, b = P_a[k], P_b[k]
+            if P_kind[k] == 0:
+                # split the arc at its interior critical points into monotone pieces
+                nc = 0
+                for r in range(n_crit[bb]):
+                    x = a + _wrap(crit[bb, r] - a - PI) + PI
+                    if a + 1e-12 < x < b - 1e-12:
+                        cuts[nc] = x
+                        nc += 1
+                cuts[:nc] = np.sort(cuts[:nc])
+                P_kind[k] = -1
+                prev_x = a
+                qm[:] = P_qa[k]
+                q_end = P_qb[k].copy()
+                for r in range(nc + 1):
+                    if r < nc:
+                        x = cuts[r]
+                        f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
+                        if f < ub and n_cand < N_CAND:
+                            ub = f
+                            cand_f[n_cand] = f
+                            cand_psi[n_cand] = x
+                            cand_ic[n_cand] = ic
+                            n_cand += 1
+                    else:
+                        x = b
+                        q[:] = q_end
+                    slot = k if r == 0 else n_pool
+                    if slot >= POOL:
+                        break
+                    if slot == n_pool:
+                        n_pool += 1
+                    P_a[slot] = prev_x
+                    P_b[slot] = x
+                    P_ic[slot] = ic
+                    P_kind[slot] = 1
+                    P_qa[slot] = qm
+                    P_qb[slot] = q
+                    P_da[slot] = np.nan
+                    P_db[slot] = np.nan
+                    P_lb[slot], _ = _box_bound(qm, q, lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                    qm[:] = q
+                    prev_x = x
+                continue
+            lb, diag = _box_bound(P_qa[k], P_qb[k], lo, hi, mid, half, qprev, has_prev, beta, gamma)
+            if diag > D_LEAF and b - a > W_MIN_RAD and n_pool < POOL:
+                m = 0.5 * (a + b)
+                f = _eval_f(K[bb], t4[bb], l2, l6, m, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
+                if f < ub and n_cand < N_CAND:
+                    ub = f
+                    cand_f[n_cand] = f
+                    cand_psi[n_cand] = m
+                    cand_ic[n_cand] = ic
+                    n_cand += 1
+                # right half into a new slot, left half in place
+                r = n_pool
+                n_pool += 1
+                P_a[r] = m
+                P_b[r] = b
+                P_ic[r] = ic
+                P_kind[r] = 1
+                P_qa[r] = q
+                P_qb[r] = P_qb[k]
+                P_da[r] = np.nan
+                P_db[r] = P_db[k]
+                P_lb[r], _ = _box_bound(q, P_qb[r], lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                P_b[k] = m
+                P_qb[k] = q
+                P_db[k] = np.nan
+                P_lb[k], _ = _box_bound(P_qa[k], q, lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                continue
+            # a leaf: a local minimum inside where f' goes from - to +
+            P_kind[k] = -1
+            da = P_da[k]
+            if da != da:
+                da = _fprime(K[bb], t4[bb], l2, l6, a, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, qm)
+            db = P_db[k]
+            if db != db:
+                db = _fprime(K[bb], t4[bb], l2, l6, b, lo, hi, mid, half, beta, gamma, qprev, has_prev, -1.0, qm)
+            # neighbours share ends: hand the derivatives on
+            for i in range(n_pool):
+                if P_kind[i] == 1 and P_ic[i] == ic:
+                    if P_a[i] == b:
+                        P_da[i] = db
+                    elif P_b[i] == a:
+                        P_db[i] = da
+            if da < 0.0 and db > 0.0:
+                x = _refine(K[bb], t4[bb], l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev, has_prev,
+                            qm)
+                f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
+                if f < ub and n_cand < N_CAND:
+                    ub = f
+                    cand_f[n_cand] = f
+                    cand_psi[n_cand] = x
+                    cand_ic[n_cand] = ic
+                    n_cand += 1
+        # verify, best first
+        out_info[0] = -1
+        out_info[1] = np.inf
+        out_info[2] = np.nan
+        out_info[5] = 0
+        for r in range(n_cand - 1, -1, -1):
+            ic = cand_ic[r]
+            if cand_psi[r] != cand_psi[r]:  # q_prev itself
+                q_out[:] = qprev
+                bb = 0 if configs[ic, 1] > 0 else 1
+                pos, ang, fro = _fk_error(d, alpha, qprev, T)
+                out_info[0] = ic
+                out_info[1] = cand_f[r] + opts[0] * fro
+                out_info[2] = _arm_angle_of(K[bb], qprev)
+                return
+            bb = 0 if configs[ic, 1] > 0 else 1
+            total, psi_w, flags = _finalize(K[bb], t4[bb], float(configs[ic, 0]), float(configs[ic, 2]), cand_psi[r],
+                                            lo, hi, mid, half, qprev, has_prev, T, d, alpha, opts, q)
+            if total < np.inf:
+                q_out[:] = q
+                out_info[0] = ic
+                out_info[1] = total
+                out_info[2] = psi_w
+                out_info[5] = flags
+                return
+            out_info[7] += 1
 
     @njit(cache=True, parallel=True, nogil=True)
     def solve_batch_kernel(Ts, valid, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts,
-                           own_first, Q, ok):
+                           own_first, Q, ok, flags_out):
         """Poses Ts (N, 4, 4) in parallel: the best configuration of each (own_first: q_prev's first)."""
         N = Ts.shape[0]
         C = configs.shape[0]
@@ -842,7 +1271,7 @@ if AVAILABLE:
             if not valid[i]:
                 continue
             q = np.empty(7)
-            info = np.empty(5)
+            info = np.empty(8)
             use = np.ones(C, dtype=np.bool_)
             qp = qprev[i]
             if own_first:
@@ -857,3 +1286,4 @@ if AVAILABLE:
             if info[0] >= 0:
                 Q[i, :] = q
                 ok[i] = True
+                flags_out[i] = int(info[5])

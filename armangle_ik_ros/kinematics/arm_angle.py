@@ -17,15 +17,28 @@ import numpy as np
 
 from .arm import ArmModel
 
-# Row layout of the coefficient tensor K (P, 14, 3): value(psi) = K[:, r] @ [sin psi, cos psi, 1].
-FN1, FD1, CS2, FN3, FD3, SN13, SD13, FN5, FD5, CS6, FN7, FD7, SN57, SD57 = range(14)
-N_ROWS = 14
-
-# Tolerances for singular geometry.
-REACH_TOL = 1e-12        # |cos t4| may exceed 1 by this much (rounding) before the wrist is unreachable
-AXIS_TOL_M = 1e-9        # wrist this close to the base z axis: reference t1 is undefined, use 0
-SHOULDER_TOL_M = 1e-9    # wrist this close to the shoulder: u_SW undefined, no fallback
-SINGULAR_SIN = 1e-10     # |sin t2| or |sin t6| below this: axes 1, 3 (or 5, 7) aligned, use the fallback
+# The row layout and the tolerances live in constants.py (both back ends read them); re-exported here.
+from .constants import (  # noqa: F401
+    AXIS_TOL_M,
+    CS2,
+    CS6,
+    FD1,
+    FD3,
+    FD5,
+    FD7,
+    FN1,
+    FN3,
+    FN5,
+    FN7,
+    N_ROWS,
+    REACH_TOL,
+    SD13,
+    SD57,
+    SHOULDER_TOL_M,
+    SINGULAR_SIN,
+    SN13,
+    SN57,
+)
 
 
 def _skew(u):
@@ -54,7 +67,7 @@ _RX_MINUS_HALF_PI = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]
 _RX_PLUS_HALF_PI = _RX_MINUS_HALF_PI.T
 
 
-def wrist_geometry(arm: ArmModel, T):
+def wrist_geometry(arm: ArmModel, T) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. 5-8 for poses T (N, 4, 4): returns p_SW (N, 3), |p_SW| (N,), cos(t4) unclipped (N,)."""
     T = np.asarray(T, dtype=float)
     p_w = T[:, :3, 3] - arm.d_wt_m * T[:, :3, 2]                      # eq. 6
@@ -64,7 +77,7 @@ def wrist_geometry(arm: ArmModel, T):
     return p_sw, dist, cos_t4
 
 
-def coefficients(arm: ArmModel, T, lambda4):
+def coefficients(arm: ArmModel, T, lambda4) -> tuple[np.ndarray, np.ndarray]:
     """Coefficient tensor for poses T (P, 4, 4) and elbow branches lambda4 (P,).
 
     Returns (K (P, 14, 3), theta4 (P,)). Rows of K give, as a sin(psi) + b cos(psi) + c:
@@ -81,7 +94,9 @@ def coefficients(arm: ArmModel, T, lambda4):
     vx = arm.d_ew_m * np.sin(theta4)
     vz = arm.d_se_m + arm.d_ew_m * np.cos(theta4)
     rho = np.hypot(p_sw[:, 0], p_sw[:, 1])
-    t1_ref = np.where(rho > AXIS_TOL_M, np.arctan2(p_sw[:, 1], p_sw[:, 0]), 0.0)
+    # atan2 is exact for any rho > 0, however small: a reference t1 = 0 near the axis would tilt the
+    # reference plane off the wrist by up to rho (a position error of up to 2 rho in the answer).
+    t1_ref = np.where(rho > 0.0, np.arctan2(p_sw[:, 1], p_sw[:, 0]), 0.0)
     t2_ref = np.arctan2(rho, p_sw[:, 2]) - np.arctan2(vx, vz)
     R03_ref = _rz(t1_ref) @ _ry(t2_ref) @ _RX_MINUS_HALF_PI
     u = p_sw / np.maximum(dist, SHOULDER_TOL_M)[:, None]
@@ -116,7 +131,7 @@ def coefficients(arm: ArmModel, T, lambda4):
     return K, theta4
 
 
-def evaluate_rows(K, psi, rows=None):
+def evaluate_rows(K, psi, rows=None) -> np.ndarray:
     """Rows of K at arm angles psi (P, M) -> (P, R, M)."""
     Kr = K if rows is None else K[:, rows]
     return (Kr[:, :, 0, None] * np.sin(psi)[:, None, :] + Kr[:, :, 1, None] * np.cos(psi)[:, None, :]
@@ -127,11 +142,13 @@ def _wrap(angle):
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def joints_from_coefficients(K, theta4, lambda2, lambda6, psi, precise=True):
+def joints_from_coefficients(K, theta4, lambda2, lambda6, psi, precise=True, return_flags=False):
     """Joint angles (P, M, 7) at psi (P, M) for configurations lambda2, lambda6 (P,) (eq. 21-23, 29-31).
 
     precise=True recomputes t1 from the well-conditioned t1 + t3 (and t7 from t5 + t7) where cos t2 > 0
     (cos t6 > 0): near t2 = 0 the atan2 of eq. 21 divides rounding noise by sin t2.
+    return_flags=True also returns the singular-fallback flags (P, M): 1 shoulder, 2 wrist (as the kernel's
+    joints_one).
     """
     V = evaluate_rows(K, psi)
     l2 = np.asarray(lambda2, dtype=float)[:, None]
@@ -166,7 +183,34 @@ def joints_from_coefficients(K, theta4, lambda2, lambda6, psi, precise=True):
         t5 = np.where(sing6, 0.0, t5)
         t7 = np.where(sing6, np.arctan2(V[:, SN57], V[:, SD57]), t7)
     q = np.stack([t1, t2, t3, np.broadcast_to(np.asarray(theta4)[:, None], t1.shape), t5, t6, t7], axis=-1)
+    if return_flags:
+        return q, sing2.astype(np.int64) | (2 * sing6.astype(np.int64))
     return q
+
+
+def arm_angle_of(K, q_rad) -> np.ndarray:
+    """The arm angle (P,) whose elbow is nearest that of joints q_rad (P, 7), for coefficients K (P, 14, 3).
+
+    The upper arm's direction is e(psi) = (FD1, FN1, CS2)(psi) = (cos t1 sin t2, sin t1 sin t2, cos t2),
+    the same for both lambda2; e(psi) . e_q = A sin psi + B cos psi + C is largest at atan2(A, B). Exact
+    (to rounding) when q_rad solves the pose: then q_rad's own arm angle, in closed form.
+    """
+    q = np.asarray(q_rad, dtype=float)
+    s2 = np.sin(q[:, 1])
+    e = np.stack([np.cos(q[:, 0]) * s2, np.sin(q[:, 0]) * s2, np.cos(q[:, 1])], axis=-1)
+    rows = K[:, [FD1, FN1, CS2], :]
+    a = np.einsum("pi,pi->p", rows[:, :, 0], e)
+    b = np.einsum("pi,pi->p", rows[:, :, 1], e)
+    return np.arctan2(a, b)
+
+
+def split_pair(total_rad, ref_a_rad, ref_b_rad, half_a, half_b):
+    """Split t_a + t_b = total (mod 2 pi) nearest a reference (ref_a, ref_b) in the normalized metric:
+    minimizes ((t_a - ref_a)/half_a)^2 + ((t_b - ref_b)/half_b)^2. Used where only the sum is defined
+    (t2 = 0 or t6 = 0). Both results wrapped to [-pi, pi]."""
+    delta = _wrap(np.asarray(total_rad, dtype=float) - ref_a_rad - ref_b_rad)
+    wa = half_a * half_a / (half_a * half_a + half_b * half_b)
+    return _wrap(ref_a_rad + wa * delta), _wrap(ref_b_rad + (1.0 - wa) * delta)
 
 
 def joints_at(arm: ArmModel, T, psi, config) -> np.ndarray:
@@ -187,17 +231,24 @@ def joints_at(arm: ArmModel, T, psi, config) -> np.ndarray:
     return q[0] if np.ndim(psi) == 0 else q
 
 
-def _check_config(config):
+def _check_config(config) -> tuple[int, int, int]:
+    """(lambda2, lambda4, lambda6) as ints; each must be exactly +1 or -1 (1.9 is an error, not 1)."""
     try:
-        l2, l4, l6 = (int(v) for v in config)
-    except (TypeError, ValueError) as exc:
+        values = list(config)
+    except TypeError as exc:
         raise ValueError(f"config must be three values (lambda2, lambda4, lambda6), got {config!r}") from exc
-    if any(v not in (-1, 1) for v in (l2, l4, l6)):
-        raise ValueError(f"each lambda must be +1 or -1, got {config!r}")
-    return l2, l4, l6
+    if len(values) != 3:
+        raise ValueError(f"config must be three values (lambda2, lambda4, lambda6), got {config!r}")
+    out = []
+    for v in values:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                or v not in (-1, 1):
+            raise ValueError(f"each lambda must be exactly +1 or -1, got {config!r}")
+        out.append(int(v))
+    return out[0], out[1], out[2]
 
 
-def config_of(q_rad):
+def config_of(q_rad) -> tuple[int, int, int] | np.ndarray:
     """Eq. 3: (lambda2, lambda4, lambda6) of joint vectors (..., 7)."""
     q = np.asarray(q_rad, dtype=float)
     return tuple(int(v) for v in np.where(q[..., [1, 3, 5]] >= 0.0, 1, -1)) if q.ndim == 1 else \

@@ -19,38 +19,28 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import intervals as iv
-from .arm_angle import (
-    CS2,
-    CS6,
-    FD1,
-    FD3,
-    FD5,
-    FD7,
-    FN1,
-    FN3,
-    FN5,
-    FN7,
-    SD13,
-    SD57,
-    SN13,
-    SN57,
-    joints_from_coefficients,
+from .arm_angle import joints_from_coefficients
+from .constants import (
+    COSINE_ROWS,
+    LIMIT_TOL_RAD,
+    ROOT_TOL,
+    SEAM_TOL_RAD,
+    SUM_ROWS,
+    TANGENT_ROWS,
+    ZERO_WIDTH_RAD,
 )
 
-ZERO_WIDTH_RAD = 1e-13
-# A joint this close to a limit counts as on it: a joint that sits exactly on a limit for a whole range
-# of psi (e.g. cos t6 = 0 identically) must not flicker in and out with the last bit of rounding.
-LIMIT_TOL_RAD = 1e-12
-_TANGENT = ((0, FN1, FD1), (2, FN3, FD3), (4, FN5, FD5), (6, FN7, FD7))
-_COSINE = ((1, CS2), (5, CS6))
+_TANGENT = tuple(tuple(int(v) for v in row) for row in TANGENT_ROWS)
+_COSINE = tuple(tuple(int(v) for v in row) for row in COSINE_ROWS)
+_SUM = tuple(tuple(int(v) for v in row) for row in SUM_ROWS)
 
 
-def trig_roots(A, B, C):
+def trig_roots(A, B, C) -> np.ndarray:
     """Roots in [-pi, pi) of A sin psi + B cos psi + C = 0, elementwise: (...,) -> (..., 2), NaN if none."""
     R = np.hypot(A, B)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         x = -C / R
-    valid = (R > 1e-14) & (np.abs(x) <= 1.0)
+    valid = (R > ROOT_TOL) & (np.abs(x) <= 1.0)
     s = np.arcsin(np.clip(np.where(valid, x, 0.0), -1.0, 1.0))
     phi = np.arctan2(B, A)  # A sin + B cos = R sin(psi + phi)
     r = np.stack([s - phi, math.pi - s - phi], axis=-1)
@@ -58,7 +48,7 @@ def trig_roots(A, B, C):
     return np.where(valid[..., None], r, np.nan)
 
 
-def cosine_bounds(lo, hi, lam):
+def cosine_bounds(lo, hi, lam) -> tuple[np.ndarray, np.ndarray]:
     """Allowed range [z_lo, z_hi] of cos t for t = lam * acos(.) within [lo, hi]; z_lo > z_hi if none."""
     m_lo = np.where(lam > 0, np.maximum(lo, 0.0), np.maximum(-hi, 0.0))
     m_hi = np.where(lam > 0, np.minimum(hi, math.pi), np.minimum(-lo, math.pi))
@@ -68,7 +58,7 @@ def cosine_bounds(lo, hi, lam):
     return z_lo, z_hi
 
 
-def limit_roots(K, lambda2, lambda6, lo, hi):
+def limit_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
     """All arm angles (P, 32) where some joint reaches a limit (NaN for roots that do not exist)."""
     eqs = []
     for j, row in _COSINE:
@@ -78,7 +68,7 @@ def limit_roots(K, lambda2, lambda6, lo, hi):
             eqs.append((K[:, row, 0], K[:, row, 1], K[:, row, 2] - z))
     # With the singular fallback (t2 = 0 or t6 = 0 all along psi) joints 1 and 7 follow t1 + t3 and
     # t5 + t7, so their limit crossings are roots of those forms too; extra roots never hurt.
-    for j, rn, rd in _TANGENT + ((0, SN13, SD13), (6, SN57, SD57)):
+    for j, rn, rd in _TANGENT + _SUM:
         for lim in (lo[:, j], hi[:, j]):
             s, c = np.sin(lim), np.cos(lim)
             eqs.append(tuple(s * K[:, rd, i] - c * K[:, rn, i] for i in range(3)))
@@ -86,6 +76,22 @@ def limit_roots(K, lambda2, lambda6, lo, hi):
     B = np.stack([e[1] for e in eqs], axis=1)
     C = np.stack([e[2] for e in eqs], axis=1)
     return trig_roots(A, B, C).reshape(K.shape[0], -1)
+
+
+def seam_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
+    """Arm angles (P, 8) where a tangent-type joint whose limits allow both +pi and -pi reaches +-pi
+    (NaN where none). There the joint would jump by 2 pi, i.e. turn 360 degrees: a limit, not a path.
+
+    t = atan2(lam f_n, lam f_d) is at +-pi where f_n = 0 and lam f_d < 0.
+    """
+    out = []
+    for j, rn, rd in _TANGENT:
+        both = (lo[:, j] <= -math.pi + SEAM_TOL_RAD) & (hi[:, j] >= math.pi - SEAM_TOL_RAD)
+        lam = lambda2 if j < 3 else lambda6
+        r = trig_roots(K[:, rn, 0], K[:, rn, 1], K[:, rn, 2])
+        fd = K[:, rd, 0, None] * np.sin(r) + K[:, rd, 1, None] * np.cos(r) + K[:, rd, 2, None]
+        out.append(np.where(both[:, None] & (lam[:, None] * fd < 0.0), r, np.nan))
+    return np.concatenate(out, axis=1)
 
 
 def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi):
@@ -130,10 +136,11 @@ def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi):
     return bounds, joint_ok, feasible
 
 
-def arcs_from_mask(bounds, feasible):
+def arcs_from_mask(bounds, feasible, seams=None):
     """Connected feasible arcs of every problem, vectorized.
 
     Returns (problem index (Q,), lo (Q,), hi (Q,)); an arc through +-pi is one arc with hi > pi.
+    seams (P, S) (NaN padded, see seam_roots): arcs are cut at these arm angles.
     """
     P, E = feasible.shape
     pad = np.zeros((P, 1), dtype=bool)
@@ -159,10 +166,38 @@ def arcs_from_mask(bounds, feasible):
                 drop[j] = True
         keep = ~drop
         sp, lo, hi = sp[keep], lo[keep], hi[keep]
+    if seams is not None and np.any(np.isfinite(seams)):
+        sp, lo, hi = split_arcs(sp, lo, hi, seams)
     return sp, lo, hi
 
 
-def tangent_kind(K, j_rows):
+def split_arcs(sp, lo, hi, seams):
+    """Cut arcs (problem sp, lo, hi) at the seam angles of their problem (seams (P, S), NaN padded)."""
+    out_p, out_lo, out_hi = [], [], []
+    for p, a, b in zip(sp.tolist(), lo.tolist(), hi.tolist(), strict=True):
+        cuts = []
+        for r in seams[p]:
+            if not math.isfinite(r):
+                continue
+            for rr in (r, r + 2.0 * math.pi, r - 2.0 * math.pi):
+                if a + ZERO_WIDTH_RAD < rr < b - ZERO_WIDTH_RAD:
+                    cuts.append(rr)
+        if b - a >= 2.0 * math.pi - 1e-12 and cuts:
+            # A full circle cut at c: one arc from c round to c + 2 pi (then cut at the others).
+            c0 = min(cuts)
+            a, b = c0, c0 + 2.0 * math.pi
+            cuts = [c for c in cuts if c > c0 + ZERO_WIDTH_RAD] + [c + 2.0 * math.pi for c in cuts
+                                                                    if c < c0 - ZERO_WIDTH_RAD]
+        edges = [a] + sorted(cuts) + [b]
+        for x0, x1 in zip(edges[:-1], edges[1:], strict=True):
+            if x1 - x0 > 0.0:
+                out_p.append(p)
+                out_lo.append(x0)
+                out_hi.append(x1)
+    return np.array(out_p, dtype=sp.dtype), np.array(out_lo), np.array(out_hi)
+
+
+def tangent_kind(K, j_rows) -> str:
     """'periodic' or 'monotonic' for a tangent-type joint (eq. 35: sign of a_t^2 + b_t^2 - c_t^2)."""
     rn, rd = j_rows
     an, bn, cn = K[rn]
@@ -177,8 +212,10 @@ class FeasibleDomain:
 
     intervals: the combined domain, sorted disjoint (lo, hi) in rad within [-pi, pi];
     per_joint[j]: the same for joint j alone (j = 0..6 for joints 1..7);
-    arcs: the connected pieces of the combined domain (a piece through +-pi is one arc, hi > pi);
-    kinds[j]: 'cosine', 'tangent-monotonic', 'tangent-periodic' or 'constant' (joint 4).
+    arcs: the connected pieces of the combined domain (a piece through +-pi is one arc, hi > pi), cut where
+    a joint with +-180 degree limits would pass +-pi (seams): one arc is one continuous joint motion;
+    kinds[j]: 'cosine', 'tangent-monotonic', 'tangent-periodic' or 'constant' (joint 4);
+    seams: the arm angles (rad) inside the domain where such a joint reaches +-pi.
     """
 
     config: tuple
@@ -186,6 +223,7 @@ class FeasibleDomain:
     per_joint: list
     arcs: list = field(default_factory=list)
     kinds: list = field(default_factory=list)
+    seams: list = field(default_factory=list)
 
     @property
     def empty(self) -> bool:
@@ -203,9 +241,10 @@ class FeasibleDomain:
                 "per_joint_rad": [[list(x) for x in pj] for pj in self.per_joint], "kinds": list(self.kinds)}
 
 
-def domain_from_arcs(config, bounds_row, joint_ok_row, feasible_row, K_row) -> FeasibleDomain:
+def domain_from_arcs(config, bounds_row, joint_ok_row, feasible_row, K_row, seams_row=None) -> FeasibleDomain:
     per_joint = [iv.runs_from_mask(bounds_row, joint_ok_row[:, j]) for j in range(7)]
     intervals = iv.runs_from_mask(bounds_row, feasible_row)
+    tangent = {int(j): (int(rn), int(rd)) for j, rn, rd in TANGENT_ROWS}
     kinds = []
     for j in range(7):
         if j in (1, 5):
@@ -213,6 +252,14 @@ def domain_from_arcs(config, bounds_row, joint_ok_row, feasible_row, K_row) -> F
         elif j == 3:
             kinds.append("constant")
         else:
-            rows = {0: (FN1, FD1), 2: (FN3, FD3), 4: (FN5, FD5), 6: (FN7, FD7)}[j]
-            kinds.append("tangent-" + tangent_kind(K_row, rows))
-    return FeasibleDomain(tuple(int(c) for c in config), intervals, per_joint, iv.to_arcs(intervals), kinds)
+            kinds.append("tangent-" + tangent_kind(K_row, tangent[j]))
+    arcs = iv.to_arcs(intervals)
+    seams = []
+    if seams_row is not None and np.any(np.isfinite(seams_row)) and arcs:
+        inside = [float(r) for r in seams_row if math.isfinite(r) and iv.contains(intervals, float(r))]
+        seams = sorted(set(inside))
+        if seams:
+            sp, lo, hi = split_arcs(np.zeros(len(arcs), dtype=int), np.array([a for a, _ in arcs]),
+                                    np.array([b for _, b in arcs]), np.array([seams]))
+            arcs = [(float(a), float(b)) for a, b in zip(lo, hi, strict=True)]
+    return FeasibleDomain(tuple(int(c) for c in config), intervals, per_joint, arcs, kinds, seams)

@@ -1,5 +1,6 @@
-"""Redundancy resolution: the normalized objective (eq. 46-47, plus a minimum-joint-change term) and the
-derivative-free interval search of Algorithm 1, run on every feasible arc of every problem at once.
+"""Redundancy resolution: the normalized objective (eq. 46-47, plus a minimum-joint-change term), the global
+search of the numpy reference, and the derivative-free interval search of Algorithm 1 (search="interval"),
+run on every feasible arc of every problem at once.
 
 Inside the search the objective is f(psi) = beta ||x(psi)|| + gamma ||(q(psi) - q_prev) / half_range||.
 The pose term alpha ||T_d - T(psi)|| of eq. 47 is added when the arcs' optima are compared (solver.py),
@@ -8,22 +9,23 @@ term cannot move the optimum, while it would cost a forward kinematics per sampl
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .arm_angle import joints_from_coefficients
-from .feasibility import LIMIT_TOL_RAD
+from .constants import COSINE_ROWS, CUT_TOL_RAD, FULL_CIRCLE_TOL, LIMIT_TOL_RAD, TANGENT_JOINTS, TANGENT_ROWS
 
 
-def normalized_joints(q, mid, half):
+def normalized_joints(q, mid, half) -> np.ndarray:
     """Eq. 46: x_i = (q_i - mid_i) / half_range_i, in [-1, 1] within the limits."""
     return (q - mid) / half
 
 
-CUT_TOL_RAD = 1e-9
-_TANGENT_JOINTS = np.array([True, False, True, False, True, False, True])
+_TANGENT_JOINTS = TANGENT_JOINTS
 
 
-def resolve_cut(q, lo, hi, q_prev=None):
+def resolve_cut(q, lo, hi, q_prev=None) -> np.ndarray:
     """A tangent-type joint at the atan2 cut (|t| = pi) whose limits allow both +pi and -pi has two joint
     values for one physical angle; take the one nearer q_prev (else +pi), so that the answer does not hang
     on the sign of a rounding error. Arrays broadcast over the last axis (7)."""
@@ -36,7 +38,7 @@ def resolve_cut(q, lo, hi, q_prev=None):
     return np.where(near & alt_ok & pick, alt, q)
 
 
-def search_objective(q, lo, hi, mid, half, beta, gamma, q_prev=None):
+def search_objective(q, lo, hi, mid, half, beta, gamma, q_prev=None) -> np.ndarray:
     """Objective at joint vectors q (Q, M, 7); +inf where a joint leaves [lo, hi] of its problem."""
     q = resolve_cut(q, lo[:, None, :], hi[:, None, :], None if q_prev is None else q_prev[:, None, :])
     x = normalized_joints(q, mid, half)
@@ -65,7 +67,7 @@ def interval_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, ha
     psi_opt = 0.5 * (a + b)
     f_opt = np.full(a.shape, np.inf)
     active = np.ones(a.shape, dtype=bool)
-    full = (arc_hi - arc_lo) >= 2.0 * np.pi - 1e-12
+    full = (arc_hi - arc_lo) >= 2.0 * np.pi - FULL_CIRCLE_TOL
     for _ in range(max_iter):
         h = (b - a) / (n - 1)
         psi = a[:, None] + h[:, None] * steps
@@ -83,3 +85,134 @@ def interval_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, ha
         a = np.where(active, np.where(full, psi_opt - h, np.maximum(psi_opt - h, arc_lo)), a)
         b = np.where(active, np.where(full, psi_opt + h, np.minimum(psi_opt + h, arc_hi)), b)
     return psi_opt, f_opt
+
+
+# ---- global search (numpy reference) ------------------------------------------------------------------
+# Offsets of the graded samples around the points where narrow dips hide: 4^-1 .. 4^-20 rad (down to 1e-12).
+_GRADED = 4.0 ** -np.arange(1, 21)
+_N_UNIFORM = 96
+_N_REFINE = 4          # discrete local minima refined per arc
+_GOLDEN_ITERS = 72     # 0.618^72 ~ 1e-15 of the bracket
+
+
+def critical_points(K) -> np.ndarray:
+    """Per problem (P, 12) the arm angles where a joint is stationary: eq. 35's two roots for each
+    tangent-type joint (1, 3, 5, 7) and the extremes of the cos t2 / cos t6 sinusoids, where t2 (t6) is
+    stationary and joints 1, 3 (5, 7) swing fastest (NaN where none)."""
+    from .feasibility import trig_roots
+
+    out = []
+    for _, rn, rd in TANGENT_ROWS:
+        an, bn, cn = K[:, rn, 0], K[:, rn, 1], K[:, rn, 2]
+        ad, bd, cd = K[:, rd, 0], K[:, rd, 1], K[:, rd, 2]
+        out.append(trig_roots(bd * cn - bn * cd, an * cd - ad * cn, an * bd - ad * bn))
+    for _, row in COSINE_ROWS:
+        peak = np.arctan2(K[:, row, 0], K[:, row, 1])
+        out.append(np.stack([peak, peak + math.pi], axis=1))
+    return (np.concatenate(out, axis=1) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _lift(c, a, b):
+    """Representative of angles c (Q, M) nearest the arcs [a, b] (Q,), as c + 2 pi k."""
+    two_pi = 2.0 * math.pi
+    x = a[:, None] + np.mod(c - a[:, None], two_pi)           # in [a, a + 2 pi)
+    above = x - b[:, None]
+    below = a[:, None] + two_pi - x
+    return np.where((x > b[:, None]) & (below < above), x - two_pi, x)
+
+
+def global_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, half, beta=0.5, gamma=1.0,
+                  q_prev=None, psi_prev=None, chunk=256):
+    """The global optimum of the search objective on each of Q arcs (numpy reference).
+
+    Samples every arc uniformly, at the critical points of every joint (critical_points) and densely graded
+    (4^-k rad, k = 1..20) around the cos t2 / cos t6 extremes and q_prev's own arm angle psi_prev (Q,),
+    where narrow dips hide; then refines the best discrete local minima by golden section to rounding.
+    The compiled kernel finds the same optimum by branch and bound instead (test_solver_backends.py holds
+    the two to the same answers). Returns psi_opt (Q,), f_opt (Q,) (+inf where nothing is feasible).
+    """
+    Q = len(arc_lo)
+    psi_out = np.full(Q, np.nan)
+    f_out = np.full(Q, np.inf)
+    for s0 in range(0, Q, chunk):
+        sl = slice(s0, min(Q, s0 + chunk))
+        psi_out[sl], f_out[sl] = _global_chunk(
+            K[sl], theta4[sl], lambda2[sl], lambda6[sl], arc_lo[sl], arc_hi[sl], lo[sl], hi[sl], mid, half,
+            beta, gamma, None if q_prev is None else q_prev[sl], None if psi_prev is None else psi_prev[sl])
+    return psi_out, f_out
+
+
+def _global_chunk(K, theta4, l2, l6, a, b, lo, hi, mid, half, beta, gamma, q_prev, psi_prev):
+    Q = len(a)
+    centers = critical_points(K)
+    dips = centers[:, 8:12]
+    if psi_prev is not None:
+        dips = np.concatenate([dips, psi_prev[:, None]], axis=1)
+    dips = _lift(np.where(np.isfinite(dips), dips, a[:, None]), a, b)
+    graded = (dips[:, :, None] + np.concatenate([_GRADED, -_GRADED, [0.0]])[None, None, :]).reshape(Q, -1)
+    crit = _lift(np.where(np.isfinite(centers[:, :8]), centers[:, :8], a[:, None]), a, b)
+    uniform = a[:, None] + (b - a)[:, None] * np.linspace(0.0, 1.0, _N_UNIFORM)[None, :]
+    psi = np.concatenate([uniform, crit, graded], axis=1)
+    psi = np.sort(np.clip(psi, a[:, None], b[:, None]), axis=1)
+    f = _objective_at(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev)
+    M = psi.shape[1]
+    # Discrete local minima (plateaus of equal samples count once per run), best first.
+    left = np.concatenate([np.full((Q, 1), np.inf), f[:, :-1]], axis=1)
+    right = np.concatenate([f[:, 1:], np.full((Q, 1), np.inf)], axis=1)
+    is_min = np.isfinite(f) & (f <= left) & (f < right)
+    score = np.where(is_min, f, np.inf)
+    k = min(_N_REFINE, M)
+    idx = np.argpartition(score, k - 1, axis=1)[:, :k]
+    rows = np.arange(Q)[:, None]
+    ok = np.isfinite(score[rows, idx])
+    i_lo = np.maximum(idx - 1, 0)
+    i_hi = np.minimum(idx + 1, M - 1)
+    x0 = psi[rows, i_lo]
+    x1 = psi[rows, i_hi]
+    best_i = np.argmin(f, axis=1)
+    psi_best = psi[np.arange(Q), best_i]
+    f_best = f[np.arange(Q), best_i]
+    if np.any(ok):
+        px, fx = _golden(K, theta4, l2, l6, x0, x1, lo, hi, mid, half, beta, gamma, q_prev)
+        fx = np.where(ok, fx, np.inf)
+        j = np.argmin(fx, axis=1)
+        fj = fx[np.arange(Q), j]
+        better = fj < f_best
+        psi_best = np.where(better, px[np.arange(Q), j], psi_best)
+        f_best = np.where(better, fj, f_best)
+    return psi_best, f_best
+
+
+def _objective_at(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev):
+    q = joints_from_coefficients(K, theta4, l2, l6, psi, precise=False)
+    return search_objective(q, lo, hi, mid, half, beta, gamma, q_prev)
+
+
+def _golden(K, theta4, l2, l6, x0, x1, lo, hi, mid, half, beta, gamma, q_prev):
+    """Golden-section minimization on brackets [x0, x1] (Q, R), vectorized; returns (psi, f) (Q, R)."""
+    Q, R = x0.shape
+    rep = np.repeat
+    Kr, t4r, l2r, l6r = rep(K, R, 0), rep(theta4, R), rep(l2, R), rep(l6, R)
+    lor, hir = rep(lo, R, 0), rep(hi, R, 0)
+    qpr = None if q_prev is None else rep(q_prev, R, 0)
+    a = x0.reshape(-1).copy()
+    b = x1.reshape(-1).copy()
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+
+    def f_at(x):
+        return _objective_at(Kr, t4r, l2r, l6r, x[:, None], lor, hir, mid, half, beta, gamma, qpr)[:, 0]
+
+    c = b - g * (b - a)
+    d = a + g * (b - a)
+    fc, fd = f_at(c), f_at(d)
+    for _ in range(_GOLDEN_ITERS):
+        left = fc <= fd
+        b = np.where(left, d, b)
+        a = np.where(left, a, c)
+        new = np.where(left, b - g * (b - a), a + g * (b - a))
+        fn = f_at(new)
+        d, fd, c, fc = (np.where(left, c, new), np.where(left, fc, fn), np.where(left, new, d),
+                        np.where(left, fn, fd))
+    x = np.where(fc <= fd, c, d)
+    fx = np.minimum(fc, fd)
+    return x.reshape(Q, R), fx.reshape(Q, R)

@@ -16,20 +16,28 @@ from . import _fast
 from .arm import ArmModel
 from .arm_angle import (
     ALL_CONFIGS,
-    AXIS_TOL_M,
-    REACH_TOL,
-    SHOULDER_TOL_M,
     _check_config,
+    arm_angle_of,
     coefficients,
-    config_of,
     joints_from_coefficients,
+    split_pair,
     wrist_geometry,
 )
-from .feasibility import LIMIT_TOL_RAD, FeasibleDomain, arcs_from_mask, domain_from_arcs, elementary_arcs
+from .constants import (
+    AXIS_TOL_M,
+    LAST_ROW_TOL,
+    LIMIT_TOL_RAD,
+    ORTHONORMAL_EXACT_TOL,
+    ORTHONORMAL_TOL,
+    REACH_TOL,
+    SEARCH_CODES,
+    SHOULDER_TOL_M,
+)
+from .feasibility import FeasibleDomain, arcs_from_mask, domain_from_arcs, elementary_arcs, seam_roots
 from .fk import forward_kinematics, pose_error
-from .search import interval_search, resolve_cut
+from .search import global_search, interval_search, resolve_cut
 
-ORTHONORMAL_TOL = 1e-6
+BACKENDS = ("auto", "numba", "numpy")
 
 
 class IKStatus(enum.Enum):
@@ -37,15 +45,24 @@ class IKStatus(enum.Enum):
     SINGULAR = "SINGULAR"            # singular pose; with ok=True a verified solution via the documented fallback
     UNREACHABLE = "UNREACHABLE"      # the wrist is out of reach of the elbow triangle
     JOINT_LIMITS = "JOINT_LIMITS"    # reachable, but no feasible arm angle in any allowed configuration
-    INVALID_INPUT = "INVALID_INPUT"  # NaN/inf, a rotation that is not orthonormal, a malformed matrix
+    INVALID_INPUT = "INVALID_INPUT"  # NaN/inf, a rotation that is not orthonormal, a malformed matrix or argument
+
+
+class IKInputError(ValueError):
+    """A call-level argument of solve_batch is malformed (the batch has no per-call IKResult to carry it)."""
+
+    status = IKStatus.INVALID_INPUT
 
 
 @dataclass
 class SolveOptions:
-    """Weights of the objective (eq. 47 + minimum joint change) and Algorithm 1's parameters.
+    """Weights of the objective (eq. 47 + minimum joint change), the search and the back end.
 
     alpha: pose-error weight; beta: joint-limit-avoidance weight (eq. 46-47, alpha + beta = 1 in the paper);
-    gamma: weight of ||(q - q_prev)/half_range|| when q_prev is given; n, eps: Algorithm 1 (eps in rad);
+    gamma: weight of ||(q - q_prev)/half_range|| when q_prev is given;
+    search: "global" (every local minimum of every arc, the default) or "interval" (the paper's Algorithm 1,
+    sampling with n, eps in rad); backend: "auto" (numba when installed and not disabled by
+    ARMANGLE_IK_NO_NUMBA=1), "numba" or "numpy";
     pos_tol_m / rot_tol_rad: forward-kinematics acceptance of a solution.
     """
 
@@ -56,20 +73,45 @@ class SolveOptions:
     eps: float = 1e-9
     pos_tol_m: float = 1e-9
     rot_tol_rad: float = 1e-9
+    search: str = "global"
+    backend: str = "auto"
 
     def __post_init__(self):
         for key in ("alpha", "beta", "gamma", "eps", "pos_tol_m", "rot_tol_rad"):
-            value = float(getattr(self, key))
+            value = getattr(self, key)
+            if isinstance(value, (bool, complex, np.complexfloating)) or not isinstance(value, (int, float, np.number)):
+                raise ValueError(f"option {key} must be a real number, got {value!r}")
+            value = float(value)
             if not math.isfinite(value) or value < 0.0:
                 raise ValueError(f"option {key} must be finite and >= 0, got {value}")
+            setattr(self, key, value)
         if self.eps <= 0.0:
             raise ValueError("option eps must be > 0")
-        if int(self.n) != self.n or self.n < 3:
+        if isinstance(self.n, bool) or not isinstance(self.n, (int, float, np.number)) or int(self.n) != self.n \
+                or self.n < 3:
             raise ValueError(f"option n must be an integer >= 3, got {self.n}")
         self.n = int(self.n)
+        if self.search not in SEARCH_CODES:
+            raise ValueError(f"option search must be one of {sorted(SEARCH_CODES)}, got {self.search!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"option backend must be one of {BACKENDS}, got {self.backend!r}")
         # The compiled kernel's argument vector.
         self.packed = np.array([self.alpha, self.beta, self.gamma, self.n, self.eps, self.pos_tol_m,
-                                self.rot_tol_rad])
+                                self.rot_tol_rad, SEARCH_CODES[self.search]], dtype=float)
+
+
+def resolve_backend(backend: str = "auto") -> str:
+    """The back end a call runs on: "numba" or "numpy". Raises RuntimeError for "numba" without numba."""
+    if backend == "numpy":
+        return "numpy"
+    if backend == "numba":
+        if not _fast.AVAILABLE:
+            raise RuntimeError("backend='numba' requested, but numba is not installed or ARMANGLE_IK_NO_NUMBA=1 "
+                               f"disabled it ({_fast.UNAVAILABLE_WHY})")
+        return "numba"
+    if backend == "auto":
+        return "numba" if _fast.AVAILABLE else "numpy"
+    raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
 
 
 class IKResult:
@@ -78,13 +120,18 @@ class IKResult:
     domain: FeasibleDomain of the returned configuration (on failure: of the preferred one);
     domains: {config: FeasibleDomain} of every configuration examined. Both are computed on first access
     (the search itself does not need them as Python objects).
+    backend: "numba" or "numpy", the back end that ran; search: "global" or "interval".
+    rotation_projected: the pose's rotation was within the validity check but not orthonormal to
+    rounding, and was solved as its nearest rotation (SVD projection onto SO(3)); errors are against that.
     """
 
     __slots__ = ("ok", "status", "q", "psi", "config", "message", "objective", "position_error_m",
-                 "orientation_error_rad", "_domain", "_domains", "_lazy")
+                 "orientation_error_rad", "backend", "search", "rotation_projected", "_domain", "_domains",
+                 "_lazy")
 
     def __init__(self, ok: bool, status: IKStatus, q=None, psi=None, config=None, domain=None, message="",
-                 objective=None, position_error_m=None, orientation_error_rad=None, domains=None, lazy=None):
+                 objective=None, position_error_m=None, orientation_error_rad=None, domains=None, lazy=None,
+                 backend=None, search=None, rotation_projected=False):
         self.ok = ok
         self.status = status
         self.q = q
@@ -94,6 +141,9 @@ class IKResult:
         self.objective = objective
         self.position_error_m = position_error_m
         self.orientation_error_rad = orientation_error_rad
+        self.backend = backend
+        self.search = search
+        self.rotation_projected = rotation_projected
         self._domain = domain
         self._domains = domains
         self._lazy = lazy  # callable -> (domain, domains)
@@ -116,7 +166,7 @@ class IKResult:
     def __repr__(self):
         q = None if self.q is None else np.round(self.q, 6).tolist()
         return (f"IKResult(ok={self.ok}, status={self.status.name}, q={q}, psi={self.psi}, "
-                f"config={self.config}, message={self.message!r})")
+                f"config={self.config}, backend={self.backend}, message={self.message!r})")
 
 
 _DEFAULT_OPTIONS = None
@@ -135,15 +185,29 @@ def _options(options) -> SolveOptions:
 
 
 def validate_poses(Ts) -> np.ndarray:
-    """Boolean mask (N,) of well-formed poses: finite, orthonormal right-handed rotation, last row 0 0 0 1."""
+    """Boolean mask (N,) of well-formed poses: finite, orthonormal (to ORTHONORMAL_TOL) right-handed rotation,
+    last row 0 0 0 1."""
     Ts = np.asarray(Ts, dtype=float)
     finite = np.all(np.isfinite(Ts), axis=(1, 2))
     Tz = np.where(finite[:, None, None], Ts, 0.0)
-    R = Tz[:, :3, :3]
-    orth = np.max(np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)), axis=(1, 2)) <= ORTHONORMAL_TOL
-    right = np.linalg.det(R) > 0.0
-    last = np.max(np.abs(Tz[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])), axis=1) <= 1e-9
+    orth = orthonormality_error(Tz) <= ORTHONORMAL_TOL
+    right = np.linalg.det(Tz[:, :3, :3]) > 0.0
+    last = np.max(np.abs(Tz[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])), axis=1) <= LAST_ROW_TOL
     return finite & orth & right & last
+
+
+def orthonormality_error(Ts) -> np.ndarray:
+    """max |R^T R - I| of each pose's rotation (N,)."""
+    R = np.asarray(Ts, dtype=float)[:, :3, :3]
+    return np.max(np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)), axis=(1, 2))
+
+
+def project_rotations(Ts) -> np.ndarray:
+    """Poses with each rotation replaced by its nearest rotation matrix (polar factor U V^T of the SVD)."""
+    out = np.array(Ts, dtype=float)
+    U, _, Vt = np.linalg.svd(out[:, :3, :3])
+    out[:, :3, :3] = U @ Vt
+    return out
 
 
 @dataclass
@@ -159,59 +223,141 @@ class _Problems:
     bounds: np.ndarray
     joint_ok: np.ndarray
     feasible: np.ndarray
+    seams: np.ndarray
 
 
 def _build_problems(arm, Ts, pose_idx, configs, lo, hi) -> _Problems:
     K, theta4 = coefficients(arm, Ts[pose_idx], configs[:, 1])
-    bounds, joint_ok, feasible = elementary_arcs(K, theta4, configs[:, 0].astype(float),
-                                                 configs[:, 2].astype(float), lo, hi)
+    l2, l6 = configs[:, 0].astype(float), configs[:, 2].astype(float)
+    bounds, joint_ok, feasible = elementary_arcs(K, theta4, l2, l6, lo, hi)
     # The elbow joint 4 does not depend on psi (eq. 8): all or nothing.
-    t4_ok = (theta4 >= lo[:, 3]) & (theta4 <= hi[:, 3])
+    t4_ok = (theta4 >= lo[:, 3] - LIMIT_TOL_RAD) & (theta4 <= hi[:, 3] + LIMIT_TOL_RAD)
     joint_ok[:, :, 3] = t4_ok[:, None]
     feasible &= t4_ok[:, None]
-    return _Problems(pose_idx, configs, lo, hi, K, theta4, bounds, joint_ok, feasible)
+    seams = seam_roots(K, l2, l6, lo, hi)
+    return _Problems(pose_idx, configs, lo, hi, K, theta4, bounds, joint_ok, feasible, seams)
+
+
+def _objective_of(q, mid, half, beta, gamma, qp):
+    x = (q - mid) / half
+    f = beta * np.sqrt(np.sum(x * x, axis=-1))
+    if qp is not None and gamma != 0.0:
+        dx = (q - qp) / half
+        f = f + gamma * np.sqrt(np.sum(dx * dx, axis=-1))
+    return f
+
+
+def _within(q, lo, hi):
+    return np.all((q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD), axis=-1)
+
+
+# Joint pairs of the singular fallback: (first, second, flag bit): t1 + t3 (bit 1), t5 + t7 (bit 2).
+_PAIRS = ((0, 2, 1), (4, 6, 2))
+
+
+def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qp=None):
+    """Where only t1 + t3 (t5 + t7) is defined (flags bit 1 / 2), choose how to split the sum: q_prev's own
+    split (the nearest to q_prev), the split nearest the limits' middle, or the fallback's t3 = 0 (t5 = 0),
+    whichever has the lowest objective within the limits. Rows (Q, 7); returns a new array."""
+    q = np.array(q, dtype=float)
+    for ia, ib, bit in _PAIRS:
+        rows = np.nonzero(flags & bit)[0]
+        if len(rows) == 0:
+            continue
+        sub = q[rows]
+        total = sub[:, ia] + sub[:, ib]
+        cands = [sub]
+        refs = [(mid[ia], mid[ib])] + ([] if qp is None else [(qp[rows, ia], qp[rows, ib])])
+        for ra, rb in refs:
+            c = sub.copy()
+            c[:, ia], c[:, ib] = split_pair(total, ra, rb, half[ia], half[ib])
+            cands.append(c)
+        qpr = None if qp is None else qp[rows]
+        scores = np.stack([np.where(_within(c, lo[rows], hi[rows]), _objective_of(c, mid, half, beta, gamma, qpr),
+                                    np.inf) for c in cands])
+        pick = np.argmin(scores, axis=0)
+        q[rows] = np.stack(cands)[pick, np.arange(len(rows))]
+    return q
 
 
 def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
-    """Search every arc of every problem; return per-problem best (psi, q, f, verified) arrays."""
+    """Search every arc of every problem; return per-problem best (psi, q, f, flags) arrays and the number of
+    feasible arcs per problem."""
     P = len(pr.pose)
-    ap, alo, ahi = arcs_from_mask(pr.bounds, pr.feasible)
+    ap, alo, ahi = arcs_from_mask(pr.bounds, pr.feasible, pr.seams)
     psi_best = np.full(P, np.nan)
     f_best = np.full(P, np.inf)
     q_best = np.full((P, 7), np.nan)
-    if len(ap) == 0:
-        return psi_best, q_best, f_best
+    flags_best = np.zeros(P, dtype=np.int64)
+    n_arcs = np.bincount(ap, minlength=P)
     qp = None if q_prev is None else q_prev[ap]
-    psi, f = interval_search(pr.K[ap], pr.theta4[ap], pr.config[ap, 0].astype(float),
-                             pr.config[ap, 2].astype(float), alo, ahi, pr.lo[ap], pr.hi[ap],
-                             arm.mid_rad, arm.half_range_rad, beta=opts.beta, gamma=opts.gamma,
-                             q_prev=qp, n=opts.n, eps=opts.eps)
-    psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
-    # Final joints: the well-conditioned form, unless rounding put it a hair outside a limit.
-    args = (pr.K[ap], pr.theta4[ap], pr.config[ap, 0].astype(float), pr.config[ap, 2].astype(float), psi[:, None])
-    lo, hi = pr.lo[ap], pr.hi[ap]
-    q = resolve_cut(joints_from_coefficients(*args, precise=True)[:, 0], lo, hi, qp)
-    q_plain = resolve_cut(joints_from_coefficients(*args, precise=False)[:, 0], lo, hi, qp)
-    inside = np.all((q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD), axis=1)
-    q = np.where(inside[:, None], q, q_plain)
-    inside = np.all((q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD), axis=1)
-    # Rounding-level excess (<= LIMIT_TOL_RAD) is put back on the limit so that the returned joints
-    # satisfy the limits exactly; anything larger was rejected above, never clamped.
-    q = np.clip(q, lo, hi)
-    Td = Ts[pr.pose[ap]]
-    Tq = forward_kinematics(arm, q)
+    l2, l6 = pr.config[ap, 0].astype(float), pr.config[ap, 2].astype(float)
+    mid, half = arm.mid_rad, arm.half_range_rad
+    if len(ap):
+        if opts.search == "interval":
+            psi, f = interval_search(pr.K[ap], pr.theta4[ap], l2, l6, alo, ahi, pr.lo[ap], pr.hi[ap], mid, half,
+                                     beta=opts.beta, gamma=opts.gamma, q_prev=qp, n=opts.n, eps=opts.eps)
+        else:
+            psi_prev = None if qp is None else arm_angle_of(pr.K[ap], qp)
+            psi, f = global_search(pr.K[ap], pr.theta4[ap], l2, l6, alo, ahi, pr.lo[ap], pr.hi[ap], mid, half,
+                                   beta=opts.beta, gamma=opts.gamma, q_prev=qp, psi_prev=psi_prev)
+        psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
+        # Final joints: the well-conditioned form, unless rounding put it a hair outside a limit.
+        args = (pr.K[ap], pr.theta4[ap], l2, l6, psi[:, None])
+        lo, hi = pr.lo[ap], pr.hi[ap]
+        q, flags = joints_from_coefficients(*args, precise=True, return_flags=True)
+        q, flags = resolve_cut(q[:, 0], lo, hi, qp), flags[:, 0]
+        q_plain = resolve_cut(joints_from_coefficients(*args, precise=False)[:, 0], lo, hi, qp)
+        q = np.where(_within(q, lo, hi)[:, None], q, q_plain)
+        if np.any(flags):
+            q = resplit_singular(q, flags, lo, hi, mid, half, opts.beta, opts.gamma, qp)
+        inside = _within(q, lo, hi)
+        # Rounding-level excess (<= LIMIT_TOL_RAD) is put back on the limit so that the returned joints
+        # satisfy the limits exactly; anything larger was rejected above, never clamped.
+        q = np.clip(q, lo, hi)
+        f = _objective_of(q, mid, half, opts.beta, opts.gamma, qp)
+        Td = Ts[pr.pose[ap]]
+        Tq = forward_kinematics(arm, q)
+        perr, aerr = pose_error(Td, Tq)
+        verified = inside & np.isfinite(f) & (perr <= opts.pos_tol_m) & (aerr <= opts.rot_tol_rad)
+        total = np.where(verified, f + opts.alpha * np.linalg.norm(Td - Tq, axis=(1, 2)), np.inf)
+        # Best arc per problem.
+        order = np.lexsort((total, ap))
+        first = order[np.r_[True, ap[order][1:] != ap[order][:-1]]]
+        pidx = ap[first]
+        ok = np.isfinite(total[first])
+        psi_best[pidx[ok]] = psi[first][ok]
+        f_best[pidx[ok]] = total[first][ok]
+        q_best[pidx[ok]] = q[first][ok]
+        flags_best[pidx[ok]] = flags[first][ok]
+    if q_prev is not None:
+        _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_best)
+    return psi_best, q_best, f_best, flags_best, n_arcs
+
+
+def _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_best):
+    """q_prev itself, where it solves the pose (FK within a tenth of the tolerances), lies within the
+    problem's limits and has the problem's configuration. With gamma >= beta it is then the global optimum
+    (triangle inequality), and it holds the position exactly, also at t2 = 0 / t6 = 0 and at +-pi."""
+    from .arm_angle import config_of
+
+    Td = Ts[pr.pose]
+    Tq = forward_kinematics(arm, q_prev)
     perr, aerr = pose_error(Td, Tq)
-    verified = inside & np.isfinite(f) & (perr <= opts.pos_tol_m) & (aerr <= opts.rot_tol_rad)
-    total = np.where(verified, f + opts.alpha * np.linalg.norm(Td - Tq, axis=(1, 2)), np.inf)
-    # Best arc per problem.
-    order = np.lexsort((total, ap))
-    first = order[np.r_[True, ap[order][1:] != ap[order][:-1]]]
-    pidx = ap[first]
-    ok = np.isfinite(total[first])
-    psi_best[pidx[ok]] = psi[first][ok]
-    f_best[pidx[ok]] = total[first][ok]
-    q_best[pidx[ok]] = q[first][ok]
-    return psi_best, q_best, f_best
+    same_cfg = np.all(config_of(q_prev) == pr.config, axis=1)
+    good = (same_cfg & _within(q_prev, pr.lo, pr.hi) & (perr <= 0.1 * opts.pos_tol_m)
+            & (aerr <= 0.1 * opts.rot_tol_rad))
+    if not np.any(good):
+        return
+    f = _objective_of(q_prev, arm.mid_rad, arm.half_range_rad, opts.beta, opts.gamma, q_prev)
+    total = np.where(good, f + opts.alpha * np.linalg.norm(Td - Tq, axis=(1, 2)), np.inf)
+    better = total < f_best
+    if np.any(better):
+        psi = arm_angle_of(pr.K, q_prev)
+        f_best[better] = total[better]
+        q_best[better] = q_prev[better]
+        psi_best[better] = psi[better]
+        flags_best[better] = 0
 
 
 def _limits(arm, lower_rad, upper_rad):
@@ -220,29 +366,88 @@ def _limits(arm, lower_rad, upper_rad):
     return lo, hi
 
 
-def _precheck(arm, T):
-    """Return (status, message) for a pose that cannot be searched, else (None, notes)."""
-    if _fast.AVAILABLE:
-        code, dist, cos_t4, rho = _fast.precheck_one(T, arm.geometry_m)
+def _real_array(value, what, shape=None):
+    """value as a float array, or a message why it is not acceptable (complex, non-numeric, shape, NaN)."""
+    arr = np.asarray(value)
+    if np.iscomplexobj(arr):
+        return None, f"{what} must be real, got a complex array"
+    if arr.dtype == object or arr.dtype.kind not in "biuf":
+        return None, f"{what} must be numeric, got dtype {arr.dtype}"
+    arr = arr.astype(float)
+    if shape is not None and arr.shape != shape:
+        if arr.size == int(np.prod(shape)):
+            arr = arr.reshape(shape)
+        else:
+            return None, f"{what} must have shape {shape}, got {arr.shape}"
+    return arr, None
+
+
+def _check_limits(lower_rad, upper_rad):
+    """(message or None) for caller-supplied joint windows."""
+    for what, value in (("lower_rad", lower_rad), ("upper_rad", upper_rad)):
+        if value is None:
+            continue
+        arr, why = _real_array(value, what, (7,))
+        if why:
+            return why
+        if np.any(np.isnan(arr)):
+            return f"{what} must not contain NaN, got {arr.tolist()}"
+    return None
+
+
+_SINGULAR_NOTES = {
+    1: "shoulder singular (theta2 = 0): only theta1 + theta3 is defined; split {how} (fallback)",
+    2: "wrist singular (theta6 = 0): only theta5 + theta7 is defined; split {how} (fallback)",
+}
+
+
+def _notes_from_flags(flags: int, has_prev: bool) -> list:
+    how = "nearest q_prev or the limits' middle, lowest objective" if has_prev else \
+        "nearest the limits' middle or theta3 = 0 / theta5 = 0, lowest objective"
+    return [_SINGULAR_NOTES[b].format(how=how) for b in (1, 2) if flags & b]
+
+
+def _precheck(arm, T, backend):
+    """(status, message, T_used, notes, singular) for one 4x4 float pose; status None means: search it."""
+    if backend == "numba":
+        code, dist, cos_t4, rho, orth = _fast.precheck_one(T, arm.geometry_m)
     else:
         valid = validate_poses(T[None])[0]
         p_sw, dist_a, cos_a = wrist_geometry(arm, T[None])
         dist, cos_t4, rho = float(dist_a[0]), float(cos_a[0]), float(np.hypot(p_sw[0, 0], p_sw[0, 1]))
+        orth = float(orthonormality_error(np.where(np.isfinite(T), T, 0.0)[None])[0])
         code = 1 if not valid else 2 if dist < SHOULDER_TOL_M else 3 if abs(cos_t4) > 1.0 + REACH_TOL else 0
     if code == 1:
-        return IKStatus.INVALID_INPUT, "pose is not finite or its rotation is not orthonormal and right-handed"
+        return (IKStatus.INVALID_INPUT, "pose is not finite, or its rotation is not orthonormal (to "
+                f"{ORTHONORMAL_TOL:g}) and right-handed, or its last row is not 0 0 0 1", T, [], False)
     if code == 2:
-        return IKStatus.SINGULAR, "wrist at the shoulder centre: the arm-angle reference is undefined (no fallback)"
+        return (IKStatus.SINGULAR, "wrist at the shoulder centre: the arm-angle reference is undefined "
+                "(no fallback)", T, [], True)
     if code == 3:
         reach = (abs(arm.d_se_m - arm.d_ew_m), arm.d_se_m + arm.d_ew_m)
         return IKStatus.UNREACHABLE, (f"wrist out of reach: |p_SW| = {dist:.6f} m, reachable "
-                                      f"[{reach[0]:.6f}, {reach[1]:.6f}] m")
+                                      f"[{reach[0]:.6f}, {reach[1]:.6f}] m"), T, [], False
     notes = []
-    if rho <= AXIS_TOL_M:
+    singular = False
+    if orth > ORTHONORMAL_EXACT_TOL:
+        T = project_rotations(T[None])[0]
+        notes.append(f"rotation not orthonormal (max |R^T R - I| = {orth:.2g}): solved for its nearest rotation "
+                     "(SVD projection onto SO(3))")
+        p_sw, _, _ = wrist_geometry(arm, T[None])
+        rho = float(np.hypot(p_sw[0, 0], p_sw[0, 1]))
+    if rho == 0.0:
         notes.append("wrist on the base z axis: reference theta1 fixed to 0 (fallback)")
+        singular = True
+    elif rho <= AXIS_TOL_M:
+        notes.append(f"wrist {rho:.2g} m from the base z axis: arm-angle reference from atan2 of that offset")
     if abs(cos_t4) >= 1.0 - 1e-12:
         notes.append("elbow fully stretched or folded: lambda4 = +-1 coincide")
-    return None, notes
+        singular = True
+    return None, "", T, notes, singular
+
+
+def _fail(status, message, backend, search):
+    return IKResult(False, status, message=message, backend=backend, search=search)
 
 
 def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=None, **options) -> IKResult:
@@ -250,65 +455,102 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
 
     config=None searches all 8 configurations (with q_prev: q_prev's own first, the others only if it has
     no solution). lower_rad/upper_rad narrow the arm's limits for this call (e.g. velocity windows).
-    options: see SolveOptions.
+    options: see SolveOptions (weights, search="global"|"interval", backend="auto"|"numba"|"numpy").
+    Malformed input (pose, config, limits, q_prev) gives INVALID_INPUT with a message; malformed options
+    raise TypeError / ValueError.
     """
     opts = _options(options)
-    T = np.asarray(T, dtype=float)
+    backend = resolve_backend(opts.backend)
+    search = opts.search
+    if np.iscomplexobj(T):
+        return _fail(IKStatus.INVALID_INPUT, "pose must be real, got a complex array", backend, search)
+    try:
+        T = np.asarray(T, dtype=float)
+    except (TypeError, ValueError) as exc:
+        return _fail(IKStatus.INVALID_INPUT, f"pose is not a numeric 4x4 array: {exc}", backend, search)
     if T.shape != (4, 4):
-        return IKResult(False, IKStatus.INVALID_INPUT, message=f"pose must be 4x4, got shape {T.shape}")
-    status, notes = _precheck(arm, T)
-    if status is not None:
-        return IKResult(False, status, message=notes)
+        return _fail(IKStatus.INVALID_INPUT, f"pose must be 4x4, got shape {T.shape}", backend, search)
+    if config is not None:
+        try:
+            cfg_arr = np.array([_check_config(config)], dtype=np.int64)
+        except ValueError as exc:
+            return _fail(IKStatus.INVALID_INPUT, str(exc), backend, search)
     qp = None
     if q_prev is not None:
-        qp = np.asarray(q_prev, dtype=float).reshape(-1)
-        if qp.shape != (7,) or not np.all(np.isfinite(qp)):
-            return IKResult(False, IKStatus.INVALID_INPUT, message="q_prev must be 7 finite joint angles")
+        qp, why = _real_array(q_prev, "q_prev", (7,))
+        if why or not np.all(np.isfinite(qp)):
+            return _fail(IKStatus.INVALID_INPUT, why or "q_prev must be 7 finite joint angles", backend, search)
+    if lower_rad is not None or upper_rad is not None:
+        why = _check_limits(lower_rad, upper_rad)
+        if why:
+            return _fail(IKStatus.INVALID_INPUT, why, backend, search)
+    status, message, T, notes, singular = _precheck(arm, T, backend)
+    if status is not None:
+        return _fail(status, message, backend, search)
+    projected = bool(notes) and notes[0].startswith("rotation not orthonormal")
     lo, hi = _limits(arm, lower_rad, upper_rad)
     if (lower_rad is not None or upper_rad is not None) and (lo > hi).any():
-        return IKResult(False, IKStatus.JOINT_LIMITS, message="the requested joint windows are empty")
+        bad = [j + 1 for j in np.nonzero(lo > hi)[0]]
+        return IKResult(False, IKStatus.JOINT_LIMITS, message=f"the requested joint windows are empty for joint(s) "
+                        f"{bad} (after intersecting with the arm's limits)", backend=backend, search=search,
+                        rotation_projected=projected)
     if config is not None:
-        stages = [np.array([_check_config(config)], dtype=np.int64)]
+        stages = [cfg_arr]
     elif qp is not None:
         stages = _STAGES_FROM_OWN[_config_index(qp)]
     else:
         stages = [_ALL_CONFIGS_I64]
-    if _fast.AVAILABLE:
-        return _solve_fast(arm, T, qp, stages, lo, hi, opts, notes)
+    ctx = (notes, singular, projected, backend, search)
+    if backend == "numba":
+        return _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx)
+    return _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx)
+
+
+def _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
+    notes, singular, projected, backend, search = ctx
     Ts = T[None]
     domains = {}
+    n_arcs_total = 0
     for configs in stages:
         P = len(configs)
         pr = _build_problems(arm, Ts, np.zeros(P, dtype=int), configs, np.tile(lo, (P, 1)), np.tile(hi, (P, 1)))
-        psi, q, f = _solve_problems(arm, Ts, pr, None if qp is None else np.tile(qp, (P, 1)), opts)
+        psi, q, f, flags, n_arcs = _solve_problems(arm, Ts, pr, None if qp is None else np.tile(qp, (P, 1)), opts)
+        n_arcs_total += int(n_arcs.sum())
         for i in range(P):
             cfg = tuple(int(c) for c in configs[i])
-            domains[cfg] = domain_from_arcs(cfg, pr.bounds[i], pr.joint_ok[i], pr.feasible[i], pr.K[i])
+            domains[cfg] = domain_from_arcs(cfg, pr.bounds[i], pr.joint_ok[i], pr.feasible[i], pr.K[i],
+                                            pr.seams[i])
         if np.any(np.isfinite(f)):
             i = int(np.argmin(f))
             cfg = tuple(int(c) for c in configs[i])
             perr, aerr = pose_error(T, forward_kinematics(arm, q[i]))
-            if abs(math.sin(q[i, 1])) < 1e-9:
-                notes.append("shoulder singular (theta2 = 0): theta1 + theta3 fixed, theta3 = 0 (fallback)")
-            if abs(math.sin(q[i, 5])) < 1e-9:
-                notes.append("wrist singular (theta6 = 0): theta5 + theta7 fixed, theta5 = 0 (fallback)")
-            status = IKStatus.SINGULAR if notes else IKStatus.OK
+            all_notes = list(notes) + _notes_from_flags(int(flags[i]), qp is not None)
+            status = IKStatus.SINGULAR if (singular or flags[i]) else IKStatus.OK
             return IKResult(True, status, q[i].copy(), float(psi[i]), cfg, domain=domains[cfg],
-                            message="; ".join(notes), objective=float(f[i]), position_error_m=float(perr),
-                            orientation_error_rad=float(aerr), domains=domains)
+                            message="; ".join(all_notes), objective=float(f[i]), position_error_m=float(perr),
+                            orientation_error_rad=float(aerr), domains=domains, backend=backend, search=search,
+                            rotation_projected=projected)
     preferred = tuple(int(c) for c in stages[0][0])
-    empty = all(d.empty for d in domains.values())
-    why = ("no feasible arm angle under the joint limits in any allowed configuration" if empty else
-           "feasible arm angles exist but no candidate passed the forward-kinematics check")
-    return IKResult(False, IKStatus.JOINT_LIMITS, domain=domains.get(preferred), config=None, message=why,
-                    domains=domains)
+    return IKResult(False, IKStatus.JOINT_LIMITS, domain=domains.get(preferred), config=None,
+                    message=_joint_limits_why(n_arcs_total, notes), domains=domains, backend=backend,
+                    search=search, rotation_projected=projected)
+
+
+def _joint_limits_why(n_arcs: int, notes) -> str:
+    if n_arcs == 0:
+        why = "no feasible arm angle under the joint limits in any allowed configuration"
+    else:
+        why = (f"{n_arcs} feasible arm-angle arc(s) exist, but no candidate passed the forward-kinematics "
+               "check (numerical failure)")
+    return "; ".join([why] + list(notes))
 
 
 def _domains_of(arm, T, configs, lo, hi) -> dict:
     P = len(configs)
     pr = _build_problems(arm, T[None], np.zeros(P, dtype=int), configs, np.tile(lo, (P, 1)), np.tile(hi, (P, 1)))
     return {tuple(int(c) for c in configs[i]): domain_from_arcs(tuple(int(c) for c in configs[i]), pr.bounds[i],
-                                                                pr.joint_ok[i], pr.feasible[i], pr.K[i])
+                                                                pr.joint_ok[i], pr.feasible[i], pr.K[i],
+                                                                pr.seams[i])
             for i in range(P)}
 
 
@@ -316,58 +558,53 @@ def _domains_of(arm, T, configs, lo, hi) -> dict:
 _ALL_CONFIGS_I64 = np.ascontiguousarray(ALL_CONFIGS, dtype=np.int64)
 _STAGES_FROM_OWN = [[_ALL_CONFIGS_I64[i:i + 1], np.delete(_ALL_CONFIGS_I64, i, axis=0)] for i in range(8)]
 _USE_ALL = {n: np.ones(n, dtype=bool) for n in (1, 7, 8)}
+N_INFO = 8  # the kernel's out_info: config index, total, psi, pos err, ang err, flags, arcs, unverified
 
 
-def _config_index(q):
+def _config_index(q) -> int:
     """Row of ALL_CONFIGS holding config_of(q) (sign of theta2, theta4, theta6; 0 counts as +1)."""
     return (4 if q[1] < 0 else 0) + (2 if q[3] < 0 else 0) + (1 if q[5] < 0 else 0)
 
 
-def _kernel_args(arm, opts):
-    return arm.geometry_m, opts.packed
-
-
-def _solve_fast(arm, T, qp, stages, lo, hi, opts, notes) -> IKResult:
-    """solve() through the compiled kernel (same closed forms, domain and search as the numpy path)."""
-    geom, packed = _kernel_args(arm, opts)
+def _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
+    """solve() through the compiled kernel (same closed forms and domain as the numpy path)."""
+    notes, singular, projected, backend, search = ctx
     has_prev = qp is not None
-    qprev = qp if has_prev else np.zeros(7)
+    qprev = qp if has_prev else _ZERO7
     examined = []
+    n_arcs = 0
     for configs in stages:
         q = np.empty(7)
-        info = np.empty(5)
-        _fast.solve_configs(T, geom, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev, configs,
-                            arm.d_m, arm.alpha_rad, packed, _USE_ALL[len(configs)], q, info)
+        info = np.empty(N_INFO)
+        _fast.solve_configs(T, arm.geometry_m, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev, configs,
+                            arm.d_m, arm.alpha_rad, opts.packed, _USE_ALL[len(configs)], q, info)
         examined.append(configs)
+        n_arcs += int(info[6])
         if info[0] >= 0:
             cfg = tuple(int(c) for c in configs[int(info[0])])
-            perr, aerr = info[3], info[4]
-            notes = list(notes)
-            if abs(math.sin(q[1])) < 1e-9:
-                notes.append("shoulder singular (theta2 = 0): theta1 + theta3 fixed, theta3 = 0 (fallback)")
-            if abs(math.sin(q[5])) < 1e-9:
-                notes.append("wrist singular (theta6 = 0): theta5 + theta7 fixed, theta5 = 0 (fallback)")
-            status = IKStatus.SINGULAR if notes else IKStatus.OK
+            flags = int(info[5])
+            all_notes = list(notes) + _notes_from_flags(flags, has_prev) if flags else notes
+            status = IKStatus.SINGULAR if (singular or flags) else IKStatus.OK
             all_cfgs = examined[0] if len(examined) == 1 else np.concatenate(examined)
 
             def lazy(cfg=cfg, all_cfgs=all_cfgs):
                 doms = _domains_of(arm, T, all_cfgs, lo, hi)
                 return doms[cfg], doms
-            return IKResult(True, status, q, float(info[2]), cfg, message="; ".join(notes),
-                            objective=float(info[1]), position_error_m=float(perr),
-                            orientation_error_rad=float(aerr), lazy=lazy)
+            return IKResult(True, status, q, float(info[2]), cfg, message="; ".join(all_notes),
+                            objective=float(info[1]), position_error_m=float(info[3]),
+                            orientation_error_rad=float(info[4]), lazy=lazy, backend=backend, search=search,
+                            rotation_projected=projected)
     all_cfgs = np.concatenate(examined)
     preferred = tuple(int(c) for c in stages[0][0])
 
     def lazy_fail(all_cfgs=all_cfgs, preferred=preferred):
         doms = _domains_of(arm, T, all_cfgs, lo, hi)
         return doms.get(preferred), doms
-    return IKResult(False, IKStatus.JOINT_LIMITS, message=_JOINT_LIMITS_WHY, lazy=lazy_fail)
+    return IKResult(False, IKStatus.JOINT_LIMITS, message=_joint_limits_why(n_arcs, notes), lazy=lazy_fail,
+                    backend=backend, search=search, rotation_projected=projected)
 
 
-# The kernel verifies every candidate, so a configuration with feasible arcs but no verified candidate
-# would be a numerical failure; the numpy path tells the two apart, the kernel reports them together.
-_JOINT_LIMITS_WHY = "no feasible arm angle under the joint limits in any allowed configuration"
+_ZERO7 = np.zeros(7)
 
 
 def solve_all(arm: ArmModel, T, **options) -> dict:
@@ -380,79 +617,130 @@ def feasible_arm_angles(arm: ArmModel, T, config, lower_rad=None, upper_rad=None
 
     Raises ValueError for an invalid or unreachable pose (the domain is then undefined).
     """
+    if np.iscomplexobj(T):
+        raise ValueError("INVALID_INPUT: pose must be real, got a complex array")
     T = np.asarray(T, dtype=float)
-    status, notes = _precheck(arm, T) if T.shape == (4, 4) else (IKStatus.INVALID_INPUT, "pose must be 4x4")
+    if T.shape != (4, 4):
+        raise ValueError(f"INVALID_INPUT: pose must be 4x4, got shape {T.shape}")
+    why = _check_limits(lower_rad, upper_rad)
+    if why:
+        raise ValueError(f"INVALID_INPUT: {why}")
+    status, message, T, _, _ = _precheck(arm, T, "numpy")
     if status is not None:
-        raise ValueError(f"{status.name}: {notes}")
+        raise ValueError(f"{status.name}: {message}")
     cfg = np.array([_check_config(config)])
     lo, hi = _limits(arm, lower_rad, upper_rad)
     pr = _build_problems(arm, T[None], np.zeros(1, dtype=int), cfg, lo[None], hi[None])
-    return domain_from_arcs(tuple(cfg[0]), pr.bounds[0], pr.joint_ok[0], pr.feasible[0], pr.K[0])
+    return domain_from_arcs(tuple(cfg[0]), pr.bounds[0], pr.joint_ok[0], pr.feasible[0], pr.K[0], pr.seams[0])
 
 
-def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, **options):
+# Per-row status codes of solve_batch(return_status=True), in IKStatus order.
+BATCH_STATUSES = (IKStatus.OK, IKStatus.SINGULAR, IKStatus.UNREACHABLE, IKStatus.JOINT_LIMITS,
+                  IKStatus.INVALID_INPUT)
+
+
+def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool = False, **options):
     """Vectorized IK of poses Ts (N, 4, 4) -> (Q (N, 7) rad, ok (N,) bool). Rows that fail are NaN.
 
-    Same objective and search as solve(); all poses and configurations go through the numpy kernels
-    together (no Python loop per pose). config: one (l2, l4, l6) for all rows, else all 8 (with q_prev
-    (N, 7) or (7,): each row's own configuration first, the others for the rows that fail).
+    Same objective and search as solve(); the compiled kernel runs the poses in parallel (numba prange),
+    the numpy path all poses and configurations together. config: one (l2, l4, l6) for all rows, else all 8
+    (with q_prev (N, 7) or (7,): each row's own configuration first, the others for the rows that fail).
+    return_status=True also returns an (N,) array of IKStatus (OK, SINGULAR, UNREACHABLE, JOINT_LIMITS,
+    INVALID_INPUT per row). Malformed call-level arguments (Ts not (N, 4, 4) real, config, q_prev) raise
+    IKInputError (a ValueError whose status is INVALID_INPUT) with a message.
     """
     opts = _options(options)
-    Ts = np.asarray(Ts, dtype=float)
+    backend = resolve_backend(opts.backend)
+    if np.iscomplexobj(Ts):
+        raise IKInputError("INVALID_INPUT: Ts must be real, got a complex array")
+    try:
+        Ts = np.asarray(Ts, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise IKInputError(f"INVALID_INPUT: Ts is not a numeric array: {exc}") from exc
     if Ts.ndim != 3 or Ts.shape[1:] != (4, 4):
-        raise ValueError(f"Ts must be (N, 4, 4), got {Ts.shape}")
+        raise IKInputError(f"INVALID_INPUT: Ts must be (N, 4, 4), got {Ts.shape}")
+    try:
+        configs = np.array([_check_config(config)], dtype=np.int64) if config is not None else _ALL_CONFIGS_I64
+    except ValueError as exc:
+        raise IKInputError(f"INVALID_INPUT: {exc}") from exc
     N = len(Ts)
-    Q = np.full((N, 7), np.nan)
-    ok = np.zeros(N, dtype=bool)
-    valid = validate_poses(Ts)
-    Tsafe = np.where(valid[:, None, None], Ts, np.eye(4))
-    p_sw, dist, cos_t4 = wrist_geometry(arm, Tsafe)
-    valid &= (dist >= SHOULDER_TOL_M) & (np.abs(cos_t4) <= 1.0 + REACH_TOL)
     qp = None
     if q_prev is not None:
-        qp = np.broadcast_to(np.asarray(q_prev, dtype=float), (N, 7)).copy()
-        valid &= np.all(np.isfinite(qp), axis=1)
-    if _fast.AVAILABLE and len(Ts):
-        geom, packed = _kernel_args(arm, opts)
-        configs = np.array([_check_config(config)]) if config is not None else ALL_CONFIGS
+        arr, why = _real_array(q_prev, "q_prev")
+        if why:
+            raise IKInputError(f"INVALID_INPUT: {why}")
+        try:
+            qp = np.ascontiguousarray(np.broadcast_to(arr, (N, 7)), dtype=float)
+        except ValueError as exc:
+            raise IKInputError(f"INVALID_INPUT: q_prev must be (7,) or ({N}, 7), got {arr.shape}") from exc
+    Q = np.full((N, 7), np.nan)
+    ok = np.zeros(N, dtype=bool)
+    code = np.full(N, 3, dtype=np.int64)  # JOINT_LIMITS unless something else applies
+    valid = validate_poses(Ts)
+    code[~valid] = 4
+    Tsafe = np.where(valid[:, None, None], Ts, np.eye(4))
+    orth = orthonormality_error(Tsafe)
+    proj = valid & (orth > ORTHONORMAL_EXACT_TOL)
+    if np.any(proj):
+        Tsafe[proj] = project_rotations(Tsafe[proj])
+    p_sw, dist, cos_t4 = wrist_geometry(arm, Tsafe)
+    at_shoulder = valid & (dist < SHOULDER_TOL_M)
+    unreachable = valid & ~at_shoulder & (np.abs(cos_t4) > 1.0 + REACH_TOL)
+    code[at_shoulder] = 1
+    code[unreachable] = 2
+    valid &= ~at_shoulder & ~unreachable
+    if qp is not None:
+        bad_prev = valid & ~np.all(np.isfinite(qp), axis=1)
+        code[bad_prev] = 4
+        valid &= ~bad_prev
+    singular = (np.hypot(p_sw[:, 0], p_sw[:, 1]) == 0.0) | (np.abs(cos_t4) >= 1.0 - 1e-12)
+    flags = np.zeros(N, dtype=np.int64)
+    if backend == "numba" and N:
         own_first = qp is not None and config is None
-        _fast.solve_batch_kernel(np.ascontiguousarray(Tsafe), valid, geom, arm.lower_rad.copy(), arm.upper_rad.copy(),
-                                 arm.mid_rad, arm.half_range_rad, qp if qp is not None else np.zeros((N, 7)),
-                                 qp is not None, np.ascontiguousarray(configs, dtype=np.int64), arm.d_m,
-                                 arm.alpha_rad, packed, own_first, Q, ok)
-        Q[~ok] = np.nan
+        _fast.solve_batch_kernel(np.ascontiguousarray(Tsafe), valid, arm.geometry_m, arm.lower_rad.copy(),
+                                 arm.upper_rad.copy(), arm.mid_rad, arm.half_range_rad,
+                                 qp if qp is not None else np.zeros((N, 7)), qp is not None, configs, arm.d_m,
+                                 arm.alpha_rad, opts.packed, own_first, Q, ok, flags)
+    elif N:
+        _solve_batch_numpy(arm, Tsafe, valid, qp, config, configs, opts, Q, ok, flags)
+    Q[~ok] = np.nan
+    if not return_status:
         return Q, ok
+    code[ok] = np.where(singular[ok] | (flags[ok] != 0), 1, 0)
+    return Q, ok, np.array([BATCH_STATUSES[c] for c in code], dtype=object)
+
+
+def _solve_batch_numpy(arm, Tsafe, valid, qp, config, configs, opts, Q, ok, flags_out):
     rows = np.nonzero(valid)[0]
     if config is not None:
-        stage_cfgs = [np.array([_check_config(config)])]
+        stage_cfgs = [configs]
     elif qp is not None:
         stage_cfgs = ["own", ALL_CONFIGS]
     else:
         stage_cfgs = [ALL_CONFIGS]
-    best_f = np.full(N, np.inf)
+    from .arm_angle import config_of
+
     for stage in stage_cfgs:
         rows = rows[~ok[rows]]
         if len(rows) == 0:
             break
         if isinstance(stage, str):
             pose_idx = rows
-            configs = config_of(qp[rows])
+            cfgs = config_of(qp[rows])
         else:
             pose_idx = np.repeat(rows, len(stage))
-            configs = np.tile(stage, (len(rows), 1))
+            cfgs = np.tile(stage, (len(rows), 1))
         P = len(pose_idx)
-        pr = _build_problems(arm, Tsafe, pose_idx, configs, np.tile(arm.lower_rad, (P, 1)),
+        pr = _build_problems(arm, Tsafe, pose_idx, cfgs, np.tile(arm.lower_rad, (P, 1)),
                              np.tile(arm.upper_rad, (P, 1)))
-        psi, q, f = _solve_problems(arm, Tsafe, pr, None if qp is None else qp[pose_idx], opts)
-        # Best problem per pose.
-        order = np.lexsort((f, pose_idx))
+        _, q, f, flags, _ = _solve_problems(arm, Tsafe, pr, None if qp is None else qp[pose_idx], opts)
+        # Best problem per pose (ties: the lower configuration index, as solve()).
+        order = np.lexsort((np.arange(P), f, pose_idx))
         first = order[np.r_[True, pose_idx[order][1:] != pose_idx[order][:-1]]]
-        got = np.isfinite(f[first])
-        sel = first[got]
+        sel = first[np.isfinite(f[first])]
         Q[pose_idx[sel]] = q[sel]
-        best_f[pose_idx[sel]] = f[sel]
+        flags_out[pose_idx[sel]] = flags[sel]
         ok[pose_idx[sel]] = True
-    return Q, ok
 
 
 def warm_up(arm: ArmModel | None = None) -> float:
@@ -465,7 +753,8 @@ def warm_up(arm: ArmModel | None = None) -> float:
         arm = arm or ArmModel(0.36, 0.42, 0.4, 0.126, np.full(7, -3.0), np.full(7, 3.0))
         q = np.array([0.1, 0.5, 0.2, 1.0, 0.3, 0.4, 0.5])
         T = forward_kinematics(arm, q)
-        solve(arm, T)
-        solve(arm, T, q_prev=q, lower_rad=q - 0.1, upper_rad=q + 0.1)
-        solve_batch(arm, T[None])
+        for search in SEARCH_CODES:
+            solve(arm, T, search=search)
+            solve(arm, T, q_prev=q, lower_rad=q - 0.1, upper_rad=q + 0.1, search=search)
+            solve_batch(arm, T[None], search=search)
     return time.perf_counter() - t0

@@ -1,0 +1,47 @@
+"""Tables and thresholds that both solver back ends read (numpy reference and compiled kernel): one place.
+
+The kernel (numba) reads these module globals as compile-time constants, the numpy modules import them.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# ---- coefficient rows ---------------------------------------------------------------------------------
+# Row layout of the coefficient tensor K (14, 3): value(psi) = K[r] @ [sin psi, cos psi, 1].
+FN1, FD1, CS2, FN3, FD3, SN13, SD13, FN5, FD5, CS6, FN7, FD7, SN57, SD57 = range(14)
+N_ROWS = 14
+
+# joint index -> (numerator row, denominator row) of the tangent-type joints 1, 3, 5, 7 (eq. 33, Tables 3-4)
+TANGENT_ROWS = np.array([[0, FN1, FD1], [2, FN3, FD3], [4, FN5, FD5], [6, FN7, FD7]], dtype=np.int64)
+# joint index -> cosine row of the cosine-type joints 2, 6 (eq. 32, Table 2)
+COSINE_ROWS = np.array([[1, CS2], [5, CS6]], dtype=np.int64)
+# At the singular fallback joints 1 and 7 follow t1 + t3 and t5 + t7: (joint, numerator row, denominator row).
+SUM_ROWS = np.array([[0, SN13, SD13], [6, SN57, SD57]], dtype=np.int64)
+# Tangent-type joints (an atan2 of two sinusoids): the ones with an atan2 cut at +-pi.
+TANGENT_JOINTS = np.array([True, False, True, False, True, False, True])
+
+# ---- input validation ---------------------------------------------------------------------------------
+ORTHONORMAL_TOL = 1e-6        # max |R^T R - I| of a pose that is accepted at all
+ORTHONORMAL_EXACT_TOL = 1e-12  # beyond this (and within ORTHONORMAL_TOL) the rotation is projected onto SO(3)
+LAST_ROW_TOL = 1e-9            # max |last row - (0 0 0 1)|
+
+# ---- closed forms -------------------------------------------------------------------------------------
+REACH_TOL = 1e-12        # |cos t4| may exceed 1 by this much (rounding) before the wrist is unreachable
+AXIS_TOL_M = 1e-9        # wrist this close to the base z axis: the arm-angle reference plane is ill-conditioned
+SHOULDER_TOL_M = 1e-9    # wrist this close to the shoulder: u_SW undefined, no fallback
+SINGULAR_SIN = 1e-10     # |sin t2| or |sin t6| below this: axes 1, 3 (or 5, 7) aligned, use the fallback
+ROOT_TOL = 1e-14         # a sinusoid a sin + b cos + c with hypot(a, b) below this has no roots (constant)
+
+# ---- domains and search -------------------------------------------------------------------------------
+ZERO_WIDTH_RAD = 1e-13   # a piece of the partition narrower than this takes its neighbours' verdict
+# A joint this close to a limit counts as on it: a joint that sits exactly on a limit for a whole range
+# of psi (e.g. cos t6 = 0 identically) must not flicker in and out with the last bit of rounding.
+LIMIT_TOL_RAD = 1e-12
+FULL_CIRCLE_TOL = 1e-12  # an arc this close to 2 pi long is the whole circle (no ends)
+CUT_TOL_RAD = 1e-9       # a tangent joint this close to +-pi is at its atan2 cut
+# Limits within this of +-pi allow both +pi and -pi: such a joint would pass the +-pi seam (a 360 degree
+# turn of the real joint), so arcs are split where it reaches +-pi.
+SEAM_TOL_RAD = 1e-9
+
+# Search codes (SolveOptions.search), as the kernel reads them from the packed options.
+SEARCH_CODES = {"global": 0, "interval": 1}
