@@ -758,11 +758,27 @@ if AVAILABLE:
     # ---- the global search: branch and bound over monotone pieces, then local refinement -------------
     # Pieces: an unexpanded feasible arc (kind 0) or a piece of one between critical points (kind 1), on which
     # every joint is monotone, so that its exact range is that of its two end values (a box bound).
-    D_LEAF = 0.02        # box diagonal (objective units) below which a piece is searched locally
+    D_LEAF = 0.1         # box diagonal (objective units) below which a piece is searched locally
     W_MIN_RAD = 1e-11    # narrowest piece that is still split
     PRUNE_TOL = 1e-13    # a piece whose bound is within this of the best cannot improve it (beyond rounding)
-    POOL = 384
+    POOL = 256
+    SIDE_RAD = 1e-9      # one-sided limits at a singular critical point are taken this far from it
     N_CAND = 24
+
+    @njit(cache=True, inline="always")
+    def _push(cand_f, cand_psi, cand_ic, n_cand, f, psi, ic):
+        """Record an improvement of the best value (the list is kept best last; when full, the oldest,
+        worst entry goes). Returns the new count."""
+        if n_cand == cand_f.shape[0]:
+            for i in range(n_cand - 1):
+                cand_f[i] = cand_f[i + 1]
+                cand_psi[i] = cand_psi[i + 1]
+                cand_ic[i] = cand_ic[i + 1]
+            n_cand -= 1
+        cand_f[n_cand] = f
+        cand_psi[n_cand] = psi
+        cand_ic[n_cand] = ic
+        return n_cand + 1
 
     @njit(cache=True, inline="always")
     def _eval_f(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, q):
@@ -825,19 +841,14 @@ if AVAILABLE:
     @njit(cache=True)
     def _box_bound(qa, qb, lo, hi, mid, half, qprev, has_prev, beta, gamma):
         """Lower bound of the objective on a piece where every joint is monotone: each joint within the range
-        of its two end values. Next to t2 = 0 (t6 = 0) the fallback may reshape joints 1, 3 (5, 7): there
-        their whole limit range is used. Returns (bound, box diagonal in objective units)."""
+        of its two end values (at a singular end, the one-sided limits: see _global_configs). Returns
+        (bound, box diagonal in objective units)."""
         acc = 0.0
         dacc = 0.0
         diag = 0.0
-        sing2 = min(abs(qa[1]), abs(qb[1])) < 1e-6
-        sing6 = min(abs(qa[5]), abs(qb[5])) < 1e-6
         for j in range(7):
             tmin = min(qa[j], qb[j])
             tmax = max(qa[j], qb[j])
-            if (sing2 and (j == 0 or j == 2)) or (sing6 and (j == 4 or j == 6)):
-                tmin = lo[j]
-                tmax = hi[j]
             w = (tmax - tmin) / half[j]
             diag += w * w
             if tmin > mid[j]:
@@ -856,15 +867,44 @@ if AVAILABLE:
         lb = beta * math.sqrt(acc)
         if has_prev:
             lb += gamma * math.sqrt(dacc)
+        # Tangent bounds at both ends: f is convex in x (a sum of norms), and x(psi) - x(end) lies in the
+        # box of the end-to-end changes (each joint monotone), so f >= f(end) + min over the box of the
+        # gradient's inner product with it.
+        for end in range(2):
+            qe = qa if end == 0 else qb
+            sgn = 1.0 if end == 0 else -1.0
+            nx = 0.0
+            ndx = 0.0
+            for j in range(7):
+                x = (qe[j] - mid[j]) / half[j]
+                nx += x * x
+                if has_prev:
+                    dx = (qe[j] - qprev[j]) / half[j]
+                    ndx += dx * dx
+            nx = math.sqrt(nx)
+            ndx = math.sqrt(ndx)
+            if nx == 0.0 or (has_prev and gamma != 0.0 and ndx == 0.0):
+                continue
+            fe = beta * nx
+            tb = 0.0
+            for j in range(7):
+                c = beta * (qe[j] - mid[j]) / half[j] / nx
+                if has_prev and gamma != 0.0:
+                    c += gamma * (qe[j] - qprev[j]) / half[j] / ndx
+                tb += min(0.0, sgn * c * (qb[j] - qa[j]) / half[j])
+            if has_prev and gamma != 0.0:
+                fe += gamma * ndx
+            lb = max(lb, fe + tb)
         return max(0.0, lb * (1.0 - 1e-9) - 1e-12), (beta + gamma) * math.sqrt(diag)
 
     @njit(cache=True)
     def _refine(K, t4, l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev, has_prev, q):
         """The zero of f' on [a, b] where f'(a) < 0 < f'(b): Illinois regula falsi (bisection-safeguarded).
-        Returns the arm angle."""
+        Returns (arm angle, derivative evaluations)."""
         side = 0
         x = 0.5 * (a + b)
-        for _ in range(60):
+        it = 0
+        for it in range(60):
             x = (a * db - b * da) / (db - da)
             if not (a < x < b):
                 x = 0.5 * (a + b)
@@ -885,7 +925,26 @@ if AVAILABLE:
                 side = 1
             if b - a <= 1e-12 * (1.0 + abs(x)):
                 break
-        return x
+        return x, it + 1
+
+    @njit(cache=True)
+    def _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool):
+        """Drop the finished pieces from the pool; returns the new count."""
+        m = 0
+        for i in range(n_pool):
+            if P_kind[i] >= 0:
+                if m != i:
+                    P_a[m] = P_a[i]
+                    P_b[m] = P_b[i]
+                    P_lb[m] = P_lb[i]
+                    P_ic[m] = P_ic[i]
+                    P_kind[m] = P_kind[i]
+                    P_qa[m] = P_qa[i]
+                    P_qb[m] = P_qb[i]
+                    P_da[m] = P_da[i]
+                    P_db[m] = P_db[i]
+                m += 1
+        return m
 
     @njit(cache=True)
     def _critical_points(spec, psi_prev, has_psi_prev, out):
@@ -1048,6 +1107,8 @@ if AVAILABLE:
         cand_psi = np.empty(N_CAND)
         cand_ic = np.empty(N_CAND, dtype=np.int64)
         n_cand = 0
+        n_eval = 2 * n_all
+        n_deriv = 0
         ub = np.inf
         # q_prev itself: with gamma >= beta the global optimum whenever it solves the pose (triangle inequality).
         prev_ic = -1
@@ -1099,22 +1160,17 @@ if AVAILABLE:
                 qe = arc_qa[i] if end == 0 else arc_qb[i]
                 q[:] = qe
                 f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
-                if f < ub and n_cand < N_CAND:
+                if f < ub:
                     ub = f
-                    cand_f[n_cand] = f
-                    cand_psi[n_cand] = arc_lo[i] if end == 0 else arc_hi[i]
-                    cand_ic[n_cand] = ic
-                    n_cand += 1
+                    n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, arc_lo[i] if end == 0 else arc_hi[i], ic)
             if has_prev:  # q_prev's own arm angle, in closed form
                 x = arc_lo[i] + _wrap(psi_prev[bb] - arc_lo[i] - PI) + PI
                 if x <= arc_hi[i]:
+                    n_eval += 1
                     f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
-                    if f < ub and n_cand < N_CAND:
+                    if f < ub:
                         ub = f
-                        cand_f[n_cand] = f
-                        cand_psi[n_cand] = x
-                        cand_ic[n_cand] = ic
-                        n_cand += 1
+                        n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
             if n_pool < POOL:
                 P_a[n_pool] = arc_lo[i]
                 P_b[n_pool] = arc_hi[i]
@@ -1125,7 +1181,8 @@ if AVAILABLE:
                 P_qb[n_pool] = arc_qb[i]
                 n_pool += 1
         cuts = np.empty(20)
-        for _ in range(4 * POOL):
+        qs = np.empty(7)
+        for _ in range(8 * POOL):
             # the piece with the lowest bound
             k = -1
             lbk = np.inf
@@ -1148,57 +1205,87 @@ if AVAILABLE:
                         cuts[nc] = x
                         nc += 1
                 cuts[:nc] = np.sort(cuts[:nc])
+                no_room = False
+                if n_pool + nc + 1 > POOL:
+                    n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool)
+                    k = -1
+                    for i in range(n_pool):  # the popped arc moved too
+                        if P_kind[i] == 0 and P_a[i] == a and P_b[i] == b and P_ic[i] == ic:
+                            k = i
+                    if n_pool + nc + 1 > POOL:
+                        nc = 0  # no room: the arc stays whole (still a valid, coarser piece)
+                        no_room = True
                 P_kind[k] = -1
                 prev_x = a
                 qm[:] = P_qa[k]
                 q_end = P_qb[k].copy()
                 for r in range(nc + 1):
                     if r < nc:
+                        n_eval += 1
                         x = cuts[r]
-                        f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
-                        if f < ub and n_cand < N_CAND:
-                            ub = f
-                            cand_f[n_cand] = f
-                            cand_psi[n_cand] = x
-                            cand_ic[n_cand] = ic
-                            n_cand += 1
+                        s_, c_ = math.sin(x), math.cos(x)
+                        flags = joints_sc(K[bb], t4[bb], l2, l6, s_, c_, False, q)
+                        if flags != 0:
+                            # the singular point itself, split the best way (the bottom of a dip narrower
+                            # than the fallback band), and one-sided limits for the pieces' bounds
+                            qs[:] = q
+                            resplit_singular(qs, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                            f = _pair_objective(qs, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                            if f < ub:
+                                ub = f
+                                n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
+                            joints_one(K[bb], t4[bb], l2, l6, x - SIDE_RAD, False, qs)
+                            joints_one(K[bb], t4[bb], l2, l6, x + SIDE_RAD, False, q)
+                        else:
+                            f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                            if f < ub:
+                                ub = f
+                                n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
+                            qs[:] = q
                     else:
                         x = b
                         q[:] = q_end
+                        qs[:] = q_end
                     slot = k if r == 0 else n_pool
-                    if slot >= POOL:
-                        break
                     if slot == n_pool:
                         n_pool += 1
                     P_a[slot] = prev_x
                     P_b[slot] = x
                     P_ic[slot] = ic
-                    P_kind[slot] = 1
+                    P_kind[slot] = 2 if no_room else 1
                     P_qa[slot] = qm
-                    P_qb[slot] = q
+                    P_qb[slot] = qs
                     P_da[slot] = np.nan
                     P_db[slot] = np.nan
-                    P_lb[slot], _ = _box_bound(qm, q, lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                    P_lb[slot], _ = _box_bound(qm, qs, lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                    if P_kind[slot] == 2:
+                        P_lb[slot] = lbk
                     qm[:] = q
                     prev_x = x
                 continue
             lb, diag = _box_bound(P_qa[k], P_qb[k], lo, hi, mid, half, qprev, has_prev, beta, gamma)
+            if P_kind[k] == 2:
+                diag = np.inf  # an arc left whole for want of room: not monotone, bisect it
+            if n_pool >= POOL:
+                n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool)
+                k = -1
+                for i in range(n_pool):
+                    if P_kind[i] >= 0 and P_a[i] == a and P_b[i] == b and P_ic[i] == ic:
+                        k = i
             if diag > D_LEAF and b - a > W_MIN_RAD and n_pool < POOL:
+                n_eval += 1
                 m = 0.5 * (a + b)
                 f = _eval_f(K[bb], t4[bb], l2, l6, m, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
-                if f < ub and n_cand < N_CAND:
+                if f < ub:
                     ub = f
-                    cand_f[n_cand] = f
-                    cand_psi[n_cand] = m
-                    cand_ic[n_cand] = ic
-                    n_cand += 1
+                    n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, m, ic)
                 # right half into a new slot, left half in place
                 r = n_pool
                 n_pool += 1
                 P_a[r] = m
                 P_b[r] = b
                 P_ic[r] = ic
-                P_kind[r] = 1
+                P_kind[r] = P_kind[k]
                 P_qa[r] = q
                 P_qb[r] = P_qb[k]
                 P_da[r] = np.nan
@@ -1208,14 +1295,19 @@ if AVAILABLE:
                 P_qb[k] = q
                 P_db[k] = np.nan
                 P_lb[k], _ = _box_bound(P_qa[k], q, lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                if P_kind[k] == 2:  # not monotone: the children keep the parent's (valid) bound
+                    P_lb[k] = lbk
+                    P_lb[r] = lbk
                 continue
             # a leaf: a local minimum inside where f' goes from - to +
             P_kind[k] = -1
             da = P_da[k]
             if da != da:
+                n_deriv += 1
                 da = _fprime(K[bb], t4[bb], l2, l6, a, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, qm)
             db = P_db[k]
             if db != db:
+                n_deriv += 1
                 db = _fprime(K[bb], t4[bb], l2, l6, b, lo, hi, mid, half, beta, gamma, qprev, has_prev, -1.0, qm)
             # neighbours share ends: hand the derivatives on
             for i in range(n_pool):
@@ -1225,15 +1317,16 @@ if AVAILABLE:
                     elif P_b[i] == a:
                         P_db[i] = da
             if da < 0.0 and db > 0.0:
-                x = _refine(K[bb], t4[bb], l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev, has_prev,
-                            qm)
+                x, n_it = _refine(K[bb], t4[bb], l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev,
+                                  has_prev, qm)
+                n_deriv += n_it
+                n_eval += 1
                 f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
-                if f < ub and n_cand < N_CAND:
+                if f < ub:
                     ub = f
-                    cand_f[n_cand] = f
-                    cand_psi[n_cand] = x
-                    cand_ic[n_cand] = ic
-                    n_cand += 1
+                    n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
+        out_info[8] = n_eval
+        out_info[9] = n_deriv
         # verify, best first
         out_info[0] = -1
         out_info[1] = np.inf
@@ -1271,7 +1364,7 @@ if AVAILABLE:
             if not valid[i]:
                 continue
             q = np.empty(7)
-            info = np.empty(8)
+            info = np.zeros(10)
             use = np.ones(C, dtype=np.bool_)
             qp = qprev[i]
             if own_first:

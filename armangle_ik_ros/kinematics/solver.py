@@ -558,7 +558,9 @@ def _domains_of(arm, T, configs, lo, hi) -> dict:
 _ALL_CONFIGS_I64 = np.ascontiguousarray(ALL_CONFIGS, dtype=np.int64)
 _STAGES_FROM_OWN = [[_ALL_CONFIGS_I64[i:i + 1], np.delete(_ALL_CONFIGS_I64, i, axis=0)] for i in range(8)]
 _USE_ALL = {n: np.ones(n, dtype=bool) for n in (1, 7, 8)}
-N_INFO = 8  # the kernel's out_info: config index, total, psi, pos err, ang err, flags, arcs, unverified
+# the kernel's out_info: config index, total, psi, pos err, ang err, flags, arcs, unverified candidates,
+# objective evaluations, derivative evaluations (the last two: the global search's work, for the benchmark)
+N_INFO = 10
 
 
 def _config_index(q) -> int:
@@ -575,7 +577,7 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
     n_arcs = 0
     for configs in stages:
         q = np.empty(7)
-        info = np.empty(N_INFO)
+        info = np.zeros(N_INFO)
         _fast.solve_configs(T, arm.geometry_m, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev, configs,
                             arm.d_m, arm.alpha_rad, opts.packed, _USE_ALL[len(configs)], q, info)
         examined.append(configs)

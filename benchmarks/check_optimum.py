@@ -1,0 +1,217 @@
+"""Check solve() against a dense arm-angle grid: global optimum and continuity (issue 8).
+
+    .venv/bin/python benchmarks/check_optimum.py [--n 10000] [--grid 20000] [--presets ...] [--backend auto]
+
+For each preset and each mode, on random reachable poses (a share of them near theta2 = 0, theta6 = 0 and,
+for +-180 degree joints, near +-pi):
+  no_prev  T = FK(q), no q_prev: the objective beta ||x|| over all 8 configurations;
+  hold     T = FK(q), q_prev = q: the answer must be q to 1e-9 rad;
+  move     T = FK(q + delta), |delta_j| <= 1e-3 rad, q_prev = q: the answer within 10 max|delta| of q_prev
+           wherever the grid has a point that close (in the configurations solve() searches).
+In every mode solve()'s objective (beta ||x|| + gamma ||(q - q_prev)/half_range||) must not exceed the grid's
+minimum of the same objective by more than 1e-9: the grid is GRID values of psi per configuration plus every
+feasible arc's ends, over the configurations solve() searches (all 8 without q_prev; with q_prev its own,
+or, when that has no feasible arm angle, the other 7). Prints counts and the worst cases; exits 1 on a miss.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from armangle_ik_ros.kinematics import ALL_CONFIGS, ArmModel, forward_kinematics, solve  # noqa: E402
+from armangle_ik_ros.kinematics import _fast  # noqa: E402
+from armangle_ik_ros.kinematics.arm_angle import config_of  # noqa: E402
+
+OBJ_TOL = 1e-9
+HOLD_TOL_RAD = 1e-9
+PRESETS = ("iiwa14", "paper_sec7_1", "humanoid_sec7_3")
+MODES = ("no_prev", "hold", "move")
+
+
+def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
+    """Uniform joints within the limits; a fifth near theta2 = 0 or theta6 = 0 (exactly 0 down to 1e-3),
+    and for joints whose limits are +-pi, a tenth near +-pi."""
+    q = rng.uniform(arm.lower_rad, arm.upper_rad, size=(n, 7))
+    k = n // 10
+    for j, rows in ((1, slice(0, k)), (5, slice(k, 2 * k))):
+        m = rows.stop - rows.start
+        mag = np.where(rng.random(m) < 0.2, 0.0, 10.0 ** rng.uniform(-12, -3, m))
+        q[rows, j] = np.clip(mag * rng.choice([-1.0, 1.0], m), arm.lower_rad[j], arm.upper_rad[j])
+    full = np.nonzero((arm.lower_rad <= -math.pi + 1e-9) & (arm.upper_rad >= math.pi - 1e-9))[0]
+    if len(full):
+        rows = slice(2 * k, 3 * k)
+        m = rows.stop - rows.start
+        j = rng.choice(full, m)
+        q[np.arange(rows.start, rows.stop), j] = rng.choice([-1.0, 1.0], m) * (math.pi - 10.0 ** rng.uniform(-10, -3, m))
+    return q
+
+
+if _fast.AVAILABLE:
+    from numba import njit, prange
+
+    @njit(cache=True, parallel=True)
+    def _grid(Ts, geom, lo, hi, mid, half, qprev, has_prev, cfg_use, beta, gamma, n_grid, f_min, d_min):
+        """Per pose: the objective's minimum over psi = -pi + 2 pi k / n_grid and every arc end, in the
+        configurations flagged in cfg_use (N, 8); and the smallest max|q(psi) - q_prev| on the grid."""
+        N = Ts.shape[0]
+        configs = np.array([[1, 1, 1], [1, 1, -1], [1, -1, 1], [1, -1, -1], [-1, 1, 1], [-1, 1, -1],
+                            [-1, -1, 1], [-1, -1, -1]])
+        for i in prange(N):
+            K = np.empty((14, 3))
+            q = np.empty(7)
+            arcs_lo = np.empty(_fast.ARC_CAP)
+            arcs_hi = np.empty(_fast.ARC_CAP)
+            best = np.inf
+            dbest = np.inf
+            for c in range(8):
+                if not cfg_use[i, c]:
+                    continue
+                l2, l4, l6 = float(configs[c, 0]), float(configs[c, 1]), float(configs[c, 2])
+                t4 = _fast.coefficients_one(Ts[i], geom[0], geom[1], geom[2], geom[3], l4, K)
+                n_arcs = _fast.domain_arcs(K, t4, l2, l6, lo, hi, arcs_lo, arcs_hi)
+                if n_arcs == 0:
+                    continue
+                for k in range(n_grid + 2 * n_arcs):
+                    if k < n_grid:
+                        psi = -math.pi + 2.0 * math.pi * k / n_grid
+                    else:
+                        a = (k - n_grid) // 2
+                        psi = arcs_lo[a] if (k - n_grid) % 2 == 0 else arcs_hi[a]
+                        psi = psi - 2.0 * math.pi * math.floor((psi + math.pi) / (2.0 * math.pi))
+                    _fast.joints_one(K, t4, l2, l6, psi, True, q)
+                    f = _fast._objective(q, lo, hi, mid, half, beta, gamma, qprev[i], has_prev)
+                    if f < best:
+                        best = f
+                    if has_prev and f < np.inf:
+                        dm = 0.0
+                        for j in range(7):
+                            dm = max(dm, abs(q[j] - qprev[i, j]))
+                        dbest = min(dbest, dm)
+            f_min[i] = best
+            d_min[i] = dbest
+
+
+def grid_minimum(arm, Ts, q_prev, cfg_use, beta, gamma, n_grid):
+    N = len(Ts)
+    f_min = np.full(N, np.inf)
+    d_min = np.full(N, np.inf)
+    qp = np.zeros((N, 7)) if q_prev is None else np.ascontiguousarray(q_prev)
+    _grid(np.ascontiguousarray(Ts), arm.geometry_m, arm.lower_rad.copy(), arm.upper_rad.copy(), arm.mid_rad,
+          arm.half_range_rad, qp, q_prev is not None, cfg_use, beta, gamma, n_grid, f_min, d_min)
+    return f_min, d_min
+
+
+def searched_configs(arm, Ts, q_prev) -> np.ndarray:
+    """(N, 8) the configurations solve() searches: all 8, or q_prev's own if it has a feasible arm angle."""
+    N = len(Ts)
+    use = np.ones((N, 8), dtype=bool)
+    if q_prev is None:
+        return use
+    K = np.empty((14, 3))
+    arcs_lo = np.empty(_fast.ARC_CAP)
+    arcs_hi = np.empty(_fast.ARC_CAP)
+    for i in range(N):
+        own = int(np.nonzero(np.all(ALL_CONFIGS == np.array(config_of(q_prev[i])), axis=1))[0][0])
+        l2, l4, l6 = (float(v) for v in ALL_CONFIGS[own])
+        t4 = _fast.coefficients_one(Ts[i], *arm.geometry_m, l4, K)
+        if _fast.domain_arcs(K, t4, l2, l6, arm.lower_rad.copy(), arm.upper_rad.copy(), arcs_lo, arcs_hi) > 0:
+            use[i] = False
+            use[i, own] = True
+        else:
+            use[i, own] = False
+    return use
+
+
+def check(arm: ArmModel, mode: str, n: int, n_grid: int, seed: int, backend: str = "auto",
+          search: str = "global") -> dict:
+    rng = np.random.default_rng(seed)
+    q = draw_q(arm, n, rng)
+    q_prev = None
+    delta = np.zeros((n, 7))
+    target = q
+    if mode in ("hold", "move"):
+        q_prev = q
+    if mode == "move":
+        delta = rng.uniform(-1e-3, 1e-3, size=(n, 7))
+        target = np.clip(q + delta, arm.lower_rad, arm.upper_rad)
+        delta = target - q
+    Ts = forward_kinematics(arm, target)
+    beta, gamma = 0.5, 1.0
+    t0 = time.perf_counter()
+    res = [solve(arm, Ts[i], q_prev=None if q_prev is None else q_prev[i], backend=backend, search=search)
+           for i in range(n)]
+    solve_s = time.perf_counter() - t0
+    cfg_use = searched_configs(arm, Ts, q_prev)
+    f_grid, d_grid = grid_minimum(arm, Ts, q_prev, cfg_use, beta, gamma, n_grid)
+    f_ours = np.array([r.objective if r.ok else np.inf for r in res])
+    Q = np.array([r.q if r.ok else np.full(7, np.nan) for r in res])
+    # the objective without the pose term (alpha ||T_d - T|| ~ 1e-16), recomputed from the returned q
+    x = (Q - arm.mid_rad) / arm.half_range_rad
+    f_ours = beta * np.linalg.norm(x, axis=1)
+    if q_prev is not None:
+        f_ours = f_ours + gamma * np.linalg.norm((Q - q_prev) / arm.half_range_rad, axis=1)
+    f_ours = np.where(np.isfinite(f_ours), f_ours, np.inf)
+    excess = f_ours - f_grid
+    worse = np.nonzero((excess > OBJ_TOL) | (~np.isfinite(f_ours) & np.isfinite(f_grid)))[0]
+    out = {"preset": arm.name, "mode": mode, "n": n, "grid": n_grid, "backend": backend, "search": search,
+           "solved": int(np.isfinite(f_ours).sum()), "grid_feasible": int(np.isfinite(f_grid).sum()),
+           "worse": len(worse), "worst_excess": float(np.nanmax(np.where(np.isfinite(excess), excess, -np.inf)))
+           if np.any(np.isfinite(excess)) else 0.0, "better_than_grid": int(np.sum(excess < -1e-6)),
+           "worse_idx": worse[:10].tolist(), "solve_ms": 1e3 * solve_s / n}
+    if mode == "hold":
+        dev = np.max(np.abs(Q - q), axis=1)
+        bad = np.nonzero(~(dev <= HOLD_TOL_RAD))[0]
+        out.update(hold_fail=len(bad), hold_worst=float(np.nanmax(dev)), hold_idx=bad[:10].tolist())
+    if mode == "move":
+        dmax = np.max(np.abs(delta), axis=1)
+        dev = np.max(np.abs(Q - q_prev), axis=1)
+        exists = d_grid <= 10.0 * dmax
+        bad = np.nonzero(exists & ~(dev <= 10.0 * dmax))[0]
+        out.update(move_fail=len(bad), move_worst_ratio=float(np.nanmax(dev / np.maximum(dmax, 1e-300))),
+                   move_exists=int(exists.sum()), move_idx=bad[:10].tolist())
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=int, default=10000, help="poses per preset and mode (default 10000)")
+    ap.add_argument("--grid", type=int, default=20000, help="psi values per configuration (default 20000)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--presets", nargs="+", default=list(PRESETS))
+    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
+    ap.add_argument("--backend", choices=("auto", "numba", "numpy"), default="auto")
+    ap.add_argument("--search", choices=("global", "interval"), default="global")
+    args = ap.parse_args(argv)
+    if not _fast.AVAILABLE:
+        print("the dense grid runs compiled: needs numba", file=sys.stderr)
+        return 2
+    failed = False
+    print(f"{'preset':<17}{'mode':<9}{'n':>7}{'solved':>8}{'worse':>7}{'worst excess':>14}{'<grid-1e-6':>11}"
+          f"{'hold/move fail':>16}{'ms/solve':>10}")
+    for name in args.presets:
+        arm = ArmModel.preset(name)
+        for mode in args.modes:
+            r = check(arm, mode, args.n, args.grid, args.seed, args.backend, args.search)
+            extra = r.get("hold_fail", r.get("move_fail", "-"))
+            print(f"{name:<17}{mode:<9}{r['n']:>7}{r['solved']:>8}{r['worse']:>7}{r['worst_excess']:>14.2e}"
+                  f"{r['better_than_grid']:>11}{extra!s:>16}{r['solve_ms']:>10.3f}", flush=True)
+            if r["worse"] or r.get("hold_fail") or r.get("move_fail"):
+                failed = True
+                print(f"   misses: {r['worse_idx']} hold {r.get('hold_idx')} move {r.get('move_idx')} "
+                      f"(hold worst {r.get('hold_worst')}, move worst ratio {r.get('move_worst_ratio')})")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
