@@ -571,9 +571,29 @@ if AVAILABLE:
         return max(0.0, lb * (1.0 - 1e-9) - 1e-12)
 
     @njit(cache=True)
+    def _side_fix(K, t4, l2, l6, psi, direction, q):
+        """At an arc end where a tangent joint is at +-pi (a seam, or the atan2 cut), take the sign of
+        +-pi that the arc's interior continues (direction +1: the arc lies above psi), not a rounding
+        error's: the joint ranges of the bounds must follow the joint's continuous motion."""
+        near = False
+        for e in range(4):
+            if abs(q[TANGENT_ROWS[e, 0]]) > PI - 1e-6:
+                near = True
+        if not near:
+            return
+        qi = np.empty(7)
+        joints_one(K, t4, l2, l6, psi + direction * 1e-6, False, qi)
+        for e in range(4):
+            j = TANGENT_ROWS[e, 0]
+            if abs(q[j]) > PI - 1e-6 and q[j] * qi[j] < 0.0:
+                q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
+
+    @njit(cache=True)
     def window_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb):
         joints_one(K, t4, l2, l6, a, False, qa)
         joints_one(K, t4, l2, l6, b, False, qb)
+        _side_fix(K, t4, l2, l6, a, 1.0, qa)
+        _side_fix(K, t4, l2, l6, b, -1.0, qb)
         return bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev, beta, gamma)
 
     @njit(cache=True)
@@ -782,8 +802,11 @@ if AVAILABLE:
 
     @njit(cache=True, inline="always")
     def _eval_f(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, q):
+        """The objective at psi; q receives the joints as the closed form gives them (the objective itself
+        sees them with the +-pi cut resolved towards q_prev, see _resolve_cut)."""
         joints_sc(K, t4, l2, l6, math.sin(psi), math.cos(psi), False, q)
-        return _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+        qc = q.copy()
+        return _objective(qc, lo, hi, mid, half, beta, gamma, qprev, has_prev)
 
     @njit(cache=True)
     def _fprime(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, side, q):
@@ -1237,7 +1260,8 @@ if AVAILABLE:
                             joints_one(K[bb], t4[bb], l2, l6, x - SIDE_RAD, False, qs)
                             joints_one(K[bb], t4[bb], l2, l6, x + SIDE_RAD, False, q)
                         else:
-                            f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                            qs[:] = q
+                            f = _objective(qs, lo, hi, mid, half, beta, gamma, qprev, has_prev)
                             if f < ub:
                                 ub = f
                                 n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
