@@ -29,9 +29,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from armangle_ik_ros.kinematics import ALL_CONFIGS, ArmModel, forward_kinematics, solve  # noqa: E402
-from armangle_ik_ros.kinematics import _fast  # noqa: E402
-from armangle_ik_ros.kinematics.arm_angle import config_of  # noqa: E402
+from armangle_ik_ros.kinematics import (
+    ALL_CONFIGS,
+    ArmModel,
+    _fast,
+    forward_kinematics,
+    solve,
+)
+from armangle_ik_ros.kinematics.arm_angle import config_of
 
 OBJ_TOL = 1e-9
 HOLD_TOL_RAD = 1e-9
@@ -53,7 +58,8 @@ def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
         rows = slice(2 * k, 3 * k)
         m = rows.stop - rows.start
         j = rng.choice(full, m)
-        q[np.arange(rows.start, rows.stop), j] = rng.choice([-1.0, 1.0], m) * (math.pi - 10.0 ** rng.uniform(-10, -3, m))
+        sign = rng.choice([-1.0, 1.0], m)
+        q[np.arange(rows.start, rows.stop), j] = sign * (math.pi - 10.0 ** rng.uniform(-10, -3, m))
     return q
 
 

@@ -55,3 +55,19 @@ def control_msgs_env():
         pytest.skip(f"control_msgs is not installed and could not be built: {exc}")
     build.activate(paths)
     return paths.env()
+
+
+# ---- the solver's two back ends -------------------------------------------------------------------------
+# The solver behaviour suite runs on both: the compiled kernel (numba) and the numpy reference, chosen
+# explicitly with solve(..., backend=...) (nothing is monkeypatched). Without numba the "numba" cases skip
+# (and fail under ARMANGLE_IK_REQUIRE_ALL=1, as in CI).
+SOLVER_BACKENDS = ("numba", "numpy")
+
+
+@pytest.fixture(params=SOLVER_BACKENDS)
+def backend(request):
+    from armangle_ik_ros.kinematics import _fast
+
+    if request.param == "numba" and not _fast.AVAILABLE:
+        pytest.skip(f"numba back end unavailable: {_fast.UNAVAILABLE_WHY}")
+    return request.param

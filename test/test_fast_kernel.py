@@ -1,4 +1,5 @@
-"""The compiled kernel (numba) must give the numpy reference path's answers."""
+"""The compiled kernel (numba) must give the numpy reference path's answers (both chosen explicitly with
+backend=...; the kernel searches by branch and bound, the reference by graded sampling: two methods)."""
 import math
 
 import numpy as np
@@ -34,12 +35,14 @@ def assert_same_answers(arm, Qf, okf, Qr, okr, q_prev=None):
 
 
 @pytest.fixture
-def numpy_path(monkeypatch):
+def numpy_path():
     def run(fn, *args, **kwargs):
-        with monkeypatch.context() as m:
-            m.setattr(_fast, "AVAILABLE", False)
-            return fn(*args, **kwargs)
+        return fn(*args, backend="numpy", **kwargs)
     return run
+
+
+def fast(fn, *args, **kwargs):
+    return fn(*args, backend="numba", **kwargs)
 
 
 @pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"])
@@ -49,52 +52,55 @@ def test_single_pose_kernel_matches_numpy(name, numpy_path):
     q = np.concatenate([rng.uniform(arm.lower_rad, arm.upper_rad, (60, 7)), rng.uniform(-math.pi, math.pi, (60, 7))])
     Ts = forward_kinematics(arm, q)
     for qi, T in zip(q, Ts, strict=True):
-        fast = solve(arm, T)
+        fast_res = fast(solve, arm, T)
         ref = numpy_path(solve, arm, T)
-        assert fast.ok == ref.ok and fast.status == ref.status
-        if fast.ok:
-            assert fast.config == ref.config
-            np.testing.assert_allclose(fast.q, ref.q, atol=1e-7)
-            pos, ang = pose_error(T, forward_kinematics(arm, fast.q))
+        assert fast_res.backend == "numba" and ref.backend == "numpy"
+        assert fast_res.ok == ref.ok and fast_res.status == ref.status, (fast_res, ref)
+        if fast_res.ok:
+            # same global optimum: the objective to 1e-9 (the joints as far as the optimum is flat)
+            assert abs(fast_res.objective - ref.objective) <= 1e-9, (fast_res, ref)
+            pos, ang = pose_error(T, forward_kinematics(arm, fast_res.q))
             assert pos <= 1e-10 and ang <= 1e-10
-            assert arm.within_limits(fast.q)
-            assert fast.domain.contains(fast.psi, 1e-9)
+            assert arm.within_limits(fast_res.q)
+            assert fast_res.domain.contains(fast_res.psi, 1e-9)
         # with a previous solution and narrowed windows (the path solver's call)
         lo, hi = qi - 0.2, qi + 0.2
-        fast = solve(arm, T, q_prev=qi, lower_rad=lo, upper_rad=hi)
+        fast_res = fast(solve, arm, T, q_prev=qi, lower_rad=lo, upper_rad=hi)
         ref = numpy_path(solve, arm, T, q_prev=qi, lower_rad=lo, upper_rad=hi)
-        assert fast.ok == ref.ok
-        if fast.ok:
-            np.testing.assert_allclose(fast.q, ref.q, atol=1e-7)
+        assert fast_res.ok == ref.ok
+        if fast_res.ok:
+            assert abs(fast_res.objective - ref.objective) <= 1e-9
+            np.testing.assert_allclose(fast_res.q, ref.q, atol=1e-7)
 
 
 @pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"])
 def test_batch_kernel_matches_numpy(name, numpy_path):
-    """The kernel skips arcs by a lower bound of the objective (branch and bound); on 2000 poses per arm
-    it must still return the numpy reference's answer, which searches every arc."""
+    """The kernel skips arcs and pieces by a lower bound of the objective (branch and bound); on 2000 poses
+    per arm it must still return the numpy reference's optimum, which samples every arc."""
     arm = ArmModel.preset(name)
     rng = np.random.default_rng(52)
     q = np.concatenate([rng.uniform(arm.lower_rad, arm.upper_rad, (1000, 7)),
                         rng.uniform(-math.pi, math.pi, (1000, 7))])
     Ts = forward_kinematics(arm, q)
     Ts[5, 0, 0] = np.nan
-    Qf, okf = solve_batch(arm, Ts)
+    Qf, okf = fast(solve_batch, arm, Ts)
     Qr, okr = numpy_path(solve_batch, arm, Ts)
     assert_same_answers(arm, Qf, okf, Qr, okr)
     assert not okf[5]
     for cfg in ALL_CONFIGS[:2]:
-        Qf, okf = solve_batch(arm, Ts, config=tuple(cfg))
+        Qf, okf = fast(solve_batch, arm, Ts, config=tuple(cfg))
         Qr, okr = numpy_path(solve_batch, arm, Ts, config=tuple(cfg))
         assert_same_answers(arm, Qf, okf, Qr, okr)
-    Qf, okf = solve_batch(arm, Ts, q_prev=q)
+    Qf, okf = fast(solve_batch, arm, Ts, q_prev=q)
     Qr, okr = numpy_path(solve_batch, arm, Ts, q_prev=q)
     assert_same_answers(arm, Qf, okf, Qr, okr, q_prev=q)
 
 
 @pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"])
 def test_kernel_domain_arcs_match_the_numpy_domain(name):
-    """The kernel's per-configuration arcs (shared partition, limit bitmasks, lambda = -1 by symmetry) are
-    the numpy closed-form domain, also at the shoulder/wrist singular fallbacks (theta2 = 0, theta6 = 0)."""
+    """The kernel's per-configuration arcs (shared partition, limit bitmasks, lambda = -1 by symmetry, cut
+    at the +-pi seams) are the numpy closed-form domain, also at the shoulder/wrist singular fallbacks
+    (theta2 = 0, theta6 = 0)."""
     from armangle_ik_ros.kinematics import feasible_arm_angles
 
     arm = ArmModel.preset(name)
@@ -105,8 +111,8 @@ def test_kernel_domain_arcs_match_the_numpy_domain(name):
     q[80:100, [1, 5]] = 0.0
     Ts = forward_kinematics(arm, q)
     K = np.empty((14, 3))
-    arcs_lo = np.empty(2 * _fast.MAX_ROOTS + 2)
-    arcs_hi = np.empty(2 * _fast.MAX_ROOTS + 2)
+    arcs_lo = np.empty(_fast.ARC_CAP)
+    arcs_hi = np.empty(_fast.ARC_CAP)
     lo, hi = arm.lower_rad.copy(), arm.upper_rad.copy()
     n_compared = 0
     for T in Ts:

@@ -1,5 +1,5 @@
 """Solver core: every answer checked by forward kinematics and the joint limits, every domain by a dense
-scan of psi."""
+scan of psi. Every test that solves runs on both back ends (the `backend` fixture of conftest.py)."""
 import math
 
 import numpy as np
@@ -48,21 +48,21 @@ def random_q(arm, n, seed):
 # ---- reachable by construction -----------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", PRESETS)
-def test_batch_solves_every_reachable_pose(name):
+def test_batch_solves_every_reachable_pose(name, backend):
     arm = arm_of(name)
     Ts = forward_kinematics(arm, random_q(arm, 2000, seed=11))
-    Q, ok = solve_batch(arm, Ts)
+    Q, ok = solve_batch(arm, Ts, backend=backend)
     assert ok.all(), f"{(~ok).sum()} of 2000 reachable poses unsolved"
     assert_solution(arm, Ts, Q)
 
 
 @pytest.mark.parametrize("name", PRESETS)
-def test_single_pose_solve_matches_batch_and_fk(name):
+def test_single_pose_solve_matches_batch_and_fk(name, backend):
     arm = arm_of(name)
     Ts = forward_kinematics(arm, random_q(arm, 150, seed=12))
-    Q, ok = solve_batch(arm, Ts)
+    Q, ok = solve_batch(arm, Ts, backend=backend)
     for T, qb in zip(Ts, Q, strict=True):
-        res = solve(arm, T)
+        res = solve(arm, T, backend=backend)
         assert res.ok and res.status == IKStatus.OK, res
         assert_solution(arm, T, res.q)
         assert config_of(res.q) == res.config
@@ -84,11 +84,11 @@ def test_joints_at_reproduces_the_pose_for_every_arm_angle():
             assert np.all((lam == cfg) | (np.abs(Q[:, [1, 3, 5]]) < 1e-12))
 
 
-def test_original_joints_lie_on_the_arm_angle_family():
+def test_original_joints_lie_on_the_arm_angle_family(backend):
     arm = arm_of("paper_sec7_1")
     for q in random_q(arm, 100, seed=14):
         T = forward_kinematics(arm, q)
-        res = solve(arm, T, q_prev=q, gamma=100.0)  # minimum change towards q: should find q itself
+        res = solve(arm, T, q_prev=q, gamma=100.0, backend=backend)  # minimum change towards q: should find q itself
         assert res.ok
         assert res.config == config_of(q)
         np.testing.assert_allclose(res.q, q, atol=1e-6)
@@ -167,10 +167,10 @@ def test_velocity_windows_are_domains_too():
 
 # ---- hand-made cases ----------------------------------------------------------------------------------
 
-def test_sec7_1_pose_has_two_disjoint_intervals():
+def test_sec7_1_pose_has_two_disjoint_intervals(backend):
     arm = arm_of("paper_sec7_1")
     T = sec7_1_pose()
-    res = solve(arm, T)
+    res = solve(arm, T, backend=backend)
     assert res.ok
     assert_solution(arm, T, res.q)
     psi = np.linspace(-math.pi, math.pi, 7201)
@@ -196,7 +196,7 @@ def _find(arm, predicate, seed, tries=4000, full_circle=True):
     raise AssertionError("no such pose found")
 
 
-def test_domain_wrapping_at_pi_is_one_arc():
+def test_domain_wrapping_at_pi_is_one_arc(backend):
     arm = arm_of("iiwa14")
 
     def wraps(dom):
@@ -209,7 +209,7 @@ def test_domain_wrapping_at_pi_is_one_arc():
     ok, _ = scan_mask(arm, T, cfg, psi)
     assert ok[0] and ok[-1]
     assert_domain_matches_scan(dom.intervals, ok, psi)
-    res = solve(arm, T, config=cfg)
+    res = solve(arm, T, config=cfg, backend=backend)
     assert res.ok and dom.contains(res.psi, 1e-9)
     assert_solution(arm, T, res.q)
 
@@ -222,11 +222,11 @@ def test_full_circle_domain():
     assert dom.arcs == [(-math.pi, math.pi)]
 
 
-def test_empty_domain_reports_joint_limits():
+def test_empty_domain_reports_joint_limits(backend):
     arm = arm_of("iiwa14")
     # Eq. 54 read as roll = -pi/2: point 500 needs |theta4| > 120 deg (Table 6) for every psi.
     T = eq54_circle(rotation=rpy_to_matrix(-math.pi / 2, 0.0, 0.0))[499]
-    res = solve(arm, T)
+    res = solve(arm, T, backend=backend)
     assert not res.ok and res.status == IKStatus.JOINT_LIMITS
     psi = np.linspace(-math.pi, math.pi, 3601)
     for cfg in ALL_CONFIGS:
@@ -236,29 +236,29 @@ def test_empty_domain_reports_joint_limits():
         assert feasible_arm_angles(arm, T, cfg).empty
 
 
-def test_unreachable_wrist():
+def test_unreachable_wrist(backend):
     arm = arm_of("iiwa14")
     T = np.eye(4)
     T[:3, 3] = [2.0, 0.0, 0.5]
-    res = solve(arm, T)
+    res = solve(arm, T, backend=backend)
     assert not res.ok and res.status == IKStatus.UNREACHABLE
     assert "reach" in res.message
-    Q, ok = solve_batch(arm, T[None])
+    Q, ok = solve_batch(arm, T[None], backend=backend)
     assert not ok[0] and np.all(np.isnan(Q[0]))
     with pytest.raises(ValueError):
         feasible_arm_angles(arm, T, (1, 1, 1))
 
 
-def test_wrist_on_base_axis_is_singular_with_fallback():
+def test_wrist_on_base_axis_is_singular_with_fallback(backend):
     arm = arm_of("iiwa14")
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, arm.d_bs_m + 0.5 + arm.d_wt_m]  # wrist straight above the shoulder
-    res = solve(arm, T)
+    res = solve(arm, T, backend=backend)
     assert res.ok and res.status == IKStatus.SINGULAR and "axis" in res.message
     assert_solution(arm, T, res.q)
 
 
-def test_stretched_elbow_is_singular_with_fallback():
+def test_stretched_elbow_is_singular_with_fallback(backend):
     arm = arm_of("iiwa14")
     reach = arm.d_se_m + arm.d_ew_m
     d = np.array([0.6, 0.3, 0.2])
@@ -266,27 +266,27 @@ def test_stretched_elbow_is_singular_with_fallback():
     T = np.eye(4)
     T[:3, :3] = rpy_to_matrix(0.0, math.pi / 2, 0.0)
     T[:3, 3] = np.array([0.0, 0.0, arm.d_bs_m]) + reach * d + arm.d_wt_m * T[:3, 2]
-    res = solve(arm, T)
+    res = solve(arm, T, backend=backend)
     assert res.ok and res.status == IKStatus.SINGULAR and "stretched" in res.message
     assert abs(res.q[3]) < 1e-6
     assert_solution(arm, T, res.q)
 
 
-def test_wrist_at_shoulder_has_no_fallback():
+def test_wrist_at_shoulder_has_no_fallback(backend):
     base = arm_of("iiwa14")
     arm = ArmModel(0.36, 0.4, 0.4, 0.126, base.lower_rad, np.full(7, math.pi))  # d_se == d_ew: folds onto S
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, arm.d_bs_m + arm.d_wt_m]
-    res = solve(arm, T)
+    res = solve(arm, T, backend=backend)
     assert not res.ok and res.status == IKStatus.SINGULAR
 
 
-def test_near_shoulder_singularity_stays_accurate():
+def test_near_shoulder_singularity_stays_accurate(backend):
     arm = arm_of("iiwa14")
     for t2 in (1e-5, 1e-8, 0.0):
         q = np.array([0.4, t2, -0.7, 1.1, 0.3, -0.8, 0.2])
         T = forward_kinematics(arm, q)
-        res = solve(arm, T, q_prev=q, gamma=100.0)
+        res = solve(arm, T, q_prev=q, gamma=100.0, backend=backend)
         assert res.ok
         assert_solution(arm, T, res.q)
 
@@ -297,30 +297,30 @@ def test_near_shoulder_singularity_stays_accurate():
     np.diag([1.0, 1.0, -1.0, 1.0]),
     np.ones((3, 3)),
 ])
-def test_invalid_input(bad):
+def test_invalid_input(bad, backend):
     arm = arm_of("iiwa14")
-    res = solve(arm, bad)
+    res = solve(arm, bad, backend=backend)
     assert not res.ok and res.status == IKStatus.INVALID_INPUT
     if bad.shape == (4, 4):
-        Q, ok = solve_batch(arm, bad[None])
+        Q, ok = solve_batch(arm, bad[None], backend=backend)
         assert not ok[0]
 
 
-def test_bad_config_and_options_raise():
+def test_bad_config_and_options_raise(backend):
     arm = arm_of("iiwa14")
     T = forward_kinematics(arm, np.full(7, 0.3))
     with pytest.raises(ValueError):
         joints_at(arm, T, 0.0, (1, 0, 1))
     with pytest.raises(TypeError):
-        solve(arm, T, wrong_option=1)
+        solve(arm, T, wrong_option=1, backend=backend)
     with pytest.raises(ValueError):
-        solve(arm, T, n=2)
+        solve(arm, T, n=2, backend=backend)
 
 
-def test_solve_all_gives_each_configuration():
+def test_solve_all_gives_each_configuration(backend):
     arm = arm_of("iiwa14")
     T = forward_kinematics(arm, np.array([0.2, 0.6, -0.3, 1.2, 0.4, 0.9, -0.5]))
-    results = solve_all(arm, T)
+    results = solve_all(arm, T, backend=backend)
     assert len(results) == 8
     for cfg, res in results.items():
         if res.ok:
@@ -340,35 +340,41 @@ def objective_scan(arm, T, cfg, psi, beta=0.5):
     return np.where(ok, f, np.inf)
 
 
-def test_algorithm1_reaches_the_dense_scan_optimum():
+def test_global_search_reaches_the_dense_scan_optimum(backend):
+    """search="global" (the default): never worse than the best of a 20001-point psi grid (plus the arc ends)
+    over all 8 configurations, by more than 1e-9; and a local minimum in psi. Algorithm 1
+    (search="interval") is kept for comparison and is never better than the global search."""
     arm = arm_of("paper_sec7_1")
     psi = np.linspace(-math.pi, math.pi, 20001)
-    worse = 0
-    for q in random_q(arm, 60, seed=41):
+    for q in random_q(arm, 40, seed=41):
         T = forward_kinematics(arm, q)
-        res = solve(arm, T)
+        res = solve(arm, T, backend=backend)
         assert res.ok
-        f_scan = objective_scan(arm, T, res.config, psi)
+        assert_solution(arm, T, res.q)
         x = (res.q - arm.mid_rad) / arm.half_range_rad
         f_ours = 0.5 * np.linalg.norm(x)
-        # Never worse than the scan's best by more than the scan's resolution allows...
-        best_other = min(np.min(objective_scan(arm, T, cfg, psi)) for cfg in ALL_CONFIGS)
-        worse += f_ours > best_other + 1e-6
-        # ...and always a local minimum in psi.
+        best = np.inf
+        for cfg in ALL_CONFIGS:
+            dom = feasible_arm_angles(arm, T, cfg)
+            ends = np.array([e for arc in dom.arcs for e in arc])
+            ends = (ends + math.pi) % (2 * math.pi) - math.pi
+            best = min(best, np.min(objective_scan(arm, T, cfg, np.concatenate([psi, ends]))))
+        assert f_ours <= best + 1e-9, (q.tolist(), f_ours, best)
         for d in (1e-4, -1e-4):
             if res.domain.contains(res.psi + d):
                 qd = joints_at(arm, T, res.psi + d, res.config)
                 assert 0.5 * np.linalg.norm((qd - arm.mid_rad) / arm.half_range_rad) >= f_ours - 1e-12
-        assert f_ours <= np.min(f_scan) + 1e-6 or worse
-    assert worse <= 3, f"Algorithm 1 missed the global optimum on {worse}/60 poses"
+        interval = solve(arm, T, search="interval", backend=backend)
+        assert interval.ok and interval.search == "interval" and res.search == "global"
+        assert res.objective <= interval.objective + 1e-9
 
 
-def test_home_pose_all_axes_aligned_uses_documented_fallback():
+def test_home_pose_all_axes_aligned_uses_documented_fallback(backend):
     """q = 0 on iiwa14: arm straight up, joints 1, 3, 5, 7 on one axis (only their sum is defined)."""
     arm = arm_of("iiwa14")
     for q in (np.zeros(7), np.array([0.3, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0])):
         T = forward_kinematics(arm, q)
-        res = solve(arm, T)
+        res = solve(arm, T, backend=backend)
         assert res.ok and res.status == IKStatus.SINGULAR, res
         assert "shoulder singular" in res.message
         assert_solution(arm, T, res.q)

@@ -679,30 +679,58 @@ if AVAILABLE:
 
     @njit(cache=True)
     def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev):
-        """See solver.resplit_singular: where only t1 + t3 (t5 + t7) is defined, take the split nearest q_prev,
-        nearest the limits' middle, or the fallback's, whichever has the lowest objective within limits."""
+        """See search.split_objective_min: where only t1 + t3 (t5 + t7) is defined, the split of the sum with
+        the lowest objective within the limits (golden section between the limits' middle's and q_prev's
+        projections on each line t_a + t_b = S + 2 pi k); the fallback's split if nothing beats it."""
         c = np.empty(7)
         best = np.empty(7)
+        g = (math.sqrt(5.0) - 1.0) / 2.0
         for pair in range(2):
             if (flags & (1 << pair)) == 0:
                 continue
             ia = 0 if pair == 0 else 4
             ib = 2 if pair == 0 else 6
-            total = q[ia] + q[ib]
             best[:] = q
             f_best = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+            total_w = _wrap(q[ia] + q[ib])
             wa = half[ia] * half[ia] / (half[ia] * half[ia] + half[ib] * half[ib])
-            for ref in range(2 if has_prev else 1):
-                ra = mid[ia] if ref == 0 else qprev[ia]
-                rb = mid[ib] if ref == 0 else qprev[ib]
-                delta = _wrap(total - ra - rb)
-                c[:] = q
-                c[ia] = _wrap(ra + wa * delta)
-                c[ib] = _wrap(rb + (1.0 - wa) * delta)
-                f = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
-                if f < f_best:
-                    f_best = f
-                    best[:] = c
+            c[:] = q
+            for k in range(-1, 2):
+                total = total_w + TWO_PI * k
+                s_lo = max(lo[ia], total - hi[ib])
+                s_hi = min(hi[ia], total - lo[ib])
+                if s_lo > s_hi:
+                    continue
+                s_mid = min(max(mid[ia] + wa * (total - mid[ia] - mid[ib]), s_lo), s_hi)
+                s_prev = s_mid
+                if has_prev:
+                    s_prev = min(max(qprev[ia] + wa * (total - qprev[ia] - qprev[ib]), s_lo), s_hi)
+                a = min(s_mid, s_prev)
+                b = max(s_mid, s_prev)
+                x1 = b - g * (b - a)
+                x2 = a + g * (b - a)
+                c[ia], c[ib] = x1, total - x1
+                f1 = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                c[ia], c[ib] = x2, total - x2
+                f2 = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                for _ in range(60 if b > a else 0):
+                    if f1 <= f2:
+                        b, x2, f2 = x2, x1, f1
+                        x1 = b - g * (b - a)
+                        c[ia], c[ib] = x1, total - x1
+                        f1 = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                    else:
+                        a, x1, f1 = x1, x2, f2
+                        x2 = a + g * (b - a)
+                        c[ia], c[ib] = x2, total - x2
+                        f2 = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                for r in range(3):
+                    s_a = s_mid if r == 0 else (s_prev if r == 1 else (x1 if f1 <= f2 else x2))
+                    c[ia], c[ib] = s_a, total - s_a
+                    f = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                    if f < f_best:
+                        f_best = f
+                        best[:] = c
             q[:] = best
 
     @njit(cache=True)
@@ -926,8 +954,9 @@ if AVAILABLE:
         Returns (arm angle, derivative evaluations)."""
         side = 0
         x = 0.5 * (a + b)
-        it = 0
-        for it in range(60):
+        n_it = 0
+        for _ in range(60):
+            n_it += 1
             x = (a * db - b * da) / (db - da)
             if not (a < x < b):
                 x = 0.5 * (a + b)
@@ -948,7 +977,7 @@ if AVAILABLE:
                 side = 1
             if b - a <= 1e-12 * (1.0 + abs(x)):
                 break
-        return x, it + 1
+        return x, n_it
 
     @njit(cache=True)
     def _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool):

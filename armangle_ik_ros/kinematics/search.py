@@ -38,6 +38,87 @@ def resolve_cut(q, lo, hi, q_prev=None) -> np.ndarray:
     return np.where(near & alt_ok & pick, alt, q)
 
 
+def _objective_of(q, mid, half, beta, gamma, qp):
+    x = (q - mid) / half
+    f = beta * np.sqrt(np.sum(x * x, axis=-1))
+    if qp is not None and gamma != 0.0:
+        dx = (q - qp) / half
+        f = f + gamma * np.sqrt(np.sum(dx * dx, axis=-1))
+    return f
+
+
+def _within(q, lo, hi):
+    return np.all((q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD), axis=-1)
+
+
+# Joint pairs of the singular fallback: (first, second, flag bit): t1 + t3 (bit 1), t5 + t7 (bit 2).
+_PAIRS = ((0, 2, 1), (4, 6, 2))
+
+
+def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qp=None):
+    """Where only t1 + t3 (t5 + t7) is defined (flags bit 1 / 2), choose the split: every split of the sum
+    solves the pose, so take the one with the lowest objective within the limits (split_objective_min).
+    Rows (Q, 7), limits (Q, 7); returns a new array."""
+    q = np.array(q, dtype=float)
+    for i in np.nonzero(flags)[0]:
+        split_objective_min(q[i], int(flags[i]), lo[i], hi[i], mid, half, beta, gamma,
+                            None if qp is None else qp[i])
+    return q
+
+
+def split_objective_min(q, flags, lo, hi, mid, half, beta, gamma, qp=None, iters=60):
+    """In place on one joint vector q (7,): for each flagged pair (t_a, t_b) with t_a + t_b = S (mod 2 pi)
+    the split minimizing beta ||x|| + gamma ||(q - q_prev)/half||. On a line t_a + t_b = S + 2 pi k the
+    objective is convex in t_a; the x term is least at the limits' middle's projection, the q_prev term at
+    q_prev's, so the minimum lies between the two (clipped to the limits): golden section there. The
+    fallback's own split (t3 = 0 / t5 = 0) is kept if nothing beats it."""
+    for ia, ib, bit in _PAIRS:
+        if not flags & bit:
+            continue
+        best = q.copy()
+        f_best = float(_objective_of(q, mid, half, beta, gamma, qp)) if _within(q, lo, hi) else math.inf
+        total_w = float(_wrap_scalar(q[ia] + q[ib]))
+        wa = half[ia] ** 2 / (half[ia] ** 2 + half[ib] ** 2)
+        for k in (-1, 0, 1):
+            total = total_w + 2.0 * math.pi * k
+            s_lo = max(lo[ia], total - hi[ib])
+            s_hi = min(hi[ia], total - lo[ib])
+            if s_lo > s_hi:
+                continue
+            s_mid = min(max(mid[ia] + wa * (total - mid[ia] - mid[ib]), s_lo), s_hi)
+            s_prev = s_mid if qp is None else min(max(qp[ia] + wa * (total - qp[ia] - qp[ib]), s_lo), s_hi)
+            c = q.copy()
+
+            def f_at(s_a, c=c, total=total, ia=ia, ib=ib):
+                c[ia], c[ib] = s_a, total - s_a
+                return float(_objective_of(c, mid, half, beta, gamma, qp))
+
+            a, b = min(s_mid, s_prev), max(s_mid, s_prev)
+            g = (math.sqrt(5.0) - 1.0) / 2.0
+            x1, x2 = b - g * (b - a), a + g * (b - a)
+            f1, f2 = f_at(x1), f_at(x2)
+            for _ in range(iters if b > a else 0):
+                if f1 <= f2:
+                    b, x2, f2 = x2, x1, f1
+                    x1 = b - g * (b - a)
+                    f1 = f_at(x1)
+                else:
+                    a, x1, f1 = x1, x2, f2
+                    x2 = a + g * (b - a)
+                    f2 = f_at(x2)
+            for s_a in (s_mid, s_prev, x1 if f1 <= f2 else x2):
+                f = f_at(s_a)
+                if f < f_best:
+                    f_best = f
+                    best = c.copy()
+        q[:] = best
+    return q
+
+
+def _wrap_scalar(x):
+    return (x + math.pi) % (2.0 * math.pi) - math.pi
+
+
 def search_objective(q, lo, hi, mid, half, beta, gamma, q_prev=None) -> np.ndarray:
     """Objective at joint vectors q (Q, M, 7); +inf where a joint leaves [lo, hi] of its problem."""
     q = resolve_cut(q, lo[:, None, :], hi[:, None, :], None if q_prev is None else q_prev[:, None, :])
@@ -184,7 +265,11 @@ def _global_chunk(K, theta4, l2, l6, a, b, lo, hi, mid, half, beta, gamma, q_pre
 
 
 def _objective_at(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev):
-    q = joints_from_coefficients(K, theta4, l2, l6, psi, precise=False)
+    q, flags = joints_from_coefficients(K, theta4, l2, l6, psi, precise=False, return_flags=True)
+    if np.any(flags):  # at a singular point every split of the sum solves the pose: score the best one
+        for i, m in zip(*np.nonzero(flags), strict=True):
+            split_objective_min(q[i, m], int(flags[i, m]), lo[i], hi[i], mid, half, beta, gamma,
+                                None if q_prev is None else q_prev[i])
     return search_objective(q, lo, hi, mid, half, beta, gamma, q_prev)
 
 

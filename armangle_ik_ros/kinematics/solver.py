@@ -20,7 +20,6 @@ from .arm_angle import (
     arm_angle_of,
     coefficients,
     joints_from_coefficients,
-    split_pair,
     wrist_geometry,
 )
 from .constants import (
@@ -35,7 +34,7 @@ from .constants import (
 )
 from .feasibility import FeasibleDomain, arcs_from_mask, domain_from_arcs, elementary_arcs, seam_roots
 from .fk import forward_kinematics, pose_error
-from .search import global_search, interval_search, resolve_cut
+from .search import _objective_of, _within, global_search, interval_search, resolve_cut, resplit_singular
 
 BACKENDS = ("auto", "numba", "numpy")
 
@@ -236,48 +235,6 @@ def _build_problems(arm, Ts, pose_idx, configs, lo, hi) -> _Problems:
     feasible &= t4_ok[:, None]
     seams = seam_roots(K, l2, l6, lo, hi)
     return _Problems(pose_idx, configs, lo, hi, K, theta4, bounds, joint_ok, feasible, seams)
-
-
-def _objective_of(q, mid, half, beta, gamma, qp):
-    x = (q - mid) / half
-    f = beta * np.sqrt(np.sum(x * x, axis=-1))
-    if qp is not None and gamma != 0.0:
-        dx = (q - qp) / half
-        f = f + gamma * np.sqrt(np.sum(dx * dx, axis=-1))
-    return f
-
-
-def _within(q, lo, hi):
-    return np.all((q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD), axis=-1)
-
-
-# Joint pairs of the singular fallback: (first, second, flag bit): t1 + t3 (bit 1), t5 + t7 (bit 2).
-_PAIRS = ((0, 2, 1), (4, 6, 2))
-
-
-def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qp=None):
-    """Where only t1 + t3 (t5 + t7) is defined (flags bit 1 / 2), choose how to split the sum: q_prev's own
-    split (the nearest to q_prev), the split nearest the limits' middle, or the fallback's t3 = 0 (t5 = 0),
-    whichever has the lowest objective within the limits. Rows (Q, 7); returns a new array."""
-    q = np.array(q, dtype=float)
-    for ia, ib, bit in _PAIRS:
-        rows = np.nonzero(flags & bit)[0]
-        if len(rows) == 0:
-            continue
-        sub = q[rows]
-        total = sub[:, ia] + sub[:, ib]
-        cands = [sub]
-        refs = [(mid[ia], mid[ib])] + ([] if qp is None else [(qp[rows, ia], qp[rows, ib])])
-        for ra, rb in refs:
-            c = sub.copy()
-            c[:, ia], c[:, ib] = split_pair(total, ra, rb, half[ia], half[ib])
-            cands.append(c)
-        qpr = None if qp is None else qp[rows]
-        scores = np.stack([np.where(_within(c, lo[rows], hi[rows]), _objective_of(c, mid, half, beta, gamma, qpr),
-                                    np.inf) for c in cands])
-        pick = np.argmin(scores, axis=0)
-        q[rows] = np.stack(cands)[pick, np.arange(len(rows))]
-    return q
 
 
 def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):

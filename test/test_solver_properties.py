@@ -1,0 +1,327 @@
+"""Issue 8 promises, on both back ends: the global optimum against a dense scan, continuity with q_prev
+(hold position, small moves, theta2 = 0 / theta6 = 0, joints at +-pi), the +-pi seam as a limit, no false
+JOINT_LIMITS in near-singular bands, true statuses and messages, and INVALID_INPUT for bad input.
+The 10^4-pose version of the optimum and continuity checks is benchmarks/check_optimum.py."""
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from armangle_ik_ros.kinematics import (
+    ALL_CONFIGS,
+    ArmModel,
+    IKStatus,
+    config_of,
+    feasible_arm_angles,
+    forward_kinematics,
+    joints_at,
+    pose_error,
+    solve,
+    solve_batch,
+)
+from armangle_ik_ros.kinematics.solver import IKInputError
+
+PRESETS = ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"]
+ARMS = {name: ArmModel.preset(name) for name in PRESETS}
+BETA, GAMMA = 0.5, 1.0
+GRID = 20001
+SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+
+
+def assert_solution(arm, T, q, tol=1e-9):
+    pos, ang = pose_error(T, forward_kinematics(arm, q))
+    assert pos <= tol and ang <= tol, (pos, ang)
+    assert np.all(q >= arm.lower_rad) and np.all(q <= arm.upper_rad)
+
+
+def objective(arm, Q, q_prev=None):
+    f = BETA * np.linalg.norm((Q - arm.mid_rad) / arm.half_range_rad, axis=-1)
+    if q_prev is not None:
+        f = f + GAMMA * np.linalg.norm((Q - q_prev) / arm.half_range_rad, axis=-1)
+    return f
+
+
+def scan(arm, T, configs, q_prev=None):
+    """Dense independent scan (numpy closed form, joints_at): per configuration GRID arm angles and every arc
+    end; returns (min objective, min over feasible samples of max|q - q_prev|)."""
+    psi = np.linspace(-math.pi, math.pi, GRID)
+    best = np.inf
+    nearest = np.inf
+    for cfg in configs:
+        dom = feasible_arm_angles(arm, T, cfg)
+        ends = np.array([e for arc in dom.arcs for e in arc])
+        p = np.concatenate([psi, (ends + math.pi) % (2 * math.pi) - math.pi])
+        Q = joints_at(arm, T, p, cfg)
+        ok = np.all((Q >= arm.lower_rad - 1e-12) & (Q <= arm.upper_rad + 1e-12), axis=1)
+        if not ok.any():
+            continue
+        best = min(best, float(np.min(objective(arm, Q[ok], q_prev))))
+        if q_prev is not None:
+            nearest = min(nearest, float(np.min(np.max(np.abs(Q[ok] - q_prev), axis=1))))
+    return best, nearest
+
+
+def searched(arm, T, q_prev):
+    """The configurations solve() searches: all 8; with q_prev its own when that has a feasible arm angle."""
+    if q_prev is None:
+        return [tuple(int(c) for c in cfg) for cfg in ALL_CONFIGS]
+    own = config_of(q_prev)
+    if not feasible_arm_angles(arm, T, own).empty:
+        return [own]
+    return [tuple(int(c) for c in cfg) for cfg in ALL_CONFIGS if tuple(int(c) for c in cfg) != own]
+
+
+@st.composite
+def joints(draw, arm):
+    """Joints within the limits, often exactly or nearly at theta2 = 0, theta6 = 0, and at +-pi."""
+    q = np.array([draw(st.floats(float(lo), float(hi))) for lo, hi in zip(arm.lower_rad, arm.upper_rad,
+                                                                        strict=True)])
+    for j in (1, 5):
+        kind = draw(st.sampled_from(["free", "free", "zero", "tiny"]))
+        if kind == "zero":
+            q[j] = 0.0
+        elif kind == "tiny":
+            q[j] = draw(st.sampled_from([1.0, -1.0])) * 10.0 ** draw(st.floats(-12, -3))
+    for j in (0, 2, 4, 6):
+        if arm.lower_rad[j] <= -math.pi + 1e-9 and arm.upper_rad[j] >= math.pi - 1e-9 and draw(st.booleans()):
+            q[j] = draw(st.sampled_from([1.0, -1.0])) * (math.pi - 10.0 ** draw(st.floats(-10, -3)))
+    return np.clip(q, arm.lower_rad, arm.upper_rad)
+
+
+def arm_and_q():
+    return st.sampled_from(PRESETS).flatmap(lambda name: st.tuples(st.just(name), joints(ARMS[name])))
+
+
+# ---- continuity ----------------------------------------------------------------------------------------
+
+@SETTINGS
+@given(case=arm_and_q())
+def test_hold_position_returns_q_prev(case, backend):
+    """solve(FK(q), q_prev=q) is q to 1e-9 rad: also at theta2 = 0, theta6 = 0 and joints at +-pi."""
+    name, q = case
+    arm = ARMS[name]
+    T = forward_kinematics(arm, q)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, res
+    assert res.backend == backend
+    assert np.max(np.abs(res.q - q)) <= 1e-9, (q.tolist(), res.q.tolist())
+    assert_solution(arm, T, res.q)
+
+
+@SETTINGS
+@given(case=arm_and_q(), delta=st.lists(st.floats(-1e-3, 1e-3), min_size=7, max_size=7))
+def test_small_moves_stay_near_q_prev_and_optimal(case, delta, backend):
+    """A target FK(q + delta), |delta| <= 1e-3 rad, with q_prev = q: the global optimum of the objective in the
+    searched configurations, and within 10 |delta| of q_prev wherever the scan finds such a solution."""
+    name, q = case
+    arm = ARMS[name]
+    target = np.clip(q + np.array(delta), arm.lower_rad, arm.upper_rad)
+    d = float(np.max(np.abs(target - q)))
+    assume(d > 0.0)
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    best, nearest = scan(arm, T, searched(arm, T, q), q_prev=q)
+    assert res.ok == np.isfinite(best)
+    if not res.ok:
+        return
+    assert_solution(arm, T, res.q)
+    f = float(objective(arm, res.q, q))
+    assert f <= best + 1e-9, (q.tolist(), target.tolist(), f, best)
+    if nearest <= 10.0 * d:
+        assert np.max(np.abs(res.q - q)) <= 10.0 * d, (q.tolist(), res.q.tolist(), d)
+
+
+def test_issue_examples(backend):
+    """The two poses of issue 8: a narrow dip near theta2 = 0 (iiwa14) and a far null-space swing
+    (humanoid_sec7_3, q_prev = q)."""
+    iiwa = ARMS["iiwa14"]
+    q0 = np.array([-1.626711, -0.161041, -1.685977, -1.24189, -2.849288, -0.159102, 0.042697])
+    T = forward_kinematics(iiwa, q0)
+    res = solve(iiwa, T, backend=backend)
+    dip = joints_at(iiwa, T, 3.14e-5, (1, 1, -1))
+    assert iiwa.within_limits(dip)
+    assert res.ok and res.objective <= float(objective(iiwa, dip)) + 1e-9
+    best, _ = scan(iiwa, T, searched(iiwa, T, None))
+    assert res.objective <= best + 1e-9
+    hum = ARMS["humanoid_sec7_3"]
+    q = np.array([-0.90704, -1.017742, 3.078335, 0.737722, 0.693786, -1.415295, 3.099133])
+    res = solve(hum, forward_kinematics(hum, q), q_prev=q, backend=backend)
+    assert res.ok and np.max(np.abs(res.q - q)) <= 1e-9
+
+
+@pytest.mark.parametrize("pair", [(1, 0, 2), (5, 4, 6)])
+def test_singular_fallback_splits_the_sum_like_q_prev(pair, backend):
+    """At theta2 = 0 (theta6 = 0) only theta1 + theta3 (theta5 + theta7) is defined: with q_prev the answer
+    keeps q_prev's split, not theta3 = 0 (theta5 = 0); the notes say the fallback ran (from its flags)."""
+    arm = ARMS["iiwa14"]
+    j0, ja, jb = pair
+    q = np.array([0.7, 0.5, -0.4, 1.1, 0.6, -0.8, 0.3])
+    q[j0] = 0.0
+    T = forward_kinematics(arm, q)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok and np.max(np.abs(res.q - q)) <= 1e-9
+    # a q_prev with the same sum split differently (the pose is the same): its split is kept
+    q2 = q.copy()
+    q2[ja] += 0.3
+    q2[jb] -= 0.3
+    assert np.allclose(forward_kinematics(arm, q2), T, atol=1e-12)
+    res2 = solve(arm, T, q_prev=q2, backend=backend)
+    assert res2.ok and np.max(np.abs(res2.q - q2)) <= 1e-9
+    # without q_prev: a verified answer, and a SINGULAR status only with the fallback's note
+    res3 = solve(arm, T, backend=backend)
+    assert res3.ok
+    assert_solution(arm, T, res3.q)
+    assert (res3.status == IKStatus.SINGULAR) == bool(res3.message)
+
+
+def test_no_fallback_note_at_theta2_pi(backend):
+    """|sin theta2| = 0 with cos theta2 = -1 is not the fallback's case: no 'singular' note then."""
+    base = ARMS["humanoid_sec7_3"]
+    arm = base.with_limits(np.full(7, -math.pi), np.full(7, math.pi))
+    q = np.array([0.3, math.pi, 0.2, 1.0, 0.4, 0.9, -0.5])
+    res = solve(arm, forward_kinematics(arm, q), backend=backend)
+    if res.ok:
+        assert "shoulder singular" not in res.message or abs(math.cos(res.q[1]) - 1.0) < 1e-9
+        assert_solution(arm, forward_kinematics(arm, q), res.q)
+
+
+# ---- global optimum ------------------------------------------------------------------------------------
+
+@SETTINGS
+@given(case=arm_and_q())
+def test_global_optimum_against_dense_scan(case, backend):
+    """No q_prev: never worse than the scan's best over all 8 configurations by more than 1e-9."""
+    name, q = case
+    arm = ARMS[name]
+    T = forward_kinematics(arm, q)
+    res = solve(arm, T, backend=backend)
+    best, _ = scan(arm, T, searched(arm, T, None))
+    assert res.ok
+    assert_solution(arm, T, res.q)
+    f = float(objective(arm, res.q))
+    assert f <= best + 1e-9, (name, q.tolist(), f, best)
+
+
+# ---- the +-pi seam -------------------------------------------------------------------------------------
+
+def test_arcs_never_pass_a_joint_through_pi(backend):
+    """humanoid_sec7_3 has +-180 degree limits on joints 1, 3, 5, 7: along every arc of every domain no
+    joint jumps by 2 pi (dense samples), and the answer lies on such an arc."""
+    arm = ARMS["humanoid_sec7_3"]
+    rng = np.random.default_rng(61)
+    n_seams = 0
+    for q in rng.uniform(arm.lower_rad, arm.upper_rad, (40, 7)):
+        T = forward_kinematics(arm, q)
+        for cfg in ALL_CONFIGS:
+            dom = feasible_arm_angles(arm, T, cfg)
+            n_seams += len(dom.seams)
+            for a, b in dom.arcs:
+                p = np.linspace(a, b, 2001)[1:-1]
+                Q = joints_at(arm, T, (p + math.pi) % (2 * math.pi) - math.pi, cfg)
+                assert np.max(np.abs(np.diff(Q[:, [0, 2, 4, 6]], axis=0))) < 1.0, (cfg, a, b)
+        res = solve(arm, T, backend=backend)
+        assert res.ok
+        assert_solution(arm, T, res.q)
+    assert n_seams > 0, "the draw should meet some seams"
+
+
+def test_kernel_arcs_are_cut_at_seams():
+    from armangle_ik_ros.kinematics import _fast
+
+    if not _fast.AVAILABLE:
+        pytest.skip("numba back end unavailable")
+    arm = ARMS["humanoid_sec7_3"]
+    rng = np.random.default_rng(62)
+    K = np.empty((14, 3))
+    lo_a, hi_a = np.empty(_fast.ARC_CAP), np.empty(_fast.ARC_CAP)
+    for q in rng.uniform(arm.lower_rad, arm.upper_rad, (40, 7)):
+        T = forward_kinematics(arm, q)
+        for cfg in ALL_CONFIGS:
+            t4 = _fast.coefficients_one(T, *arm.geometry_m, float(cfg[1]), K)
+            n = _fast.domain_arcs(K, t4, float(cfg[0]), float(cfg[2]), arm.lower_rad.copy(), arm.upper_rad.copy(),
+                                  lo_a, hi_a)
+            ref = sorted(feasible_arm_angles(arm, T, cfg).arcs)
+            got = sorted(zip(lo_a[:n].tolist(), hi_a[:n].tolist(), strict=True))
+            assert len(got) == len(ref)
+            # the same pieces of the circle (a full circle cut at a seam may start at another seam)
+            assert abs(sum(b - a for a, b in got) - sum(b - a for a, b in ref)) < 1e-9
+
+
+# ---- near-singular bands and input ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("offset_m", [6e-10, 9e-10, 5e-10, 1e-12])
+def test_wrist_next_to_the_base_axis_is_solved(offset_m, backend):
+    """iiwa14, R = I, wrist 5e-10 .. 1e-9 m off the base z axis (next to its home pose): solved, FK exact."""
+    arm = ARMS["iiwa14"]
+    T = np.eye(4)
+    T[:3, 3] = [-offset_m, 0.0, 0.986]
+    res = solve(arm, T, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    assert "fixed to 0" not in res.message  # no reference fallback ran: the message must not say so
+
+
+@pytest.mark.parametrize("kind", ["float32", "scale"])
+def test_slightly_non_orthonormal_rotation_is_projected(kind, backend):
+    arm = ARMS["iiwa14"]
+    q = np.array([0.4, 0.7, -0.3, 1.2, 0.5, -0.6, 0.8])
+    T = forward_kinematics(arm, q)
+    Tb = T.astype(np.float32).astype(float) if kind == "float32" else T.copy()
+    if kind == "scale":
+        Tb[:3, :3] *= 1.0 + 1e-7
+    res = solve(arm, Tb, backend=backend)
+    assert res.ok and res.rotation_projected, res
+    assert "projection" in res.message
+    U, _, Vt = np.linalg.svd(Tb[:3, :3])
+    Tp = Tb.copy()
+    Tp[:3, :3] = U @ Vt
+    assert_solution(arm, Tp, res.q)
+    Q, ok = solve_batch(arm, Tb[None], backend=backend)
+    assert ok[0]
+    assert_solution(arm, Tp, Q[0])
+
+
+def test_bad_input_is_invalid_input(backend):
+    arm = ARMS["iiwa14"]
+    T = forward_kinematics(arm, np.full(7, 0.3))
+    for kwargs in ({"config": (1.9, 1, -1.5)}, {"config": (1, 0, 1)}, {"config": (1, 1)},
+                   {"lower_rad": np.full(7, np.nan)}, {"upper_rad": [math.nan] + [1.0] * 6},
+                   {"q_prev": np.full(7, np.nan)}, {"q_prev": np.zeros(7) + 0j}):
+        res = solve(arm, T, backend=backend, **kwargs)
+        assert not res.ok and res.status == IKStatus.INVALID_INPUT and res.message, kwargs
+    res = solve(arm, T.astype(complex), backend=backend)
+    assert res.status == IKStatus.INVALID_INPUT and "complex" in res.message
+    for kwargs in ({"config": (1.9, 1, -1.5)}, {"q_prev": np.zeros(7) + 0j}):
+        with pytest.raises(IKInputError, match="INVALID_INPUT"):
+            solve_batch(arm, T[None], backend=backend, **kwargs)
+    with pytest.raises(IKInputError, match="complex"):
+        solve_batch(arm, T[None].astype(complex), backend=backend)
+    bad = np.stack([T, np.full((4, 4), np.nan), T])
+    Q, ok, status = solve_batch(arm, bad, return_status=True, backend=backend)
+    assert ok.tolist() == [True, False, True]
+    assert status[1] == IKStatus.INVALID_INPUT and status[0] == IKStatus.OK
+
+
+def test_no_numba_is_honoured_and_backend_explicit():
+    """ARMANGLE_IK_NO_NUMBA=1: backend='auto' runs numpy, backend='numba' says why it cannot."""
+    code = ("import numpy as np\n"
+            "from armangle_ik_ros.kinematics import ArmModel, forward_kinematics, solve\n"
+            "arm = ArmModel.preset('iiwa14')\n"
+            "T = forward_kinematics(arm, np.full(7, 0.3))\n"
+            "r = solve(arm, T)\n"
+            "assert r.ok and r.backend == 'numpy', r\n"
+            "try:\n"
+            "    solve(arm, T, backend='numba')\n"
+            "except RuntimeError as e:\n"
+            "    assert 'ARMANGLE_IK_NO_NUMBA' in str(e)\n"
+            "else:\n"
+            "    raise SystemExit('no error')\n")
+    env = dict(os.environ, ARMANGLE_IK_NO_NUMBA="1")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
