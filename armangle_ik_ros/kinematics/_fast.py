@@ -740,13 +740,15 @@ if AVAILABLE:
         psi wrapped, fallback flags), total = inf if the candidate does not verify."""
         aw, beta, gamma, pos_tol, rot_tol = opts[0], opts[1], opts[2], opts[5], opts[6]
         psi_w = _wrap(psi)
-        flags = joints_one(K, t4, l2, l6, psi_w, True, q)
+        # the joints at the very psi the search scored (wrapping first moves its last bits, and next to
+        # t2 = 0 that can leave the fallback's band)
+        flags = joints_one(K, t4, l2, l6, psi, True, q)
         _resolve_cut(q, lo, hi, qprev, has_prev)
         inside = True
         for j in range(7):
             inside &= lo[j] - LIMIT_TOL_RAD <= q[j] <= hi[j] + LIMIT_TOL_RAD
         if not inside:
-            flags = joints_one(K, t4, l2, l6, psi_w, False, q)
+            flags = joints_one(K, t4, l2, l6, psi, False, q)
             _resolve_cut(q, lo, hi, qprev, has_prev)
         if flags != 0:
             resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev)

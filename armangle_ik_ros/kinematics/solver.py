@@ -258,9 +258,11 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
             psi_prev = None if qp is None else arm_angle_of(pr.K[ap], qp)
             psi, f = global_search(pr.K[ap], pr.theta4[ap], l2, l6, alo, ahi, pr.lo[ap], pr.hi[ap], mid, half,
                                    beta=opts.beta, gamma=opts.gamma, q_prev=qp, psi_prev=psi_prev)
-        psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
-        # Final joints: the well-conditioned form, unless rounding put it a hair outside a limit.
+        # Final joints at the very arm angle the search scored (wrapping first would move its last bits,
+        # and next to t2 = 0 that can leave the fallback's band); the well-conditioned form, unless rounding
+        # put it a hair outside a limit.
         args = (pr.K[ap], pr.theta4[ap], l2, l6, psi[:, None])
+        psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
         lo, hi = pr.lo[ap], pr.hi[ap]
         q, flags = joints_from_coefficients(*args, precise=True, return_flags=True)
         q, flags = resolve_cut(q[:, 0], lo, hi, qp), flags[:, 0]
