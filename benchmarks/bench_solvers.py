@@ -1,5 +1,6 @@
-"""Side-by-side IK benchmark: ours (closed-form arm angle, single and batched) vs TRAC-IK, KDL NR_JL
-and a numpy DLS, in one run on the same targets. Every returned q is re-checked with OUR forward
+"""Side-by-side IK benchmark: ours (closed-form arm angle, single and batched, global search and the paper's
+Algorithm 1) vs TRAC-IK, KDL NR_JL, EAIK at a fixed redundancy (the closed-form speed reference) and a
+numpy DLS, in one run on the same targets. Every returned q is re-checked with OUR forward
 kinematics and joint limits; the solvers' own `ok` claims are reported separately.
 
     .venv/bin/python benchmarks/bench_solvers.py [--n 1000] [--seed 0] [--json out.json]
@@ -28,12 +29,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from armangle_ik_ros.kinematics import ArmModel, forward_kinematics, pose_error
 from armangle_ik_ros.paper_targets import eq57_sphere
-from armangle_ik_ros.peers import PeerResult, PeerUnavailable, solve_dls, solve_kdl, solve_tracik
+from armangle_ik_ros.peers import PeerResult, PeerUnavailable, solve_dls, solve_eaik, solve_kdl, solve_tracik
 
 TOLERANCES = (1e-5, 1e-9)  # the peers' own eps, and the paper's Table 10 threshold
 REFERENCE = "tracik_1e-5"
-TARGETS = {"reachable_success_pct": 100.0, "single_speedup_vs_tracik": 2.0, "batch_poses_per_s": 50_000.0}
-ALL_SOLVERS = ("ours_single", "ours_batch", "tracik_1e-5", "tracik_1e-9", "kdl_nr_jl", "dls")
+CLOSED_FORM_REFERENCE = "eaik_q3_0"
+# Issue 8: median single solve <= 25 us and >= 10x TRAC-IK (eps 1e-5); batch >= 150,000 poses/s (2 cores).
+TARGETS = {"reachable_success_pct": 100.0, "single_speedup_vs_tracik": 10.0, "batch_poses_per_s": 150_000.0,
+           "single_median_us": 25.0}
+ALL_SOLVERS = ("ours_single", "ours_batch", "ours_single_interval", "ours_batch_interval", "eaik_q3_0",
+               "tracik_1e-5", "tracik_1e-9", "kdl_nr_jl", "dls")
 
 
 def _import_ours():
@@ -44,39 +49,97 @@ def _import_ours():
     return solve, solve_batch
 
 
-def solve_ours_single(arm, Ts) -> PeerResult:
+def solve_ours_single(arm, Ts, search: str = "global") -> PeerResult:
     solve, _ = _import_ours()
-    solve(arm, Ts[0])  # warm-up outside the clock (first-call caches); peers' setup is excluded too
+    solve(arm, Ts[0], search=search)  # warm-up outside the clock (first-call caches); peers' setup is excluded
     n = len(Ts)
     q = np.full((n, 7), np.nan)
     ok = np.zeros(n, dtype=bool)
-    t0 = time.perf_counter()
-    results = [solve(arm, T) for T in Ts]
-    seconds = time.perf_counter() - t0
+    per_call = np.empty(n)
+    results = [None] * n
+    clock = time.perf_counter
+    t0 = clock()
+    for i in range(n):
+        t = clock()
+        results[i] = solve(arm, Ts[i], search=search)
+        per_call[i] = clock() - t
+    seconds = clock() - t0
     for i, res in enumerate(results):
         ok[i] = bool(res.ok)
         if res.q is not None:
             q[i] = res.q
     q[~ok] = np.nan
-    return PeerResult("ours single-pose", q, ok, seconds)
+    res = PeerResult(f"ours single-pose ({search})", q, ok, seconds)
+    res.median_us = float(1e6 * np.median(per_call))
+    return res
 
 
-def solve_ours_batch(arm, Ts) -> PeerResult:
+def solve_ours_batch(arm, Ts, search: str = "global") -> PeerResult:
     _, solve_batch = _import_ours()
-    solve_batch(arm, Ts[:2])  # warm-up outside the clock
+    solve_batch(arm, Ts[:2], search=search)  # warm-up outside the clock
     t0 = time.perf_counter()
-    Q, ok = solve_batch(arm, Ts)
+    Q, ok = solve_batch(arm, Ts, search=search)
     seconds = time.perf_counter() - t0
     q = np.array(Q, dtype=float)
     ok = np.asarray(ok, dtype=bool)
     q[~ok] = np.nan
-    return PeerResult("ours batched", q, ok, seconds)
+    return PeerResult(f"ours batched ({search})", q, ok, seconds)
+
+
+def time_breakdown(arm, Ts) -> dict:
+    """Where a single solve's time goes: solve() as a whole against the compiled kernel called directly on
+    the same poses (the difference is solve()'s own Python: validation, options, IKResult), and the
+    kernel's work per pose (feasible arcs, objective and derivative evaluations of the global search)."""
+    from armangle_ik_ros.kinematics import _fast, solve
+    from armangle_ik_ros.kinematics.solver import _ALL_CONFIGS_I64, N_INFO, SolveOptions
+
+    if not _fast.AVAILABLE:
+        return {"skipped": "numba not installed"}
+    opts = SolveOptions()
+    lo, hi = arm.lower_rad.copy(), arm.upper_rad.copy()
+    use = np.ones(8, dtype=bool)
+    zero = np.zeros(7)
+    q = np.empty(7)
+    info = np.zeros(N_INFO)
+    work = np.zeros((len(Ts), 3))
+
+    def kernel(T):
+        info[:] = 0.0
+        _fast.solve_configs(T, arm.geometry_m, lo, hi, arm.mid_rad, arm.half_range_rad, zero, False,
+                            _ALL_CONFIGS_I64, arm.d_m, arm.alpha_rad, opts.packed, use, q, info)
+
+    kernel(Ts[0])
+    solve(arm, Ts[0])
+    best = {}
+    for name, fn in (("kernel", kernel), ("solve", lambda T: solve(arm, T))):
+        times = np.empty(len(Ts))
+        for i, T in enumerate(Ts):
+            t = time.perf_counter()
+            fn(T)
+            times[i] = time.perf_counter() - t
+            if name == "kernel":
+                work[i] = info[[6, 8, 9]]
+        best[name] = float(1e6 * np.median(times))
+    # Python of solve() on a pose it rejects at once (invalid): its fixed cost without any kernel.
+    bad = np.full((4, 4), np.nan)
+    t = time.perf_counter()
+    for _ in range(len(Ts)):
+        solve(arm, bad)
+    best["solve_rejecting_invalid"] = float(1e6 * (time.perf_counter() - t) / len(Ts))
+    return {"median_us_solve": best["solve"], "median_us_kernel": best["kernel"],
+            "python_overhead_us": best["solve"] - best["kernel"],
+            "solve_invalid_pose_us": best["solve_rejecting_invalid"],
+            "arcs_per_pose": float(work[:, 0].mean()), "objective_evals_per_pose": float(work[:, 1].mean()),
+            "derivative_evals_per_pose": float(work[:, 2].mean())}
 
 
 def make_solvers(tracik_timeout_s: float = 0.005, kdl_max_iter: int = 100) -> dict:
     return {
         "ours_single": solve_ours_single,
         "ours_batch": solve_ours_batch,
+        "ours_single_interval": lambda arm, Ts: solve_ours_single(arm, Ts, search="interval"),
+        "ours_batch_interval": lambda arm, Ts: solve_ours_batch(arm, Ts, search="interval"),
+        "eaik_q3_0": lambda arm, Ts: solve_eaik(arm, Ts, q3_rad=0.0),
         "tracik_1e-5": lambda arm, Ts: solve_tracik(arm, Ts, eps=1e-5, timeout_s=tracik_timeout_s),
         "tracik_1e-9": lambda arm, Ts: solve_tracik(arm, Ts, eps=1e-9, timeout_s=tracik_timeout_s),
         "kdl_nr_jl": lambda arm, Ts: solve_kdl(arm, Ts, eps=1e-5, max_iter=kdl_max_iter),
@@ -138,6 +201,7 @@ def evaluate(arm, Ts, res: PeerResult, limit_tol_rad: float = DEFAULT_LIMIT_TOL_
         "max_limit_excess_rad": float(max(m["over"][claimed].max(), 0.0)) if claimed.any() else None,
         "seconds_total": res.seconds_total,
         "ms_per_pose": res.ms_per_pose,
+        "median_us": getattr(res, "median_us", None),
         "poses_per_s": n / res.seconds_total if res.seconds_total > 0 else float("inf"),
         # Error statistics over the poses the solver claims to have solved.
         "pos_err_m": _percentiles(pos[claimed]),
@@ -198,6 +262,8 @@ def run_benchmark(n: int = 1000, seed: int = 0, solvers=None, tracik_timeout_s: 
         rows = {name: rows[name] for name in names if name in rows}
         report["sets"][set_name] = rows
         report["comparison"][set_name] = _compare(rows)
+        if "ours_single" in names:
+            report["comparison"][set_name]["time_breakdown"] = time_breakdown(arm, Ts)
         report["comparison"][set_name]["peer_solved_ours_not"] = _peer_wins(masks)
     report["targets"] = _targets(report)
     return report
@@ -220,6 +286,11 @@ def _compare(rows: dict) -> dict:
     for name, row in rows.items():
         if _ok(row) and _ok(ref) and name != REFERENCE:
             out.setdefault("ms_ratio_vs_tracik", {})[name] = row["ms_per_pose"] / ref["ms_per_pose"]
+    eaik = rows.get(CLOSED_FORM_REFERENCE)
+    if _ok(eaik):
+        for name in ("ours_single", "ours_batch", "ours_single_interval", "ours_batch_interval"):
+            if _ok(rows.get(name)):
+                out.setdefault("ms_ratio_vs_eaik", {})[name] = rows[name]["ms_per_pose"] / eaik["ms_per_pose"]
     return out
 
 
@@ -251,6 +322,10 @@ def _targets(report: dict) -> dict:
     for name in ("ours_single", "ours_batch"):
         if _ok(rows.get(name)):
             t[f"{name}_reachable_{strict}"] = _target(rows[name][strict], TARGETS["reachable_success_pct"])
+    if _ok(rows.get("ours_single")) and rows["ours_single"].get("median_us") is not None:
+        value = rows["ours_single"]["median_us"]
+        t["ours_single_median_us"] = {"value": value, "target": TARGETS["single_median_us"],
+                                      "pass": bool(value <= TARGETS["single_median_us"])}
     if "ours_single_speedup_vs_tracik" in comp:
         t["ours_single_speedup_vs_tracik"] = _target(comp["ours_single_speedup_vs_tracik"],
                                                      TARGETS["single_speedup_vs_tracik"])
@@ -265,7 +340,7 @@ def _environment() -> dict:
     env = {"python": platform.python_version(), "machine": platform.machine(),
            "processor": platform.processor() or "unknown", "cpu_count": os.cpu_count(),
            "numpy": np.__version__}
-    for dist in ("pytracik",):
+    for dist in ("pytracik", "eaik", "numba"):
         try:
             env[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
@@ -316,6 +391,17 @@ def format_report(report: dict) -> str:
                          f"  (speed-up {comp['ours_single_speedup_vs_tracik']:.2f}x)")
         if "ours_batch_poses_per_s" in comp:
             lines.append(f"ours batched: {comp['ours_batch_poses_per_s']:.0f} poses/s")
+        if rows.get("ours_single", {}).get("median_us") is not None:
+            lines.append(f"ours single median {rows['ours_single']['median_us']:.1f} us per solve")
+        for name, ratio in comp.get("ms_ratio_vs_eaik", {}).items():
+            lines.append(f"{name} ms/pose / EAIK fixed-q3 ms/pose = {ratio:.2f}")
+        tb = comp.get("time_breakdown")
+        if tb and "skipped" not in tb:
+            lines.append(f"where the time goes (medians): solve() {tb['median_us_solve']:.1f} us = kernel "
+                         f"{tb['median_us_kernel']:.1f} us + Python {tb['python_overhead_us']:.1f} us (solve() "
+                         f"rejecting an invalid pose: {tb['solve_invalid_pose_us']:.1f} us); per pose "
+                         f"{tb['arcs_per_pose']:.1f} feasible arcs, {tb['objective_evals_per_pose']:.1f} objective "
+                         f"and {tb['derivative_evals_per_pose']:.1f} derivative evaluations")
         wins = {k: v["count"] for k, v in comp.get("peer_solved_ours_not", {}).items() if v["count"]}
         if comp.get("peer_solved_ours_not"):
             lines.append(f"poses a peer solved (ok@{tols[0]:g}) but ours did not: {wins or 'none'}")

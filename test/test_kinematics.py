@@ -219,7 +219,11 @@ def test_full_circle_domain():
     T, cfg, dom = _find(arm, lambda d: d.intervals == [(-math.pi, math.pi)], seed=32, full_circle=False)
     ok, _ = scan_mask(arm, T, cfg, np.linspace(-math.pi, math.pi, 3601))
     assert ok.all()
-    assert dom.arcs == [(-math.pi, math.pi)]
+    # One arc round the whole circle, cut only where a +-180 degree joint would pass +-pi (the seams).
+    assert abs(sum(b - a for a, b in dom.arcs) - 2 * math.pi) < 1e-12
+    assert len(dom.arcs) == max(1, len(dom.seams))
+    if not dom.seams:
+        assert dom.arcs == [(-math.pi, math.pi)]
 
 
 def test_empty_domain_reports_joint_limits(backend):

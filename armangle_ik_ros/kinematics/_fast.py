@@ -12,7 +12,6 @@ import os
 import numpy as np
 
 from .constants import (
-    AXIS_TOL_M,  # noqa: F401  (documented threshold; the kernel uses atan2 for any rho > 0)
     COSINE_ROWS,
     CS2,
     CS6,

@@ -142,7 +142,8 @@ def _wrap(angle):
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def joints_from_coefficients(K, theta4, lambda2, lambda6, psi, precise=True, return_flags=False):
+def joints_from_coefficients(K, theta4, lambda2, lambda6, psi, precise=True,
+                             return_flags=False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Joint angles (P, M, 7) at psi (P, M) for configurations lambda2, lambda6 (P,) (eq. 21-23, 29-31).
 
     precise=True recomputes t1 from the well-conditioned t1 + t3 (and t7 from t5 + t7) where cos t2 > 0
@@ -204,7 +205,7 @@ def arm_angle_of(K, q_rad) -> np.ndarray:
     return np.arctan2(a, b)
 
 
-def split_pair(total_rad, ref_a_rad, ref_b_rad, half_a, half_b):
+def split_pair(total_rad, ref_a_rad, ref_b_rad, half_a, half_b) -> tuple[np.ndarray, np.ndarray]:
     """Split t_a + t_b = total (mod 2 pi) nearest a reference (ref_a, ref_b) in the normalized metric:
     minimizes ((t_a - ref_a)/half_a)^2 + ((t_b - ref_b)/half_b)^2. Used where only the sum is defined
     (t2 = 0 or t6 = 0). Both results wrapped to [-pi, pi]."""

@@ -27,7 +27,8 @@ LAST_ROW_TOL = 1e-9            # max |last row - (0 0 0 1)|
 
 # ---- closed forms -------------------------------------------------------------------------------------
 REACH_TOL = 1e-12        # |cos t4| may exceed 1 by this much (rounding) before the wrist is unreachable
-AXIS_TOL_M = 1e-9        # wrist this close to the base z axis: the arm-angle reference plane is ill-conditioned
+AXIS_TOL_M = 1e-9        # wrist this close to the base z axis: noted (the reference plane is then ill-conditioned)
+ELBOW_STRAIGHT_TOL = 1e-12  # |cos t4| this close to 1: elbow stretched or folded, lambda4 = +-1 coincide
 SHOULDER_TOL_M = 1e-9    # wrist this close to the shoulder: u_SW undefined, no fallback
 SINGULAR_SIN = 1e-10     # |sin t2| or |sin t6| below this: axes 1, 3 (or 5, 7) aligned, use the fallback
 ROOT_TOL = 1e-14         # a sinusoid a sin + b cos + c with hypot(a, b) below this has no roots (constant)

@@ -22,6 +22,7 @@ from . import intervals as iv
 from .arm_angle import joints_from_coefficients
 from .constants import (
     COSINE_ROWS,
+    FULL_CIRCLE_TOL,
     LIMIT_TOL_RAD,
     ROOT_TOL,
     SEAM_TOL_RAD,
@@ -94,7 +95,7 @@ def seam_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
     return np.concatenate(out, axis=1)
 
 
-def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi):
+def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Partition [-pi, pi] at every limit root and classify each piece.
 
     Returns bounds (P, E+1), joint_ok (P, E, 7) and feasible (P, E) for problems P, with E = 33 arcs
@@ -136,7 +137,7 @@ def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi):
     return bounds, joint_ok, feasible
 
 
-def arcs_from_mask(bounds, feasible, seams=None):
+def arcs_from_mask(bounds, feasible, seams=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Connected feasible arcs of every problem, vectorized.
 
     Returns (problem index (Q,), lo (Q,), hi (Q,)); an arc through +-pi is one arc with hi > pi.
@@ -171,7 +172,7 @@ def arcs_from_mask(bounds, feasible, seams=None):
     return sp, lo, hi
 
 
-def split_arcs(sp, lo, hi, seams):
+def split_arcs(sp, lo, hi, seams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cut arcs (problem sp, lo, hi) at the seam angles of their problem (seams (P, S), NaN padded)."""
     out_p, out_lo, out_hi = [], [], []
     for p, a, b in zip(sp.tolist(), lo.tolist(), hi.tolist(), strict=True):
@@ -182,7 +183,7 @@ def split_arcs(sp, lo, hi, seams):
             for rr in (r, r + 2.0 * math.pi, r - 2.0 * math.pi):
                 if a + ZERO_WIDTH_RAD < rr < b - ZERO_WIDTH_RAD:
                     cuts.append(rr)
-        if b - a >= 2.0 * math.pi - 1e-12 and cuts:
+        if b - a >= 2.0 * math.pi - FULL_CIRCLE_TOL and cuts:
             # A full circle cut at c: one arc from c round to c + 2 pi (then cut at the others).
             c0 = min(cuts)
             a, b = c0, c0 + 2.0 * math.pi

@@ -55,7 +55,7 @@ def _within(q, lo, hi):
 _PAIRS = ((0, 2, 1), (4, 6, 2))
 
 
-def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qp=None):
+def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qp=None) -> np.ndarray:
     """Where only t1 + t3 (t5 + t7) is defined (flags bit 1 / 2), choose the split: every split of the sum
     solves the pose, so take the one with the lowest objective within the limits (split_objective_min).
     Rows (Q, 7), limits (Q, 7); returns a new array."""
@@ -66,7 +66,7 @@ def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qp=None):
     return q
 
 
-def split_objective_min(q, flags, lo, hi, mid, half, beta, gamma, qp=None, iters=60):
+def split_objective_min(q, flags, lo, hi, mid, half, beta, gamma, qp=None, iters=60) -> np.ndarray:
     """In place on one joint vector q (7,): for each flagged pair (t_a, t_b) with t_a + t_b = S (mod 2 pi)
     the split minimizing beta ||x|| + gamma ||(q - q_prev)/half||. On a line t_a + t_b = S + 2 pi k the
     objective is convex in t_a; the x term is least at the limits' middle's projection, the q_prev term at
@@ -132,7 +132,7 @@ def search_objective(q, lo, hi, mid, half, beta, gamma, q_prev=None) -> np.ndarr
 
 
 def interval_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, half,
-                    beta=0.5, gamma=1.0, q_prev=None, n=8, eps=1e-9, max_iter=200):
+                    beta=0.5, gamma=1.0, q_prev=None, n=8, eps=1e-9, max_iter=200) -> tuple[np.ndarray, np.ndarray]:
     """Algorithm 1 on Q arcs at once. Arrays are per arc: K (Q,14,3), theta4/lambda (Q,), arc bounds (Q,),
     limits lo/hi (Q,7); mid/half (7,) of the arm; q_prev (Q,7) or None.
 
@@ -203,7 +203,7 @@ def _lift(c, a, b):
 
 
 def global_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, half, beta=0.5, gamma=1.0,
-                  q_prev=None, psi_prev=None, chunk=256):
+                  q_prev=None, psi_prev=None, chunk=256) -> tuple[np.ndarray, np.ndarray]:
     """The global optimum of the search objective on each of Q arcs (numpy reference).
 
     Samples every arc uniformly, at the critical points of every joint (critical_points) and densely graded

@@ -24,6 +24,7 @@ from .arm_angle import (
 )
 from .constants import (
     AXIS_TOL_M,
+    ELBOW_STRAIGHT_TOL,
     LAST_ROW_TOL,
     LIMIT_TOL_RAD,
     ORTHONORMAL_EXACT_TOL,
@@ -399,7 +400,7 @@ def _precheck(arm, T, backend):
         singular = True
     elif rho <= AXIS_TOL_M:
         notes.append(f"wrist {rho:.2g} m from the base z axis: arm-angle reference from atan2 of that offset")
-    if abs(cos_t4) >= 1.0 - 1e-12:
+    if abs(cos_t4) >= 1.0 - ELBOW_STRAIGHT_TOL:
         notes.append("elbow fully stretched or folded: lambda4 = +-1 coincide")
         singular = True
     return None, "", T, notes, singular
@@ -654,7 +655,7 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
         bad_prev = valid & ~np.all(np.isfinite(qp), axis=1)
         code[bad_prev] = 4
         valid &= ~bad_prev
-    singular = (np.hypot(p_sw[:, 0], p_sw[:, 1]) == 0.0) | (np.abs(cos_t4) >= 1.0 - 1e-12)
+    singular = (np.hypot(p_sw[:, 0], p_sw[:, 1]) == 0.0) | (np.abs(cos_t4) >= 1.0 - ELBOW_STRAIGHT_TOL)
     flags = np.zeros(N, dtype=np.int64)
     if backend == "numba" and N:
         own_first = qp is not None and config is None

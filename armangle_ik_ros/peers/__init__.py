@@ -1,5 +1,6 @@
 """Peer IK solvers for the side-by-side benchmark: TRAC-IK (pytracik), KDL NR_JL (system PyKDL in a
-worker process) and our own numpy damped least squares. All are optional except DLS; each raises
+worker process), EAIK at a fixed redundancy (the closed-form speed reference) and our own numpy damped
+least squares. All are optional except DLS; each raises
 PeerUnavailable with an install hint when its library is missing.
 
 Every solver takes (arm, Ts) with Ts (N, 4, 4) base -> flange poses and returns a PeerResult. `ok` is
@@ -53,8 +54,9 @@ def seed_array(arm, seed, n: int) -> np.ndarray:
 
 
 from .dls import solve_dls  # noqa: E402  (after PeerResult: the submodules import it)
+from .eaik import solve_eaik  # noqa: E402
 from .kdl import solve_kdl  # noqa: E402
 from .tracik import solve_tracik  # noqa: E402
 from .urdf import arm_to_urdf  # noqa: E402
 
-__all__ = ["PeerResult", "PeerUnavailable", "arm_to_urdf", "solve_dls", "solve_kdl", "solve_tracik"]
+__all__ = ["PeerResult", "PeerUnavailable", "arm_to_urdf", "solve_dls", "solve_eaik", "solve_kdl", "solve_tracik"]
