@@ -299,3 +299,21 @@ def test_benchmark_cli_writes_json(bench, tmp_path, capsys):
     data = json.loads(out.read_text())
     assert data["config"]["n"] == 4 and "dls" in data["sets"]["paper_sec7_4"]
     assert "iiwa14_reachable" in capsys.readouterr().out
+
+
+# EAIK ----------------------------------------------------------------------------------------------
+def test_eaik_fixed_q3_solves_poses_of_its_plane():
+    """EAIK with joint 3 fixed at 0 solves, by our own FK and limits, poses made with q3 = 0."""
+    pytest.importorskip("eaik")
+    from armangle_ik_ros.peers import solve_eaik
+
+    arm = ArmModel.preset("iiwa14")
+    q = _random_q(arm, 30, 11)
+    q[:, 2] = 0.0
+    T = forward_kinematics(arm, q)
+    res = solve_eaik(arm, T, q3_rad=0.0)
+    assert res.ok.mean() >= 0.9
+    pos, ang = pose_error(T[res.ok], forward_kinematics(arm, res.q[res.ok]))
+    assert pos.max() < 1e-9 and ang.max() < 1e-9
+    assert np.all(np.abs(res.q[res.ok, 2]) < 1e-12)
+    assert arm.within_limits(res.q[res.ok])

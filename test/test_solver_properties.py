@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, Phase, assume, given, settings
 from hypothesis import strategies as st
 
 from armangle_ik_ros.kinematics import (
@@ -30,7 +30,9 @@ PRESETS = ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"]
 ARMS = {name: ArmModel.preset(name) for name in PRESETS}
 BETA, GAMMA = 0.5, 1.0
 GRID = 20001
-SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
+# Derandomized, and no shrinking: one example costs a dense scan (8 x 20001 arm angles), and a failure is
+# reported as drawn (its joints are printed by the assertion).
+SETTINGS = settings(max_examples=20, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 

@@ -176,19 +176,16 @@ def split_arcs(sp, lo, hi, seams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cut arcs (problem sp, lo, hi) at the seam angles of their problem (seams (P, S), NaN padded)."""
     out_p, out_lo, out_hi = [], [], []
     for p, a, b in zip(sp.tolist(), lo.tolist(), hi.tolist(), strict=True):
-        cuts = []
-        for r in seams[p]:
-            if not math.isfinite(r):
-                continue
-            for rr in (r, r + 2.0 * math.pi, r - 2.0 * math.pi):
-                if a + ZERO_WIDTH_RAD < rr < b - ZERO_WIDTH_RAD:
-                    cuts.append(rr)
-        if b - a >= 2.0 * math.pi - FULL_CIRCLE_TOL and cuts:
-            # A full circle cut at c: one arc from c round to c + 2 pi (then cut at the others).
-            c0 = min(cuts)
-            a, b = c0, c0 + 2.0 * math.pi
-            cuts = [c for c in cuts if c > c0 + ZERO_WIDTH_RAD] + [c + 2.0 * math.pi for c in cuts
-                                                                    if c < c0 - ZERO_WIDTH_RAD]
+        finite = [float(r) for r in seams[p] if math.isfinite(r)]
+        if b - a >= 2.0 * math.pi - FULL_CIRCLE_TOL and finite:
+            # A full circle has no ends: cut at its first seam, one arc from there round to there + 2 pi,
+            # then at the others (a seam at psi = +-pi included).
+            ring = sorted({(r + math.pi) % (2.0 * math.pi) - math.pi for r in finite})
+            a, b = ring[0], ring[0] + 2.0 * math.pi
+            cuts = [c for c in ring[1:] if c > a + ZERO_WIDTH_RAD]
+        else:
+            cuts = [rr for r in finite for rr in (r, r + 2.0 * math.pi, r - 2.0 * math.pi)
+                    if a + ZERO_WIDTH_RAD < rr < b - ZERO_WIDTH_RAD]
         edges = [a] + sorted(cuts) + [b]
         for x0, x1 in zip(edges[:-1], edges[1:], strict=True):
             if x1 - x0 > 0.0:
