@@ -246,8 +246,14 @@ def _global_chunk(K, theta4, l2, l6, a, b, lo, hi, mid, half, beta, gamma, q_pre
     idx = np.argpartition(score, k - 1, axis=1)[:, :k]
     rows = np.arange(Q)[:, None]
     ok = np.isfinite(score[rows, idx])
-    i_lo = np.maximum(idx - 1, 0)
-    i_hi = np.minimum(idx + 1, M - 1)
+    # Brackets reach to the nearest *distinct* neighbours (samples clipped to an arc end repeat it).
+    cols = np.arange(M)[None, :]
+    new_val = np.concatenate([np.ones((Q, 1), dtype=bool), psi[:, 1:] != psi[:, :-1]], axis=1)
+    first = np.maximum.accumulate(np.where(new_val, cols, 0), axis=1)
+    last_val = np.concatenate([psi[:, 1:] != psi[:, :-1], np.ones((Q, 1), dtype=bool)], axis=1)
+    last = np.minimum.accumulate(np.where(last_val, cols, M - 1)[:, ::-1], axis=1)[:, ::-1]
+    i_lo = np.maximum(first[rows, idx] - 1, 0)
+    i_hi = np.minimum(last[rows, idx] + 1, M - 1)
     x0 = psi[rows, i_lo]
     x1 = psi[rows, i_hi]
     best_i = np.argmin(f, axis=1)
