@@ -96,6 +96,18 @@ def test_batch_kernel_matches_numpy(name, numpy_path):
     assert_same_answers(arm, Qf, okf, Qr, okr, q_prev=q)
 
 
+def _canonical_arcs(arcs):
+    """Arcs as sorted (lo, hi) with lo in [-pi, pi): the same arc on the circle may be written from either
+    side of +-pi ([6.12, 2pi] is [-0.163, 0])."""
+    out = []
+    for lo, hi in arcs:
+        start = (lo + math.pi) % (2.0 * math.pi) - math.pi
+        if abs(start - math.pi) < 1e-12:
+            start = -math.pi
+        out.append((start, start + (hi - lo)))
+    return sorted(out)
+
+
 @pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"])
 def test_kernel_domain_arcs_match_the_numpy_domain(name):
     """The kernel's per-configuration arcs (shared partition, limit bitmasks, lambda = -1 by symmetry, cut
@@ -120,10 +132,10 @@ def test_kernel_domain_arcs_match_the_numpy_domain(name):
             t4 = _fast.coefficients_one(T, *arm.geometry_m, float(cfg[1]), K)
             n = _fast.domain_arcs(K, t4, float(cfg[0]), float(cfg[2]), lo, hi, arcs_lo, arcs_hi)
             ref = feasible_arm_angles(arm, T, tuple(cfg)).arcs
-            got = sorted(zip(arcs_lo[:n], arcs_hi[:n], strict=True))
-            assert len(got) == len(ref), (cfg, got, ref)
-            np.testing.assert_allclose(np.array(got).reshape(-1, 2), np.array(sorted(ref)).reshape(-1, 2),
-                                       atol=1e-9)
+            got = _canonical_arcs(zip(arcs_lo[:n], arcs_hi[:n], strict=True))
+            want = _canonical_arcs(ref)
+            assert len(got) == len(want), (cfg, got, want)
+            np.testing.assert_allclose(np.array(got).reshape(-1, 2), np.array(want).reshape(-1, 2), atol=1e-9)
             n_compared += n
     assert n_compared > 100  # the poses do have feasible arcs to compare
 
