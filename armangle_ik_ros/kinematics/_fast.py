@@ -39,6 +39,7 @@ from .constants import (
     SN57,
     SUM_ROWS,
     TANGENT_ROWS,
+    TOUCH_TOL,
     ZERO_WIDTH_RAD,
 )
 
@@ -57,7 +58,8 @@ else:
 PI = math.pi
 TWO_PI = 2.0 * math.pi
 MAX_ROOTS = 32
-ARC_CAP = 2 * MAX_ROOTS + 12   # partition pieces (<= 2 MAX_ROOTS + 1) plus up to 8 seam cuts
+N_CUTS = 12                    # seam cuts: 8 +-pi crossings of tangent joints, 4 touching points of t2 / t6
+ARC_CAP = 2 * MAX_ROOTS + N_CUTS + 4   # partition pieces (<= 2 MAX_ROOTS + 1) plus the seam cuts
 
 if AVAILABLE:
 
@@ -273,6 +275,24 @@ if AVAILABLE:
                 return m + 2
         return m
 
+    @njit(cache=True)
+    def _touch_points(K, out, m):
+        """Append to out[m:] the arm angles where t2 or t6 touches 0 or +-pi (see feasibility.touch_roots);
+        returns the new count."""
+        for jj in range(2):
+            row = COSINE_ROWS[jj, 1]
+            ka, kb, kc = K[row, 0], K[row, 1], K[row, 2]
+            R = math.hypot(ka, kb)
+            if R > ROOT_TOL:
+                peak = math.atan2(ka, kb)
+                if abs(abs(kc + R) - 1.0) <= TOUCH_TOL:
+                    out[m] = _wrap(peak)
+                    m += 1
+                if abs(abs(kc - R) - 1.0) <= TOUCH_TOL:
+                    out[m] = _wrap(peak + PI)
+                    m += 1
+        return m
+
     @njit(cache=True, inline="always")
     def _cos_window(lo_j, hi_j, lam):
         """|t| range allowed for t = lam acos(.) within [lo_j, hi_j] (empty if first > second)."""
@@ -292,7 +312,7 @@ if AVAILABLE:
         lambda = +1 value of joint j, bit 7 + j for the lambda = -1 value (see _config_need).
         lambda = -1 joints follow from the +1 ones: atan2(-y, -x) = atan2(y, x) + pi and -acos(.), except
         where the singular fallback fixed t3 = 0 (t5 = 0). Returns the number of pieces E."""
-        roots = np.empty(2 * MAX_ROOTS)
+        roots = np.empty(2 * MAX_ROOTS)  # 16 cosine + 24 tangent roots + 4 touching points
         m = 0
         for jj in range(2):
             j = COSINE_ROWS[jj, 0]
@@ -310,6 +330,7 @@ if AVAILABLE:
                 sl, cl = math.sin(lim), math.cos(lim)
                 m = _add_roots(sl * K[rd, 0] - cl * K[rn, 0], sl * K[rd, 1] - cl * K[rn, 1],
                                sl * K[rd, 2] - cl * K[rn, 2], roots, m)
+        m = _touch_points(K, roots, m)  # joints 1, 3 (5, 7) jump there: a bound of the partition
         bounds[0] = -PI
         bounds[1:m + 1] = np.sort(roots[:m])
         bounds[m + 1] = PI
@@ -588,12 +609,25 @@ if AVAILABLE:
                 q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
 
     @njit(cache=True)
-    def window_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb):
-        joints_one(K, t4, l2, l6, a, False, qa)
-        joints_one(K, t4, l2, l6, b, False, qb)
+    def _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb):
+        """window_bound on a whole arc; also returns the singular-fallback flags at its ends (a's in bits 0-1,
+        b's in bits 2-3), where qa / qb hold the one-sided joints, not the end's own."""
+        fa = joints_one(K, t4, l2, l6, a, False, qa)
+        if fa != 0:
+            joints_one(K, t4, l2, l6, a + SIDE_RAD, False, qa)
+        fb = joints_one(K, t4, l2, l6, b, False, qb)
+        if fb != 0:
+            joints_one(K, t4, l2, l6, b - SIDE_RAD, False, qb)
         _side_fix(K, t4, l2, l6, a, 1.0, qa)
         _side_fix(K, t4, l2, l6, b, -1.0, qb)
-        return bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev, beta, gamma)
+        return (bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev, beta, gamma),
+                fa | (fb << 2))
+
+    @njit(cache=True)
+    def window_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb):
+        """Lower bound of the objective on [a, b]; qa, qb receive the joints the arc continues at its ends
+        (one-sided, SIDE_RAD inside, where an end is a singular point: t2 or t6 = 0)."""
+        return _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb)[0]
 
     @njit(cache=True)
     def search_arc(K, t4, l2, l6, a0, b0, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q,
@@ -764,9 +798,10 @@ if AVAILABLE:
 
     @njit(cache=True)
     def cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n):
-        """Cut arcs where a tangent-type joint whose limits allow both +pi and -pi reaches +-pi (see
-        feasibility.seam_roots): passing there is a 360 degree turn of the real joint. Returns the count."""
-        seams = np.empty(8)
+        """Cut arcs where a joint is discontinuous (see feasibility.seam_roots): where a tangent-type joint whose
+        limits allow both +pi and -pi reaches +-pi (passing there is a 360 degree turn of the real joint), and
+        where t2 or t6 touches 0 or +-pi (joints 1, 3 / 5, 7 jump by pi). Returns the count."""
+        seams = np.empty(N_CUTS)
         ns = 0
         roots = np.empty(2)
         for e in range(4):
@@ -779,6 +814,7 @@ if AVAILABLE:
                 if lam * _row(K, rd, math.sin(roots[i]), math.cos(roots[i])) < 0.0:
                     seams[ns] = roots[i]
                     ns += 1
+        ns = _touch_points(K, seams, ns)
         if ns == 0:
             return n
         for i in range(n):
@@ -1049,6 +1085,7 @@ if AVAILABLE:
         arc_lb = np.empty(cap)
         arc_qa = np.empty((cap, 7))
         arc_qb = np.empty((cap, 7))
+        arc_fl = np.zeros(cap, dtype=np.int64)
         tmp_lo = np.empty(ARC_CAP)
         tmp_hi = np.empty(ARC_CAP)
         n_all = 0
@@ -1077,8 +1114,9 @@ if AVAILABLE:
                 arc_lo[n_all] = tmp_lo[ia]
                 arc_hi[n_all] = tmp_hi[ia]
                 arc_cfg[n_all] = ic
-                arc_lb[n_all] = window_bound(K[bb], t4[bb], l2, l6, spec[bb], tmp_lo[ia], tmp_hi[ia], lo, hi,
-                                             mid, half, qprev, has_prev, beta, gamma, arc_qa[n_all], arc_qb[n_all])
+                arc_lb[n_all], arc_fl[n_all] = _arc_bound(K[bb], t4[bb], l2, l6, spec[bb], tmp_lo[ia], tmp_hi[ia],
+                                                          lo, hi, mid, half, qprev, has_prev, beta, gamma,
+                                                          arc_qa[n_all], arc_qb[n_all])
                 n_all += 1
         out_info[6] = n_all
         out_info[7] = 0
@@ -1087,7 +1125,7 @@ if AVAILABLE:
                               arc_lo, arc_hi, arc_cfg, arc_lb, n_all, q_out, out_info)
         else:
             _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
-                            arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, n_all, q_out, out_info)
+                            arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, n_all, q_out, out_info)
         if out_info[0] >= 0:
             pos, ang, fro = _fk_error(d, alpha, q_out, T)
             out_info[3] = pos
@@ -1144,7 +1182,7 @@ if AVAILABLE:
 
     @njit(cache=True)
     def _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
-                        arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, n_all, q_out, out_info):
+                        arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, n_all, q_out, out_info):
         """Branch and bound over the arcs of all configurations at once, with every joint's exact range as
         the bound: an arc is split at the critical points of its joints (eq. 35 stationary points, cos t2 /
         cos t6 extremes, q_prev's arm angle) into monotone pieces; a piece whose bound cannot beat the best
@@ -1208,14 +1246,24 @@ if AVAILABLE:
                 n_crit[bb] = _critical_points(spec[bb], psi_prev[bb], has_prev, crit[bb])
                 seen[bb] = True
             l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
-            # the arc's ends (joints from window_bound) are candidates
+            # the arc's ends are candidates, scored as _finalize will see them: at a singular end (t2 or
+            # t6 = 0, often a touching point that cuts the arc) with the best split of the sum
             for end in range(2):
-                qe = arc_qa[i] if end == 0 else arc_qb[i]
-                q[:] = qe
-                f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                x = arc_lo[i] if end == 0 else arc_hi[i]
+                flags = (arc_fl[i] >> (2 * end)) & 3
+                if flags == 0:
+                    q[:] = arc_qa[i] if end == 0 else arc_qb[i]
+                else:
+                    joints_sc(K[bb], t4[bb], l2, l6, math.sin(x), math.cos(x), False, q)
+                if flags != 0:
+                    _resolve_cut(q, lo, hi, qprev, has_prev)
+                    resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                    f = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                else:
+                    f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
                 if f < ub:
                     ub = f
-                    n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, arc_lo[i] if end == 0 else arc_hi[i], ic)
+                    n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
             if has_prev:  # q_prev's own arm angle, in closed form
                 x = arc_lo[i] + _wrap(psi_prev[bb] - arc_lo[i] - PI) + PI
                 if x <= arc_hi[i]:
@@ -1397,8 +1445,12 @@ if AVAILABLE:
                 out_info[2] = _arm_angle_of(K[bb], qprev)
                 return
             bb = 0 if configs[ic, 1] > 0 else 1
-            total, psi_w, flags = _finalize(K[bb], t4[bb], float(configs[ic, 0]), float(configs[ic, 2]), cand_psi[r],
-                                            lo, hi, mid, half, qprev, has_prev, T, d, alpha, opts, q)
+            l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
+            total, psi_w, flags = _finalize(K[bb], t4[bb], l2, l6, cand_psi[r], lo, hi, mid, half, qprev, has_prev,
+                                            T, d, alpha, opts, q)
+            if total == np.inf:
+                total, psi_w, flags = _end_inside(K[bb], t4[bb], l2, l6, cand_psi[r], ic, arc_lo, arc_hi, arc_cfg,
+                                                  n_all, lo, hi, mid, half, qprev, has_prev, T, d, alpha, opts, q)
             if total < np.inf:
                 q_out[:] = q
                 out_info[0] = ic
@@ -1407,6 +1459,28 @@ if AVAILABLE:
                 out_info[5] = flags
                 return
             out_info[7] += 1
+
+    @njit(cache=True)
+    def _end_inside(K, t4, l2, l6, psi, ic, arc_lo, arc_hi, arc_cfg, n_all, lo, hi, mid, half, qprev, has_prev, Td,
+                    d, alpha, opts, q):
+        """An arc end (a joint exactly on a limit) that _finalize rejects because rounding put that joint a hair
+        beyond the limit: the nearest arm angle inside the arc that verifies, stepping in from 4 ulp by
+        factors of 4 up to 1e-9 rad (the objective moves by its slope times the step). Returns _finalize's
+        triple; total = inf if psi is no arc end or nothing within 1e-9 rad verifies."""
+        dirn = 0.0
+        width = 0.0
+        for i in range(n_all):
+            if arc_cfg[i] == ic and (arc_lo[i] == psi or arc_hi[i] == psi):
+                dirn = 1.0 if arc_lo[i] == psi else -1.0
+                width = arc_hi[i] - arc_lo[i]
+        step = 4.0 * 2.220446049250313e-16 * max(1.0, abs(psi))
+        while dirn != 0.0 and step <= 1e-9 and step < 0.5 * width:
+            total, psi_w, flags = _finalize(K, t4, l2, l6, psi + dirn * step, lo, hi, mid, half, qprev, has_prev, Td,
+                                            d, alpha, opts, q)
+            if total < np.inf:
+                return total, psi_w, flags
+            step *= 4.0
+        return np.inf, _wrap(psi), 0
 
     @njit(cache=True, parallel=True, nogil=True)
     def solve_batch_kernel(Ts, valid, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts,

@@ -43,6 +43,10 @@ CUT_TOL_RAD = 1e-9       # a tangent joint this close to +-pi is at its atan2 cu
 # Limits within this of +-pi allow both +pi and -pi: such a joint would pass the +-pi seam (a 360 degree
 # turn of the real joint), so arcs are split where it reaches +-pi.
 SEAM_TOL_RAD = 1e-9
+# Where cos t2 (cos t6) reaches +-1 at an extreme of its sinusoid, t2 (t6) touches 0 or +-pi: joints 1 and 3
+# (5 and 7) jump by pi there inside one configuration (only their sum or difference is continuous). An
+# extreme within this of +-1 (|sin t| <= 1.4e-6) is such a touching point: a partition bound and an arc cut.
+TOUCH_TOL = 1e-12
 
 # Search codes (SolveOptions.search), as the kernel reads them from the packed options.
 SEARCH_CODES = {"global": 0, "interval": 1}

@@ -28,6 +28,7 @@ from .constants import (
     SEAM_TOL_RAD,
     SUM_ROWS,
     TANGENT_ROWS,
+    TOUCH_TOL,
     ZERO_WIDTH_RAD,
 )
 
@@ -59,8 +60,24 @@ def cosine_bounds(lo, hi, lam) -> tuple[np.ndarray, np.ndarray]:
     return z_lo, z_hi
 
 
+def touch_roots(K) -> np.ndarray:
+    """Arm angles (P, 4) where t2 or t6 touches 0 or +-pi (cos t2 / cos t6 at an extreme within TOUCH_TOL of
+    +-1), NaN where not: there joints 1 and 3 (5 and 7) jump by pi, so a domain's pieces that meet there are
+    two arcs, not one (see seam_roots). The same for every lambda2, lambda6."""
+    out = []
+    for _, row in _COSINE:
+        ka, kb, kc = K[:, row, 0], K[:, row, 1], K[:, row, 2]
+        R = np.hypot(ka, kb)
+        peak = np.arctan2(ka, kb)  # ka sin + kb cos = R cos(psi - peak)
+        for x, v in ((peak, kc + R), (peak + math.pi, kc - R)):
+            touch = (np.abs(np.abs(v) - 1.0) <= TOUCH_TOL) & (R > ROOT_TOL)
+            out.append(np.where(touch, (x + math.pi) % (2.0 * math.pi) - math.pi, np.nan))
+    return np.stack(out, axis=1)
+
+
 def limit_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
-    """All arm angles (P, 32) where some joint reaches a limit (NaN for roots that do not exist)."""
+    """All arm angles (P, 36) where some joint reaches a limit, or jumps at a touching point (touch_roots)
+    (NaN for roots that do not exist)."""
     eqs = []
     for j, row in _COSINE:
         lam = lambda2 if j == 1 else lambda6
@@ -76,14 +93,17 @@ def limit_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
     A = np.stack([e[0] for e in eqs], axis=1)
     B = np.stack([e[1] for e in eqs], axis=1)
     C = np.stack([e[2] for e in eqs], axis=1)
-    return trig_roots(A, B, C).reshape(K.shape[0], -1)
+    return np.concatenate([trig_roots(A, B, C).reshape(K.shape[0], -1), touch_roots(K)], axis=1)
 
 
 def seam_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
-    """Arm angles (P, 8) where a tangent-type joint whose limits allow both +pi and -pi reaches +-pi
-    (NaN where none). There the joint would jump by 2 pi, i.e. turn 360 degrees: a limit, not a path.
-
-    t = atan2(lam f_n, lam f_d) is at +-pi where f_n = 0 and lam f_d < 0.
+    """Arm angles (P, 12) where a joint of the configuration is discontinuous (NaN padded); arcs are cut
+    there. One rule for both back ends: pieces of a domain that meet at an arm angle are one arc only if
+    every joint is continuous there. Between limit roots the closed forms are continuous except
+    - where a tangent-type joint whose limits allow both +pi and -pi reaches +-pi: it would jump by 2 pi,
+      i.e. turn 360 degrees (a limit, not a path); t = atan2(lam f_n, lam f_d) is at +-pi where f_n = 0
+      and lam f_d < 0;
+    - where t2 or t6 touches 0 or +-pi (touch_roots): joints 1, 3 (5, 7) jump by pi.
     """
     out = []
     for j, rn, rd in _TANGENT:
@@ -92,13 +112,14 @@ def seam_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
         r = trig_roots(K[:, rn, 0], K[:, rn, 1], K[:, rn, 2])
         fd = K[:, rd, 0, None] * np.sin(r) + K[:, rd, 1, None] * np.cos(r) + K[:, rd, 2, None]
         out.append(np.where(both[:, None] & (lam[:, None] * fd < 0.0), r, np.nan))
+    out.append(touch_roots(K))
     return np.concatenate(out, axis=1)
 
 
 def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Partition [-pi, pi] at every limit root and classify each piece.
 
-    Returns bounds (P, E+1), joint_ok (P, E, 7) and feasible (P, E) for problems P, with E = 33 arcs
+    Returns bounds (P, E+1), joint_ok (P, E, 7) and feasible (P, E) for problems P, with E = 37 arcs
     (zero-width padding where roots are missing).
     """
     P = K.shape[0]
@@ -186,7 +207,12 @@ def split_arcs(sp, lo, hi, seams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         else:
             cuts = [rr for r in finite for rr in (r, r + 2.0 * math.pi, r - 2.0 * math.pi)
                     if a + ZERO_WIDTH_RAD < rr < b - ZERO_WIDTH_RAD]
-        edges = [a] + sorted(cuts) + [b]
+        # as the kernel: each cut more than ZERO_WIDTH_RAD beyond the last edge and short of the end
+        edges = [a]
+        for c in sorted(cuts):
+            if edges[-1] + ZERO_WIDTH_RAD < c < b - ZERO_WIDTH_RAD:
+                edges.append(c)
+        edges.append(b)
         for x0, x1 in zip(edges[:-1], edges[1:], strict=True):
             if x1 - x0 > 0.0:
                 out_p.append(p)
@@ -211,9 +237,10 @@ class FeasibleDomain:
     intervals: the combined domain, sorted disjoint (lo, hi) in rad within [-pi, pi];
     per_joint[j]: the same for joint j alone (j = 0..6 for joints 1..7);
     arcs: the connected pieces of the combined domain (a piece through +-pi is one arc, hi > pi), cut where
-    a joint with +-180 degree limits would pass +-pi (seams): one arc is one continuous joint motion;
+    a joint is discontinuous (seams): one arc is one continuous joint motion;
     kinds[j]: 'cosine', 'tangent-monotonic', 'tangent-periodic' or 'constant' (joint 4);
-    seams: the arm angles (rad) inside the domain where such a joint reaches +-pi.
+    seams: the arm angles (rad) inside the domain where a joint is discontinuous: a joint with +-180 degree
+    limits reaches +-pi, or t2 / t6 touches 0 or +-pi (joints 1, 3 / 5, 7 jump by pi) (see seam_roots).
     """
 
     config: tuple
