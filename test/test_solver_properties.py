@@ -233,6 +233,42 @@ def test_arcs_never_pass_a_joint_through_pi(backend):
     assert n_seams > 0, "the draw should meet some seams"
 
 
+@pytest.mark.parametrize("name", ["iiwa14", "humanoid_sec7_3"])
+def test_arcs_are_cut_where_theta2_or_theta6_touches_zero(name):
+    """Where t2 (t6) touches 0 joints 1 and 3 (5 and 7) jump by pi inside one configuration: no arc of
+    either back end (numpy domain, kernel arcs) contains such a point. Poses with t2 = 0 / t6 = 0 exactly;
+    dense samples along every arc show no jump of a tangent-type joint."""
+    from armangle_ik_ros.kinematics import _fast
+
+    arm = ARMS[name]
+    rng = np.random.default_rng(63)
+    q_all = rng.uniform(arm.lower_rad, arm.upper_rad, (24, 7))
+    q_all[:8, 1] = 0.0
+    q_all[8:16, 5] = 0.0
+    q_all[16:, [1, 5]] = 0.0
+    K = np.empty((14, 3))
+    lo_a, hi_a = np.empty(_fast.ARC_CAP), np.empty(_fast.ARC_CAP)
+    n_cut = 0
+    for q in q_all:
+        T = forward_kinematics(arm, q)
+        for cfg in ALL_CONFIGS:
+            dom = feasible_arm_angles(arm, T, cfg)
+            n_cut += len(dom.seams)
+            arcs = [("numpy", dom.arcs)]
+            if _fast.AVAILABLE:
+                t4 = _fast.coefficients_one(T, *arm.geometry_m, float(cfg[1]), K)
+                n = _fast.domain_arcs(K, t4, float(cfg[0]), float(cfg[2]), arm.lower_rad.copy(),
+                                      arm.upper_rad.copy(), lo_a, hi_a)
+                arcs.append(("numba", list(zip(lo_a[:n].tolist(), hi_a[:n].tolist(), strict=True))))
+            for which, pieces in arcs:
+                for a, b in pieces:
+                    p = np.linspace(a, b, 2001)[1:-1]
+                    Q = joints_at(arm, T, (p + math.pi) % (2 * math.pi) - math.pi, cfg)
+                    jump = np.max(np.abs(np.diff(Q[:, [0, 2, 4, 6]], axis=0)))
+                    assert jump < 1.0, (which, q.tolist(), cfg, a, b, jump)
+    assert n_cut > 0, "the draw should meet touching points inside domains"
+
+
 def test_kernel_arcs_are_cut_at_seams():
     from armangle_ik_ros.kinematics import _fast
 
