@@ -157,6 +157,28 @@ def test_issue_examples(backend):
     assert res.ok and np.max(np.abs(res.q - q)) <= 1e-9
 
 
+@pytest.mark.parametrize("q0", [
+    # theta2 = 0 on a domain's touching point, which is then an arc end (check_optimum, paper_sec7_1, seed 0)
+    [-0.22062129349283, -0.0, 1.995800707075483, 1.8276793034962817, -0.9007384576034221, -0.723079063797298,
+     1.5210343544682483],
+    # theta6 = 0 (check_optimum, iiwa14, 1000 poses, seed 0)
+    [1.0762977229324804, -0.4099062165384606, -0.045920376007315244, 0.7191890327134831, -0.7654850869682148,
+     -0.0, 2.835707001166889],
+])
+def test_singular_arc_end_is_solved_with_the_best_split(q0, backend):
+    """The best answer sits at a singular arc end (t2 = 0 or t6 = 0, where the arc is cut): it must verify
+    (the split of the sum from the well-conditioned t2, not acos's 1e-8) and beat the scan, on both back
+    ends; before, the numpy back end returned a false JOINT_LIMITS here and the kernel an answer 2 % worse."""
+    name = "paper_sec7_1" if q0[1] == 0.0 else "iiwa14"
+    arm = ARMS[name]
+    T = forward_kinematics(arm, np.array(q0))
+    res = solve(arm, T, backend=backend)
+    assert res.ok and res.status == IKStatus.SINGULAR, res
+    assert_solution(arm, T, res.q)
+    best, _ = scan(arm, T, searched(arm, T, None))
+    assert float(objective(arm, res.q)) <= best + 1e-9
+
+
 @pytest.mark.parametrize("pair", [(1, 0, 2), (5, 4, 6)])
 def test_singular_fallback_splits_the_sum_like_q_prev(pair, backend):
     """At theta2 = 0 (theta6 = 0) only theta1 + theta3 (theta5 + theta7) is defined: with q_prev the answer

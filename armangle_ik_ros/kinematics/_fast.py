@@ -780,7 +780,9 @@ if AVAILABLE:
         inside = True
         for j in range(7):
             inside &= lo[j] - LIMIT_TOL_RAD <= q[j] <= hi[j] + LIMIT_TOL_RAD
-        if not inside:
+        if not inside and flags == 0:
+            # (not at a singular point: there the plain form's acos puts t2 ~ 1e-8 off 0, and the split
+            # below, moved along that error, would fail the FK check; the split finds the limits itself)
             flags = joints_one(K, t4, l2, l6, psi, False, q)
             _resolve_cut(q, lo, hi, qprev, has_prev)
         if flags != 0:

@@ -268,7 +268,9 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
         q, flags = joints_from_coefficients(*args, precise=True, return_flags=True)
         q, flags = resolve_cut(q[:, 0], lo, hi, qp), flags[:, 0]
         q_plain = resolve_cut(joints_from_coefficients(*args, precise=False)[:, 0], lo, hi, qp)
-        q = np.where(_within(q, lo, hi)[:, None], q, q_plain)
+        # not at a singular point: there the plain form's acos puts t2 ~ 1e-8 off 0, and the split (which
+        # finds the limits itself) moved along that error would fail the FK check
+        q = np.where((_within(q, lo, hi) | (flags != 0))[:, None], q, q_plain)
         if np.any(flags):
             q = resplit_singular(q, flags, lo, hi, mid, half, opts.beta, opts.gamma, qp)
         inside = _within(q, lo, hi)
