@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from armangle_ik_ros.kinematics import (
@@ -103,12 +103,17 @@ def scan_mask(arm, T, cfg, psi, lower=None, upper=None):
     return np.all((Q >= lo) & (Q <= hi), axis=1), Q
 
 
-def assert_domain_matches_scan(dom_intervals, scan_ok, psi):
+def assert_domain_matches_scan(dom_intervals, scan_ok, psi, seams=()):
+    """The domain and the scan agree except within one scan step of an interval end, or of a seam: at a
+    touching point (t2 or t6 = 0 at an isolated arm angle) the scan's joints_at takes the fallback split
+    t3 = 0 (t5 = 0), one of the many splits that solve the pose, while the domain holds the point feasible
+    when its neighbours are (their one-sided limits are feasible splits)."""
     in_dom = iv.contains_array(dom_intervals, psi)
     bad = np.nonzero(in_dom != scan_ok)[0]
     if len(bad) == 0:
         return
-    edges = np.array([e for lo, hi in dom_intervals for e in (lo, hi) if abs(abs(e) - math.pi) > 1e-12])
+    edges = np.array([e for lo, hi in dom_intervals for e in (lo, hi) if abs(abs(e) - math.pi) > 1e-12]
+                     + list(seams))
     assert len(edges) > 0, f"domain {dom_intervals} disagrees with the scan at {psi[bad][:5]}"
     dist = np.min(np.abs(psi[bad][:, None] - edges[None, :]), axis=1)
     assert np.all(dist <= SCAN_STEP_RAD), (dom_intervals, psi[bad][dist > SCAN_STEP_RAD][:5])
@@ -127,7 +132,7 @@ def test_domains_match_dense_scan_on_1000_poses_x_8_configs(name):
         for cfg in ALL_CONFIGS:
             dom = feasible_arm_angles(arm, T, cfg)
             ok, Q = scan_mask(arm, T, cfg, psi)
-            assert_domain_matches_scan(dom.intervals, ok, psi)
+            assert_domain_matches_scan(dom.intervals, ok, psi, dom.seams)
             for j in range(7):
                 okj = (Q[:, j] >= arm.lower_rad[j]) & (Q[:, j] <= arm.upper_rad[j])
                 assert_domain_matches_scan(dom.per_joint[j], okj, psi)
@@ -142,12 +147,14 @@ def test_domains_match_dense_scan_on_1000_poses_x_8_configs(name):
 @given(q=st.lists(st.floats(-math.pi, math.pi), min_size=7, max_size=7),
        cfg=st.sampled_from([tuple(int(c) for c in cfg) for cfg in ALL_CONFIGS]),
        name=st.sampled_from(PRESETS))
+@example(q=[0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0], cfg=(1, 1, 1), name="iiwa14")  # t2 = t6 = 0 at psi = 0
 def test_domain_matches_scan_property(q, cfg, name):
     arm = arm_of(name)
     T = forward_kinematics(arm, np.array(q))
     psi = np.linspace(-math.pi, math.pi, 3601)
     ok, _ = scan_mask(arm, T, cfg, psi)
-    assert_domain_matches_scan(feasible_arm_angles(arm, T, cfg).intervals, ok, psi)
+    dom = feasible_arm_angles(arm, T, cfg)
+    assert_domain_matches_scan(dom.intervals, ok, psi, dom.seams)
 
 
 def test_velocity_windows_are_domains_too():

@@ -25,6 +25,7 @@ NO_ROSDEP_KEY = {"ruckig": "ruckig>=", "toppra": "toppra>="}
 OPTIONAL = {
     "numba": "optional solver accelerator (pip extra 'fast'); the numpy path runs without it",
     "pytracik": "peer solver for benchmarks and `armangle-ik reproduce` only (test requirement)",
+    "eaik": "closed-form speed reference for benchmarks/bench_solvers.py only (test requirement)",
     "PyKDL": "peer solver (Debian python3-pykdl) for benchmarks only, used from the system python3",
 }
 # Declared, though not imported by name.
