@@ -1,5 +1,6 @@
-"""Redundancy resolution: the normalized objective (eq. 46-47, plus a minimum-joint-change term) and the
-derivative-free interval search of Algorithm 1, run on every feasible arc of every problem at once.
+"""Redundancy resolution: the normalized objective (eq. 46-47, plus a minimum-joint-change term), the global
+search of the numpy reference, and the derivative-free interval search of Algorithm 1 (search="interval"),
+run on every feasible arc of every problem at once.
 
 Inside the search the objective is f(psi) = beta ||x(psi)|| + gamma ||(q(psi) - q_prev) / half_range||.
 The pose term alpha ||T_d - T(psi)|| of eq. 47 is added when the arcs' optima are compared (solver.py),
@@ -8,22 +9,23 @@ term cannot move the optimum, while it would cost a forward kinematics per sampl
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .arm_angle import joints_from_coefficients
-from .feasibility import LIMIT_TOL_RAD
+from .constants import COSINE_ROWS, CUT_TOL_RAD, FULL_CIRCLE_TOL, LIMIT_TOL_RAD, TANGENT_JOINTS, TANGENT_ROWS
 
 
-def normalized_joints(q, mid, half):
+def normalized_joints(q, mid, half) -> np.ndarray:
     """Eq. 46: x_i = (q_i - mid_i) / half_range_i, in [-1, 1] within the limits."""
     return (q - mid) / half
 
 
-CUT_TOL_RAD = 1e-9
-_TANGENT_JOINTS = np.array([True, False, True, False, True, False, True])
+_TANGENT_JOINTS = TANGENT_JOINTS
 
 
-def resolve_cut(q, lo, hi, q_prev=None):
+def resolve_cut(q, lo, hi, q_prev=None) -> np.ndarray:
     """A tangent-type joint at the atan2 cut (|t| = pi) whose limits allow both +pi and -pi has two joint
     values for one physical angle; take the one nearer q_prev (else +pi), so that the answer does not hang
     on the sign of a rounding error. Arrays broadcast over the last axis (7)."""
@@ -36,7 +38,88 @@ def resolve_cut(q, lo, hi, q_prev=None):
     return np.where(near & alt_ok & pick, alt, q)
 
 
-def search_objective(q, lo, hi, mid, half, beta, gamma, q_prev=None):
+def _objective_of(q, mid, half, beta, gamma, qp):
+    x = (q - mid) / half
+    f = beta * np.sqrt(np.sum(x * x, axis=-1))
+    if qp is not None and gamma != 0.0:
+        dx = (q - qp) / half
+        f = f + gamma * np.sqrt(np.sum(dx * dx, axis=-1))
+    return f
+
+
+def _within(q, lo, hi):
+    return np.all((q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD), axis=-1)
+
+
+# Joint pairs of the singular fallback: (first, second, flag bit): t1 + t3 (bit 1), t5 + t7 (bit 2).
+_PAIRS = ((0, 2, 1), (4, 6, 2))
+
+
+def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qp=None) -> np.ndarray:
+    """Where only t1 + t3 (t5 + t7) is defined (flags bit 1 / 2), choose the split: every split of the sum
+    solves the pose, so take the one with the lowest objective within the limits (split_objective_min).
+    Rows (Q, 7), limits (Q, 7); returns a new array."""
+    q = np.array(q, dtype=float)
+    for i in np.nonzero(flags)[0]:
+        split_objective_min(q[i], int(flags[i]), lo[i], hi[i], mid, half, beta, gamma,
+                            None if qp is None else qp[i])
+    return q
+
+
+def split_objective_min(q, flags, lo, hi, mid, half, beta, gamma, qp=None, iters=60) -> np.ndarray:
+    """In place on one joint vector q (7,): for each flagged pair (t_a, t_b) with t_a + t_b = S (mod 2 pi)
+    the split minimizing beta ||x|| + gamma ||(q - q_prev)/half||. On a line t_a + t_b = S + 2 pi k the
+    objective is convex in t_a; the x term is least at the limits' middle's projection, the q_prev term at
+    q_prev's, so the minimum lies between the two (clipped to the limits): golden section there. The
+    fallback's own split (t3 = 0 / t5 = 0) is kept if nothing beats it."""
+    for ia, ib, bit in _PAIRS:
+        if not flags & bit:
+            continue
+        best = q.copy()
+        f_best = float(_objective_of(q, mid, half, beta, gamma, qp)) if _within(q, lo, hi) else math.inf
+        total_w = float(_wrap_scalar(q[ia] + q[ib]))
+        wa = half[ia] ** 2 / (half[ia] ** 2 + half[ib] ** 2)
+        for k in (-1, 0, 1):
+            total = total_w + 2.0 * math.pi * k
+            s_lo = max(lo[ia], total - hi[ib])
+            s_hi = min(hi[ia], total - lo[ib])
+            if s_lo > s_hi:
+                continue
+            s_mid = min(max(mid[ia] + wa * (total - mid[ia] - mid[ib]), s_lo), s_hi)
+            s_prev = s_mid if qp is None else min(max(qp[ia] + wa * (total - qp[ia] - qp[ib]), s_lo), s_hi)
+            c = q.copy()
+
+            def f_at(s_a, c=c, total=total, ia=ia, ib=ib):
+                c[ia], c[ib] = s_a, total - s_a
+                return float(_objective_of(c, mid, half, beta, gamma, qp))
+
+            a, b = min(s_mid, s_prev), max(s_mid, s_prev)
+            g = (math.sqrt(5.0) - 1.0) / 2.0
+            x1, x2 = b - g * (b - a), a + g * (b - a)
+            f1, f2 = f_at(x1), f_at(x2)
+            for _ in range(iters if b > a else 0):
+                if f1 <= f2:
+                    b, x2, f2 = x2, x1, f1
+                    x1 = b - g * (b - a)
+                    f1 = f_at(x1)
+                else:
+                    a, x1, f1 = x1, x2, f2
+                    x2 = a + g * (b - a)
+                    f2 = f_at(x2)
+            for s_a in (s_mid, s_prev, x1 if f1 <= f2 else x2):
+                f = f_at(s_a)
+                if f < f_best:
+                    f_best = f
+                    best = c.copy()
+        q[:] = best
+    return q
+
+
+def _wrap_scalar(x):
+    return (x + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def search_objective(q, lo, hi, mid, half, beta, gamma, q_prev=None) -> np.ndarray:
     """Objective at joint vectors q (Q, M, 7); +inf where a joint leaves [lo, hi] of its problem."""
     q = resolve_cut(q, lo[:, None, :], hi[:, None, :], None if q_prev is None else q_prev[:, None, :])
     x = normalized_joints(q, mid, half)
@@ -49,7 +132,7 @@ def search_objective(q, lo, hi, mid, half, beta, gamma, q_prev=None):
 
 
 def interval_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, half,
-                    beta=0.5, gamma=1.0, q_prev=None, n=8, eps=1e-9, max_iter=200):
+                    beta=0.5, gamma=1.0, q_prev=None, n=8, eps=1e-9, max_iter=200) -> tuple[np.ndarray, np.ndarray]:
     """Algorithm 1 on Q arcs at once. Arrays are per arc: K (Q,14,3), theta4/lambda (Q,), arc bounds (Q,),
     limits lo/hi (Q,7); mid/half (7,) of the arm; q_prev (Q,7) or None.
 
@@ -65,7 +148,7 @@ def interval_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, ha
     psi_opt = 0.5 * (a + b)
     f_opt = np.full(a.shape, np.inf)
     active = np.ones(a.shape, dtype=bool)
-    full = (arc_hi - arc_lo) >= 2.0 * np.pi - 1e-12
+    full = (arc_hi - arc_lo) >= 2.0 * np.pi - FULL_CIRCLE_TOL
     for _ in range(max_iter):
         h = (b - a) / (n - 1)
         psi = a[:, None] + h[:, None] * steps
@@ -83,3 +166,144 @@ def interval_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, ha
         a = np.where(active, np.where(full, psi_opt - h, np.maximum(psi_opt - h, arc_lo)), a)
         b = np.where(active, np.where(full, psi_opt + h, np.minimum(psi_opt + h, arc_hi)), b)
     return psi_opt, f_opt
+
+
+# ---- global search (numpy reference) ------------------------------------------------------------------
+# Offsets of the graded samples around the points where narrow dips hide: 4^-1 .. 4^-20 rad (down to 1e-12).
+_GRADED = 4.0 ** -np.arange(1, 21)
+_N_UNIFORM = 96
+_N_REFINE = 4          # discrete local minima refined per arc
+_GOLDEN_ITERS = 72     # 0.618^72 ~ 1e-15 of the bracket
+
+
+def critical_points(K) -> np.ndarray:
+    """Per problem (P, 12) the arm angles where a joint is stationary: eq. 35's two roots for each
+    tangent-type joint (1, 3, 5, 7) and the extremes of the cos t2 / cos t6 sinusoids, where t2 (t6) is
+    stationary and joints 1, 3 (5, 7) swing fastest (NaN where none)."""
+    from .feasibility import trig_roots
+
+    out = []
+    for _, rn, rd in TANGENT_ROWS:
+        an, bn, cn = K[:, rn, 0], K[:, rn, 1], K[:, rn, 2]
+        ad, bd, cd = K[:, rd, 0], K[:, rd, 1], K[:, rd, 2]
+        out.append(trig_roots(bd * cn - bn * cd, an * cd - ad * cn, an * bd - ad * bn))
+    for _, row in COSINE_ROWS:
+        peak = np.arctan2(K[:, row, 0], K[:, row, 1])
+        out.append(np.stack([peak, peak + math.pi], axis=1))
+    return (np.concatenate(out, axis=1) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _lift(c, a, b):
+    """Representative of angles c (Q, M) nearest the arcs [a, b] (Q,), as c + 2 pi k."""
+    two_pi = 2.0 * math.pi
+    x = a[:, None] + np.mod(c - a[:, None], two_pi)           # in [a, a + 2 pi)
+    above = x - b[:, None]
+    below = a[:, None] + two_pi - x
+    return np.where((x > b[:, None]) & (below < above), x - two_pi, x)
+
+
+def global_search(K, theta4, lambda2, lambda6, arc_lo, arc_hi, lo, hi, mid, half, beta=0.5, gamma=1.0,
+                  q_prev=None, psi_prev=None, chunk=256) -> tuple[np.ndarray, np.ndarray]:
+    """The global optimum of the search objective on each of Q arcs (numpy reference).
+
+    Samples every arc uniformly, at the critical points of every joint (critical_points) and densely graded
+    (4^-k rad, k = 1..20) around the cos t2 / cos t6 extremes and q_prev's own arm angle psi_prev (Q,),
+    where narrow dips hide; then refines the best discrete local minima by golden section to rounding.
+    The compiled kernel finds the same optimum by branch and bound instead (test_solver_backends.py holds
+    the two to the same answers). Returns psi_opt (Q,), f_opt (Q,) (+inf where nothing is feasible).
+    """
+    Q = len(arc_lo)
+    psi_out = np.full(Q, np.nan)
+    f_out = np.full(Q, np.inf)
+    for s0 in range(0, Q, chunk):
+        sl = slice(s0, min(Q, s0 + chunk))
+        psi_out[sl], f_out[sl] = _global_chunk(
+            K[sl], theta4[sl], lambda2[sl], lambda6[sl], arc_lo[sl], arc_hi[sl], lo[sl], hi[sl], mid, half,
+            beta, gamma, None if q_prev is None else q_prev[sl], None if psi_prev is None else psi_prev[sl])
+    return psi_out, f_out
+
+
+def _global_chunk(K, theta4, l2, l6, a, b, lo, hi, mid, half, beta, gamma, q_prev, psi_prev):
+    Q = len(a)
+    centers = critical_points(K)
+    dips = centers[:, 8:12]
+    if psi_prev is not None:
+        dips = np.concatenate([dips, psi_prev[:, None]], axis=1)
+    dips = _lift(np.where(np.isfinite(dips), dips, a[:, None]), a, b)
+    graded = (dips[:, :, None] + np.concatenate([_GRADED, -_GRADED, [0.0]])[None, None, :]).reshape(Q, -1)
+    crit = _lift(np.where(np.isfinite(centers[:, :8]), centers[:, :8], a[:, None]), a, b)
+    uniform = a[:, None] + (b - a)[:, None] * np.linspace(0.0, 1.0, _N_UNIFORM)[None, :]
+    psi = np.concatenate([uniform, crit, graded], axis=1)
+    psi = np.sort(np.clip(psi, a[:, None], b[:, None]), axis=1)
+    f = _objective_at(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev)
+    M = psi.shape[1]
+    # Discrete local minima (plateaus of equal samples count once per run), best first.
+    left = np.concatenate([np.full((Q, 1), np.inf), f[:, :-1]], axis=1)
+    right = np.concatenate([f[:, 1:], np.full((Q, 1), np.inf)], axis=1)
+    is_min = np.isfinite(f) & (f <= left) & (f < right)
+    score = np.where(is_min, f, np.inf)
+    k = min(_N_REFINE, M)
+    idx = np.argpartition(score, k - 1, axis=1)[:, :k]
+    rows = np.arange(Q)[:, None]
+    ok = np.isfinite(score[rows, idx])
+    # Brackets reach to the nearest *distinct* neighbours (samples clipped to an arc end repeat it).
+    cols = np.arange(M)[None, :]
+    new_val = np.concatenate([np.ones((Q, 1), dtype=bool), psi[:, 1:] != psi[:, :-1]], axis=1)
+    first = np.maximum.accumulate(np.where(new_val, cols, 0), axis=1)
+    last_val = np.concatenate([psi[:, 1:] != psi[:, :-1], np.ones((Q, 1), dtype=bool)], axis=1)
+    last = np.minimum.accumulate(np.where(last_val, cols, M - 1)[:, ::-1], axis=1)[:, ::-1]
+    i_lo = np.maximum(first[rows, idx] - 1, 0)
+    i_hi = np.minimum(last[rows, idx] + 1, M - 1)
+    x0 = psi[rows, i_lo]
+    x1 = psi[rows, i_hi]
+    best_i = np.argmin(f, axis=1)
+    psi_best = psi[np.arange(Q), best_i]
+    f_best = f[np.arange(Q), best_i]
+    if np.any(ok):
+        px, fx = _golden(K, theta4, l2, l6, x0, x1, lo, hi, mid, half, beta, gamma, q_prev)
+        fx = np.where(ok, fx, np.inf)
+        j = np.argmin(fx, axis=1)
+        fj = fx[np.arange(Q), j]
+        better = fj < f_best
+        psi_best = np.where(better, px[np.arange(Q), j], psi_best)
+        f_best = np.where(better, fj, f_best)
+    return psi_best, f_best
+
+
+def _objective_at(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev):
+    q, flags = joints_from_coefficients(K, theta4, l2, l6, psi, precise=False, return_flags=True)
+    if np.any(flags):  # at a singular point every split of the sum solves the pose: score the best one
+        for i, m in zip(*np.nonzero(flags), strict=True):
+            split_objective_min(q[i, m], int(flags[i, m]), lo[i], hi[i], mid, half, beta, gamma,
+                                None if q_prev is None else q_prev[i])
+    return search_objective(q, lo, hi, mid, half, beta, gamma, q_prev)
+
+
+def _golden(K, theta4, l2, l6, x0, x1, lo, hi, mid, half, beta, gamma, q_prev):
+    """Golden-section minimization on brackets [x0, x1] (Q, R), vectorized; returns (psi, f) (Q, R)."""
+    Q, R = x0.shape
+    rep = np.repeat
+    Kr, t4r, l2r, l6r = rep(K, R, 0), rep(theta4, R), rep(l2, R), rep(l6, R)
+    lor, hir = rep(lo, R, 0), rep(hi, R, 0)
+    qpr = None if q_prev is None else rep(q_prev, R, 0)
+    a = x0.reshape(-1).copy()
+    b = x1.reshape(-1).copy()
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+
+    def f_at(x):
+        return _objective_at(Kr, t4r, l2r, l6r, x[:, None], lor, hir, mid, half, beta, gamma, qpr)[:, 0]
+
+    c = b - g * (b - a)
+    d = a + g * (b - a)
+    fc, fd = f_at(c), f_at(d)
+    for _ in range(_GOLDEN_ITERS):
+        left = fc <= fd
+        b = np.where(left, d, b)
+        a = np.where(left, a, c)
+        new = np.where(left, b - g * (b - a), a + g * (b - a))
+        fn = f_at(new)
+        d, fd, c, fc = (np.where(left, c, new), np.where(left, fc, fn), np.where(left, new, d),
+                        np.where(left, fn, fd))
+    x = np.where(fc <= fd, c, d)
+    fx = np.minimum(fc, fd)
+    return x.reshape(Q, R), fx.reshape(Q, R)
