@@ -10,9 +10,6 @@ import can
 TIMESTAMP_FUTURE_S = 0.1
 TIMESTAMP_PAST_S = 60.0
 
-#: Back ends we document. Any other python-can interface name is passed through unchanged.
-KNOWN_INTERFACES = ("virtual", "socketcan", "pcan", "slcan")
-
 
 def open_bus(interface: str = "virtual", channel: str = "mrj0", bitrate: int = 1_000_000, **kwargs) -> can.BusABC:
     """Return ``can.Bus(interface=..., channel=..., bitrate=..., **kwargs)``.
