@@ -131,15 +131,17 @@ def test_joint_command_carries_the_set_points_on_the_wire(system):
     client.send_pose(node.params.mounting.tool_pose(forward_kinematics(arm, _goal(arm, 2))), frame_id="torso")
     assert wait_for(lambda: client.n_targets() > n, 20.0)
     q_target = np.array(client.targets[-1].position)
+    q_wire_end = np.round(q_target / RAD_PER_MDEG) * RAD_PER_MDEG     # the target in whole counts
+    # Wait for the move's end on the wire itself: a sample one count short is still the ramp.
     assert wait_for(lambda: len(client.wire_commands) > n_wire + 5
-                    and np.max(np.abs(np.array(client.wire_commands[-1].position) - q_target)) <= RAD_PER_MDEG,
+                    and np.max(np.abs(np.array(client.wire_commands[-1].position) - q_wire_end)) <= 1e-12,
                     20.0), (node.bridge.state, node.bridge.last_fault, len(client.wire_commands) - n_wire)
     with client.lock:
         wire = np.array([m.position for m in client.wire_commands[n_wire:]])
     counts = wire / RAD_PER_MDEG                 # zero offsets 0, directions +1: the wire's 0.001 deg counts
     np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
     assert len(np.unique(wire, axis=0)) > 3      # the ramp, not the target alone
-    np.testing.assert_allclose(wire[-1], np.round(q_target / RAD_PER_MDEG) * RAD_PER_MDEG, atol=1e-12)
+    np.testing.assert_allclose(wire[-1], q_wire_end, atol=1e-12)   # and stays there
 
 
 def test_parameters_at_run_time(system):
