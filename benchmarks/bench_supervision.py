@@ -91,15 +91,19 @@ class FailingSendBus(VirtualBus):
 
 
 class Rig:
-    def __init__(self, arm, cfg, sim_kwargs=None, blocking=False, bus_cls=None):
+    def __init__(self, arm, cfg, sim_kwargs=None, blocking=False, bus_cls=None, injector=True):
         self.channel = f"bench-sup-{uuid.uuid4().hex}"
         self.buses = [open_bus("virtual", self.channel)]
         self.sim = MrjSimulator(self.buses[0], arm, **(sim_kwargs or {})).start()
         bus_cls = bus_cls or (BlockingRecvBus if blocking else None)
         bus = bus_cls(self.channel) if bus_cls else open_bus("virtual", self.channel)
         self.buses.append(bus)
-        self.injector = open_bus("virtual", self.channel)
-        self.buses.append(self.injector)
+        # A virtual bus queues every frame for every other bus on the channel: one nobody reads grows without
+        # bound (a 10-minute soak: ~1.7 million frames, and the garbage collector's pauses grew with them into
+        # 100-800 ms stream stalls). Only the fault trials that send frames of their own get one.
+        self.injector = open_bus("virtual", self.channel) if injector else None
+        if injector:
+            self.buses.append(self.injector)
         self.bridge = CanBridge(bus, arm, cfg).start()
 
     def close(self):
@@ -365,7 +369,7 @@ def soak(arm, duration_s: float, cfg: BridgeConfig) -> dict:
     from armangle_ik_ros.motion import time_path
     from armangle_ik_ros.paper_targets import eq54_circle
 
-    rig = Rig(arm, cfg)
+    rig = Rig(arm, cfg, injector=False)
     b = rig.bridge
     faults, refused = Counter(), Counter()
     max_err = np.zeros(7)
