@@ -139,3 +139,54 @@ def test_kernel_domain_arcs_match_the_numpy_domain(name):
             n_compared += n
     assert n_compared > 100  # the poses do have feasible arcs to compare
 
+
+
+@pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"])
+def test_partition_masks_equal_every_piece_evaluated(name):
+    """partition re-evaluates only the joints whose roots bound a piece: its verdicts must be those of
+    evaluating every joint at every piece's midpoint (also at t2 = 0 / t6 = 0 and with narrowed windows)."""
+    from armangle_ik_ros.kinematics.arm_angle import joints_from_coefficients
+
+    arm = ArmModel.preset(name)
+    rng = np.random.default_rng(57)
+    q = rng.uniform(arm.lower_rad, arm.upper_rad, (150, 7))
+    q[40:60, 1] = 0.0
+    q[60:80, 5] = 0.0
+    q[80:100, [1, 5]] = 0.0
+    Ts = forward_kinematics(arm, q)
+    bounds = np.empty(_fast.ARC_CAP)
+    masks = np.empty(_fast.ARC_CAP, dtype=np.int64)
+    K = np.empty((14, 3))
+    n_pieces = 0
+    for i, T in enumerate(Ts):
+        lo, hi = arm.lower_rad.copy(), arm.upper_rad.copy()
+        if i >= 100:  # windows around the pose (as the node's velocity windows)
+            lo = np.maximum(lo, q[i] - rng.uniform(0.01, 0.5, 7))
+            hi = np.minimum(hi, q[i] + rng.uniform(0.01, 0.5, 7))
+        for l4 in (1.0, -1.0):
+            t4 = _fast.coefficients_one(T, *arm.geometry_m, l4, K)
+            E = _fast.partition(K, t4, lo, hi, bounds, masks)
+            mids = 0.5 * (bounds[:E] + bounds[1:E + 1])
+            wide = np.diff(bounds[:E + 1]) >= 1e-13
+            Q, flags = joints_from_coefficients(K[None], np.array([t4]), np.ones(1), np.ones(1), mids[None],
+                                                precise=False, return_flags=True)
+            Q, flags = Q[0], flags[0]
+            tol = 1e-12
+            for k in np.nonzero(wide)[0]:
+                want = 0
+                for j in range(7):
+                    if lo[j] - tol <= Q[k, j] <= hi[j] + tol:
+                        want |= 1 << j
+                    if j == 3:
+                        continue
+                    if j in (1, 5):
+                        alt = -Q[k, j]
+                    elif flags[k] & (1 if j < 3 else 2):
+                        alt = Q[k, j]
+                    else:
+                        alt = (Q[k, j] + 2 * math.pi) % (2 * math.pi) - math.pi
+                    if lo[j] - tol <= alt <= hi[j] + tol:
+                        want |= 1 << (7 + j)
+                assert masks[k] == want, (i, l4, k, bin(masks[k]), bin(want))
+            n_pieces += int(wide.sum())
+    assert n_pieces > 1000

@@ -62,6 +62,14 @@ N_CUTS = 12                    # seam cuts: 8 +-pi crossings of tangent joints, 
 ARC_CAP = 2 * MAX_ROOTS + N_CUTS + 4   # partition pieces (<= 2 MAX_ROOTS + 1) plus the seam cuts
 
 if AVAILABLE:
+    # Kernels that allocate nothing are compiled without NRT reference counting (numba's _nrt=False): they
+    # only borrow their caller's arrays, and the atomic incref/decref of every array argument and view was
+    # a quarter of the solve time (perf, 2026-12-15). Where this numba lacks the flag, plain njit.
+    try:
+        njit(_nrt=False)(lambda a: a[0])(np.zeros(1))
+        NO_RC = {"_nrt": False}
+    except Exception:  # pragma: no cover - depends on the numba version
+        NO_RC = {}
 
     @njit(cache=True, inline="always")
     def _wrap(x):
@@ -176,7 +184,7 @@ if AVAILABLE:
     def _row(K, r, s, c):
         return K[r, 0] * s + K[r, 1] * c + K[r, 2]
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def joints_one(K, t4, l2, l6, psi, precise, q):
         """Joints at one arm angle into q (7,) (see arm_angle.joints_from_coefficients).
         Returns the singular-fallback flags: 1 shoulder (theta3 = 0), 2 wrist (theta5 = 0)."""
@@ -231,7 +239,7 @@ if AVAILABLE:
         q[6] = t7
         return flags
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def _resolve_cut(q, lo, hi, qprev, has_prev):
         """See search.resolve_cut: a tangent joint at +-pi takes the value nearer q_prev (else +pi)."""
         for j in (0, 2, 4, 6):
@@ -304,15 +312,39 @@ if AVAILABLE:
     def _in_limits(x, lo_j, hi_j):
         return lo_j - LIMIT_TOL_RAD <= x <= hi_j + LIMIT_TOL_RAD
 
+    @njit(cache=True, inline="always")
+    def _joint_bits(q, flags, j, lo, hi):
+        """partition's mask bits of joint j from its lambda = +1 value q[j]: bit j, and bit 7 + j for the
+        lambda = -1 value (atan2(-y, -x) = atan2(y, x) + pi, -acos(.); unchanged where the singular fallback
+        fixed t3 = 0 (t5 = 0))."""
+        mk = 0
+        if _in_limits(q[j], lo[j], hi[j]):
+            mk |= 1 << j
+        if j != 3:
+            if j == 1 or j == 5:
+                alt = -q[j]
+            elif (flags & (1 if j < 3 else 2)) != 0:
+                alt = q[j]
+            else:
+                alt = _wrap(q[j] + PI)
+            if _in_limits(alt, lo[j], hi[j]):
+                mk |= 1 << (7 + j)
+        return mk
+
     @njit(cache=True)
     def partition(K, t4, lo, hi, bounds, masks):
         """Elementary arcs shared by the four (lambda2, lambda6) configurations of one elbow branch: every
         root at which any joint of any of them meets a limit (see feasibility.limit_roots), sorted into
         bounds. masks[k] says which joints are within their limits at piece k's midpoint: bit j for the
-        lambda = +1 value of joint j, bit 7 + j for the lambda = -1 value (see _config_need).
-        lambda = -1 joints follow from the +1 ones: atan2(-y, -x) = atan2(y, x) + pi and -acos(.), except
-        where the singular fallback fixed t3 = 0 (t5 = 0). Returns the number of pieces E."""
+        lambda = +1 value of joint j, bit 7 + j for the lambda = -1 value (see _config_need, _joint_bits).
+        Returns the number of pieces E.
+
+        A joint's verdict can change only at one of its own roots, or where t2 (t6) touches 0 or +-pi (joints
+        1, 3 (5, 7) jump by pi there, and the singular fallback reshapes them): so each piece re-evaluates,
+        at its midpoint, only the joints whose roots bound it since the last evaluated piece, and all joints
+        after a touching point or where the fallback applies (one joint instead of seven per piece)."""
         roots = np.empty(2 * MAX_ROOTS)  # 16 cosine + 24 tangent roots + 4 touching points
+        tags = np.empty(2 * MAX_ROOTS, dtype=np.int64)  # the joint whose limit the root is; -1 touching point
         m = 0
         for jj in range(2):
             j = COSINE_ROWS[jj, 0]
@@ -321,39 +353,82 @@ if AVAILABLE:
                 mlo, mhi = _cos_window(lo[j], hi[j], lam)
                 if mlo <= mhi:
                     for z in (math.cos(mhi), math.cos(mlo)):
-                        m = _add_roots(K[row, 0], K[row, 1], K[row, 2] - z, roots, m)
+                        m2 = _add_roots(K[row, 0], K[row, 1], K[row, 2] - z, roots, m)
+                        tags[m:m2] = j
+                        m = m2
         for e in range(6):
             tab = TANGENT_ROWS if e < 4 else SUM_ROWS
             ee = e if e < 4 else e - 4
             j, rn, rd = tab[ee, 0], tab[ee, 1], tab[ee, 2]
             for lim in (lo[j], hi[j]):
                 sl, cl = math.sin(lim), math.cos(lim)
-                m = _add_roots(sl * K[rd, 0] - cl * K[rn, 0], sl * K[rd, 1] - cl * K[rn, 1],
-                               sl * K[rd, 2] - cl * K[rn, 2], roots, m)
-        m = _touch_points(K, roots, m)  # joints 1, 3 (5, 7) jump there: a bound of the partition
+                m2 = _add_roots(sl * K[rd, 0] - cl * K[rn, 0], sl * K[rd, 1] - cl * K[rn, 1],
+                                sl * K[rd, 2] - cl * K[rn, 2], roots, m)
+                tags[m:m2] = j
+                m = m2
+        m2 = _touch_points(K, roots, m)  # joints 1, 3 (5, 7) jump there: a bound of the partition
+        tags[m:m2] = -1
+        m = m2
+        # insertion sort of (root, tag) pairs (m <= 44)
+        for i in range(1, m):
+            r, tg = roots[i], tags[i]
+            k = i - 1
+            while k >= 0 and roots[k] > r:
+                roots[k + 1] = roots[k]
+                tags[k + 1] = tags[k]
+                k -= 1
+            roots[k + 1] = r
+            tags[k + 1] = tg
         bounds[0] = -PI
-        bounds[1:m + 1] = np.sort(roots[:m])
+        bounds[1:m + 1] = roots[:m]
         bounds[m + 1] = PI
         E = m + 1
         q = np.empty(7)
+        ALL = (1 << 7) - 1
+        dirty = ALL
+        mk = 0
         for k in range(E):
+            if k > 0:
+                dirty |= ALL if tags[k - 1] < 0 else 1 << tags[k - 1]
+            if bounds[k + 1] - bounds[k] < ZERO_WIDTH_RAD:
+                masks[k] = mk  # a zero-width piece takes its neighbours' verdict (arcs_of_config)
+                continue
             psi = 0.5 * (bounds[k] + bounds[k + 1])
-            flags = joints_one(K, t4, 1.0, 1.0, psi, False, q)
-            mk = 0
-            for j in range(7):
-                if _in_limits(q[j], lo[j], hi[j]):
-                    mk |= 1 << j
-            # lambda2 = -1 (joints 1-3), lambda6 = -1 (joints 5-7)
-            for j in (0, 1, 2, 4, 5, 6):
-                if j == 1 or j == 5:
-                    alt = -q[j]
-                elif (flags & (1 if j < 3 else 2)) != 0:
-                    alt = q[j]
-                else:
-                    alt = _wrap(q[j] + PI)
-                if _in_limits(alt, lo[j], hi[j]):
-                    mk |= 1 << (7 + j)
+            s, c = math.sin(psi), math.cos(psi)
+            if dirty != ALL:
+                # the dirty joints alone, unless the piece is at the singular fallback (then all)
+                for side in range(2):
+                    if (dirty & (0b111 << (4 * side))) == 0:
+                        continue
+                    rn, rd, rc = (FN1, FD1, CS2) if side == 0 else (FN5, FD5, CS6)
+                    fn = _row(K, rn, s, c)
+                    fd = _row(K, rd, s, c)
+                    if fn * fn + fd * fd < SINGULAR_SIN * SINGULAR_SIN and _row(K, rc, s, c) > 0.0:
+                        dirty = ALL
+                if dirty != ALL:
+                    for j in (0, 1, 2, 4, 5, 6):
+                        if (dirty & (1 << j)) == 0:
+                            continue
+                        if j == 1 or j == 5:
+                            q[j] = math.acos(min(1.0, max(-1.0, _row(K, CS2 if j == 1 else CS6, s, c))))
+                        else:
+                            e = j // 2
+                            q[j] = math.atan2(_row(K, TANGENT_ROWS[e, 1], s, c), _row(K, TANGENT_ROWS[e, 2], s, c))
+                        keep = 0
+                        for b in (j, 7 + j):
+                            keep |= 1 << b
+                        mk = (mk & ~keep) | _joint_bits(q, 0, j, lo, hi)
+            if dirty == ALL:
+                flags = joints_sc(K, t4, 1.0, 1.0, s, c, False, q)
+                mk = 0
+                for j in range(7):
+                    mk |= _joint_bits(q, flags, j, lo, hi)
+                if flags != 0:
+                    masks[k] = mk
+                    dirty = ALL  # the fallback's values hold at this midpoint only
+                    continue
             masks[k] = mk
+            dirty = 0
         return E
 
     @njit(cache=True, inline="always")
@@ -531,7 +606,7 @@ if AVAILABLE:
             spec[o + 2] = peak + PI
             spec[o + 3] = kc - R
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev, beta, gamma):
         """Lower bound of the search objective on [a, b] given the joints qa, qb at its ends (same
         configuration): each joint's exact range there, from the ends and the interior critical points.
@@ -590,8 +665,8 @@ if AVAILABLE:
             lb += gamma * math.sqrt(dacc)
         return max(0.0, lb * (1.0 - 1e-9) - 1e-12)
 
-    @njit(cache=True)
-    def _side_fix(K, t4, l2, l6, psi, direction, q):
+    @njit(cache=True, **NO_RC)
+    def _side_fix(K, t4, l2, l6, psi, direction, q, qi):
         """At an arc end where a tangent joint is at +-pi (a seam, or the atan2 cut), take the sign of
         +-pi that the arc's interior continues (direction +1: the arc lies above psi), not a rounding
         error's: the joint ranges of the bounds must follow the joint's continuous motion."""
@@ -601,33 +676,33 @@ if AVAILABLE:
                 near = True
         if not near:
             return
-        qi = np.empty(7)
         joints_one(K, t4, l2, l6, psi + direction * 1e-6, False, qi)
         for e in range(4):
             j = TANGENT_ROWS[e, 0]
             if abs(q[j]) > PI - 1e-6 and q[j] * qi[j] < 0.0:
                 q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
 
-    @njit(cache=True)
-    def _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb):
+    @njit(cache=True, **NO_RC)
+    def _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb, qi):
         """window_bound on a whole arc; also returns the singular-fallback flags at its ends (a's in bits 0-1,
-        b's in bits 2-3), where qa / qb hold the one-sided joints, not the end's own."""
+        b's in bits 2-3), where qa / qb hold the one-sided joints, not the end's own; qi (7,): scratch."""
         fa = joints_one(K, t4, l2, l6, a, False, qa)
         if fa != 0:
             joints_one(K, t4, l2, l6, a + SIDE_RAD, False, qa)
         fb = joints_one(K, t4, l2, l6, b, False, qb)
         if fb != 0:
             joints_one(K, t4, l2, l6, b - SIDE_RAD, False, qb)
-        _side_fix(K, t4, l2, l6, a, 1.0, qa)
-        _side_fix(K, t4, l2, l6, b, -1.0, qb)
+        _side_fix(K, t4, l2, l6, a, 1.0, qa, qi)
+        _side_fix(K, t4, l2, l6, b, -1.0, qb, qi)
         return (bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev, beta, gamma),
                 fa | (fb << 2))
 
-    @njit(cache=True)
-    def window_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb):
+    @njit(cache=True, **NO_RC)
+    def window_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb, qi):
         """Lower bound of the objective on [a, b]; qa, qb receive the joints the arc continues at its ends
-        (one-sided, SIDE_RAD inside, where an end is a singular point: t2 or t6 = 0)."""
-        return _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb)[0]
+        (one-sided, SIDE_RAD inside, where an end is a singular point: t2 or t6 = 0); qi (7,): scratch."""
+        return _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb,
+                          qi)[0]
 
     @njit(cache=True)
     def search_arc(K, t4, l2, l6, a0, b0, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q,
@@ -673,8 +748,9 @@ if AVAILABLE:
                 w_hi = min(psi_opt + h, b0) if not full else psi_opt + h
                 qa = np.empty(7)
                 qb = np.empty(7)
+                qi = np.empty(7)
                 if window_bound(K, t4, l2, l6, spec, w_lo, w_hi, lo, hi, mid, half, qprev, has_prev, beta,
-                                gamma, qa, qb) > bound_total:
+                                gamma, qa, qb, qi) > bound_total:
                     return np.inf, np.nan, 0
             if full:  # a full circle has no ends: the window may cross +-pi
                 a = psi_opt - h
@@ -692,7 +768,7 @@ if AVAILABLE:
             return np.inf, np.nan, 0
         return _finalize(K, t4, l2, l6, psi_opt, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q)
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev):
         for j in range(7):
             if q[j] < lo[j] - LIMIT_TOL_RAD or q[j] > hi[j] + LIMIT_TOL_RAD:
@@ -868,22 +944,21 @@ if AVAILABLE:
         return n_cand + 1
 
     @njit(cache=True, inline="always")
-    def _eval_f(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, q):
+    def _eval_f(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, qc):
         """The objective at psi; q receives the joints as the closed form gives them (the objective itself
         sees them with the +-pi cut resolved towards q_prev, see _resolve_cut)."""
         joints_sc(K, t4, l2, l6, math.sin(psi), math.cos(psi), False, q)
-        qc = q.copy()
+        qc[:] = q
         return _objective(qc, lo, hi, mid, half, beta, gamma, qprev, has_prev)
 
-    @njit(cache=True)
-    def _fprime(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, side, q):
+    @njit(cache=True, **NO_RC)
+    def _fprime(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, side, q, dq):
         """d f / d psi at psi (one-sided, side +1 / -1, where ||q - q_prev|| = 0), from the closed-form joint
         rates: eq. 35's numerator over f_n^2 + f_d^2 for the tangent joints, -lambda g' / |sin t| for the
         cosine joints (|sin t2| = hypot(f_n1, f_d1), |sin t6| = hypot(f_n5, f_d5))."""
         s, c = math.sin(psi), math.cos(psi)
         joints_sc(K, t4, l2, l6, s, c, False, q)
         _resolve_cut(q, lo, hi, qprev, has_prev)
-        dq = np.empty(7)
         den0 = 0.0
         den2 = 0.0
         for e in range(4):
@@ -928,7 +1003,7 @@ if AVAILABLE:
             fp += gamma * (gdx / ndx if ndx > 1e-300 else side * math.sqrt(vv))
         return fp
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def _box_bound(qa, qb, lo, hi, mid, half, qprev, has_prev, beta, gamma):
         """Lower bound of the objective on a piece where every joint is monotone: each joint within the range
         of its two end values (at a singular end, the one-sided limits: see _global_configs). Returns
@@ -987,8 +1062,8 @@ if AVAILABLE:
             lb = max(lb, fe + tb)
         return max(0.0, lb * (1.0 - 1e-9) - 1e-12), (beta + gamma) * math.sqrt(diag)
 
-    @njit(cache=True)
-    def _refine(K, t4, l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev, has_prev, q):
+    @njit(cache=True, **NO_RC)
+    def _refine(K, t4, l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, dq):
         """The zero of f' on [a, b] where f'(a) < 0 < f'(b): Illinois regula falsi (bisection-safeguarded).
         Returns (arm angle, derivative evaluations)."""
         side = 0
@@ -999,7 +1074,7 @@ if AVAILABLE:
             x = (a * db - b * da) / (db - da)
             if not (a < x < b):
                 x = 0.5 * (a + b)
-            fx = _fprime(K, t4, l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, q)
+            fx = _fprime(K, t4, l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, q, dq)
             if fx == 0.0:
                 break
             if fx < 0.0:
@@ -1096,6 +1171,7 @@ if AVAILABLE:
         masks = np.empty((2, ARC_CAP), dtype=np.int64)
         n_pieces = np.zeros(2, dtype=np.int64)
         spec = np.empty((2, N_SPEC))
+        qi = np.empty(7)
         for ic in range(C):
             if not use_stage[ic]:
                 continue
@@ -1118,7 +1194,7 @@ if AVAILABLE:
                 arc_cfg[n_all] = ic
                 arc_lb[n_all], arc_fl[n_all] = _arc_bound(K[bb], t4[bb], l2, l6, spec[bb], tmp_lo[ia], tmp_hi[ia],
                                                           lo, hi, mid, half, qprev, has_prev, beta, gamma,
-                                                          arc_qa[n_all], arc_qb[n_all])
+                                                          arc_qa[n_all], arc_qb[n_all], qi)
                 n_all += 1
         out_info[6] = n_all
         out_info[7] = 0
@@ -1195,6 +1271,7 @@ if AVAILABLE:
         C = configs.shape[0]
         q = np.empty(7)
         qm = np.empty(7)
+        qc = np.empty(7)
         # candidates, recorded whenever the best value improves: (f, psi, config) -- psi = nan: q_prev itself
         cand_f = np.empty(N_CAND)
         cand_psi = np.empty(N_CAND)
@@ -1270,7 +1347,7 @@ if AVAILABLE:
                 x = arc_lo[i] + _wrap(psi_prev[bb] - arc_lo[i] - PI) + PI
                 if x <= arc_hi[i]:
                     n_eval += 1
-                    f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
+                    f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, qc)
                     if f < ub:
                         ub = f
                         n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
@@ -1285,6 +1362,7 @@ if AVAILABLE:
                 n_pool += 1
         cuts = np.empty(20)
         qs = np.empty(7)
+        dq = np.empty(7)
         for _ in range(8 * POOL):
             # the piece with the lowest bound
             k = -1
@@ -1379,7 +1457,7 @@ if AVAILABLE:
             if diag > D_LEAF and b - a > W_MIN_RAD and n_pool < POOL:
                 n_eval += 1
                 m = 0.5 * (a + b)
-                f = _eval_f(K[bb], t4[bb], l2, l6, m, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
+                f = _eval_f(K[bb], t4[bb], l2, l6, m, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, qc)
                 if f < ub:
                     ub = f
                     n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, m, ic)
@@ -1408,11 +1486,12 @@ if AVAILABLE:
             da = P_da[k]
             if da != da:
                 n_deriv += 1
-                da = _fprime(K[bb], t4[bb], l2, l6, a, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, qm)
+                da = _fprime(K[bb], t4[bb], l2, l6, a, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, qm, dq)
             db = P_db[k]
             if db != db:
                 n_deriv += 1
-                db = _fprime(K[bb], t4[bb], l2, l6, b, lo, hi, mid, half, beta, gamma, qprev, has_prev, -1.0, qm)
+                db = _fprime(K[bb], t4[bb], l2, l6, b, lo, hi, mid, half, beta, gamma, qprev, has_prev, -1.0, qm,
+                             dq)
             # neighbours share ends: hand the derivatives on
             for i in range(n_pool):
                 if P_kind[i] == 1 and P_ic[i] == ic:
@@ -1422,10 +1501,10 @@ if AVAILABLE:
                         P_db[i] = da
             if da < 0.0 and db > 0.0:
                 x, n_it = _refine(K[bb], t4[bb], l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev,
-                                  has_prev, qm)
+                                  has_prev, qm, dq)
                 n_deriv += n_it
                 n_eval += 1
-                f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q)
+                f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, qc)
                 if f < ub:
                     ub = f
                     n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
