@@ -115,7 +115,8 @@ def assert_domain_matches_scan(dom_intervals, scan_ok, psi, seams=()):
     edges = np.array([e for lo, hi in dom_intervals for e in (lo, hi) if abs(abs(e) - math.pi) > 1e-12]
                      + list(seams))
     assert len(edges) > 0, f"domain {dom_intervals} disagrees with the scan at {psi[bad][:5]}"
-    dist = np.min(np.abs(psi[bad][:, None] - edges[None, :]), axis=1)
+    gap = np.abs(psi[bad][:, None] - edges[None, :])
+    dist = np.min(np.minimum(gap, 2.0 * math.pi - gap), axis=1)  # on the circle: a seam at -pi is at +pi
     assert np.all(dist <= SCAN_STEP_RAD), (dom_intervals, psi[bad][dist > SCAN_STEP_RAD][:5])
 
 

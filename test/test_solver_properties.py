@@ -385,3 +385,20 @@ def test_no_numba_is_honoured_and_backend_explicit():
     env = dict(os.environ, ARMANGLE_IK_NO_NUMBA="1")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
+
+
+def test_small_move_at_the_wrist_seam_next_to_theta6_0(backend):
+    """humanoid_sec7_3 with t6 = -4.6e-8 and t5, t7 at -pi (limits +-180 deg): the optimum of a small move lies
+    at the end of an arc 1.7e-13 rad wide at the +-pi seam, where the plain closed form puts t5 ~1e-9 rad
+    beyond its limit; the kernel once lost it there and returned an answer 1.3 objective units worse."""
+    arm = ARMS["humanoid_sec7_3"]
+    q = np.array([-1.401298464324817e-45, -0.4040553488054066, 0.0, -1.2689280275926285, -3.1415917641443087,
+                  -4.5870381161432944e-08, -3.14159029])
+    target = np.clip(q + np.array([0.0, 0.0, 0.0, 0.0, -0.0004772334319841408, 0.0, 0.0]), arm.lower_rad, arm.upper_rad)
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    best, _ = scan(arm, T, searched(arm, T, q), q_prev=q)
+    assert res.ok and np.isfinite(best)
+    assert_solution(arm, T, res.q)
+    assert float(objective(arm, res.q, q)) <= best + 1e-9
+    assert np.max(np.abs(res.q - q)) <= 10.0 * 4.8e-4  # (the grid scan cannot resolve that arc: no 'nearest')

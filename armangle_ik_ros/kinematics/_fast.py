@@ -84,6 +84,11 @@ if AVAILABLE:
     @njit(cache=True)
     def coefficients_one(T, d_bs, d_se, d_ew, d_wt, lam4, K):
         """Fill K (14, 3) for one pose and elbow branch; return theta4 (see arm_angle.coefficients)."""
+        return _coefficients(T, d_bs, d_se, d_ew, d_wt, lam4, K, np.empty((14, 3, 3)))
+
+    @njit(cache=True, **NO_RC)
+    def _coefficients(T, d_bs, d_se, d_ew, d_wt, lam4, K, buf):
+        """coefficients_one with buf (14, 3, 3) for the 3x3 work matrices."""
         ax, ay, az = T[0, 2], T[1, 2], T[2, 2]
         px = T[0, 3] - d_wt * ax
         py = T[1, 3] - d_wt * ay
@@ -98,7 +103,6 @@ if AVAILABLE:
         t1 = math.atan2(py, px) if rho > 0.0 else 0.0  # exact for any rho > 0 (see arm_angle.coefficients)
         t2 = math.atan2(rho, pz) - math.atan2(vx, vz)
         c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
-        buf = np.empty((14, 3, 3))  # one allocation for all the 3x3 work matrices (hot path)
         # R03_ref = Rz(t1) Ry(t2) Rx(-pi/2)
         RzRy = buf[0]
         RzRy[0, 0] = c1 * c2
@@ -283,7 +287,7 @@ if AVAILABLE:
                 return m + 2
         return m
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def _touch_points(K, out, m):
         """Append to out[m:] the arm angles where t2 or t6 touches 0 or +-pi (see feasibility.touch_roots);
         returns the new count."""
@@ -333,6 +337,12 @@ if AVAILABLE:
 
     @njit(cache=True)
     def partition(K, t4, lo, hi, bounds, masks):
+        """See _partition (which takes its work arrays from the caller)."""
+        return _partition(K, t4, lo, hi, bounds, masks, np.empty(2 * MAX_ROOTS),
+                          np.empty(2 * MAX_ROOTS, dtype=np.int64), np.empty(7))
+
+    @njit(cache=True, **NO_RC)
+    def _partition(K, t4, lo, hi, bounds, masks, roots, tags, q):
         """Elementary arcs shared by the four (lambda2, lambda6) configurations of one elbow branch: every
         root at which any joint of any of them meets a limit (see feasibility.limit_roots), sorted into
         bounds. masks[k] says which joints are within their limits at piece k's midpoint: bit j for the
@@ -343,8 +353,8 @@ if AVAILABLE:
         1, 3 (5, 7) jump by pi there, and the singular fallback reshapes them): so each piece re-evaluates,
         at its midpoint, only the joints whose roots bound it since the last evaluated piece, and all joints
         after a touching point or where the fallback applies (one joint instead of seven per piece)."""
-        roots = np.empty(2 * MAX_ROOTS)  # 16 cosine + 24 tangent roots + 4 touching points
-        tags = np.empty(2 * MAX_ROOTS, dtype=np.int64)  # the joint whose limit the root is; -1 touching point
+        # roots (2 MAX_ROOTS): 16 cosine + 24 tangent roots + 4 touching points; tags: the joint whose limit the
+        # root is, -1 a touching point; q (7,): scratch
         m = 0
         for jj in range(2):
             j = COSINE_ROWS[jj, 0]
@@ -380,10 +390,10 @@ if AVAILABLE:
             roots[k + 1] = r
             tags[k + 1] = tg
         bounds[0] = -PI
-        bounds[1:m + 1] = roots[:m]
+        for i in range(m):
+            bounds[1 + i] = roots[i]
         bounds[m + 1] = PI
         E = m + 1
-        q = np.empty(7)
         ALL = (1 << 7) - 1
         dirty = ALL
         mk = 0
@@ -446,10 +456,10 @@ if AVAILABLE:
         """Piece k has positive width (zero-width pieces take their neighbours' verdict)."""
         return bounds[k + 1] - bounds[k] >= ZERO_WIDTH_RAD
 
-    @njit(cache=True)
-    def arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi):
+    @njit(cache=True, **NO_RC)
+    def arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi, ok):
         """Feasible arcs of one configuration on a shared partition (see feasibility.elementary_arcs and
-        arcs_from_mask). Returns the count."""
+        arcs_from_mask). Returns the count. ok (>= E,) bool: scratch."""
         for jj in range(2):
             j = COSINE_ROWS[jj, 0]
             mlo, mhi = _cos_window(lo[j], hi[j], l2 if jj == 0 else l6)
@@ -459,7 +469,6 @@ if AVAILABLE:
         any_wide = False
         for k in range(E):
             any_wide |= _wide(bounds, k)
-        ok = np.empty(E, dtype=np.bool_)
         for k in range(E):
             if not any_wide or _wide(bounds, k):
                 ok[k] = (masks[k] & need) == need
@@ -498,37 +507,45 @@ if AVAILABLE:
         bounds = np.empty(ARC_CAP)
         masks = np.empty(ARC_CAP, dtype=np.int64)
         E = partition(K, t4, lo, hi, bounds, masks)
-        n = arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi)
-        return cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n)
+        n = arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi, np.empty(ARC_CAP, dtype=np.bool_))
+        return cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n, np.empty(N_CUTS), np.empty(2))
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def _fk_error(d, alpha, q, Td):
-        """Forward kinematics (eq. 1-2) of q and its errors against Td: (pos m, angle rad, Frobenius)."""
-        T = np.eye(4)
-        N = np.empty((4, 4))
+        """Forward kinematics (eq. 1-2) of q and its errors against Td: (pos m, angle rad, Frobenius).
+        The transform's rows 0-2 are kept in scalars (row 3 stays 0 0 0 1)."""
+        t00, t01, t02, t03 = 1.0, 0.0, 0.0, 0.0
+        t10, t11, t12, t13 = 0.0, 1.0, 0.0, 0.0
+        t20, t21, t22, t23 = 0.0, 0.0, 1.0, 0.0
         for j in range(7):
             ct, st = math.cos(q[j]), math.sin(q[j])
             ca, sa = math.cos(alpha[j]), math.sin(alpha[j])
-            for i in range(4):
-                a0, a1, a2, a3 = T[i, 0], T[i, 1], T[i, 2], T[i, 3]
-                N[i, 0] = a0 * ct + a1 * st
-                N[i, 1] = -a0 * st * ca + a1 * ct * ca + a2 * sa
-                N[i, 2] = a0 * st * sa - a1 * ct * sa + a2 * ca
-                N[i, 3] = a2 * d[j] + a3
-            T[:, :] = N
-        pos = math.sqrt((T[0, 3] - Td[0, 3]) ** 2 + (T[1, 3] - Td[1, 3]) ** 2 + (T[2, 3] - Td[2, 3]) ** 2)
-        Re = np.empty((3, 3))
-        for i in range(3):
-            for j in range(3):
-                Re[i, j] = Td[0, i] * T[0, j] + Td[1, i] * T[1, j] + Td[2, i] * T[2, j]
-        sx = Re[2, 1] - Re[1, 2]
-        sy = Re[0, 2] - Re[2, 0]
-        sz = Re[1, 0] - Re[0, 1]
-        ang = math.atan2(0.5 * math.sqrt(sx * sx + sy * sy + sz * sz), 0.5 * (Re[0, 0] + Re[1, 1] + Re[2, 2] - 1.0))
-        fro = 0.0
-        for i in range(4):
-            for j in range(4):
-                fro += (Td[i, j] - T[i, j]) ** 2
+            dj = d[j]
+            t00, t01, t02, t03 = (t00 * ct + t01 * st, -t00 * st * ca + t01 * ct * ca + t02 * sa,
+                                  t00 * st * sa - t01 * ct * sa + t02 * ca, t02 * dj + t03)
+            t10, t11, t12, t13 = (t10 * ct + t11 * st, -t10 * st * ca + t11 * ct * ca + t12 * sa,
+                                  t10 * st * sa - t11 * ct * sa + t12 * ca, t12 * dj + t13)
+            t20, t21, t22, t23 = (t20 * ct + t21 * st, -t20 * st * ca + t21 * ct * ca + t22 * sa,
+                                  t20 * st * sa - t21 * ct * sa + t22 * ca, t22 * dj + t23)
+        pos = math.sqrt((t03 - Td[0, 3]) ** 2 + (t13 - Td[1, 3]) ** 2 + (t23 - Td[2, 3]) ** 2)
+        # Re = Td_R^T T_R, the entries the angle needs
+        r00 = Td[0, 0] * t00 + Td[1, 0] * t10 + Td[2, 0] * t20
+        r11 = Td[0, 1] * t01 + Td[1, 1] * t11 + Td[2, 1] * t21
+        r22 = Td[0, 2] * t02 + Td[1, 2] * t12 + Td[2, 2] * t22
+        r21 = Td[0, 2] * t01 + Td[1, 2] * t11 + Td[2, 2] * t21
+        r12 = Td[0, 1] * t02 + Td[1, 1] * t12 + Td[2, 1] * t22
+        r02 = Td[0, 0] * t02 + Td[1, 0] * t12 + Td[2, 0] * t22
+        r20 = Td[0, 2] * t00 + Td[1, 2] * t10 + Td[2, 2] * t20
+        r10 = Td[0, 1] * t00 + Td[1, 1] * t10 + Td[2, 1] * t20
+        r01 = Td[0, 0] * t01 + Td[1, 0] * t11 + Td[2, 0] * t21
+        sx = r21 - r12
+        sy = r02 - r20
+        sz = r10 - r01
+        ang = math.atan2(0.5 * math.sqrt(sx * sx + sy * sy + sz * sz), 0.5 * (r00 + r11 + r22 - 1.0))
+        fro = ((Td[0, 0] - t00) ** 2 + (Td[0, 1] - t01) ** 2 + (Td[0, 2] - t02) ** 2 + (Td[0, 3] - t03) ** 2
+               + (Td[1, 0] - t10) ** 2 + (Td[1, 1] - t11) ** 2 + (Td[1, 2] - t12) ** 2 + (Td[1, 3] - t13) ** 2
+               + (Td[2, 0] - t20) ** 2 + (Td[2, 1] - t21) ** 2 + (Td[2, 2] - t22) ** 2 + (Td[2, 3] - t23) ** 2
+               + Td[3, 0] ** 2 + Td[3, 1] ** 2 + Td[3, 2] ** 2 + (Td[3, 3] - 1.0) ** 2)
         return pos, ang, math.sqrt(fro)
 
     @njit(cache=True)
@@ -575,9 +592,9 @@ if AVAILABLE:
     # and values of the sinusoid's maximum and minimum.
     N_SPEC = 48
 
-    @njit(cache=True)
-    def branch_spec(K, spec):
-        roots = np.empty(2)
+    @njit(cache=True, **NO_RC)
+    def branch_spec(K, spec, roots):
+        """Fill spec (N_SPEC,) for one branch (see above); roots (2,): scratch."""
         for e in range(4):
             rn = TANGENT_ROWS[e, 1]
             rd = TANGENT_ROWS[e, 2]
@@ -786,24 +803,23 @@ if AVAILABLE:
             f += gamma * math.sqrt(dacc)
         return f
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev):
         """See search.split_objective_min: where only t1 + t3 (t5 + t7) is defined, the split of the sum with
         the lowest objective within the limits (golden section between the limits' middle's and q_prev's
-        projections on each line t_a + t_b = S + 2 pi k); the fallback's split if nothing beats it."""
-        c = np.empty(7)
-        best = np.empty(7)
+        projections on each line t_a + t_b = S + 2 pi k); the fallback's split if nothing beats it.
+        Candidates are tried in q itself (only t_a, t_b change), the best split is left there."""
+        c = q
         g = (math.sqrt(5.0) - 1.0) / 2.0
         for pair in range(2):
             if (flags & (1 << pair)) == 0:
                 continue
             ia = 0 if pair == 0 else 4
             ib = 2 if pair == 0 else 6
-            best[:] = q
+            best_a, best_b = q[ia], q[ib]
             f_best = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
             total_w = _wrap(q[ia] + q[ib])
             wa = half[ia] * half[ia] / (half[ia] * half[ia] + half[ib] * half[ib])
-            c[:] = q
             for k in range(-1, 2):
                 total = total_w + TWO_PI * k
                 s_lo = max(lo[ia], total - hi[ib])
@@ -839,10 +855,11 @@ if AVAILABLE:
                     f = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
                     if f < f_best:
                         f_best = f
-                        best[:] = c
-            q[:] = best
+                        best_a, best_b = c[ia], c[ib]
+            q[ia] = best_a
+            q[ib] = best_b
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def _finalize(K, t4, l2, l6, psi, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q):
         """The joints at psi in their well-conditioned form (the plain one if rounding put that a hair
         outside a limit), the singular split, then the FK and limit check. Writes q; returns (total objective,
@@ -874,14 +891,13 @@ if AVAILABLE:
         f = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
         return f + aw * fro, psi_w, flags
 
-    @njit(cache=True)
-    def cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n):
+    @njit(cache=True, **NO_RC)
+    def cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n, seams, roots):
         """Cut arcs where a joint is discontinuous (see feasibility.seam_roots): where a tangent-type joint whose
         limits allow both +pi and -pi reaches +-pi (passing there is a 360 degree turn of the real joint), and
-        where t2 or t6 touches 0 or +-pi (joints 1, 3 / 5, 7 jump by pi). Returns the count."""
-        seams = np.empty(N_CUTS)
+        where t2 or t6 touches 0 or +-pi (joints 1, 3 / 5, 7 jump by pi). Returns the count.
+        seams (N_CUTS,), roots (2,): scratch."""
         ns = 0
-        roots = np.empty(2)
         for e in range(4):
             j, rn, rd = TANGENT_ROWS[e, 0], TANGENT_ROWS[e, 1], TANGENT_ROWS[e, 2]
             if lo[j] > -PI + SEAM_TOL_RAD or hi[j] < PI - SEAM_TOL_RAD:
@@ -929,6 +945,13 @@ if AVAILABLE:
     N_CAND = 24
 
     @njit(cache=True, inline="always")
+    def _put(dst, src):
+        """dst[:] = src element by element (numba's array setitem may copy through a temporary, which needs
+        the reference-counted allocator the NO_RC kernels do not have)."""
+        for i in range(src.shape[0]):
+            dst[i] = src[i]
+
+    @njit(cache=True, inline="always")
     def _push(cand_f, cand_psi, cand_ic, n_cand, f, psi, ic):
         """Record an improvement of the best value (the list is kept best last; when full, the oldest,
         worst entry goes). Returns the new count."""
@@ -948,7 +971,7 @@ if AVAILABLE:
         """The objective at psi; q receives the joints as the closed form gives them (the objective itself
         sees them with the +-pi cut resolved towards q_prev, see _resolve_cut)."""
         joints_sc(K, t4, l2, l6, math.sin(psi), math.cos(psi), False, q)
-        qc[:] = q
+        _put(qc, q)
         return _objective(qc, lo, hi, mid, half, beta, gamma, qprev, has_prev)
 
     @njit(cache=True, **NO_RC)
@@ -1093,7 +1116,7 @@ if AVAILABLE:
                 break
         return x, n_it
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool):
         """Drop the finished pieces from the pool; returns the new count."""
         m = 0
@@ -1105,14 +1128,25 @@ if AVAILABLE:
                     P_lb[m] = P_lb[i]
                     P_ic[m] = P_ic[i]
                     P_kind[m] = P_kind[i]
-                    P_qa[m] = P_qa[i]
-                    P_qb[m] = P_qb[i]
+                    _put(P_qa[m], P_qa[i])
+                    _put(P_qb[m], P_qb[i])
                     P_da[m] = P_da[i]
                     P_db[m] = P_db[i]
                 m += 1
         return m
 
-    @njit(cache=True)
+    @njit(cache=True, inline="always")
+    def _insertion_sort(x, m):
+        """Sort x[:m] in place (m is small: critical points, cuts)."""
+        for i in range(1, m):
+            v = x[i]
+            k = i - 1
+            while k >= 0 and x[k] > v:
+                x[k + 1] = x[k]
+                k -= 1
+            x[k + 1] = v
+
+    @njit(cache=True, **NO_RC)
     def _critical_points(spec, psi_prev, has_psi_prev, out):
         """The branch's critical points (see search.critical_points) and psi_prev, sorted into out."""
         m = 0
@@ -1129,10 +1163,10 @@ if AVAILABLE:
         if has_psi_prev:
             out[m] = _wrap(psi_prev)
             m += 1
-        out[:m] = np.sort(out[:m])
+        _insertion_sort(out, m)
         return m
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def _arm_angle_of(K, q):
         """See arm_angle.arm_angle_of: the arm angle whose elbow is nearest that of q."""
         s2 = math.sin(q[1])
@@ -1140,6 +1174,40 @@ if AVAILABLE:
         a = K[FD1, 0] * ex + K[FN1, 0] * ey + K[CS2, 0] * ez
         b = K[FD1, 1] * ex + K[FN1, 1] * ey + K[CS2, 1] * ez
         return math.atan2(a, b)
+
+    @njit(cache=True, **NO_RC)
+    def _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4, done,
+                    arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks, n_pieces,
+                    spec, qi, buf, roots, tags, ok, seams):
+        """solve_configs' first stage: coefficients, partition and branch spec per elbow branch, then every
+        feasible arc of every configuration flagged in use_stage with its lower bound. Returns the arc count."""
+        C = configs.shape[0]
+        n_all = 0
+        for ic in range(C):
+            if not use_stage[ic]:
+                continue
+            l4 = configs[ic, 1]
+            bb = 0 if l4 > 0 else 1
+            if not done[bb]:
+                t4[bb] = _coefficients(T, geom[0], geom[1], geom[2], geom[3], float(l4), K[bb], buf)
+                done[bb] = True
+                if lo[3] - LIMIT_TOL_RAD <= t4[bb] <= hi[3] + LIMIT_TOL_RAD:  # eq. 8: all or nothing
+                    n_pieces[bb] = _partition(K[bb], t4[bb], lo, hi, bounds[bb], masks[bb], roots, tags, qi)
+                    branch_spec(K[bb], spec[bb], roots)
+            if n_pieces[bb] == 0:
+                continue
+            l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
+            na = arcs_of_config(bounds[bb], n_pieces[bb], masks[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, ok)
+            na = cut_at_seams(K[bb], lo, hi, l2, l6, tmp_lo, tmp_hi, na, seams, roots)
+            for ia in range(na):
+                arc_lo[n_all] = tmp_lo[ia]
+                arc_hi[n_all] = tmp_hi[ia]
+                arc_cfg[n_all] = ic
+                arc_lb[n_all], arc_fl[n_all] = _arc_bound(K[bb], t4[bb], l2, l6, spec[bb], tmp_lo[ia], tmp_hi[ia],
+                                                          lo, hi, mid, half, qprev, has_prev, beta, gamma,
+                                                          arc_qa[n_all], arc_qb[n_all], qi)
+                n_all += 1
+        return n_all
 
     # nogil: the CAN bridge's streaming thread must keep its period while a pose is being solved.
     @njit(cache=True, nogil=True)
@@ -1165,37 +1233,17 @@ if AVAILABLE:
         arc_fl = np.zeros(cap, dtype=np.int64)
         tmp_lo = np.empty(ARC_CAP)
         tmp_hi = np.empty(ARC_CAP)
-        n_all = 0
         beta, gamma = opts[1], opts[2]
         bounds = np.empty((2, ARC_CAP))
         masks = np.empty((2, ARC_CAP), dtype=np.int64)
         n_pieces = np.zeros(2, dtype=np.int64)
         spec = np.empty((2, N_SPEC))
         qi = np.empty(7)
-        for ic in range(C):
-            if not use_stage[ic]:
-                continue
-            l4 = configs[ic, 1]
-            bb = 0 if l4 > 0 else 1
-            if not done[bb]:
-                t4[bb] = coefficients_one(T, geom[0], geom[1], geom[2], geom[3], float(l4), K[bb])
-                done[bb] = True
-                if lo[3] - LIMIT_TOL_RAD <= t4[bb] <= hi[3] + LIMIT_TOL_RAD:  # eq. 8: all or nothing
-                    n_pieces[bb] = partition(K[bb], t4[bb], lo, hi, bounds[bb], masks[bb])
-                    branch_spec(K[bb], spec[bb])
-            if n_pieces[bb] == 0:
-                continue
-            l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
-            na = arcs_of_config(bounds[bb], n_pieces[bb], masks[bb], l2, l6, lo, hi, tmp_lo, tmp_hi)
-            na = cut_at_seams(K[bb], lo, hi, l2, l6, tmp_lo, tmp_hi, na)
-            for ia in range(na):
-                arc_lo[n_all] = tmp_lo[ia]
-                arc_hi[n_all] = tmp_hi[ia]
-                arc_cfg[n_all] = ic
-                arc_lb[n_all], arc_fl[n_all] = _arc_bound(K[bb], t4[bb], l2, l6, spec[bb], tmp_lo[ia], tmp_hi[ia],
-                                                          lo, hi, mid, half, qprev, has_prev, beta, gamma,
-                                                          arc_qa[n_all], arc_qb[n_all], qi)
-                n_all += 1
+        n_all = _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4, done,
+                            arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks,
+                            n_pieces, spec, qi, np.empty((14, 3, 3)), np.empty(2 * MAX_ROOTS),
+                            np.empty(2 * MAX_ROOTS, dtype=np.int64), np.empty(ARC_CAP, dtype=np.bool_),
+                            np.empty(N_CUTS))
         out_info[6] = n_all
         out_info[7] = 0
         if opts[7] == 1:
@@ -1240,7 +1288,7 @@ if AVAILABLE:
                     joints_one(K[bb], t4[bb], l2, l6, s_hi, False, qm)
                     lb = min(lb, bound_from_ends(spec[bb], qa, qm, s_hi - w, s_hi, l2, l6, lo, hi, mid, half,
                                                  qprev, has_prev, beta, gamma))
-                    qa[:] = qm
+                    _put(qa, qm)
                 if lb > best_total:
                     continue
             total, psi, flags = search_arc(K[bb], t4[bb], l2, l6, arc_lo[i], arc_hi[i], lo, hi, mid, half, qprev,
@@ -1252,7 +1300,7 @@ if AVAILABLE:
                 best_ic = ic
                 best_psi = psi
                 best_flags = flags
-                q_out[:] = q
+                _put(q_out, q)
         out_info[0] = best_ic
         out_info[1] = best_total
         out_info[2] = best_psi
@@ -1261,6 +1309,40 @@ if AVAILABLE:
     @njit(cache=True)
     def _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
                         arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, n_all, q_out, out_info):
+        """Branch and bound over the arcs of all configurations (see _global_core); allocates its work arrays."""
+        q = np.empty(7)
+        qm = np.empty(7)
+        qc = np.empty(7)
+        cand_f = np.empty(N_CAND)
+        cand_psi = np.empty(N_CAND)
+        cand_ic = np.empty(N_CAND, dtype=np.int64)
+        crit = np.empty((2, 16))
+        n_crit = np.zeros(2, dtype=np.int64)
+        psi_prev = np.zeros(2)
+        seen = np.zeros(2, dtype=np.bool_)
+        P_a = np.empty(POOL)
+        P_b = np.empty(POOL)
+        P_lb = np.empty(POOL)
+        P_ic = np.empty(POOL, dtype=np.int64)
+        P_kind = np.full(POOL, -1, dtype=np.int64)
+        P_qa = np.empty((POOL, 7))
+        P_qb = np.empty((POOL, 7))
+        P_da = np.empty(POOL)
+        P_db = np.empty(POOL)
+        cuts = np.empty(20)
+        qs = np.empty(7)
+        dq = np.empty(7)
+        q_end = np.empty(7)
+        _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, n_all, q_out, out_info,
+                     q, qm, qc, cand_f, cand_psi, cand_ic, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb, P_ic, P_kind,
+                     P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end)
+
+    @njit(cache=True, **NO_RC)
+    def _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, n_all, q_out, out_info,
+                     q, qm, qc, cand_f, cand_psi, cand_ic, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb, P_ic, P_kind,
+                     P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end):
         """Branch and bound over the arcs of all configurations at once, with every joint's exact range as
         the bound: an arc is split at the critical points of its joints (eq. 35 stationary points, cos t2 /
         cos t6 extremes, q_prev's arm angle) into monotone pieces; a piece whose bound cannot beat the best
@@ -1269,13 +1351,7 @@ if AVAILABLE:
         arc end, critical point, bisection point and local minimum."""
         beta, gamma = opts[1], opts[2]
         C = configs.shape[0]
-        q = np.empty(7)
-        qm = np.empty(7)
-        qc = np.empty(7)
         # candidates, recorded whenever the best value improves: (f, psi, config) -- psi = nan: q_prev itself
-        cand_f = np.empty(N_CAND)
-        cand_psi = np.empty(N_CAND)
-        cand_ic = np.empty(N_CAND, dtype=np.int64)
         n_cand = 0
         n_eval = 2 * n_all
         n_deriv = 0
@@ -1300,23 +1376,10 @@ if AVAILABLE:
                         cand_ic[0] = prev_ic
                         n_cand = 1
         # critical points per branch
-        crit = np.empty((2, 16))
-        n_crit = np.zeros(2, dtype=np.int64)
-        psi_prev = np.zeros(2)
         for bb in range(2):
             if has_prev:
                 psi_prev[bb] = _arm_angle_of(K[bb], qprev)
-        seen = np.zeros(2, dtype=np.bool_)
         # the pool: kind 0 unexpanded arc, 1 monotone piece, -1 free
-        P_a = np.empty(POOL)
-        P_b = np.empty(POOL)
-        P_lb = np.empty(POOL)
-        P_ic = np.empty(POOL, dtype=np.int64)
-        P_kind = np.full(POOL, -1, dtype=np.int64)
-        P_qa = np.empty((POOL, 7))
-        P_qb = np.empty((POOL, 7))
-        P_da = np.empty(POOL)
-        P_db = np.empty(POOL)
         n_pool = 0
         for i in range(n_all):
             ic = arc_cfg[i]
@@ -1331,7 +1394,7 @@ if AVAILABLE:
                 x = arc_lo[i] if end == 0 else arc_hi[i]
                 flags = (arc_fl[i] >> (2 * end)) & 3
                 if flags == 0:
-                    q[:] = arc_qa[i] if end == 0 else arc_qb[i]
+                    _put(q, arc_qa[i] if end == 0 else arc_qb[i])
                 else:
                     joints_sc(K[bb], t4[bb], l2, l6, math.sin(x), math.cos(x), False, q)
                 if flags != 0:
@@ -1340,6 +1403,22 @@ if AVAILABLE:
                     f = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
                 else:
                     f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                if f == np.inf and flags == 0:
+                    # An end whose binding joint the plain closed form puts beyond its limit (ill-conditioned
+                    # next to t2 = 0 / t6 = 0, ~1e-9 rad at a +-pi seam) while the arc's inside is feasible:
+                    # the candidate is the nearest inside arm angle that scores, as _end_inside steps at the
+                    # check (4 ulp, times 4, up to 1e-9 rad), else the infimum at such an end is lost.
+                    dirn = 1.0 if end == 0 else -1.0
+                    width = arc_hi[i] - arc_lo[i]
+                    step = 4.0 * 2.220446049250313e-16 * max(1.0, abs(x))
+                    while step <= 1e-9 and step < 0.5 * width:
+                        n_eval += 1
+                        f = _eval_f(K[bb], t4[bb], l2, l6, x + dirn * step, lo, hi, mid, half, beta, gamma, qprev,
+                                    has_prev, q, qc)
+                        if f < np.inf:
+                            x = x + dirn * step
+                            break
+                        step *= 4.0
                 if f < ub:
                     ub = f
                     n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
@@ -1357,12 +1436,9 @@ if AVAILABLE:
                 P_lb[n_pool] = arc_lb[i]
                 P_ic[n_pool] = ic
                 P_kind[n_pool] = 0
-                P_qa[n_pool] = arc_qa[i]
-                P_qb[n_pool] = arc_qb[i]
+                _put(P_qa[n_pool], arc_qa[i])
+                _put(P_qb[n_pool], arc_qb[i])
                 n_pool += 1
-        cuts = np.empty(20)
-        qs = np.empty(7)
-        dq = np.empty(7)
         for _ in range(8 * POOL):
             # the piece with the lowest bound
             k = -1
@@ -1385,7 +1461,7 @@ if AVAILABLE:
                     if a + 1e-12 < x < b - 1e-12:
                         cuts[nc] = x
                         nc += 1
-                cuts[:nc] = np.sort(cuts[:nc])
+                _insertion_sort(cuts, nc)
                 no_room = False
                 if n_pool + nc + 1 > POOL:
                     n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool)
@@ -1398,8 +1474,8 @@ if AVAILABLE:
                         no_room = True
                 P_kind[k] = -1
                 prev_x = a
-                qm[:] = P_qa[k]
-                q_end = P_qb[k].copy()
+                _put(qm, P_qa[k])
+                _put(q_end, P_qb[k])
                 for r in range(nc + 1):
                     if r < nc:
                         n_eval += 1
@@ -1409,7 +1485,7 @@ if AVAILABLE:
                         if flags != 0:
                             # the singular point itself, split the best way (the bottom of a dip narrower
                             # than the fallback band), and one-sided limits for the pieces' bounds
-                            qs[:] = q
+                            _put(qs, q)
                             resplit_singular(qs, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev)
                             f = _pair_objective(qs, lo, hi, mid, half, beta, gamma, qprev, has_prev)
                             if f < ub:
@@ -1418,16 +1494,16 @@ if AVAILABLE:
                             joints_one(K[bb], t4[bb], l2, l6, x - SIDE_RAD, False, qs)
                             joints_one(K[bb], t4[bb], l2, l6, x + SIDE_RAD, False, q)
                         else:
-                            qs[:] = q
+                            _put(qs, q)
                             f = _objective(qs, lo, hi, mid, half, beta, gamma, qprev, has_prev)
                             if f < ub:
                                 ub = f
                                 n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
-                            qs[:] = q
+                            _put(qs, q)
                     else:
                         x = b
-                        q[:] = q_end
-                        qs[:] = q_end
+                        _put(q, q_end)
+                        _put(qs, q_end)
                     slot = k if r == 0 else n_pool
                     if slot == n_pool:
                         n_pool += 1
@@ -1435,14 +1511,14 @@ if AVAILABLE:
                     P_b[slot] = x
                     P_ic[slot] = ic
                     P_kind[slot] = 2 if no_room else 1
-                    P_qa[slot] = qm
-                    P_qb[slot] = qs
+                    _put(P_qa[slot], qm)
+                    _put(P_qb[slot], qs)
                     P_da[slot] = np.nan
                     P_db[slot] = np.nan
                     P_lb[slot], _ = _box_bound(qm, qs, lo, hi, mid, half, qprev, has_prev, beta, gamma)
                     if P_kind[slot] == 2:
                         P_lb[slot] = lbk
-                    qm[:] = q
+                    _put(qm, q)
                     prev_x = x
                 continue
             lb, diag = _box_bound(P_qa[k], P_qb[k], lo, hi, mid, half, qprev, has_prev, beta, gamma)
@@ -1468,13 +1544,13 @@ if AVAILABLE:
                 P_b[r] = b
                 P_ic[r] = ic
                 P_kind[r] = P_kind[k]
-                P_qa[r] = q
-                P_qb[r] = P_qb[k]
+                _put(P_qa[r], q)
+                _put(P_qb[r], P_qb[k])
                 P_da[r] = np.nan
                 P_db[r] = P_db[k]
                 P_lb[r], _ = _box_bound(q, P_qb[r], lo, hi, mid, half, qprev, has_prev, beta, gamma)
                 P_b[k] = m
-                P_qb[k] = q
+                _put(P_qb[k], q)
                 P_db[k] = np.nan
                 P_lb[k], _ = _box_bound(P_qa[k], q, lo, hi, mid, half, qprev, has_prev, beta, gamma)
                 if P_kind[k] == 2:  # not monotone: the children keep the parent's (valid) bound
@@ -1518,7 +1594,7 @@ if AVAILABLE:
         for r in range(n_cand - 1, -1, -1):
             ic = cand_ic[r]
             if cand_psi[r] != cand_psi[r]:  # q_prev itself
-                q_out[:] = qprev
+                _put(q_out, qprev)
                 bb = 0 if configs[ic, 1] > 0 else 1
                 pos, ang, fro = _fk_error(d, alpha, qprev, T)
                 out_info[0] = ic
@@ -1533,7 +1609,7 @@ if AVAILABLE:
                 total, psi_w, flags = _end_inside(K[bb], t4[bb], l2, l6, cand_psi[r], ic, arc_lo, arc_hi, arc_cfg,
                                                   n_all, lo, hi, mid, half, qprev, has_prev, T, d, alpha, opts, q)
             if total < np.inf:
-                q_out[:] = q
+                _put(q_out, q)
                 out_info[0] = ic
                 out_info[1] = total
                 out_info[2] = psi_w
@@ -1541,7 +1617,7 @@ if AVAILABLE:
                 return
             out_info[7] += 1
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def _end_inside(K, t4, l2, l6, psi, ic, arc_lo, arc_hi, arc_cfg, n_all, lo, hi, mid, half, qprev, has_prev, Td,
                     d, alpha, opts, q):
         """An arc end (a joint exactly on a limit) that _finalize rejects because rounding put that joint a hair
