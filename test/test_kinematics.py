@@ -112,8 +112,13 @@ def assert_domain_matches_scan(dom_intervals, scan_ok, psi, seams=()):
     bad = np.nonzero(in_dom != scan_ok)[0]
     if len(bad) == 0:
         return
-    edges = np.array([e for lo, hi in dom_intervals for e in (lo, hi) if abs(abs(e) - math.pi) > 1e-12]
-                     + list(seams))
+    edges = [e for lo, hi in dom_intervals for e in (lo, hi) if abs(abs(e) - math.pi) > 1e-12] + list(seams)
+    # +-pi is an edge too where the set ends there (inside on one side of the circle's cut only), not just
+    # where the intervals were split at the cut
+    near_cut = iv.contains_array(dom_intervals, np.array([-math.pi + 1e-9, math.pi - 1e-9]))
+    if near_cut[0] != near_cut[1]:
+        edges.append(math.pi)
+    edges = np.array(edges)
     assert len(edges) > 0, f"domain {dom_intervals} disagrees with the scan at {psi[bad][:5]}"
     gap = np.abs(psi[bad][:, None] - edges[None, :])
     dist = np.min(np.minimum(gap, 2.0 * math.pi - gap), axis=1)  # on the circle: a seam at -pi is at +pi
