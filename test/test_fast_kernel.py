@@ -190,3 +190,9 @@ def test_partition_masks_equal_every_piece_evaluated(name):
                 assert masks[k] == want, (i, l4, k, bin(masks[k]), bin(want))
             n_pieces += int(wide.sum())
     assert n_pieces > 1000
+
+
+def test_kernels_run_without_reference_counting():
+    """The pinned numba has the _nrt option, so the allocation-free kernels compile without reference counting
+    (a numba that drops it falls back to plain njit: the same answers, ~1.4x slower; this notices it)."""
+    assert _fast.NO_RC == {"_nrt": False}

@@ -66,9 +66,10 @@ if AVAILABLE:
     # only borrow their caller's arrays, and the atomic incref/decref of every array argument and view was
     # a quarter of the solve time (perf, 2026-12-15). Where this numba lacks the flag, plain njit.
     try:
-        njit(_nrt=False)(lambda a: a[0])(np.zeros(1))
-        NO_RC = {"_nrt": False}
-    except Exception:  # pragma: no cover - depends on the numba version
+        from numba.core.cpu import CPUTargetOptions
+
+        NO_RC = {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
+    except ImportError:  # pragma: no cover - depends on the numba version
         NO_RC = {}
 
     @njit(cache=True, inline="always")
