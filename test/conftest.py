@@ -1,4 +1,5 @@
 """Test configuration: keep every DDS packet on loopback and give each session its own domain."""
+import gc
 import os
 import random
 import sys
@@ -18,6 +19,18 @@ if "ARMANGLE_TEST_DOMAIN_ID" not in os.environ:
     # Distinct per test session (0..101 are the valid Fast DDS domain ids on Linux defaults).
     os.environ["ARMANGLE_TEST_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 101))
 os.environ["ROS_DOMAIN_ID"] = os.environ["ARMANGLE_TEST_DOMAIN_ID"]
+
+
+# The first solve in a fresh checkout JIT-compiles the numba kernels inside the test process and leaves ~420,000
+# long-lived objects; a full garbage collection of them then takes ~70-110 ms with the GIL held (measured
+# 2026-12-15), longer than the bridge's 100 ms watchdog and loop supervision, so a streaming test right after a
+# compile could fault on a collector pause (a fresh-clone CI run did: "reports fault+watchdog"). Before each test
+# the objects alive so far are moved out of the collector's reach (gc.freeze, O(1)); the node's bridge process
+# never compiles (its solver runs in a separate process).
+@pytest.fixture(autouse=True)
+def _freeze_long_lived_objects():
+    gc.freeze()
+    yield
 
 
 # CI installs every optional peer (TRAC-IK, system PyKDL, numba, rclpy); there a skip would hide a
