@@ -624,6 +624,18 @@ if AVAILABLE:
             spec[o + 2] = peak + PI
             spec[o + 3] = kc - R
 
+    @njit(cache=True, inline="always")
+    def _gap2(tmin, tmax, c, h):
+        """((distance from c to [tmin, tmax]) / h)^2: the least normalized squared gap of a joint whose range is
+        [tmin, tmax] from its reference c (the limits' middle or q_prev), the bounds' term per joint."""
+        if tmin > c:
+            x = (tmin - c) / h
+            return x * x
+        if tmax < c:
+            x = (c - tmax) / h
+            return x * x
+        return 0.0
+
     @njit(cache=True, **NO_RC)
     def bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev, beta, gamma):
         """Lower bound of the search objective on [a, b] given the joints qa, qb at its ends (same
@@ -665,19 +677,9 @@ if AVAILABLE:
                             t = _wrap(t + PI)
                         tmin = min(tmin, t)
                         tmax = max(tmax, t)
-            if tmin > mid[j]:
-                x = (tmin - mid[j]) / half[j]
-                acc += x * x
-            elif tmax < mid[j]:
-                x = (mid[j] - tmax) / half[j]
-                acc += x * x
+            acc += _gap2(tmin, tmax, mid[j], half[j])
             if has_prev:
-                if tmin > qprev[j]:
-                    x = (tmin - qprev[j]) / half[j]
-                    dacc += x * x
-                elif tmax < qprev[j]:
-                    x = (qprev[j] - tmax) / half[j]
-                    dacc += x * x
+                dacc += _gap2(tmin, tmax, qprev[j], half[j])
         lb = beta * math.sqrt(acc)
         if has_prev:
             lb += gamma * math.sqrt(dacc)
@@ -945,6 +947,14 @@ if AVAILABLE:
     SIDE_RAD = 1e-9      # one-sided limits at a singular critical point are taken this far from it
     N_CAND = 24
 
+    # An arc end that rounding puts a hair past its limit is replaced by the nearest inside arm angle that
+    # works: steps from 4 ulp, times 4, up to STEP_IN_MAX_RAD (the objective moves by its slope times the step).
+    STEP_IN_MAX_RAD = 1e-9
+
+    @njit(cache=True, inline="always")
+    def _first_inside_step(psi):
+        return 4.0 * 2.220446049250313e-16 * max(1.0, abs(psi))
+
     @njit(cache=True, inline="always")
     def _put(dst, src):
         """dst[:] = src element by element (numba's array setitem may copy through a temporary, which needs
@@ -1040,19 +1050,9 @@ if AVAILABLE:
             tmax = max(qa[j], qb[j])
             w = (tmax - tmin) / half[j]
             diag += w * w
-            if tmin > mid[j]:
-                x = (tmin - mid[j]) / half[j]
-                acc += x * x
-            elif tmax < mid[j]:
-                x = (mid[j] - tmax) / half[j]
-                acc += x * x
+            acc += _gap2(tmin, tmax, mid[j], half[j])
             if has_prev:
-                if tmin > qprev[j]:
-                    x = (tmin - qprev[j]) / half[j]
-                    dacc += x * x
-                elif tmax < qprev[j]:
-                    x = (qprev[j] - tmax) / half[j]
-                    dacc += x * x
+                dacc += _gap2(tmin, tmax, qprev[j], half[j])
         lb = beta * math.sqrt(acc)
         if has_prev:
             lb += gamma * math.sqrt(dacc)
@@ -1411,8 +1411,8 @@ if AVAILABLE:
                     # check (4 ulp, times 4, up to 1e-9 rad), else the infimum at such an end is lost.
                     dirn = 1.0 if end == 0 else -1.0
                     width = arc_hi[i] - arc_lo[i]
-                    step = 4.0 * 2.220446049250313e-16 * max(1.0, abs(x))
-                    while step <= 1e-9 and step < 0.5 * width:
+                    step = _first_inside_step(x)
+                    while step <= STEP_IN_MAX_RAD and step < 0.5 * width:
                         n_eval += 1
                         f = _eval_f(K[bb], t4[bb], l2, l6, x + dirn * step, lo, hi, mid, half, beta, gamma, qprev,
                                     has_prev, q, qc)
@@ -1631,8 +1631,8 @@ if AVAILABLE:
             if arc_cfg[i] == ic and (arc_lo[i] == psi or arc_hi[i] == psi):
                 dirn = 1.0 if arc_lo[i] == psi else -1.0
                 width = arc_hi[i] - arc_lo[i]
-        step = 4.0 * 2.220446049250313e-16 * max(1.0, abs(psi))
-        while dirn != 0.0 and step <= 1e-9 and step < 0.5 * width:
+        step = _first_inside_step(psi)
+        while dirn != 0.0 and step <= STEP_IN_MAX_RAD and step < 0.5 * width:
             total, psi_w, flags = _finalize(K, t4, l2, l6, psi + dirn * step, lo, hi, mid, half, qprev, has_prev, Td,
                                             d, alpha, opts, q)
             if total < np.inf:
