@@ -402,3 +402,22 @@ def test_small_move_at_the_wrist_seam_next_to_theta6_0(backend):
     assert_solution(arm, T, res.q)
     assert float(objective(arm, res.q, q)) <= best + 1e-9
     assert np.max(np.abs(res.q - q)) <= 10.0 * 4.8e-4  # (the grid scan cannot resolve that arc: no 'nearest')
+
+
+def test_small_move_next_to_theta2_0_with_theta1_at_the_seam(backend):
+    """humanoid_sec7_3, t2 = 4.8e-4 and t1 = 3.04 (limits +-180 deg): next to t2 = 0, t1 turns at ~300 rad per
+    rad of arm angle and reaches +pi 1.2e-4 rad away, where an arc ends. The small move's optimum lies 4e-4 rad
+    inside that arc; the kernel once took the slope at the arc's end with t1 at -pi (rounding, and q_prev's
+    side of the cut), saw f rising where it falls, and returned 0.7363 against 0.7304, 0.016 rad from q_prev."""
+    arm = ARMS["humanoid_sec7_3"]
+    q = np.array([3.0397417372090807, 0.0004822018677937855, 1.5420495476953402, 0.9729752348409284,
+                  1.6158312839405546, -1.1586777665690482, 1.5577879448961358])
+    delta = np.array([-0.0005214352627125329, -0.0002532953615171405, 0.00011526151230301096, 0.0005925569618991933,
+                      -0.00020376908212238476, 0.000506602199050521, -0.00012513177833439748])
+    T = forward_kinematics(arm, q + delta)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    best, nearest = scan(arm, T, searched(arm, T, q), q_prev=q)
+    assert res.ok and np.isfinite(best)
+    assert_solution(arm, T, res.q)
+    assert float(objective(arm, res.q, q)) <= best + 1e-9
+    assert np.max(np.abs(res.q - q)) <= max(10.0 * np.max(np.abs(delta)), nearest)

@@ -25,6 +25,7 @@ from .constants import (
     FN5,
     FN7,
     FULL_CIRCLE_TOL,
+    ISOLATED_GAP_RAD,
     LAST_ROW_TOL,
     LIMIT_TOL_RAD,
     ORTHONORMAL_TOL,
@@ -57,6 +58,7 @@ else:
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
+SEAM_SIGN_RAD = 1e-6           # a tangent joint this near +-pi sits at a seam: its sign is the one the arc continues
 MAX_ROOTS = 32
 N_CUTS = 12                    # seam cuts: 8 +-pi crossings of tangent joints, 4 touching points of t2 / t6
 ARC_CAP = 2 * MAX_ROOTS + N_CUTS + 4   # partition pieces (<= 2 MAX_ROOTS + 1) plus the seam cuts
@@ -509,7 +511,8 @@ if AVAILABLE:
         masks = np.empty(ARC_CAP, dtype=np.int64)
         E = partition(K, t4, lo, hi, bounds, masks)
         n = arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi, np.empty(ARC_CAP, dtype=np.bool_))
-        return cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n, np.empty(N_CUTS), np.empty(2))
+        n = cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n, np.empty(N_CUTS), np.empty(2))
+        return add_isolated(K, t4, l2, l6, lo, hi, arcs_lo, arcs_hi, n, np.empty(4), np.empty(7))
 
     @njit(cache=True, **NO_RC)
     def _fk_error(d, alpha, q, Td):
@@ -692,14 +695,14 @@ if AVAILABLE:
         error's: the joint ranges of the bounds must follow the joint's continuous motion."""
         near = False
         for e in range(4):
-            if abs(q[TANGENT_ROWS[e, 0]]) > PI - 1e-6:
+            if abs(q[TANGENT_ROWS[e, 0]]) > PI - SEAM_SIGN_RAD:
                 near = True
         if not near:
             return
-        joints_one(K, t4, l2, l6, psi + direction * 1e-6, False, qi)
+        joints_one(K, t4, l2, l6, psi + direction * SEAM_SIGN_RAD, False, qi)
         for e in range(4):
             j = TANGENT_ROWS[e, 0]
-            if abs(q[j]) > PI - 1e-6 and q[j] * qi[j] < 0.0:
+            if abs(q[j]) > PI - SEAM_SIGN_RAD and q[j] * qi[j] < 0.0:
                 q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
 
     @njit(cache=True, **NO_RC)
@@ -937,6 +940,46 @@ if AVAILABLE:
                 k += 1
         return n
 
+    @njit(cache=True, inline="always")
+    def _splittable(total, lo_a, hi_a, lo_b, hi_b):
+        """See feasibility.splittable."""
+        for k in range(-1, 2):
+            t = total + TWO_PI * k
+            if max(lo_a, t - hi_b) <= min(hi_a, t - lo_b) + LIMIT_TOL_RAD:
+                return True
+        return False
+
+    @njit(cache=True, **NO_RC)
+    def add_isolated(K, t4, l2, l6, lo, hi, arcs_lo, arcs_hi, n, points, q):
+        """Append a zero-width arc [x, x] for each isolated feasible arm angle x that no arc holds (see
+        feasibility.isolated_points: an exactly singular touching point where some split of t1 + t3 / t5 + t7
+        is within the limits). Returns the count. points (>= 4,), q (7,): scratch."""
+        m = _touch_points(K, points, 0)
+        for i in range(m):
+            x = points[i]
+            flags = joints_one(K, t4, l2, l6, x, True, q)
+            if flags == 0:
+                continue
+            ok = True
+            for j in (1, 3, 5):
+                ok &= _in_limits(q[j], lo[j], hi[j])
+            for pair in range(2):
+                ia = 0 if pair == 0 else 4
+                ib = ia + 2
+                if (flags & (1 << pair)) != 0:
+                    ok &= _splittable(q[ia] + q[ib], lo[ia], hi[ia], lo[ib], hi[ib])
+                else:
+                    ok &= _in_limits(q[ia], lo[ia], hi[ia]) and _in_limits(q[ib], lo[ib], hi[ib])
+            for k in range(n):
+                off = (x - arcs_lo[k]) - TWO_PI * math.floor((x - arcs_lo[k]) / TWO_PI)
+                if off <= arcs_hi[k] - arcs_lo[k] + ISOLATED_GAP_RAD or off >= TWO_PI - ISOLATED_GAP_RAD:
+                    ok = False  # held by an arc already (or a duplicate of an earlier point)
+            if ok and n < arcs_lo.shape[0]:
+                arcs_lo[n] = x
+                arcs_hi[n] = x
+                n += 1
+        return n
+
     # ---- the global search: branch and bound over monotone pieces, then local refinement -------------
     # Pieces: an unexpanded feasible arc (kind 0) or a piece of one between critical points (kind 1), on which
     # every joint is monotone, so that its exact range is that of its two end values (a box bound).
@@ -986,13 +1029,22 @@ if AVAILABLE:
         return _objective(qc, lo, hi, mid, half, beta, gamma, qprev, has_prev)
 
     @njit(cache=True, **NO_RC)
-    def _fprime(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, side, q, dq):
+    def _fprime(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, side, q, dq, q_end,
+                at_end):
         """d f / d psi at psi (one-sided, side +1 / -1, where ||q - q_prev|| = 0), from the closed-form joint
         rates: eq. 35's numerator over f_n^2 + f_d^2 for the tangent joints, -lambda g' / |sin t| for the
-        cosine joints (|sin t2| = hypot(f_n1, f_d1), |sin t6| = hypot(f_n5, f_d5))."""
+        cosine joints (|sin t2| = hypot(f_n1, f_d1), |sin t6| = hypot(f_n5, f_d5)). at_end: psi is a piece's
+        end and q_end the joints the piece continues there; a tangent joint at +-pi (a seam: the end of
+        an arc) takes q_end's sign, not the one rounding or q_prev's side would give it -- with the other
+        sign (q - q_prev) flips and f' has the wrong sign (a joint moving at ~300 rad/rad next to t2 = 0)."""
         s, c = math.sin(psi), math.cos(psi)
         joints_sc(K, t4, l2, l6, s, c, False, q)
         _resolve_cut(q, lo, hi, qprev, has_prev)
+        if at_end:
+            for e in range(4):
+                j = TANGENT_ROWS[e, 0]
+                if abs(q[j]) > PI - SEAM_SIGN_RAD and q[j] * q_end[j] < 0.0:
+                    q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
         den0 = 0.0
         den2 = 0.0
         for e in range(4):
@@ -1098,7 +1150,8 @@ if AVAILABLE:
             x = (a * db - b * da) / (db - da)
             if not (a < x < b):
                 x = 0.5 * (a + b)
-            fx = _fprime(K, t4, l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, q, dq)
+            fx = _fprime(K, t4, l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, q, dq, q,
+                         False)
             if fx == 0.0:
                 break
             if fx < 0.0:
@@ -1200,6 +1253,7 @@ if AVAILABLE:
             l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
             na = arcs_of_config(bounds[bb], n_pieces[bb], masks[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, ok)
             na = cut_at_seams(K[bb], lo, hi, l2, l6, tmp_lo, tmp_hi, na, seams, roots)
+            na = add_isolated(K[bb], t4[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, na, seams, qi)
             for ia in range(na):
                 arc_lo[n_all] = tmp_lo[ia]
                 arc_hi[n_all] = tmp_hi[ia]
@@ -1563,12 +1617,13 @@ if AVAILABLE:
             da = P_da[k]
             if da != da:
                 n_deriv += 1
-                da = _fprime(K[bb], t4[bb], l2, l6, a, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, qm, dq)
+                da = _fprime(K[bb], t4[bb], l2, l6, a, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, qm, dq,
+                             P_qa[k], True)
             db = P_db[k]
             if db != db:
                 n_deriv += 1
                 db = _fprime(K[bb], t4[bb], l2, l6, b, lo, hi, mid, half, beta, gamma, qprev, has_prev, -1.0, qm,
-                             dq)
+                             dq, P_qb[k], True)
             # neighbours share ends: hand the derivatives on
             for i in range(n_pool):
                 if P_kind[i] == 1 and P_ic[i] == ic:

@@ -47,6 +47,9 @@ SEAM_TOL_RAD = 1e-9
 # (5 and 7) jump by pi there inside one configuration (only their sum or difference is continuous). An
 # extreme within this of +-1 (|sin t| <= 1.4e-6) is such a touching point: a partition bound and an arc cut.
 TOUCH_TOL = 1e-12
+# An isolated feasible arm angle (an exactly singular touching point whose neighbours are infeasible, see
+# feasibility.isolated_points) this near an arc is that arc's end (the limit roots there agree to ~1e-13).
+ISOLATED_GAP_RAD = 1e-9
 
 # Search codes (SolveOptions.search), as the kernel reads them from the packed options.
 SEARCH_CODES = {"global": 0, "interval": 1}

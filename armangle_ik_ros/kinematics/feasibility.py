@@ -23,6 +23,7 @@ from .arm_angle import joints_from_coefficients
 from .constants import (
     COSINE_ROWS,
     FULL_CIRCLE_TOL,
+    ISOLATED_GAP_RAD,
     LIMIT_TOL_RAD,
     ROOT_TOL,
     SEAM_TOL_RAD,
@@ -73,6 +74,53 @@ def touch_roots(K) -> np.ndarray:
             touch = (np.abs(np.abs(v) - 1.0) <= TOUCH_TOL) & (R > ROOT_TOL)
             out.append(np.where(touch, (x + math.pi) % (2.0 * math.pi) - math.pi, np.nan))
     return np.stack(out, axis=1)
+
+
+def splittable(total_rad, lo_a, hi_a, lo_b, hi_b) -> np.ndarray:
+    """Some t_a in [lo_a, hi_a], t_b in [lo_b, hi_b] with t_a + t_b = total (mod 2 pi), elementwise."""
+    ok = np.zeros(np.shape(total_rad), dtype=bool)
+    for k in (-1.0, 0.0, 1.0):
+        t = total_rad + 2.0 * math.pi * k
+        ok |= np.maximum(lo_a, t - hi_b) <= np.minimum(hi_a, t - lo_b) + LIMIT_TOL_RAD
+    return ok
+
+
+def isolated_points(K, theta4, lambda2, lambda6, lo, hi) -> np.ndarray:
+    """Touching points (P, 4) (NaN where not) at which the configuration is exactly singular (t2 = 0 or
+    t6 = 0: the fallback's flags) and some split of t1 + t3 (t5 + t7) puts every joint within the limits.
+    Such an arm angle can be feasible while both its neighbours are not (their one-sided limits are two
+    particular splits of the sum): then it is an isolated feasible arm angle, a zero-width arc."""
+    x = touch_roots(K)
+    q, flags = joints_from_coefficients(K, theta4, lambda2, lambda6, np.where(np.isnan(x), 0.0, x), precise=True,
+                                        return_flags=True)
+    within = (q >= lo[:, None, :] - LIMIT_TOL_RAD) & (q <= hi[:, None, :] + LIMIT_TOL_RAD)
+    for ia, ib, bit in ((0, 2, 1), (4, 6, 2)):  # the pair (1, 3) or (5, 7) at its fallback: only its sum counts
+        free = (flags & bit) != 0
+        split = splittable(q[..., ia] + q[..., ib], lo[:, None, ia], hi[:, None, ia], lo[:, None, ib], hi[:, None, ib])
+        within[..., ia] = np.where(free, split, within[..., ia])
+        within[..., ib] = np.where(free, split, within[..., ib])
+    ok = np.isfinite(x) & (flags != 0) & np.all(within, axis=-1)
+    return np.where(ok, x, np.nan)
+
+
+def add_isolated(sp, lo, hi, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Arcs (problem sp, lo, hi) plus a zero-width arc [x, x] for each isolated point x of points (P, 4)
+    (isolated_points) that no arc of its problem holds already."""
+    rows, cols = np.nonzero(np.isfinite(points))
+    extra_p, extra_x = [], []
+    for p, c in zip(rows.tolist(), cols.tolist(), strict=True):
+        x = float(points[p, c])
+        mine = sp == p
+        off = np.mod(x - lo[mine], 2.0 * math.pi)  # x's place on each arc, counted from its lo
+        held = (off <= hi[mine] - lo[mine] + ISOLATED_GAP_RAD) | (off >= 2.0 * math.pi - ISOLATED_GAP_RAD)
+        twice = any(pp == p and abs(xx - x) <= ISOLATED_GAP_RAD for pp, xx in zip(extra_p, extra_x, strict=True))
+        if not np.any(held) and not twice:
+            extra_p.append(p)
+            extra_x.append(x)
+    if not extra_p:
+        return sp, lo, hi
+    xs = np.array(extra_x)
+    return np.concatenate([sp, np.array(extra_p, dtype=sp.dtype)]), np.concatenate([lo, xs]), np.concatenate([hi, xs])
 
 
 def limit_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
@@ -237,7 +285,9 @@ class FeasibleDomain:
     intervals: the combined domain, sorted disjoint (lo, hi) in rad within [-pi, pi];
     per_joint[j]: the same for joint j alone (j = 0..6 for joints 1..7);
     arcs: the connected pieces of the combined domain (a piece through +-pi is one arc, hi > pi), cut where
-    a joint is discontinuous (seams): one arc is one continuous joint motion;
+    a joint is discontinuous (seams): one arc is one continuous joint motion; an isolated feasible arm angle
+    (an exactly singular touching point whose neighbours are infeasible, see isolated_points) is a
+    zero-width interval and arc (x, x);
     kinds[j]: 'cosine', 'tangent-monotonic', 'tangent-periodic' or 'constant' (joint 4);
     seams: the arm angles (rad) inside the domain where a joint is discontinuous: a joint with +-180 degree
     limits reaches +-pi, or t2 / t6 touches 0 or +-pi (joints 1, 3 / 5, 7 jump by pi) (see seam_roots).
@@ -266,9 +316,17 @@ class FeasibleDomain:
                 "per_joint_rad": [[list(x) for x in pj] for pj in self.per_joint], "kinds": list(self.kinds)}
 
 
-def domain_from_arcs(config, bounds_row, joint_ok_row, feasible_row, K_row, seams_row=None) -> FeasibleDomain:
+def domain_from_arcs(config, bounds_row, joint_ok_row, feasible_row, K_row, seams_row=None,
+                     isolated_row=None) -> FeasibleDomain:
     per_joint = [iv.runs_from_mask(bounds_row, joint_ok_row[:, j]) for j in range(7)]
     intervals = iv.runs_from_mask(bounds_row, feasible_row)
+    points = []  # isolated feasible arm angles (see isolated_points): zero-width intervals and arcs
+    if isolated_row is not None:
+        for x in sorted(float(r) for r in isolated_row if math.isfinite(r)):
+            held = any(a - ISOLATED_GAP_RAD <= x + k * 2.0 * math.pi <= b + ISOLATED_GAP_RAD
+                       for a, b in intervals for k in (-1, 0, 1))
+            if not held and not any(abs(x - y) <= ISOLATED_GAP_RAD for y in points):
+                points.append(x)
     tangent = {int(j): (int(rn), int(rd)) for j, rn, rd in TANGENT_ROWS}
     kinds = []
     for j in range(7):
@@ -287,4 +345,7 @@ def domain_from_arcs(config, bounds_row, joint_ok_row, feasible_row, K_row, seam
             sp, lo, hi = split_arcs(np.zeros(len(arcs), dtype=int), np.array([a for a, _ in arcs]),
                                     np.array([b for _, b in arcs]), np.array([seams]))
             arcs = [(float(a), float(b)) for a, b in zip(lo, hi, strict=True)]
+    if points:
+        intervals = sorted(intervals + [(x, x) for x in points])
+        arcs = sorted(arcs + [(x, x) for x in points])
     return FeasibleDomain(tuple(int(c) for c in config), intervals, per_joint, arcs, kinds, seams)

@@ -33,7 +33,15 @@ from .constants import (
     SEARCH_CODES,
     SHOULDER_TOL_M,
 )
-from .feasibility import FeasibleDomain, arcs_from_mask, domain_from_arcs, elementary_arcs, seam_roots
+from .feasibility import (
+    FeasibleDomain,
+    add_isolated,
+    arcs_from_mask,
+    domain_from_arcs,
+    elementary_arcs,
+    isolated_points,
+    seam_roots,
+)
 from .fk import forward_kinematics, pose_error
 from .search import _objective_of, _within, global_search, interval_search, resolve_cut, resplit_singular
 
@@ -224,6 +232,7 @@ class _Problems:
     joint_ok: np.ndarray
     feasible: np.ndarray
     seams: np.ndarray
+    isolated: np.ndarray  # (P, 4) isolated feasible arm angles (zero-width arcs), NaN padded
 
 
 def _build_problems(arm, Ts, pose_idx, configs, lo, hi) -> _Problems:
@@ -235,14 +244,15 @@ def _build_problems(arm, Ts, pose_idx, configs, lo, hi) -> _Problems:
     joint_ok[:, :, 3] = t4_ok[:, None]
     feasible &= t4_ok[:, None]
     seams = seam_roots(K, l2, l6, lo, hi)
-    return _Problems(pose_idx, configs, lo, hi, K, theta4, bounds, joint_ok, feasible, seams)
+    isolated = np.where(t4_ok[:, None], isolated_points(K, theta4, l2, l6, lo, hi), np.nan)
+    return _Problems(pose_idx, configs, lo, hi, K, theta4, bounds, joint_ok, feasible, seams, isolated)
 
 
 def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
     """Search every arc of every problem; return per-problem best (psi, q, f, flags) arrays and the number of
     feasible arcs per problem."""
     P = len(pr.pose)
-    ap, alo, ahi = arcs_from_mask(pr.bounds, pr.feasible, pr.seams)
+    ap, alo, ahi = add_isolated(*arcs_from_mask(pr.bounds, pr.feasible, pr.seams), pr.isolated)
     psi_best = np.full(P, np.nan)
     f_best = np.full(P, np.inf)
     q_best = np.full((P, 7), np.nan)
@@ -481,7 +491,7 @@ def _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
         for i in range(P):
             cfg = tuple(int(c) for c in configs[i])
             domains[cfg] = domain_from_arcs(cfg, pr.bounds[i], pr.joint_ok[i], pr.feasible[i], pr.K[i],
-                                            pr.seams[i])
+                                            pr.seams[i], pr.isolated[i])
         if np.any(np.isfinite(f)):
             i = int(np.argmin(f))
             cfg = tuple(int(c) for c in configs[i])
@@ -512,7 +522,7 @@ def _domains_of(arm, T, configs, lo, hi) -> dict:
     pr = _build_problems(arm, T[None], np.zeros(P, dtype=int), configs, np.tile(lo, (P, 1)), np.tile(hi, (P, 1)))
     return {tuple(int(c) for c in configs[i]): domain_from_arcs(tuple(int(c) for c in configs[i]), pr.bounds[i],
                                                                 pr.joint_ok[i], pr.feasible[i], pr.K[i],
-                                                                pr.seams[i])
+                                                                pr.seams[i], pr.isolated[i])
             for i in range(P)}
 
 
@@ -595,7 +605,8 @@ def feasible_arm_angles(arm: ArmModel, T, config, lower_rad=None, upper_rad=None
     cfg = np.array([_check_config(config)])
     lo, hi = _limits(arm, lower_rad, upper_rad)
     pr = _build_problems(arm, T[None], np.zeros(1, dtype=int), cfg, lo[None], hi[None])
-    return domain_from_arcs(tuple(cfg[0]), pr.bounds[0], pr.joint_ok[0], pr.feasible[0], pr.K[0], pr.seams[0])
+    return domain_from_arcs(tuple(cfg[0]), pr.bounds[0], pr.joint_ok[0], pr.feasible[0], pr.K[0], pr.seams[0],
+                            pr.isolated[0])
 
 
 # Per-row status codes of solve_batch(return_status=True), in IKStatus order.
