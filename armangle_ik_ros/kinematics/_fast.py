@@ -1089,54 +1089,67 @@ if AVAILABLE:
             fp += gamma * (gdx / ndx if ndx > 1e-300 else side * math.sqrt(vv))
         return fp
 
+    @njit(cache=True, inline="always")
+    def _box_diag(qa, qb, half, beta, gamma):
+        """The diagonal of a piece's joint box in objective units (what decides bisect or search locally)."""
+        diag = 0.0
+        for j in range(7):
+            w = (qb[j] - qa[j]) / half[j]
+            diag += w * w
+        return (beta + gamma) * math.sqrt(diag)
+
     @njit(cache=True, **NO_RC)
     def _box_bound(qa, qb, lo, hi, mid, half, qprev, has_prev, beta, gamma):
         """Lower bound of the objective on a piece where every joint is monotone: each joint within the range
-        of its two end values (at a singular end, the one-sided limits: see _global_configs). Returns
-        (bound, box diagonal in objective units)."""
+        of its two end values (at a singular end, the one-sided limits: see _global_configs)."""
         acc = 0.0
         dacc = 0.0
-        diag = 0.0
+        # per end: |x|^2 and |x - x_prev|^2 (x normalized joints), for the tangent bounds below
+        na2 = 0.0
+        nb2 = 0.0
+        nda2 = 0.0
+        ndb2 = 0.0
         for j in range(7):
             tmin = min(qa[j], qb[j])
             tmax = max(qa[j], qb[j])
-            w = (tmax - tmin) / half[j]
-            diag += w * w
             acc += _gap2(tmin, tmax, mid[j], half[j])
+            xa = (qa[j] - mid[j]) / half[j]
+            xb = (qb[j] - mid[j]) / half[j]
+            na2 += xa * xa
+            nb2 += xb * xb
             if has_prev:
                 dacc += _gap2(tmin, tmax, qprev[j], half[j])
+                da = (qa[j] - qprev[j]) / half[j]
+                db = (qb[j] - qprev[j]) / half[j]
+                nda2 += da * da
+                ndb2 += db * db
         lb = beta * math.sqrt(acc)
         if has_prev:
             lb += gamma * math.sqrt(dacc)
         # Tangent bounds at both ends: f is convex in x (a sum of norms), and x(psi) - x(end) lies in the
         # box of the end-to-end changes (each joint monotone), so f >= f(end) + min over the box of the
         # gradient's inner product with it.
+        use_prev = has_prev and gamma != 0.0
         for end in range(2):
             qe = qa if end == 0 else qb
             sgn = 1.0 if end == 0 else -1.0
-            nx = 0.0
-            ndx = 0.0
-            for j in range(7):
-                x = (qe[j] - mid[j]) / half[j]
-                nx += x * x
-                if has_prev:
-                    dx = (qe[j] - qprev[j]) / half[j]
-                    ndx += dx * dx
-            nx = math.sqrt(nx)
-            ndx = math.sqrt(ndx)
-            if nx == 0.0 or (has_prev and gamma != 0.0 and ndx == 0.0):
+            nx = math.sqrt(na2 if end == 0 else nb2)
+            ndx = math.sqrt(nda2 if end == 0 else ndb2)
+            if nx == 0.0 or (use_prev and ndx == 0.0):
                 continue
             fe = beta * nx
+            kx = beta / nx
+            kd = gamma / ndx if use_prev else 0.0
             tb = 0.0
             for j in range(7):
-                c = beta * (qe[j] - mid[j]) / half[j] / nx
-                if has_prev and gamma != 0.0:
-                    c += gamma * (qe[j] - qprev[j]) / half[j] / ndx
-                tb += min(0.0, sgn * c * (qb[j] - qa[j]) / half[j])
-            if has_prev and gamma != 0.0:
+                c = kx * (qe[j] - mid[j])
+                if use_prev:
+                    c += kd * (qe[j] - qprev[j])
+                tb += min(0.0, sgn * c * (qb[j] - qa[j]) / (half[j] * half[j]))
+            if use_prev:
                 fe += gamma * ndx
             lb = max(lb, fe + tb)
-        return max(0.0, lb * (1.0 - 1e-9) - 1e-12), (beta + gamma) * math.sqrt(diag)
+        return max(0.0, lb * (1.0 - 1e-9) - 1e-12)
 
     @njit(cache=True, **NO_RC)
     def _refine(K, t4, l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, dq):
@@ -1570,13 +1583,13 @@ if AVAILABLE:
                     _put(P_qb[slot], qs)
                     P_da[slot] = np.nan
                     P_db[slot] = np.nan
-                    P_lb[slot], _ = _box_bound(qm, qs, lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                    P_lb[slot] = _box_bound(qm, qs, lo, hi, mid, half, qprev, has_prev, beta, gamma)
                     if P_kind[slot] == 2:
                         P_lb[slot] = lbk
                     _put(qm, q)
                     prev_x = x
                 continue
-            lb, diag = _box_bound(P_qa[k], P_qb[k], lo, hi, mid, half, qprev, has_prev, beta, gamma)
+            diag = _box_diag(P_qa[k], P_qb[k], half, beta, gamma)
             if P_kind[k] == 2:
                 diag = np.inf  # an arc left whole for want of room: not monotone, bisect it
             if n_pool >= POOL:
@@ -1603,11 +1616,11 @@ if AVAILABLE:
                 _put(P_qb[r], P_qb[k])
                 P_da[r] = np.nan
                 P_db[r] = P_db[k]
-                P_lb[r], _ = _box_bound(q, P_qb[r], lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                P_lb[r] = _box_bound(q, P_qb[r], lo, hi, mid, half, qprev, has_prev, beta, gamma)
                 P_b[k] = m
                 _put(P_qb[k], q)
                 P_db[k] = np.nan
-                P_lb[k], _ = _box_bound(P_qa[k], q, lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                P_lb[k] = _box_bound(P_qa[k], q, lo, hi, mid, half, qprev, has_prev, beta, gamma)
                 if P_kind[k] == 2:  # not monotone: the children keep the parent's (valid) bound
                     P_lb[k] = lbk
                     P_lb[r] = lbk
