@@ -362,17 +362,37 @@ if AVAILABLE:
         for jj in range(2):
             j = COSINE_ROWS[jj, 0]
             row = COSINE_ROWS[jj, 1]
-            for lam in (1.0, -1.0):
-                mlo, mhi = _cos_window(lo[j], hi[j], lam)
-                if mlo <= mhi:
-                    for z in (math.cos(mhi), math.cos(mlo)):
-                        m2 = _add_roots(K[row, 0], K[row, 1], K[row, 2] - z, roots, m)
-                        tags[m:m2] = j
-                        m = m2
+            # one sinusoid cos t = ka sin + kb cos + kc, up to four levels z (the windows of lambda = +-1;
+            # limits symmetric about 0 give the same two twice: solved once)
+            R = math.hypot(K[row, 0], K[row, 1])
+            if R <= ROOT_TOL:
+                continue
+            phi = math.atan2(K[row, 1], K[row, 0])
+            p_lo, p_hi = _cos_window(lo[j], hi[j], 1.0)
+            n_lo, n_hi = _cos_window(lo[j], hi[j], -1.0)
+            for w in range(4):
+                if w < 2:
+                    if p_lo > p_hi:
+                        continue
+                    z = math.cos(p_hi if w == 0 else p_lo)
+                else:
+                    if n_lo > n_hi or (p_lo <= p_hi and n_lo == p_lo and n_hi == p_hi):
+                        continue
+                    z = math.cos(n_hi if w == 2 else n_lo)
+                x = (z - K[row, 2]) / R
+                if abs(x) <= 1.0:
+                    sx = math.asin(x)
+                    roots[m] = _wrap(sx - phi)
+                    roots[m + 1] = _wrap(PI - sx - phi)
+                    tags[m] = j
+                    tags[m + 1] = j
+                    m += 2
         for e in range(6):
             tab = TANGENT_ROWS if e < 4 else SUM_ROWS
             ee = e if e < 4 else e - 4
             j, rn, rd = tab[ee, 0], tab[ee, 1], tab[ee, 2]
+            if hi[j] - lo[j] >= TWO_PI - SEAM_TOL_RAD:
+                continue  # limits -pi .. pi hold every value of an atan2: no root changes a verdict
             for lim in (lo[j], hi[j]):
                 sl, cl = math.sin(lim), math.cos(lim)
                 m2 = _add_roots(sl * K[rd, 0] - cl * K[rn, 0], sl * K[rd, 1] - cl * K[rn, 1],
@@ -511,8 +531,12 @@ if AVAILABLE:
         masks = np.empty(ARC_CAP, dtype=np.int64)
         E = partition(K, t4, lo, hi, bounds, masks)
         n = arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi, np.empty(ARC_CAP, dtype=np.bool_))
-        n = cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n, np.empty(N_CUTS), np.empty(2))
-        return add_isolated(K, t4, l2, l6, lo, hi, arcs_lo, arcs_hi, n, np.empty(4), np.empty(7))
+        cut_x = np.empty(N_CUTS)
+        cut_fd = np.empty(N_CUTS)
+        cut_j = np.empty(N_CUTS, dtype=np.int64)
+        n_cut = branch_cuts(K, lo, hi, cut_x, cut_fd, cut_j, np.empty(2))
+        n = cut_at_seams(l2, l6, arcs_lo, arcs_hi, n, cut_x, cut_fd, cut_j, n_cut, np.empty(N_CUTS))
+        return add_isolated(K, t4, l2, l6, lo, hi, arcs_lo, arcs_hi, n, cut_x, cut_j, n_cut, np.empty(7))
 
     @njit(cache=True, **NO_RC)
     def _fk_error(d, alpha, q, Td):
@@ -898,23 +922,41 @@ if AVAILABLE:
         return f + aw * fro, psi_w, flags
 
     @njit(cache=True, **NO_RC)
-    def cut_at_seams(K, lo, hi, l2, l6, arcs_lo, arcs_hi, n, seams, roots):
-        """Cut arcs where a joint is discontinuous (see feasibility.seam_roots): where a tangent-type joint whose
-        limits allow both +pi and -pi reaches +-pi (passing there is a 360 degree turn of the real joint), and
-        where t2 or t6 touches 0 or +-pi (joints 1, 3 / 5, 7 jump by pi). Returns the count.
-        seams (N_CUTS,), roots (2,): scratch."""
+    def branch_cuts(K, lo, hi, cut_x, cut_fd, cut_j, roots):
+        """Where a configuration of this elbow branch has a discontinuous joint (see cut_at_seams), once for
+        its four configurations: the +-pi crossings of each tangent-type joint whose limits allow both +pi
+        and -pi (f_n = 0; the joint of configuration lambda is at +-pi there where lambda f_d < 0: cut_fd
+        holds f_d, cut_j the joint), then the touching points of t2 / t6 (cut_j = -1: every configuration).
+        Returns the count (<= N_CUTS). roots (2,): scratch."""
         ns = 0
         for e in range(4):
             j, rn, rd = TANGENT_ROWS[e, 0], TANGENT_ROWS[e, 1], TANGENT_ROWS[e, 2]
             if lo[j] > -PI + SEAM_TOL_RAD or hi[j] < PI - SEAM_TOL_RAD:
                 continue
-            lam = l2 if j < 3 else l6
             m = _add_roots(K[rn, 0], K[rn, 1], K[rn, 2], roots, 0)
             for i in range(m):
-                if lam * _row(K, rd, math.sin(roots[i]), math.cos(roots[i])) < 0.0:
-                    seams[ns] = roots[i]
-                    ns += 1
-        ns = _touch_points(K, seams, ns)
+                cut_x[ns] = roots[i]
+                cut_fd[ns] = _row(K, rd, math.sin(roots[i]), math.cos(roots[i]))
+                cut_j[ns] = j
+                ns += 1
+        m = _touch_points(K, cut_x, ns)
+        for i in range(ns, m):
+            cut_fd[i] = 0.0
+            cut_j[i] = -1
+        return m
+
+    @njit(cache=True, **NO_RC)
+    def cut_at_seams(l2, l6, arcs_lo, arcs_hi, n, cut_x, cut_fd, cut_j, n_cut, seams):
+        """Cut arcs where a joint is discontinuous (see feasibility.seam_roots): where a tangent-type joint whose
+        limits allow both +pi and -pi reaches +-pi (passing there is a 360 degree turn of the real joint), and
+        where t2 or t6 touches 0 or +-pi (joints 1, 3 / 5, 7 jump by pi); the candidates from branch_cuts.
+        Returns the count. seams (N_CUTS,): scratch."""
+        ns = 0
+        for i in range(n_cut):
+            j = cut_j[i]
+            if j < 0 or (l2 if j < 3 else l6) * cut_fd[i] < 0.0:
+                seams[ns] = cut_x[i]
+                ns += 1
         if ns == 0:
             return n
         for i in range(n):
@@ -950,13 +992,15 @@ if AVAILABLE:
         return False
 
     @njit(cache=True, **NO_RC)
-    def add_isolated(K, t4, l2, l6, lo, hi, arcs_lo, arcs_hi, n, points, q):
+    def add_isolated(K, t4, l2, l6, lo, hi, arcs_lo, arcs_hi, n, cut_x, cut_j, n_cut, q):
         """Append a zero-width arc [x, x] for each isolated feasible arm angle x that no arc holds (see
         feasibility.isolated_points: an exactly singular touching point where some split of t1 + t3 / t5 + t7
-        is within the limits). Returns the count. points (>= 4,), q (7,): scratch."""
-        m = _touch_points(K, points, 0)
-        for i in range(m):
-            x = points[i]
+        is within the limits); the touching points are branch_cuts' cut_j = -1 entries. Returns the count.
+        q (7,): scratch."""
+        for i in range(n_cut):
+            if cut_j[i] >= 0:
+                continue
+            x = cut_x[i]
             flags = joints_one(K, t4, l2, l6, x, True, q)
             if flags == 0:
                 continue
@@ -1245,7 +1289,7 @@ if AVAILABLE:
     @njit(cache=True, **NO_RC)
     def _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4, done,
                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks, n_pieces,
-                    spec, qi, buf, roots, tags, ok, seams):
+                    spec, qi, buf, roots, tags, ok, seams, cut_x, cut_fd, cut_j, n_cut):
         """solve_configs' first stage: coefficients, partition and branch spec per elbow branch, then every
         feasible arc of every configuration flagged in use_stage with its lower bound. Returns the arc count."""
         C = configs.shape[0]
@@ -1260,13 +1304,14 @@ if AVAILABLE:
                 done[bb] = True
                 if lo[3] - LIMIT_TOL_RAD <= t4[bb] <= hi[3] + LIMIT_TOL_RAD:  # eq. 8: all or nothing
                     n_pieces[bb] = _partition(K[bb], t4[bb], lo, hi, bounds[bb], masks[bb], roots, tags, qi)
+                    n_cut[bb] = branch_cuts(K[bb], lo, hi, cut_x[bb], cut_fd[bb], cut_j[bb], roots)
                     branch_spec(K[bb], spec[bb], roots)
             if n_pieces[bb] == 0:
                 continue
             l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
             na = arcs_of_config(bounds[bb], n_pieces[bb], masks[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, ok)
-            na = cut_at_seams(K[bb], lo, hi, l2, l6, tmp_lo, tmp_hi, na, seams, roots)
-            na = add_isolated(K[bb], t4[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, na, seams, qi)
+            na = cut_at_seams(l2, l6, tmp_lo, tmp_hi, na, cut_x[bb], cut_fd[bb], cut_j[bb], n_cut[bb], seams)
+            na = add_isolated(K[bb], t4[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, na, cut_x[bb], cut_j[bb], n_cut[bb], qi)
             for ia in range(na):
                 arc_lo[n_all] = tmp_lo[ia]
                 arc_hi[n_all] = tmp_hi[ia]
@@ -1311,7 +1356,8 @@ if AVAILABLE:
                             arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks,
                             n_pieces, spec, qi, np.empty((14, 3, 3)), np.empty(2 * MAX_ROOTS),
                             np.empty(2 * MAX_ROOTS, dtype=np.int64), np.empty(ARC_CAP, dtype=np.bool_),
-                            np.empty(N_CUTS))
+                            np.empty(N_CUTS), np.empty((2, N_CUTS)), np.empty((2, N_CUTS)),
+                            np.empty((2, N_CUTS), dtype=np.int64), np.zeros(2, dtype=np.int64))
         out_info[6] = n_all
         out_info[7] = 0
         if opts[7] == 1:
