@@ -1286,10 +1286,51 @@ if AVAILABLE:
         b = K[FD1, 1] * ex + K[FN1, 1] * ey + K[CS2, 1] * ez
         return math.atan2(a, b)
 
+    @njit(cache=True, inline="always")
+    def _flip(t):
+        """atan2(-y, -x) from t = atan2(y, x): the lambda = -1 value of a tangent-type joint."""
+        return t - PI if t > 0.0 else t + PI
+
+    @njit(cache=True, **NO_RC)
+    def _end_joints(K, t4, l2, l6, x, cx, cq, cf, n_c, q):
+        """The joints of configuration (l2, ., l6) at an arc end x into q, from the lambda = +1 joints at x
+        (the four configurations of an elbow branch share their partition, so their arcs share ends: each
+        end is evaluated once per branch, in cx / cq / cf, and mapped as _joint_bits maps it: tangent joints
+        +pi, cosine joints negated, the fallback's t3 = 0 / t5 = 0 and sums unchanged). Returns (flags,
+        new cache count)."""
+        k = -1
+        for i in range(n_c):
+            if cx[i] == x:
+                k = i
+                break
+        if k < 0:
+            if n_c < cx.shape[0]:
+                k = n_c
+                n_c += 1
+                cx[k] = x
+                cf[k] = joints_one(K, t4, 1.0, 1.0, x, False, cq[k])
+            else:
+                return joints_one(K, t4, l2, l6, x, False, q), n_c
+        flags = cf[k]
+        for j in range(7):
+            q[j] = cq[k, j]
+        if l2 < 0.0:
+            q[1] = -q[1]
+            if (flags & 1) == 0:
+                q[0] = _flip(q[0])
+                q[2] = _flip(q[2])
+        if l6 < 0.0:
+            q[5] = -q[5]
+            if (flags & 2) == 0:
+                q[4] = _flip(q[4])
+                q[6] = _flip(q[6])
+        return flags, n_c
+
     @njit(cache=True, **NO_RC)
     def _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4, done,
                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks, n_pieces,
-                    spec, qi, buf, roots, tags, ok, seams, cut_x, cut_fd, cut_j, n_cut):
+                    spec, qi, buf, roots, tags, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q, end_f,
+                    n_end):
         """solve_configs' first stage: coefficients, partition and branch spec per elbow branch, then every
         feasible arc of every configuration flagged in use_stage with its lower bound. Returns the arc count."""
         C = configs.shape[0]
@@ -1313,12 +1354,23 @@ if AVAILABLE:
             na = cut_at_seams(l2, l6, tmp_lo, tmp_hi, na, cut_x[bb], cut_fd[bb], cut_j[bb], n_cut[bb], seams)
             na = add_isolated(K[bb], t4[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, na, cut_x[bb], cut_j[bb], n_cut[bb], qi)
             for ia in range(na):
-                arc_lo[n_all] = tmp_lo[ia]
-                arc_hi[n_all] = tmp_hi[ia]
+                a, b = tmp_lo[ia], tmp_hi[ia]
+                qa, qb = arc_qa[n_all], arc_qb[n_all]
+                arc_lo[n_all] = a
+                arc_hi[n_all] = b
                 arc_cfg[n_all] = ic
-                arc_lb[n_all], arc_fl[n_all] = _arc_bound(K[bb], t4[bb], l2, l6, spec[bb], tmp_lo[ia], tmp_hi[ia],
-                                                          lo, hi, mid, half, qprev, has_prev, beta, gamma,
-                                                          arc_qa[n_all], arc_qb[n_all], qi)
+                # as _arc_bound, with the ends' joints shared by the branch's configurations
+                fa, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, a, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qa)
+                if fa != 0:
+                    joints_one(K[bb], t4[bb], l2, l6, a + SIDE_RAD, False, qa)
+                fb, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, b, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qb)
+                if fb != 0:
+                    joints_one(K[bb], t4[bb], l2, l6, b - SIDE_RAD, False, qb)
+                _side_fix(K[bb], t4[bb], l2, l6, a, 1.0, qa, qi)
+                _side_fix(K[bb], t4[bb], l2, l6, b, -1.0, qb, qi)
+                arc_lb[n_all] = bound_from_ends(spec[bb], qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev,
+                                                beta, gamma)
+                arc_fl[n_all] = fa | (fb << 2)
                 n_all += 1
         return n_all
 
@@ -1357,7 +1409,9 @@ if AVAILABLE:
                             n_pieces, spec, qi, np.empty((14, 3, 3)), np.empty(2 * MAX_ROOTS),
                             np.empty(2 * MAX_ROOTS, dtype=np.int64), np.empty(ARC_CAP, dtype=np.bool_),
                             np.empty(N_CUTS), np.empty((2, N_CUTS)), np.empty((2, N_CUTS)),
-                            np.empty((2, N_CUTS), dtype=np.int64), np.zeros(2, dtype=np.int64))
+                            np.empty((2, N_CUTS), dtype=np.int64), np.zeros(2, dtype=np.int64),
+                            np.empty((2, ARC_CAP)), np.empty((2, ARC_CAP, 7)), np.empty((2, ARC_CAP), dtype=np.int64),
+                            np.zeros(2, dtype=np.int64))
         out_info[6] = n_all
         out_info[7] = 0
         if opts[7] == 1:
