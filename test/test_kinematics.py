@@ -167,45 +167,61 @@ def test_domain_matches_scan_property(q, cfg, name):
     assert_domain_matches_scan(dom.intervals, ok, psi, dom.seams)
 
 
-def test_an_isolated_singular_arm_angle_is_feasible(backend):
-    """paper_sec7_1, T = FK(q) with t2 = t6 = 0 and t7 = pi (beyond its 120 deg limit): at the singular arm
-    angle only t1 + t3 and t5 + t7 are defined and some split of each is within the limits, while on both
-    sides of it t1 and t7 are out of their limits. The domain is that one arm angle, and solve() returns a
-    split there (it once said JOINT_LIMITS)."""
+# (q, configuration, whether the fallback's own split t3 = 0, t5 = 0 is within the limits there)
+ISOLATED_CASES = {
+    "fallback-split-inside": ([1.15625, 0.0, -1.5, 1.15625, 1.5, 0.0, math.pi], (-1, 1, -1), True),
+    "only-other-splits": ([0.6017610895055834, 0.0, 1.0218332427833057, 1.532608562836729, 0.8880342965320205, 0.0,
+                           -1.5285041854544437], (1, 1, -1), False),
+}
+
+
+def best_split_objective(arm, Qx):
+    """Without q_prev the objective is beta ||x||: at a point where only t1 + t3 and t5 + t7 are defined,
+    per pair the least x_a^2 + x_b^2 with t_a + t_b = the pair's sum, from a dense scan of t_a over its
+    limits. Returns beta ||x|| at the best splits."""
+    xsq = ((Qx - arm.mid_rad) / arm.half_range_rad) ** 2
+    best_sq = xsq[1] + xsq[3] + xsq[5]
+    for ia, ib in ((0, 2), (4, 6)):
+        ta = np.linspace(arm.lower_rad[ia], arm.upper_rad[ia], 200001)
+        total = Qx[ia] + Qx[ib]
+        tb = np.concatenate([total + 2.0 * math.pi * k - ta for k in (-1, 0, 1)])
+        ta3 = np.tile(ta, 3)
+        good = (tb >= arm.lower_rad[ib]) & (tb <= arm.upper_rad[ib])
+        assert good.any()
+        pair_sq = (((ta3 - arm.mid_rad[ia]) / arm.half_range_rad[ia]) ** 2
+                   + ((tb - arm.mid_rad[ib]) / arm.half_range_rad[ib]) ** 2)
+        best_sq += float(np.min(pair_sq[good]))
+    return 0.5 * math.sqrt(best_sq)
+
+
+@pytest.mark.parametrize("search", ["global", "interval"])
+@pytest.mark.parametrize("case", sorted(ISOLATED_CASES))
+def test_an_isolated_singular_arm_angle_is_feasible(case, search, backend):
+    """paper_sec7_1, T = FK(q) with t2 = t6 = 0 and q beyond a limit: at the singular arm angle only t1 + t3
+    and t5 + t7 are defined and some split of each is within the limits, while on both sides of it t1 or t7
+    is out of its limits. The domain is that one arm angle, and solve() returns the best split there (it
+    once said JOINT_LIMITS; the kernel's Algorithm 1 too, where the fallback's own split is outside)."""
     arm = arm_of("paper_sec7_1")
-    q = np.array([1.15625, 0.0, -1.5, 1.15625, 1.5, 0.0, math.pi])
-    T = forward_kinematics(arm, q)
-    cfg = (-1, 1, -1)
+    q, cfg, fallback_inside = ISOLATED_CASES[case]
+    T = forward_kinematics(arm, np.array(q))
     dom = feasible_arm_angles(arm, T, cfg)
     assert len(dom.intervals) == 1 and dom.intervals[0][0] == dom.intervals[0][1]
     x = dom.intervals[0][0]
     assert dom.arcs == [(x, x)] and dom.contains(x)
-    # the scan: nothing feasible around x (joints_at takes the split t3 = t5 = 0 at x itself)
+    # the scan: nothing feasible around x; at x itself joints_at takes the split t3 = t5 = 0
     psi = x + np.concatenate([-np.geomspace(1e-2, 1e-9, 400), np.geomspace(1e-9, 1e-2, 400)])
     ok, _ = scan_mask(arm, T, cfg, psi)
     assert not ok.any()
-    Qx = joints_at(arm, T, np.array([x]), cfg)[0]
+    ok_x, Qx = scan_mask(arm, T, cfg, np.array([x]))
+    Qx = Qx[0]
     assert abs(Qx[1]) < 1e-12 and abs(Qx[5]) < 1e-12
+    assert bool(ok_x[0]) == fallback_inside  # (the case tests what its name says)
     for kwargs in ({}, {"config": cfg}):
-        res = solve(arm, T, backend=backend, **kwargs)
+        res = solve(arm, T, backend=backend, search=search, **kwargs)
         assert res.ok and res.status == IKStatus.SINGULAR, res
         assert_solution(arm, T, res.q)
-        # the best split: without q_prev the objective is ||x||, i.e. per pair the least x_a^2 + x_b^2 with
-        # t_a + t_b = the pair's sum: a dense scan of t_a over its limits
-        xsq = ((Qx - arm.mid_rad) / arm.half_range_rad) ** 2
-        best_sq = xsq[1] + xsq[3] + xsq[5]
-        for ia, ib in ((0, 2), (4, 6)):
-            ta = np.linspace(arm.lower_rad[ia], arm.upper_rad[ia], 200001)
-            total = Qx[ia] + Qx[ib]
-            tb = np.concatenate([total + 2.0 * math.pi * k - ta for k in (-1, 0, 1)])
-            ta3 = np.tile(ta, 3)
-            good = (tb >= arm.lower_rad[ib]) & (tb <= arm.upper_rad[ib])
-            assert good.any()
-            pair_sq = (((ta3 - arm.mid_rad[ia]) / arm.half_range_rad[ia]) ** 2
-                       + ((tb - arm.mid_rad[ib]) / arm.half_range_rad[ib]) ** 2)
-            best_sq += float(np.min(pair_sq[good]))
         f_res = 0.5 * float(np.linalg.norm((res.q - arm.mid_rad) / arm.half_range_rad))
-        assert f_res <= 0.5 * math.sqrt(best_sq) + 1e-9
+        assert f_res <= best_split_objective(arm, Qx) + 1e-9
 
 
 def test_velocity_windows_are_domains_too():

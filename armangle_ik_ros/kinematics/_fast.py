@@ -391,7 +391,7 @@ if AVAILABLE:
             tab = TANGENT_ROWS if e < 4 else SUM_ROWS
             ee = e if e < 4 else e - 4
             j, rn, rd = tab[ee, 0], tab[ee, 1], tab[ee, 2]
-            if hi[j] - lo[j] >= TWO_PI - SEAM_TOL_RAD:
+            if lo[j] <= -PI + LIMIT_TOL_RAD and hi[j] >= PI - LIMIT_TOL_RAD:
                 continue  # limits -pi .. pi hold every value of an atan2: no root changes a verdict
             for lim in (lo[j], hi[j]):
                 sl, cl = math.sin(lim), math.cos(lim)
@@ -761,6 +761,8 @@ if AVAILABLE:
         bound_total: the best total of the arcs searched before. Once this arc's best is no better and the
         lower bound on its remaining window exceeds it, the rest of the search cannot change the answer
         and is skipped (returns inf)."""
+        if b0 <= a0:  # an isolated feasible arm angle: nothing to sample, only its best split to check
+            return _finalize(K, t4, l2, l6, a0, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q)
         beta, gamma = opts[1], opts[2]
         n = int(opts[3])
         eps = opts[4]
@@ -1087,7 +1089,7 @@ if AVAILABLE:
         if at_end:
             for e in range(4):
                 j = TANGENT_ROWS[e, 0]
-                if abs(q[j]) > PI - SEAM_SIGN_RAD and q[j] * q_end[j] < 0.0:
+                if abs(q[j]) > PI - SEAM_SIGN_RAD and abs(q_end[j]) > PI - SEAM_SIGN_RAD and q[j] * q_end[j] < 0.0:
                     q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
         den0 = 0.0
         den2 = 0.0

@@ -283,7 +283,9 @@ class FeasibleDomain:
     """The feasible arm angles of one pose and one configuration.
 
     intervals: the combined domain, sorted disjoint (lo, hi) in rad within [-pi, pi];
-    per_joint[j]: the same for joint j alone (j = 0..6 for joints 1..7);
+    per_joint[j]: the same for joint j alone (j = 0..6 for joints 1..7), with the fallback's split t3 = 0
+    (t5 = 0) at singular arm angles: an isolated feasible arm angle (below) is feasible by another split,
+    so it is in intervals but may be missing from per_joint of joints 1, 3, 5, 7;
     arcs: the connected pieces of the combined domain (a piece through +-pi is one arc, hi > pi), cut where
     a joint is discontinuous (seams): one arc is one continuous joint motion; an isolated feasible arm angle
     (an exactly singular touching point whose neighbours are infeasible, see isolated_points) is a
