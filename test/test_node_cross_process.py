@@ -2,6 +2,7 @@
 and this process watches joint_states converge to the pose (simulated controller)."""
 from __future__ import annotations
 
+import ast
 import os
 import signal
 import subprocess
@@ -75,6 +76,34 @@ def test_pose_from_another_process_reaches_joint_states(tmp_path):
             node.wait()
         log.close()
     assert node.returncode == 0, log_path.read_text()[-3000:]
+
+
+def test_the_node_freezes_its_start_up_objects_before_it_enables_the_bridge():
+    """A full garbage collection of the node process's start-up objects (~85,000: rclpy, numpy, numba's
+    dispatchers, cantools, ruckig) holds the GIL for ~20 ms on an idle host and several times that on a loaded
+    one, beyond the bridge's loop supervision (100 ms): with one core kept busy, test_signal_stops_the_node_in_order
+    faulted that way in 6 of 6 runs, none with the freeze. The node moves them out of the collector's reach
+    (gc.freeze) before it enables the bridge. Its own process: the test process freezes before every test."""
+    code = "\n".join([
+        "import gc",
+        "from armangle_ik_ros.can_bridge import CanBridge",
+        "from armangle_ik_ros.node.ik_node import RunningNode",
+        "events = []",
+        "real_freeze, real_enable = gc.freeze, CanBridge.enable",
+        "gc.freeze = lambda: (events.append(('freeze', len(gc.get_objects()))), real_freeze())[1]",
+        "CanBridge.enable = lambda self, *a, **k: (events.append(('enable', gc.get_freeze_count())),",
+        "                                          real_enable(self, *a, **k))[1]",
+        "with RunningNode({'auto_enable': True, 'can.channel': 'gc_freeze_test'}) as running:",
+        "    pass",
+        "print(events)",
+    ])
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=_env(), capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    events = ast.literal_eval(out.stdout.strip().splitlines()[-1])
+    names = [e[0] for e in events]
+    assert names[:2] == ["freeze", "enable"], events
+    assert events[0][1] > 10_000 and events[1][1] >= events[0][1] // 2, events  # start-up objects frozen
 
 
 def _ignore_sigint():

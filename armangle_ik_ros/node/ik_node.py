@@ -9,6 +9,7 @@ target, diagnostics.py formats /diagnostics, self_test.py is `--self-test`.
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -175,6 +176,12 @@ class ArmAngleIkNode(Node):
             self._stop_timer = self.create_timer(p.run_duration_s, self._on_run_duration)
         self.worker.start()
         threading.Thread(target=self._log_when_ready, name="armangle_ik_ready", daemon=True).start()
+        # Everything alive after start-up (rclpy, numpy, numba's dispatchers, cantools, ruckig: ~85,000 objects)
+        # leaves the garbage collector's reach: a full collection of them holds the GIL for ~20 ms on an idle
+        # host and several times that on a loaded one, where the bridge's stream loop (200 Hz, in this process)
+        # then misses its loop supervision (100 ms) and faults.
+        gc.collect()
+        gc.freeze()
         if p.auto_enable:
             try:
                 self._enable()
