@@ -730,19 +730,27 @@ if AVAILABLE:
                 q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
 
     @njit(cache=True, **NO_RC)
-    def _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb, qi):
-        """window_bound on a whole arc; also returns the singular-fallback flags at its ends (a's in bits 0-1,
-        b's in bits 2-3), where qa / qb hold the one-sided joints, not the end's own; qi (7,): scratch."""
-        fa = joints_one(K, t4, l2, l6, a, False, qa)
+    def _ends_bound(K, t4, l2, l6, spec, a, b, fa, fb, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb,
+                    qi):
+        """_arc_bound from the ends' joints qa, qb already evaluated (fallback flags fa, fb): a singular end's
+        one-sided joints, the +-pi sign the arc's inside continues, then bound_from_ends."""
         if fa != 0:
             joints_one(K, t4, l2, l6, a + SIDE_RAD, False, qa)
-        fb = joints_one(K, t4, l2, l6, b, False, qb)
         if fb != 0:
             joints_one(K, t4, l2, l6, b - SIDE_RAD, False, qb)
         _side_fix(K, t4, l2, l6, a, 1.0, qa, qi)
         _side_fix(K, t4, l2, l6, b, -1.0, qb, qi)
         return (bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev, beta, gamma),
                 fa | (fb << 2))
+
+    @njit(cache=True, **NO_RC)
+    def _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb, qi):
+        """window_bound on a whole arc; also returns the singular-fallback flags at its ends (a's in bits 0-1,
+        b's in bits 2-3), where qa / qb hold the one-sided joints, not the end's own; qi (7,): scratch."""
+        fa = joints_one(K, t4, l2, l6, a, False, qa)
+        fb = joints_one(K, t4, l2, l6, b, False, qb)
+        return _ends_bound(K, t4, l2, l6, spec, a, b, fa, fb, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa,
+                           qb, qi)
 
     @njit(cache=True, **NO_RC)
     def window_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb, qi):
@@ -1363,16 +1371,9 @@ if AVAILABLE:
                 arc_cfg[n_all] = ic
                 # as _arc_bound, with the ends' joints shared by the branch's configurations
                 fa, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, a, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qa)
-                if fa != 0:
-                    joints_one(K[bb], t4[bb], l2, l6, a + SIDE_RAD, False, qa)
                 fb, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, b, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qb)
-                if fb != 0:
-                    joints_one(K[bb], t4[bb], l2, l6, b - SIDE_RAD, False, qb)
-                _side_fix(K[bb], t4[bb], l2, l6, a, 1.0, qa, qi)
-                _side_fix(K[bb], t4[bb], l2, l6, b, -1.0, qb, qi)
-                arc_lb[n_all] = bound_from_ends(spec[bb], qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev,
-                                                beta, gamma)
-                arc_fl[n_all] = fa | (fb << 2)
+                arc_lb[n_all], arc_fl[n_all] = _ends_bound(K[bb], t4[bb], l2, l6, spec[bb], a, b, fa, fb, lo, hi, mid,
+                                                           half, qprev, has_prev, beta, gamma, qa, qb, qi)
                 n_all += 1
         return n_all
 

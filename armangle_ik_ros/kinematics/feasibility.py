@@ -103,20 +103,30 @@ def isolated_points(K, theta4, lambda2, lambda6, lo, hi) -> np.ndarray:
     return np.where(ok, x, np.nan)
 
 
+def _unheld(xs, spans) -> list[float]:
+    """The points of xs (in their order) that no span (lo, hi) of the circle holds and no earlier point
+    repeats, both within ISOLATED_GAP_RAD: the isolated points that are new to a domain."""
+    out: list[float] = []
+    for x in xs:
+        held = False
+        for a, b in spans:
+            off = (x - a) % (2.0 * math.pi)  # x's place on the span, counted from its lo
+            held |= off <= b - a + ISOLATED_GAP_RAD or off >= 2.0 * math.pi - ISOLATED_GAP_RAD
+        if not held and not any(abs(x - y) <= ISOLATED_GAP_RAD for y in out):
+            out.append(x)
+    return out
+
+
 def add_isolated(sp, lo, hi, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Arcs (problem sp, lo, hi) plus a zero-width arc [x, x] for each isolated point x of points (P, 4)
     (isolated_points) that no arc of its problem holds already."""
-    rows, cols = np.nonzero(np.isfinite(points))
     extra_p, extra_x = [], []
-    for p, c in zip(rows.tolist(), cols.tolist(), strict=True):
-        x = float(points[p, c])
+    for p in np.nonzero(np.any(np.isfinite(points), axis=1))[0].tolist():
         mine = sp == p
-        off = np.mod(x - lo[mine], 2.0 * math.pi)  # x's place on each arc, counted from its lo
-        held = (off <= hi[mine] - lo[mine] + ISOLATED_GAP_RAD) | (off >= 2.0 * math.pi - ISOLATED_GAP_RAD)
-        twice = any(pp == p and abs(xx - x) <= ISOLATED_GAP_RAD for pp, xx in zip(extra_p, extra_x, strict=True))
-        if not np.any(held) and not twice:
-            extra_p.append(p)
-            extra_x.append(x)
+        spans = list(zip(lo[mine].tolist(), hi[mine].tolist(), strict=True))
+        new = _unheld([float(x) for x in points[p] if math.isfinite(x)], spans)
+        extra_p += [p] * len(new)
+        extra_x += new
     if not extra_p:
         return sp, lo, hi
     xs = np.array(extra_x)
@@ -322,13 +332,9 @@ def domain_from_arcs(config, bounds_row, joint_ok_row, feasible_row, K_row, seam
                      isolated_row=None) -> FeasibleDomain:
     per_joint = [iv.runs_from_mask(bounds_row, joint_ok_row[:, j]) for j in range(7)]
     intervals = iv.runs_from_mask(bounds_row, feasible_row)
-    points = []  # isolated feasible arm angles (see isolated_points): zero-width intervals and arcs
-    if isolated_row is not None:
-        for x in sorted(float(r) for r in isolated_row if math.isfinite(r)):
-            held = any(a - ISOLATED_GAP_RAD <= x + k * 2.0 * math.pi <= b + ISOLATED_GAP_RAD
-                       for a, b in intervals for k in (-1, 0, 1))
-            if not held and not any(abs(x - y) <= ISOLATED_GAP_RAD for y in points):
-                points.append(x)
+    # isolated feasible arm angles (see isolated_points): zero-width intervals and arcs
+    points = [] if isolated_row is None else _unheld(sorted(float(r) for r in isolated_row if math.isfinite(r)),
+                                                     intervals)
     tangent = {int(j): (int(rn), int(rd)) for j, rn, rd in TANGENT_ROWS}
     kinds = []
     for j in range(7):
