@@ -196,3 +196,67 @@ def test_kernels_run_without_reference_counting():
     """The pinned numba has the _nrt option, so the allocation-free kernels compile without reference counting
     (a numba that drops it falls back to plain njit: the same answers, ~1.4x slower; this notices it)."""
     assert _fast.NO_RC == {"_nrt": False}
+
+
+def test_fast_atan2_is_libm_to_a_few_ulp():
+    """The kernel's inlined atan2: within 4 ulp of math.atan2 over all octants and magnitudes, and the same
+    signed zeros, +-pi and special values."""
+    rng = np.random.default_rng(3)
+    n = 200_000
+    y = rng.normal(size=n) * np.exp(rng.uniform(-30, 30, n))
+    x = rng.normal(size=n) * np.exp(rng.uniform(-30, 30, n))
+    y[:1000] = x[:1000] * rng.choice([-1.0, 1.0], 1000)  # |y| = |x|: the octant edges
+    y[1000:2000] = x[1000:2000] * math.tan(math.pi / 8) * (1 + rng.uniform(-1e-15, 1e-15, 1000))
+    got = np.array([_fast.fast_atan2(a, b) for a, b in zip(y[:20000], x[:20000])])
+    want = np.arctan2(y[:20000], x[:20000])
+    ulp = np.abs(got - want) / np.spacing(np.abs(want))
+    assert ulp.max() <= 4.0, ulp.max()
+    special = [0.0, -0.0, 1e-300, -1e-300, 1.0, -1.0, math.inf, -math.inf, math.nan]
+    for a in special:
+        for b in special:
+            g, w = _fast.fast_atan2(a, b), math.atan2(a, b)
+            assert (g == w and math.copysign(1, g) == math.copysign(1, w)) or (g != g and w != w), (a, b, g, w)
+
+
+@pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"])
+def test_config_bound_is_below_the_objective_at_every_arm_angle(name):
+    """The global search skips a configuration whose whole-circle bound cannot beat the best value found, so
+    the bound must not exceed the objective anywhere on the circle (limits aside): a dense scan of every
+    configuration, with and without q_prev, on random poses and on t2 = 0, t6 = 0 and joints near +-pi."""
+    from armangle_ik_ros.kinematics.arm_angle import joints_from_coefficients
+
+    arm = ArmModel.preset(name)
+    rng = np.random.default_rng(91)
+    q = rng.uniform(arm.lower_rad, arm.upper_rad, (120, 7))
+    q[30:40, 1] = 0.0
+    q[40:50, 5] = 0.0
+    q[50:60, 1] = rng.uniform(-1e-3, 1e-3, 10)
+    q[60:80, 0] = np.clip(np.pi - rng.uniform(0, 0.2, 20), arm.lower_rad[0], arm.upper_rad[0])
+    q[60:80, 6] = np.clip(-np.pi + rng.uniform(0, 0.2, 20), arm.lower_rad[6], arm.upper_rad[6])
+    Ts = forward_kinematics(arm, q)
+    psi = np.linspace(-np.pi, np.pi, 20001)
+    configs = np.ascontiguousarray(ALL_CONFIGS, dtype=np.int64)
+    beta, gamma = 0.5, 1.0
+    K = np.empty((2, 14, 3))
+    t4 = np.empty(2)
+    spec = np.empty((2, _fast.N_SPEC))
+    n_pruning = 0
+    for i, T in enumerate(Ts):
+        for bb, l4 in enumerate((1.0, -1.0)):
+            t4[bb] = _fast.coefficients_one(T, *arm.geometry_m, l4, K[bb])
+            _fast.branch_spec(K[bb], spec[bb], np.empty(2))
+        q_prev = q[(i + 1) % len(q)]
+        for ic, cfg in enumerate(configs):
+            bb = 0 if cfg[1] > 0 else 1
+            Q = joints_from_coefficients(K[bb][None], t4[bb:bb + 1], cfg[:1].astype(float), cfg[2:].astype(float),
+                                         psi[None], precise=False)[0]
+            x = (Q - arm.mid_rad) / arm.half_range_rad
+            f = beta * np.linalg.norm(x, axis=-1)
+            fp = f + gamma * np.linalg.norm((Q - q_prev) / arm.half_range_rad, axis=-1)
+            lb = _fast._config_bound(ic, configs, t4, arm.mid_rad, arm.half_range_rad, q_prev, False, beta, gamma, spec)
+            lbp = _fast._config_bound(ic, configs, t4, arm.mid_rad, arm.half_range_rad, q_prev, True, beta, gamma,
+                                      spec)
+            assert lb <= f.min() + 1e-12, (i, cfg, lb, f.min())
+            assert lbp <= fp.min() + 1e-12, (i, cfg, lbp, fp.min())
+            n_pruning += lb > 0.5 * f.min()
+    assert n_pruning > 200  # the bound is not trivially 0

@@ -62,6 +62,12 @@ SEAM_SIGN_RAD = 1e-6           # a tangent joint this near +-pi sits at a seam: 
 MAX_ROOTS = 32
 N_CUTS = 12                    # seam cuts: 8 +-pi crossings of tangent joints, 4 touching points of t2 / t6
 ARC_CAP = 2 * MAX_ROOTS + N_CUTS + 4   # partition pieces (<= 2 MAX_ROOTS + 1) plus the seam cuts
+TAN_PI_8 = math.tan(math.pi / 8.0)
+# atan(w) / w = 1 + t P(t), t = w^2 <= tan(pi/8)^2: least-squares fit of P (degree 10) on 600 Chebyshev nodes,
+# in 50-digit arithmetic; max error of 1 + t P 6.0e-18 (< ulp / 18).
+ATAN_POLY = np.array([-0.33333333333333187, 0.19999999999951815, -0.14285714280044026, 0.11111110776759447,
+                      -0.09090897585414695, 0.07692057439988456, -0.06663075229586649, 0.05847696323165607,
+                      -0.05038499894536994, 0.03804554892856584, -0.017887779925664465])
 
 if AVAILABLE:
     # Kernels that allocate nothing are compiled without NRT reference counting (numba's _nrt=False): they
@@ -77,6 +83,34 @@ if AVAILABLE:
     @njit(cache=True, inline="always")
     def _wrap(x):
         return x - TWO_PI * math.floor((x + PI) / TWO_PI)
+
+    @njit(cache=True, inline="always")
+    def fast_atan2(y, x):
+        """atan2(y, x) within 3 ulp of math.atan2, inlined: libm's atan2 was a fifth of the kernel's time
+        (perf of an AOT build for this CPU, 2026-12-15), much of it call overhead and mispredicted branches.
+        Octant reduction to z = min / max in [0, 1], then z > tan(pi/8) -> pi/4 + atan((z - 1) / (z + 1)), so
+        |w| <= tan(pi/8), and atan(w) = w (1 + t P(t)), t = w^2 (ATAN_POLY). Zeros, infinities and NaN go to
+        math.atan2, so its signed zeros and special cases hold."""
+        ax = abs(x)
+        ay = abs(y)
+        if not (0.0 < ax + ay < math.inf):  # zeros, infinities, NaN (the sum carries a NaN)
+            return math.atan2(y, x)
+        mx = max(ax, ay)
+        z = min(ax, ay) / mx
+        base = 0.0
+        if z > TAN_PI_8:
+            z = (z - 1.0) / (z + 1.0)
+            base = 0.25 * PI
+        t = z * z
+        p = ATAN_POLY[10]
+        for i in range(9, -1, -1):
+            p = p * t + ATAN_POLY[i]
+        r = base + (z + z * t * p)
+        if ay > ax:
+            r = 0.5 * PI - r
+        if x < 0.0:
+            r = PI - r
+        return math.copysign(r, y)
 
     @njit(cache=True, inline="always")
     def _mm3(A, B, C):
@@ -210,10 +244,10 @@ if AVAILABLE:
         c6 = min(1.0, max(-1.0, _row(K, CS6, s, c)))
         fn7 = _row(K, FN7, s, c)
         fd7 = _row(K, FD7, s, c)
-        t1 = math.atan2(l2 * fn1, l2 * fd1)
-        t3 = math.atan2(l2 * fn3, l2 * fd3)
-        t5 = math.atan2(l6 * fn5, l6 * fd5)
-        t7 = math.atan2(l6 * fn7, l6 * fd7)
+        t1 = fast_atan2(l2 * fn1, l2 * fd1)
+        t3 = fast_atan2(l2 * fn3, l2 * fd3)
+        t5 = fast_atan2(l6 * fn5, l6 * fd5)
+        t7 = fast_atan2(l6 * fn7, l6 * fd7)
         s2sq = fn1 * fn1 + fd1 * fd1  # sin^2 t2
         s6sq = fn5 * fn5 + fd5 * fd5
         if precise:
@@ -446,7 +480,7 @@ if AVAILABLE:
                             q[j] = math.acos(min(1.0, max(-1.0, _row(K, CS2 if j == 1 else CS6, s, c))))
                         else:
                             e = j // 2
-                            q[j] = math.atan2(_row(K, TANGENT_ROWS[e, 1], s, c), _row(K, TANGENT_ROWS[e, 2], s, c))
+                            q[j] = fast_atan2(_row(K, TANGENT_ROWS[e, 1], s, c), _row(K, TANGENT_ROWS[e, 2], s, c))
                         keep = 0
                         for b in (j, 7 + j):
                             keep |= 1 << b
@@ -617,8 +651,9 @@ if AVAILABLE:
     # Per elbow branch, the arc-independent parts of the joint-range analysis, so that a bound costs
     # only membership tests: per tangent joint (1, 3, 5, 7) the zeros of f_n (with f_d there) and the
     # stationary points of eq. 35 (with t there, for lambda = +1); per cosine joint (2, 6) the arm angles
-    # and values of the sinusoid's maximum and minimum.
-    N_SPEC = 48
+    # and values of the sinusoid's maximum and minimum, and (48 + 2 e, 49 + 2 e) the |t| there, acos of the
+    # clipped values, once per branch rather than once per arc.
+    N_SPEC = 52
 
     @njit(cache=True, **NO_RC)
     def branch_spec(K, spec, roots):
@@ -650,16 +685,19 @@ if AVAILABLE:
             spec[o + 1] = kc + R
             spec[o + 2] = peak + PI
             spec[o + 3] = kc - R
+            spec[48 + 2 * e] = math.acos(min(1.0, kc + R))
+            spec[49 + 2 * e] = math.acos(max(-1.0, kc - R))
 
     @njit(cache=True, inline="always")
-    def _gap2(tmin, tmax, c, h):
-        """((distance from c to [tmin, tmax]) / h)^2: the least normalized squared gap of a joint whose range is
-        [tmin, tmax] from its reference c (the limits' middle or q_prev), the bounds' term per joint."""
+    def _gap2(tmin, tmax, c, ih):
+        """((distance from c to [tmin, tmax]) * ih)^2, ih = 1 / half range: the least normalized squared gap of a
+        joint whose range is [tmin, tmax] from its reference c (the limits' middle or q_prev), the bounds' term
+        per joint (bounds multiply by the inverse: their 1e-9 margin covers its rounding, the divisions cost)."""
         if tmin > c:
-            x = (tmin - c) / h
+            x = (tmin - c) * ih
             return x * x
         if tmax < c:
-            x = (c - tmax) / h
+            x = (c - tmax) * ih
             return x * x
         return 0.0
 
@@ -676,16 +714,13 @@ if AVAILABLE:
             tmax = max(qa[j], qb[j])
             if j == 1 or j == 5:
                 o = 40 if j == 1 else 44
-                fmax = 2.0
-                fmin = -2.0
+                oa = 48 if j == 1 else 50
                 if _in_arc(spec[o], a, b):
-                    fmax = min(1.0, spec[o + 1])
-                    t = lam * math.acos(fmax)
+                    t = lam * spec[oa]
                     tmin = min(tmin, t)
                     tmax = max(tmax, t)
                 if _in_arc(spec[o + 2], a, b):
-                    fmin = max(-1.0, spec[o + 3])
-                    t = lam * math.acos(fmin)
+                    t = lam * spec[oa + 1]
                     tmin = min(tmin, t)
                     tmax = max(tmax, t)
                 if min(abs(tmin), abs(tmax)) < 1e-6 or (tmin < 0.0 < tmax):
@@ -704,9 +739,10 @@ if AVAILABLE:
                             t = _wrap(t + PI)
                         tmin = min(tmin, t)
                         tmax = max(tmax, t)
-            acc += _gap2(tmin, tmax, mid[j], half[j])
+            ih = 1.0 / half[j]
+            acc += _gap2(tmin, tmax, mid[j], ih)
             if has_prev:
-                dacc += _gap2(tmin, tmax, qprev[j], half[j])
+                dacc += _gap2(tmin, tmax, qprev[j], ih)
         lb = beta * math.sqrt(acc)
         if has_prev:
             lb += gamma * math.sqrt(dacc)
@@ -1166,15 +1202,16 @@ if AVAILABLE:
         for j in range(7):
             tmin = min(qa[j], qb[j])
             tmax = max(qa[j], qb[j])
-            acc += _gap2(tmin, tmax, mid[j], half[j])
-            xa = (qa[j] - mid[j]) / half[j]
-            xb = (qb[j] - mid[j]) / half[j]
+            ih = 1.0 / half[j]
+            acc += _gap2(tmin, tmax, mid[j], ih)
+            xa = (qa[j] - mid[j]) * ih
+            xb = (qb[j] - mid[j]) * ih
             na2 += xa * xa
             nb2 += xb * xb
             if has_prev:
-                dacc += _gap2(tmin, tmax, qprev[j], half[j])
-                da = (qa[j] - qprev[j]) / half[j]
-                db = (qb[j] - qprev[j]) / half[j]
+                dacc += _gap2(tmin, tmax, qprev[j], ih)
+                da = (qa[j] - qprev[j]) * ih
+                db = (qb[j] - qprev[j]) * ih
                 nda2 += da * da
                 ndb2 += db * db
         lb = beta * math.sqrt(acc)
@@ -1199,7 +1236,8 @@ if AVAILABLE:
                 c = kx * (qe[j] - mid[j])
                 if use_prev:
                     c += kd * (qe[j] - qprev[j])
-                tb += min(0.0, sgn * c * (qb[j] - qa[j]) / (half[j] * half[j]))
+                ih = 1.0 / half[j]
+                tb += min(0.0, sgn * c * (qb[j] - qa[j]) * (ih * ih))
             if use_prev:
                 fe += gamma * ndx
             lb = max(lb, fe + tb)
@@ -1337,15 +1375,12 @@ if AVAILABLE:
         return flags, n_c
 
     @njit(cache=True, **NO_RC)
-    def _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4, done,
-                    arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks, n_pieces,
-                    spec, qi, buf, roots, tags, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q, end_f,
-                    n_end):
-        """solve_configs' first stage: coefficients, partition and branch spec per elbow branch, then every
-        feasible arc of every configuration flagged in use_stage with its lower bound. Returns the arc count."""
-        C = configs.shape[0]
-        n_all = 0
-        for ic in range(C):
+    def _branch_stage(T, geom, lo, hi, configs, use_stage, K, t4, done, bounds, masks, n_pieces, spec, qi, buf,
+                      roots, tags, cut_x, cut_fd, cut_j, n_cut):
+        """solve_configs' first stage: coefficients, partition, seam cuts and branch spec of each elbow branch
+        that a configuration flagged in use_stage needs (n_pieces[bb] = 0: the branch has no feasible arm
+        angle, t4 outside its limits or no piece within all of them)."""
+        for ic in range(configs.shape[0]):
             if not use_stage[ic]:
                 continue
             l4 = configs[ic, 1]
@@ -1357,24 +1392,120 @@ if AVAILABLE:
                     n_pieces[bb] = _partition(K[bb], t4[bb], lo, hi, bounds[bb], masks[bb], roots, tags, qi)
                     n_cut[bb] = branch_cuts(K[bb], lo, hi, cut_x[bb], cut_fd[bb], cut_j[bb], roots)
                     branch_spec(K[bb], spec[bb], roots)
-            if n_pieces[bb] == 0:
-                continue
-            l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
-            na = arcs_of_config(bounds[bb], n_pieces[bb], masks[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, ok)
-            na = cut_at_seams(l2, l6, tmp_lo, tmp_hi, na, cut_x[bb], cut_fd[bb], cut_j[bb], n_cut[bb], seams)
-            na = add_isolated(K[bb], t4[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, na, cut_x[bb], cut_j[bb], n_cut[bb], qi)
-            for ia in range(na):
-                a, b = tmp_lo[ia], tmp_hi[ia]
-                qa, qb = arc_qa[n_all], arc_qb[n_all]
-                arc_lo[n_all] = a
-                arc_hi[n_all] = b
-                arc_cfg[n_all] = ic
-                # as _arc_bound, with the ends' joints shared by the branch's configurations
-                fa, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, a, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qa)
-                fb, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, b, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qb)
-                arc_lb[n_all], arc_fl[n_all] = _ends_bound(K[bb], t4[bb], l2, l6, spec[bb], a, b, fa, fb, lo, hi, mid,
-                                                           half, qprev, has_prev, beta, gamma, qa, qb, qi)
-                n_all += 1
+
+    @njit(cache=True, **NO_RC)
+    def _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma, arc_lo, arc_hi,
+                     arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks, n_pieces, spec, qi, ok,
+                     seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q, end_f, n_end):
+        """The feasible arcs of configuration ic, each with its lower bound and its ends' joints, appended to the
+        arc arrays at n_all (its branch from _branch_stage). Returns the new arc count."""
+        bb = 0 if configs[ic, 1] > 0 else 1
+        if n_pieces[bb] == 0:
+            return n_all
+        l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
+        na = arcs_of_config(bounds[bb], n_pieces[bb], masks[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, ok)
+        na = cut_at_seams(l2, l6, tmp_lo, tmp_hi, na, cut_x[bb], cut_fd[bb], cut_j[bb], n_cut[bb], seams)
+        na = add_isolated(K[bb], t4[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, na, cut_x[bb], cut_j[bb], n_cut[bb], qi)
+        for ia in range(na):
+            a, b = tmp_lo[ia], tmp_hi[ia]
+            qa, qb = arc_qa[n_all], arc_qb[n_all]
+            arc_lo[n_all] = a
+            arc_hi[n_all] = b
+            arc_cfg[n_all] = ic
+            # as _arc_bound, with the ends' joints shared by the branch's configurations
+            fa, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, a, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qa)
+            fb, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, b, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qb)
+            arc_lb[n_all], arc_fl[n_all] = _ends_bound(K[bb], t4[bb], l2, l6, spec[bb], a, b, fa, fb, lo, hi, mid,
+                                                       half, qprev, has_prev, beta, gamma, qa, qb, qi)
+            n_all += 1
+        return n_all
+
+    @njit(cache=True, inline="always")
+    def _wrapped_gap2(u, v, c, ih):
+        """_gap2 for a joint whose values, as angles, fill {t >= v} and {t <= u} (u <= v): a range through the
+        atan2 cut at +-pi."""
+        if u < c < v:
+            x = min(v - c, c - u) * ih
+            return x * x
+        return 0.0
+
+    @njit(cache=True, **NO_RC)
+    def _config_bound(ic, configs, t4, mid, half, qprev, has_prev, beta, gamma, spec):
+        """Lower bound of the objective over every arm angle of configuration ic, feasible or not, from each
+        joint's range over the whole circle (branch_spec): a cosine joint between its sinusoid's extremes; a
+        tangent joint between its two stationary values (eq. 35), or, where it crosses the atan2 cut twice
+        (there and back), outside them through +-pi; the whole circle where it winds (one crossing) or meets
+        a 0/0 point. 0 (no pruning) where t2 or t6 comes within 1e-6 of 0 (the fallback reshapes the
+        tangent joints there). Every arc bound and candidate of the configuration is at least this, so a
+        configuration whose bound cannot beat the best value found needs no arcs."""
+        bb = 0 if configs[ic, 1] > 0 else 1
+        l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
+        sp = spec[bb]
+        acc = 0.0
+        dacc = 0.0
+        for j in range(7):
+            lam = l2 if j < 3 else l6
+            ih = 1.0 / half[j]
+            if j == 3:
+                tmin = t4[bb]
+                tmax = t4[bb]
+            elif j == 1 or j == 5:
+                oa = 48 if j == 1 else 50
+                if sp[oa] < 1e-6:
+                    return 0.0
+                tmin = sp[oa] if lam > 0 else -sp[oa + 1]
+                tmax = sp[oa + 1] if lam > 0 else -sp[oa]
+            else:
+                o = 10 * (j // 2)
+                crossings = 0
+                whole = False
+                for i in range(int(sp[o])):
+                    fd = lam * sp[o + 2 + 2 * i]
+                    if abs(fd) <= 1e-9:
+                        whole = True  # a 0/0 point
+                    elif fd < 0.0:
+                        crossings += 1
+                if whole or crossings == 1 or int(sp[o + 5]) < 2:
+                    continue  # the whole circle (or a constant joint, not worth a special case): no term
+                u = sp[o + 7]
+                v = sp[o + 9]
+                if lam < 0:
+                    u = _wrap(u + PI)
+                    v = _wrap(v + PI)
+                if u > v:
+                    u, v = v, u
+                if crossings == 2:
+                    acc += _wrapped_gap2(u, v, mid[j], ih)
+                    if has_prev:
+                        dacc += _wrapped_gap2(u, v, qprev[j], ih)
+                    continue
+                tmin = u
+                tmax = v
+            acc += _gap2(tmin, tmax, mid[j], ih)
+            if has_prev:
+                dacc += _gap2(tmin, tmax, qprev[j], ih)
+        lb = beta * math.sqrt(acc)
+        if has_prev:
+            lb += gamma * math.sqrt(dacc)
+        return max(0.0, lb * (1.0 - 1e-9) - 1e-12)
+
+    @njit(cache=True, **NO_RC)
+    def _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4, done,
+                    arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks, n_pieces,
+                    spec, qi, buf, roots, tags, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q, end_f,
+                    n_end):
+        """_branch_stage, then every feasible arc of every configuration flagged in use_stage with its lower
+        bound (the interval search's domain; the global search builds a configuration's arcs only when its
+        _config_bound can beat the best value). Returns the arc count."""
+        _branch_stage(T, geom, lo, hi, configs, use_stage, K, t4, done, bounds, masks, n_pieces, spec, qi, buf, roots,
+                      tags, cut_x, cut_fd, cut_j, n_cut)
+        n_all = 0
+        for ic in range(configs.shape[0]):
+            if use_stage[ic]:
+                n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma,
+                                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
+                                     masks, n_pieces, spec, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
+                                     end_f, n_end)
         return n_all
 
     # nogil: the CAN bridge's streaming thread must keep its period while a pose is being solved.
@@ -1398,7 +1529,7 @@ if AVAILABLE:
         arc_lb = np.empty(cap)
         arc_qa = np.empty((cap, 7))
         arc_qb = np.empty((cap, 7))
-        arc_fl = np.zeros(cap, dtype=np.int64)
+        arc_fl = np.empty(cap, dtype=np.int64)
         tmp_lo = np.empty(ARC_CAP)
         tmp_hi = np.empty(ARC_CAP)
         beta, gamma = opts[1], opts[2]
@@ -1407,22 +1538,35 @@ if AVAILABLE:
         n_pieces = np.zeros(2, dtype=np.int64)
         spec = np.empty((2, N_SPEC))
         qi = np.empty(7)
-        n_all = _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4, done,
-                            arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks,
-                            n_pieces, spec, qi, np.empty((14, 3, 3)), np.empty(2 * MAX_ROOTS),
-                            np.empty(2 * MAX_ROOTS, dtype=np.int64), np.empty(ARC_CAP, dtype=np.bool_),
-                            np.empty(N_CUTS), np.empty((2, N_CUTS)), np.empty((2, N_CUTS)),
-                            np.empty((2, N_CUTS), dtype=np.int64), np.zeros(2, dtype=np.int64),
-                            np.empty((2, ARC_CAP)), np.empty((2, ARC_CAP, 7)), np.empty((2, ARC_CAP), dtype=np.int64),
-                            np.zeros(2, dtype=np.int64))
-        out_info[6] = n_all
+        buf = np.empty((14, 3, 3))
+        roots = np.empty(2 * MAX_ROOTS)
+        tags = np.empty(2 * MAX_ROOTS, dtype=np.int64)
+        ok = np.empty(ARC_CAP, dtype=np.bool_)
+        seams = np.empty(N_CUTS)
+        cut_x = np.empty((2, N_CUTS))
+        cut_fd = np.empty((2, N_CUTS))
+        cut_j = np.empty((2, N_CUTS), dtype=np.int64)
+        n_cut = np.zeros(2, dtype=np.int64)
+        end_x = np.empty((2, ARC_CAP))
+        end_q = np.empty((2, ARC_CAP, 7))
+        end_f = np.empty((2, ARC_CAP), dtype=np.int64)
+        n_end = np.zeros(2, dtype=np.int64)
         out_info[7] = 0
         if opts[7] == 1:
+            n_all = _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4,
+                                done, arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
+                                masks, n_pieces, spec, qi, buf, roots, tags, ok, seams, cut_x, cut_fd, cut_j, n_cut,
+                                end_x, end_q, end_f, n_end)
+            out_info[6] = n_all
             _interval_configs(T, K, t4, spec, configs, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
                               arc_lo, arc_hi, arc_cfg, arc_lb, n_all, q_out, out_info)
         else:
+            _branch_stage(T, geom, lo, hi, configs, use_stage, K, t4, done, bounds, masks, n_pieces, spec, qi, buf,
+                          roots, tags, cut_x, cut_fd, cut_j, n_cut)
+            dom = (tmp_lo, tmp_hi, bounds, masks, n_pieces, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
+                   end_f, n_end)
             _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
-                            arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, n_all, q_out, out_info)
+                            arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info)
         if out_info[0] >= 0:
             pos, ang, fro = _fk_error(d, alpha, q_out, T)
             out_info[3] = pos
@@ -1477,10 +1621,75 @@ if AVAILABLE:
         out_info[2] = best_psi
         out_info[5] = best_flags
 
+    @njit(cache=True, **NO_RC)
+    def _admit_arc(i, K, t4, spec, configs, lo, hi, mid, half, qprev, has_prev, beta, gamma, arc_lo, arc_hi, arc_cfg,
+                   arc_lb, arc_qa, arc_qb, arc_fl, q, qc, cand_f, cand_psi, cand_ic, n_cand, ub, crit, n_crit,
+                   psi_prev, seen, P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, n_pool, n_eval):
+        """Arc i enters the branch and bound: its ends (and q_prev's arm angle on it) are candidates, and it
+        joins the pool unexpanded (kind 0). Returns (ub, n_cand, n_pool, n_eval)."""
+        ic = arc_cfg[i]
+        bb = 0 if configs[ic, 1] > 0 else 1
+        if not seen[bb]:
+            n_crit[bb] = _critical_points(spec[bb], psi_prev[bb], has_prev, crit[bb])
+            seen[bb] = True
+        l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
+        # the arc's ends are candidates, scored as _finalize will see them: at a singular end (t2 or
+        # t6 = 0, often a touching point that cuts the arc) with the best split of the sum
+        for end in range(2):
+            x = arc_lo[i] if end == 0 else arc_hi[i]
+            flags = (arc_fl[i] >> (2 * end)) & 3
+            if flags == 0:
+                _put(q, arc_qa[i] if end == 0 else arc_qb[i])
+            else:
+                joints_sc(K[bb], t4[bb], l2, l6, math.sin(x), math.cos(x), False, q)
+            if flags != 0:
+                _resolve_cut(q, lo, hi, qprev, has_prev)
+                resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                f = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+            else:
+                f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+            if f == np.inf and flags == 0:
+                # An end whose binding joint the plain closed form puts beyond its limit (ill-conditioned
+                # next to t2 = 0 / t6 = 0, ~1e-9 rad at a +-pi seam) while the arc's inside is feasible:
+                # the candidate is the nearest inside arm angle that scores, as _end_inside steps at the
+                # check (4 ulp, times 4, up to 1e-9 rad), else the infimum at such an end is lost.
+                dirn = 1.0 if end == 0 else -1.0
+                width = arc_hi[i] - arc_lo[i]
+                step = _first_inside_step(x)
+                while step <= STEP_IN_MAX_RAD and step < 0.5 * width:
+                    n_eval += 1
+                    f = _eval_f(K[bb], t4[bb], l2, l6, x + dirn * step, lo, hi, mid, half, beta, gamma, qprev,
+                                has_prev, q, qc)
+                    if f < np.inf:
+                        x = x + dirn * step
+                        break
+                    step *= 4.0
+            if f < ub:
+                ub = f
+                n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
+        if has_prev:  # q_prev's own arm angle, in closed form
+            x = arc_lo[i] + _wrap(psi_prev[bb] - arc_lo[i] - PI) + PI
+            if x <= arc_hi[i]:
+                n_eval += 1
+                f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, qc)
+                if f < ub:
+                    ub = f
+                    n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
+        if n_pool < POOL:
+            P_a[n_pool] = arc_lo[i]
+            P_b[n_pool] = arc_hi[i]
+            P_lb[n_pool] = arc_lb[i]
+            P_ic[n_pool] = ic
+            P_kind[n_pool] = 0
+            _put(P_qa[n_pool], arc_qa[i])
+            _put(P_qb[n_pool], arc_qb[i])
+            n_pool += 1
+        return ub, n_cand, n_pool, n_eval
+
     @njit(cache=True)
     def _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
-                        arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, n_all, q_out, out_info):
-        """Branch and bound over the arcs of all configurations (see _global_core); allocates its work arrays."""
+                        arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info):
+        """Branch and bound over all configurations (see _global_core); allocates its work arrays."""
         q = np.empty(7)
         qm = np.empty(7)
         qc = np.empty(7)
@@ -1505,13 +1714,13 @@ if AVAILABLE:
         dq = np.empty(7)
         q_end = np.empty(7)
         _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
-                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, n_all, q_out, out_info,
+                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info,
                      q, qm, qc, cand_f, cand_psi, cand_ic, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb, P_ic, P_kind,
                      P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end)
 
     @njit(cache=True, **NO_RC)
     def _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
-                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, n_all, q_out, out_info,
+                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info,
                      q, qm, qc, cand_f, cand_psi, cand_ic, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb, P_ic, P_kind,
                      P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end):
         """Branch and bound over the arcs of all configurations at once, with every joint's exact range as
@@ -1519,14 +1728,19 @@ if AVAILABLE:
         cos t6 extremes, q_prev's arm angle) into monotone pieces; a piece whose bound cannot beat the best
         value found is dropped, a wide one is bisected, a narrow one is searched for the zero of f' (a local
         minimum) where f' changes sign across it. Candidates: q_prev itself (where it solves the pose), every
-        arc end, critical point, bisection point and local minimum."""
+        arc end, critical point, bisection point and local minimum. A configuration's arcs are built only when
+        its whole-circle bound (_config_bound) comes up in the pool below the best value: one whose every arm
+        angle scores worse than a solution already found needs no domain (about 3 of 8 on random iiwa14
+        poses against the optimum). dom: _branch_stage's arrays and the arc builder's scratch."""
         beta, gamma = opts[1], opts[2]
         C = configs.shape[0]
         # candidates, recorded whenever the best value improves: (f, psi, config) -- psi = nan: q_prev itself
         n_cand = 0
-        n_eval = 2 * n_all
+        n_eval = 0
         n_deriv = 0
         ub = np.inf
+        tmp_lo, tmp_hi, bounds, masks, n_pieces, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q, end_f, \
+            n_end = dom
         # q_prev itself: with gamma >= beta the global optimum whenever it solves the pose (triangle inequality).
         prev_ic = -1
         if has_prev:
@@ -1550,67 +1764,20 @@ if AVAILABLE:
         for bb in range(2):
             if has_prev:
                 psi_prev[bb] = _arm_angle_of(K[bb], qprev)
-        # the pool: kind 0 unexpanded arc, 1 monotone piece, -1 free
+        # the pool: kind 0 unexpanded arc, 1 monotone piece, 2 arc left whole, 3 configuration whose arcs are
+        # not built yet (its bound: _config_bound), -1 free
         n_pool = 0
-        for i in range(n_all):
-            ic = arc_cfg[i]
+        n_all = 0
+        for ic in range(C):
             bb = 0 if configs[ic, 1] > 0 else 1
-            if not seen[bb]:
-                n_crit[bb] = _critical_points(spec[bb], psi_prev[bb], has_prev, crit[bb])
-                seen[bb] = True
-            l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
-            # the arc's ends are candidates, scored as _finalize will see them: at a singular end (t2 or
-            # t6 = 0, often a touching point that cuts the arc) with the best split of the sum
-            for end in range(2):
-                x = arc_lo[i] if end == 0 else arc_hi[i]
-                flags = (arc_fl[i] >> (2 * end)) & 3
-                if flags == 0:
-                    _put(q, arc_qa[i] if end == 0 else arc_qb[i])
-                else:
-                    joints_sc(K[bb], t4[bb], l2, l6, math.sin(x), math.cos(x), False, q)
-                if flags != 0:
-                    _resolve_cut(q, lo, hi, qprev, has_prev)
-                    resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev)
-                    f = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
-                else:
-                    f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
-                if f == np.inf and flags == 0:
-                    # An end whose binding joint the plain closed form puts beyond its limit (ill-conditioned
-                    # next to t2 = 0 / t6 = 0, ~1e-9 rad at a +-pi seam) while the arc's inside is feasible:
-                    # the candidate is the nearest inside arm angle that scores, as _end_inside steps at the
-                    # check (4 ulp, times 4, up to 1e-9 rad), else the infimum at such an end is lost.
-                    dirn = 1.0 if end == 0 else -1.0
-                    width = arc_hi[i] - arc_lo[i]
-                    step = _first_inside_step(x)
-                    while step <= STEP_IN_MAX_RAD and step < 0.5 * width:
-                        n_eval += 1
-                        f = _eval_f(K[bb], t4[bb], l2, l6, x + dirn * step, lo, hi, mid, half, beta, gamma, qprev,
-                                    has_prev, q, qc)
-                        if f < np.inf:
-                            x = x + dirn * step
-                            break
-                        step *= 4.0
-                if f < ub:
-                    ub = f
-                    n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
-            if has_prev:  # q_prev's own arm angle, in closed form
-                x = arc_lo[i] + _wrap(psi_prev[bb] - arc_lo[i] - PI) + PI
-                if x <= arc_hi[i]:
-                    n_eval += 1
-                    f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, qc)
-                    if f < ub:
-                        ub = f
-                        n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
-            if n_pool < POOL:
-                P_a[n_pool] = arc_lo[i]
-                P_b[n_pool] = arc_hi[i]
-                P_lb[n_pool] = arc_lb[i]
+            if use_stage[ic] and n_pieces[bb] > 0:
+                P_a[n_pool] = np.nan  # matches no piece's ends (the searches for a popped piece after _compact)
+                P_b[n_pool] = np.nan
+                P_lb[n_pool] = _config_bound(ic, configs, t4, mid, half, qprev, has_prev, beta, gamma, spec)
                 P_ic[n_pool] = ic
-                P_kind[n_pool] = 0
-                _put(P_qa[n_pool], arc_qa[i])
-                _put(P_qb[n_pool], arc_qb[i])
+                P_kind[n_pool] = 3
                 n_pool += 1
-        for _ in range(8 * POOL):
+        for _ in range(8 * POOL + C):
             # the piece with the lowest bound
             k = -1
             lbk = np.inf
@@ -1624,6 +1791,24 @@ if AVAILABLE:
             bb = 0 if configs[ic, 1] > 0 else 1
             l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
             a, b = P_a[k], P_b[k]
+            if P_kind[k] == 3:
+                # a configuration that can still beat the best: its arcs now
+                P_kind[k] = -1
+                i0 = n_all
+                n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma,
+                                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
+                                     masks, n_pieces, spec, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
+                                     end_f, n_end)
+                if n_pool + (n_all - i0) > POOL:
+                    n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool)
+                for i in range(i0, n_all):
+                    n_eval += 2
+                    ub, n_cand, n_pool, n_eval = _admit_arc(i, K, t4, spec, configs, lo, hi, mid, half, qprev,
+                                                            has_prev, beta, gamma, arc_lo, arc_hi, arc_cfg, arc_lb,
+                                                            arc_qa, arc_qb, arc_fl, q, qc, cand_f, cand_psi, cand_ic,
+                                                            n_cand, ub, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb,
+                                                            P_ic, P_kind, P_qa, P_qb, n_pool, n_eval)
+                continue
             if P_kind[k] == 0:
                 # split the arc at its interior critical points into monotone pieces
                 nc = 0
@@ -1756,6 +1941,7 @@ if AVAILABLE:
                 if f < ub:
                     ub = f
                     n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
+        out_info[6] = n_all
         out_info[8] = n_eval
         out_info[9] = n_deriv
         # verify, best first
@@ -1788,6 +1974,14 @@ if AVAILABLE:
                 out_info[5] = flags
                 return
             out_info[7] += 1
+        # nothing verified: the failure message counts the arcs of the configurations never built, too
+        for i in range(n_pool):
+            if P_kind[i] == 3:
+                n_all = _config_arcs(P_ic[i], n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma,
+                                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
+                                     masks, n_pieces, spec, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
+                                     end_f, n_end)
+        out_info[6] = n_all
 
     @njit(cache=True, **NO_RC)
     def _end_inside(K, t4, l2, l6, psi, ic, arc_lo, arc_hi, arc_cfg, n_all, lo, hi, mid, half, qprev, has_prev, Td,
