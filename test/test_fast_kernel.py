@@ -207,7 +207,7 @@ def test_fast_atan2_is_libm_to_a_few_ulp():
     x = rng.normal(size=n) * np.exp(rng.uniform(-30, 30, n))
     y[:1000] = x[:1000] * rng.choice([-1.0, 1.0], 1000)  # |y| = |x|: the octant edges
     y[1000:2000] = x[1000:2000] * math.tan(math.pi / 8) * (1 + rng.uniform(-1e-15, 1e-15, 1000))
-    got = np.array([_fast.fast_atan2(a, b) for a, b in zip(y[:20000], x[:20000])])
+    got = np.array([_fast.fast_atan2(a, b) for a, b in zip(y[:20000], x[:20000], strict=True)])
     want = np.arctan2(y[:20000], x[:20000])
     ulp = np.abs(got - want) / np.spacing(np.abs(want))
     assert ulp.max() <= 4.0, ulp.max()
