@@ -260,3 +260,41 @@ def test_config_bound_is_below_the_objective_at_every_arm_angle(name):
             assert lbp <= fp.min() + 1e-12, (i, cfg, lbp, fp.min())
             n_pruning += lb > 0.5 * f.min()
     assert n_pruning > 200  # the bound is not trivially 0
+
+
+@pytest.mark.parametrize("l2", [1, -1])
+def test_config_bound_where_a_joint_only_touches_the_atan2_cut(l2):
+    """A tangent joint whose (f_d, f_n) ellipse touches the negative f_d axis (the cut) without crossing it:
+    f_n has a double root there, both stationary values lie on one side of +-pi, and the range is the hull
+    of them, not the wrapped complement (review of the lazy configurations, 2026-12-15). Synthetic
+    coefficients: only joint 1 varies with psi; mid of joint 1 inside its range."""
+    from armangle_ik_ros.kinematics.arm_angle import joints_from_coefficients
+    from armangle_ik_ros.kinematics.constants import CS2, CS6, FD1, FD3, FD5, FD7, FN1, SD13, SD57
+
+    K = np.zeros((14, 3))
+    K[:, 2] = 0.3
+    K[[FD3, FD5, FD7, SD13, SD57], 2] = 1.0
+    K[[CS2, CS6], 2] = 0.5
+    sgn = float(l2)  # lambda2 = -1 flips (f_n, f_d): the mirror ellipse touches the positive f_d axis
+    K[FN1] = sgn * np.array([1.0, 0.0, 1.0])
+    K[FD1] = sgn * np.array([0.0, 0.5, -2.0])
+    Ks = np.stack([K, K])
+    t4 = np.array([0.4, -0.4])
+    spec = np.empty((2, _fast.N_SPEC))
+    for bb in range(2):
+        _fast.branch_spec(Ks[bb], spec[bb], np.empty(2))
+    configs = np.ascontiguousarray(ALL_CONFIGS, dtype=np.int64)
+    psi = np.linspace(-np.pi, np.pi, 40001)
+    half = np.full(7, 2.5)
+    for mid0 in (2.5, 3.0, -3.0, 0.0):
+        mid = np.zeros(7)
+        mid[0] = mid0
+        for ic, cfg in enumerate(configs):
+            if cfg[0] != l2:
+                continue
+            bb = 0 if cfg[1] > 0 else 1
+            Q = joints_from_coefficients(Ks[bb][None], t4[bb:bb + 1], cfg[:1].astype(float), cfg[2:].astype(float),
+                                         psi[None], precise=False)[0]
+            f = 0.5 * np.linalg.norm((Q - mid) / half, axis=-1)
+            lb = _fast._config_bound(ic, configs, t4, mid, half, mid, False, 0.5, 1.0, spec)
+            assert lb <= f.min() + 1e-12, (mid0, cfg, lb, f.min())

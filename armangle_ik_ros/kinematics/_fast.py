@@ -652,8 +652,9 @@ if AVAILABLE:
     # only membership tests: per tangent joint (1, 3, 5, 7) the zeros of f_n (with f_d there) and the
     # stationary points of eq. 35 (with t there, for lambda = +1); per cosine joint (2, 6) the arm angles
     # and values of the sinusoid's maximum and minimum, and (48 + 2 e, 49 + 2 e) the |t| there, acos of the
-    # clipped values, once per branch rather than once per arc.
-    N_SPEC = 52
+    # clipped values, once per branch rather than once per arc; (52 + e) a tangent joint's t between its two
+    # stationary points (which side of them its whole-circle range lies, see _config_bound).
+    N_SPEC = 56
 
     @njit(cache=True, **NO_RC)
     def branch_spec(K, spec, roots):
@@ -675,6 +676,10 @@ if AVAILABLE:
                 sp, cp = math.sin(roots[i]), math.cos(roots[i])
                 spec[o + 6 + 2 * i] = roots[i]
                 spec[o + 7 + 2 * i] = math.atan2(an * sp + bn * cp + cn, ad * sp + bd * cp + cd)
+            if m == 2:
+                pm = 0.5 * (roots[0] + roots[1])
+                sp, cp = math.sin(pm), math.cos(pm)
+                spec[52 + e] = math.atan2(an * sp + bn * cp + cn, ad * sp + bd * cp + cd)
         for e in range(2):
             row = COSINE_ROWS[e, 1]
             ka, kb, kc = K[row, 0], K[row, 1], K[row, 2]
@@ -1276,11 +1281,12 @@ if AVAILABLE:
         return x, n_it
 
     @njit(cache=True, **NO_RC)
-    def _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool):
-        """Drop the finished pieces from the pool; returns the new count."""
+    def _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool, ub):
+        """Drop the finished pieces, and those whose bound cannot beat the best value ub (it only falls),
+        from the pool; returns the new count."""
         m = 0
         for i in range(n_pool):
-            if P_kind[i] >= 0:
+            if P_kind[i] >= 0 and P_lb[i] < ub - PRUNE_TOL:
                 if m != i:
                     P_a[m] = P_a[i]
                     P_b[m] = P_b[i]
@@ -1433,9 +1439,11 @@ if AVAILABLE:
     def _config_bound(ic, configs, t4, mid, half, qprev, has_prev, beta, gamma, spec):
         """Lower bound of the objective over every arm angle of configuration ic, feasible or not, from each
         joint's range over the whole circle (branch_spec): a cosine joint between its sinusoid's extremes; a
-        tangent joint between its two stationary values (eq. 35), or, where it crosses the atan2 cut twice
-        (there and back), outside them through +-pi; the whole circle where it winds (one crossing) or meets
-        a 0/0 point. 0 (no pruning) where t2 or t6 comes within 1e-6 of 0 (the fallback reshapes the
+        tangent joint between its two stationary values (eq. 35), or outside them through +-pi where its value
+        between the two stationary points says the range is that side (it crosses the atan2 cut there and
+        back; the value, not the count of crossings, decides: a curve tangent to the cut has a double root);
+        the whole circle where it winds (one crossing), meets a 0/0 point or the side is unclear. 0 (no
+        pruning) where t2 or t6 comes within 1e-6 of 0 (the fallback reshapes the
         tangent joints there). Every arc bound and candidate of the configuration is at least this, so a
         configuration whose bound cannot beat the best value found needs no arcs."""
         bb = 0 if configs[ic, 1] > 0 else 1
@@ -1469,15 +1477,18 @@ if AVAILABLE:
                     continue  # the whole circle (or a constant joint, not worth a special case): no term
                 u = sp[o + 7]
                 v = sp[o + 9]
+                tm = sp[52 + j // 2]
                 if lam < 0:
                     u = _wrap(u + PI)
                     v = _wrap(v + PI)
+                    tm = _wrap(tm + PI)
                 if u > v:
                     u, v = v, u
-                if crossings == 2:
-                    acc += _wrapped_gap2(u, v, mid[j], ih)
-                    if has_prev:
-                        dacc += _wrapped_gap2(u, v, qprev[j], ih)
+                if not (u + 1e-9 < tm < v - 1e-9):
+                    if tm > v + 1e-9 or tm < u - 1e-9:
+                        acc += _wrapped_gap2(u, v, mid[j], ih)
+                        if has_prev:
+                            dacc += _wrapped_gap2(u, v, qprev[j], ih)
                     continue
                 tmin = u
                 tmax = v
@@ -1768,6 +1779,7 @@ if AVAILABLE:
         # not built yet (its bound: _config_bound), -1 free
         n_pool = 0
         n_all = 0
+        built = 0  # bit ic: configuration ic's arcs are built
         for ic in range(C):
             bb = 0 if configs[ic, 1] > 0 else 1
             if use_stage[ic] and n_pieces[bb] > 0:
@@ -1794,13 +1806,14 @@ if AVAILABLE:
             if P_kind[k] == 3:
                 # a configuration that can still beat the best: its arcs now
                 P_kind[k] = -1
+                built |= 1 << ic
                 i0 = n_all
                 n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma,
                                      arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
                                      masks, n_pieces, spec, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
                                      end_f, n_end)
                 if n_pool + (n_all - i0) > POOL:
-                    n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool)
+                    n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool, ub)
                 for i in range(i0, n_all):
                     n_eval += 2
                     ub, n_cand, n_pool, n_eval = _admit_arc(i, K, t4, spec, configs, lo, hi, mid, half, qprev,
@@ -1820,7 +1833,7 @@ if AVAILABLE:
                 _insertion_sort(cuts, nc)
                 no_room = False
                 if n_pool + nc + 1 > POOL:
-                    n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool)
+                    n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool, ub)
                     k = -1
                     for i in range(n_pool):  # the popped arc moved too
                         if P_kind[i] == 0 and P_a[i] == a and P_b[i] == b and P_ic[i] == ic:
@@ -1881,7 +1894,7 @@ if AVAILABLE:
             if P_kind[k] == 2:
                 diag = np.inf  # an arc left whole for want of room: not monotone, bisect it
             if n_pool >= POOL:
-                n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool)
+                n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool, ub)
                 k = -1
                 for i in range(n_pool):
                     if P_kind[i] >= 0 and P_a[i] == a and P_b[i] == b and P_ic[i] == ic:
@@ -1975,9 +1988,9 @@ if AVAILABLE:
                 return
             out_info[7] += 1
         # nothing verified: the failure message counts the arcs of the configurations never built, too
-        for i in range(n_pool):
-            if P_kind[i] == 3:
-                n_all = _config_arcs(P_ic[i], n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma,
+        for ic in range(C):
+            if use_stage[ic] and (built >> ic) & 1 == 0:
+                n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma,
                                      arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
                                      masks, n_pieces, spec, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
                                      end_f, n_end)
