@@ -553,7 +553,10 @@ class MrjSimulator:
     def _integrate(self, now: float, exact: bool = False) -> None:
         """Physics up to `now`; with exact=False less than a tick is left for later."""
         dt_total = now - self._t
-        if dt_total <= 0.0 or (dt_total < self.tick_s and not exact):
+        # A tick stepped by hand, now = t + tick_s, differs from tick_s by rounding far from t = 0 (1e-10 s at
+        # a monotonic clock of 1e6 s): within 1e-6 of a tick it is a tick, or a step is skipped and the next
+        # doubled (seen as twice the acceleration limit at a host uptime of ~13 h).
+        if dt_total <= 0.0 or (dt_total < self.tick_s * (1.0 - 1e-6) and not exact):
             return
         t0 = self._t
         self._t = now
