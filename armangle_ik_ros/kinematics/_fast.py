@@ -694,6 +694,20 @@ if AVAILABLE:
             spec[49 + 2 * e] = math.acos(max(-1.0, kc - R))
 
     @njit(cache=True, inline="always")
+    def _norm_bound(acc, dacc, has_prev, beta, gamma):
+        """beta |x| (+ gamma |x - x_prev| with q_prev) from the bounds' sums of squared gaps acc, dacc."""
+        lb = beta * math.sqrt(acc)
+        if has_prev:
+            lb += gamma * math.sqrt(dacc)
+        return lb
+
+    @njit(cache=True, inline="always")
+    def _safe_bound(lb):
+        """A bound lowered past its rounding (1e-9 relative, 1e-12 absolute), never below 0: what every bound
+        returns, so that a piece whose true minimum equals the best value is never pruned by round-off."""
+        return max(0.0, lb * (1.0 - 1e-9) - 1e-12)
+
+    @njit(cache=True, inline="always")
     def _gap2(tmin, tmax, c, ih):
         """((distance from c to [tmin, tmax]) * ih)^2, ih = 1 / half range: the least normalized squared gap of a
         joint whose range is [tmin, tmax] from its reference c (the limits' middle or q_prev), the bounds' term
@@ -748,10 +762,7 @@ if AVAILABLE:
             acc += _gap2(tmin, tmax, mid[j], ih)
             if has_prev:
                 dacc += _gap2(tmin, tmax, qprev[j], ih)
-        lb = beta * math.sqrt(acc)
-        if has_prev:
-            lb += gamma * math.sqrt(dacc)
-        return max(0.0, lb * (1.0 - 1e-9) - 1e-12)
+        return _safe_bound(_norm_bound(acc, dacc, has_prev, beta, gamma))
 
     @njit(cache=True, **NO_RC)
     def _side_fix(K, t4, l2, l6, psi, direction, q, qi):
@@ -1219,9 +1230,7 @@ if AVAILABLE:
                 db = (qb[j] - qprev[j]) * ih
                 nda2 += da * da
                 ndb2 += db * db
-        lb = beta * math.sqrt(acc)
-        if has_prev:
-            lb += gamma * math.sqrt(dacc)
+        lb = _norm_bound(acc, dacc, has_prev, beta, gamma)
         # Tangent bounds at both ends: f is convex in x (a sum of norms), and x(psi) - x(end) lies in the
         # box of the end-to-end changes (each joint monotone), so f >= f(end) + min over the box of the
         # gradient's inner product with it.
@@ -1246,7 +1255,7 @@ if AVAILABLE:
             if use_prev:
                 fe += gamma * ndx
             lb = max(lb, fe + tb)
-        return max(0.0, lb * (1.0 - 1e-9) - 1e-12)
+        return _safe_bound(lb)
 
     @njit(cache=True, **NO_RC)
     def _refine(K, t4, l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, dq):
@@ -1495,10 +1504,7 @@ if AVAILABLE:
             acc += _gap2(tmin, tmax, mid[j], ih)
             if has_prev:
                 dacc += _gap2(tmin, tmax, qprev[j], ih)
-        lb = beta * math.sqrt(acc)
-        if has_prev:
-            lb += gamma * math.sqrt(dacc)
-        return max(0.0, lb * (1.0 - 1e-9) - 1e-12)
+        return _safe_bound(_norm_bound(acc, dacc, has_prev, beta, gamma))
 
     @njit(cache=True, **NO_RC)
     def _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4, done,
