@@ -64,6 +64,7 @@ MAKE_DEMO, MAKE_TEST = "make demo", "make test"
 RUN_HERE = {SOLVE, SOLVE_JSON, DOMAIN, URDF, REPRODUCE, SEND_POSE, SEND_PATH, SLCAN_SIM, SLCAN_NODE, MAKE_DEMO}
 COVERED_ELSEWHERE = {
     MAKE_TEST: "this suite is what it runs",
+    "source .venv/bin/activate": "_env() puts this environment's bin first on PATH, as activating it does",
     "ros2 launch armangle_ik_ros armangle_ik.launch.py rviz:=true [params_file:=my.yaml] [namespace:=left_arm]":
         "launch is not on PyPI: test_colcon_layout reads the installed launch file through a stand-in",
     "sudo apt install python3-colcon-common-extensions python3-rosdep": "a ROS 2 apt machine (Ubuntu 24.04)",
