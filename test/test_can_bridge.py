@@ -150,6 +150,8 @@ def test_config_validation():
         CanBridge(None, ARM, BridgeConfig(watchdog_ms=20, heartbeat_hz=50.0))
     with pytest.raises(ValueError, match="direction"):
         CanBridge(None, ARM, BridgeConfig(direction=(1, 1, 1, 0, 1, 1, 1)))
+    with pytest.raises(ValueError, match="send_timeout_s"):
+        CanBridge(None, ARM, BridgeConfig(send_timeout_s=0.0))
 
 
 # Streaming against the simulator ---------------------------------------------------------------------
@@ -380,7 +382,8 @@ class FailingBus(VirtualBus):
 
     def send(self, msg, timeout=None):
         if self.fail_send:
-            raise can.CanOperationError("simulated: transmit buffer full / bus-off")
+            # As python-can's slcan back end does: a fixed text, the cause chained.
+            raise can.CanOperationError("simulated: could not write") from TimeoutError("simulated: write timeout")
         super().send(msg, timeout)
 
     def _recv_internal(self, timeout):
@@ -433,10 +436,12 @@ def test_bus_errors_lead_to_fault_not_crash(failure):
         else:
             r.sim.go_bus_off()
         assert wait_until(lambda: b.state is BridgeState.FAULT, 1.0), b.state
-        assert b.last_fault
+        assert b.last_fault.startswith("bus error"), b.last_fault
         assert all(t.is_alive() for t in b._threads)
         if failure == "error_frame":
             assert b.stats["error_frames"] >= 1
+        if failure == "send":   # the fault names the back end's cause, not only its fixed text
+            assert "could not write (TimeoutError: simulated: write timeout)" in b.last_fault, b.last_fault
         b.bus.fail_send = b.bus.fail_recv = b.bus.bus_off = False
         r.sim.recover_bus()
     finally:

@@ -4,6 +4,7 @@ a back end whose recv() returns None for non-frame lines (as slcan does for ever
 import os
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -159,3 +160,50 @@ def test_bridge_drives_the_simulator_in_another_process_over_slcan(tmp_path):
     assert sim.returncode == 0, out
     assert "slcan adapter on /dev/pts/" in out
     assert not link.exists() and not link.is_symlink()  # removed on SIGTERM
+
+
+def test_a_busy_thread_does_not_fail_slcan_sends_at_the_bridge_send_timeout(tmp_path):
+    """pyserial checks its write timer after handing the GIL back and forth, so a thread that must wait for the
+    GIL gets "Write timeout" for a frame that went out. One CPU-bound thread at Python's default 5 ms switch
+    interval made ~85 % of 10 ms sends fail that way (benchmarks/bench_slcan_write_timeout.py); the node faulted
+    on a heartbeat at start-up that way (a 60 ms garbage collection). At the bridge's send_timeout_s they must go
+    through (a few late ones are load)."""
+    link = tmp_path / "mrj0"
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    sim = subprocess.Popen([sys.executable, "-m", "armangle_ik_ros.mrj_sim.cli", "--slcan-link", str(link),
+                            "--status-hz", "0"], cwd=REPO, env=env, stdout=subprocess.DEVNULL)
+    stop = threading.Event()
+
+    def spin():
+        x = 0
+        while not stop.is_set():
+            x += 1
+
+    busy = threading.Thread(target=spin, daemon=True)
+    try:
+        t_end = time.monotonic() + 30.0
+        while not link.is_symlink() and time.monotonic() < t_end and sim.poll() is None:
+            time.sleep(0.05)
+        assert link.is_symlink(), "the simulator did not create its slcan link"
+        bus = open_bus("slcan", str(link), 1_000_000, sleep_after_open=0)
+        msg = can.Message(arbitration_id=0x7F0, is_extended_id=False, data=bytes(8))   # not an MRJ id
+        errors, n_sends = [], 100
+        switch_s = sys.getswitchinterval()
+        try:
+            sys.setswitchinterval(0.005)    # Python's default (conftest, like the node, sets 0.5 ms)
+            busy.start()
+            for _ in range(n_sends):
+                try:
+                    bus.send(msg, timeout=BridgeConfig().send_timeout_s)
+                except can.CanError as exc:
+                    errors.append(repr(exc.__cause__))
+                time.sleep(0.005)
+        finally:
+            stop.set()
+            sys.setswitchinterval(switch_s)
+            bus.shutdown()
+        assert len(errors) <= 5, f"{len(errors)} of {n_sends} sends failed: {errors[:3]}"
+    finally:
+        stop.set()
+        sim.terminate()
+        sim.wait(10)

@@ -499,6 +499,7 @@ TRIPPED_BY = {
     "watchdog echo": ["test_watchdog_echo_that_differs_refuses_enable"],
     "loop supervision": ["test_blocked_stream_loop_trips_loop_supervision_and_refuses_commands",
                          "test_command_is_refused_while_the_loop_is_not_alive"],
+    "bus error": ["test_can_bridge.test_bus_errors_lead_to_fault_not_crash"],
     "E-STOP send": ["test_estop_that_cannot_be_sent_retries_at_once_raises_and_goes_out_later",
                     "test_node_logs_an_unsent_estop_as_error_and_publishes_it"],
     "recovery mode": ["test_joint_parked_beyond_its_limit_recovers_slowly_into_range"],

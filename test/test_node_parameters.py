@@ -43,11 +43,13 @@ def test_defaults_follow_the_arm_file():
 
 def test_overrides_are_applied():
     p = params_from_values({"solver.preferred_config": [1, -1, 1], "can.direction": [1, -1, 1, 1, 1, 1, -1],
-                            "joint_names": [f"j{i}" for i in range(7)], "path_rate_hz": 40.0})
+                            "joint_names": [f"j{i}" for i in range(7)], "path_rate_hz": 40.0,
+                            "can.send_timeout_s": 0.08})
     assert p.solver.preferred_config == (1, -1, 1)
     assert p.can.direction == (1, -1, 1, 1, 1, 1, -1)
     assert p.arm.joint_names == tuple(f"j{i}" for i in range(7))
     assert p.path_rate_hz == 40.0
+    assert p.can.send_timeout_s == 0.08
     assert params_from_values({}).solver.preferred_config is None
 
 
@@ -63,6 +65,7 @@ BAD = [
     ("can.zero_offset_rad", [0.0] * 6),
     ("can.bitrate", -1),
     ("can.rate_hz", 0.0),
+    ("can.send_timeout_s", 0.0),
     ("can.interface", ""),
     ("joint_names", ["a", "a", "b", "c", "d", "e", "f"]),
     ("joint_state_rate_hz", 10.0),

@@ -134,8 +134,12 @@ class BridgeConfig:
     enable_feedback_max_age_s: float = 0.35
     #: enable() waits (up to its timeout) until every joint reports |velocity| <= this.
     standstill_rad_s: float = 0.002
-    #: Timeout of one bus.send(); a blocked bus must not stall the loop for long.
-    send_timeout_s: float = 0.01
+    #: Timeout of one bus.send() -> FAULT "bus error on send". The loop stall time (100 ms at the defaults), not
+    #: 10 ms: pyserial (the slcan back end) checks its write timer after waiting for the GIL and then raises
+    #: "Write timeout" for data that went out (one CPU-bound thread at the default switch interval: ~85 % of
+    #: 10 ms sends, none at 20 ms and up; benchmarks/bench_slcan_write_timeout.py). A send may block as long as
+    #: the loop may stall: either reflex then reports a bus that really blocks, and the joints' watchdog stops.
+    send_timeout_s: float = 0.1
     #: E-STOP frame repeat rate while in ESTOP (the first one goes out at once from estop()).
     estop_repeat_hz: float = 10.0
     #: estop() tries this many sends at once before it raises EstopSendError (then the loop retries each cycle).
@@ -192,6 +196,8 @@ class CanBridge:
                                             SPEED_LIMIT_MAX_DEG_S)
         if not cfg.stop_timeout_s > 0:
             raise ValueError(f"stop_timeout_s must be > 0, got {cfg.stop_timeout_s}")
+        if not cfg.send_timeout_s > 0:
+            raise ValueError(f"send_timeout_s must be > 0, got {cfg.send_timeout_s}")
         if not 1 <= int(cfg.feedback_timeout_cycles) < 128:
             raise ValueError("feedback_timeout_cycles must be 1..127 (the sequence echo is 8 bits)")
         if int(cfg.estop_send_attempts) < 1:
@@ -951,11 +957,13 @@ class CanBridge:
         try:
             self.bus.send(msg, timeout=self.config.send_timeout_s)
         except (can.CanError, OSError, ValueError) as exc:
+            # python-can back ends wrap the cause in a fixed text ("Could not write to serial device"); name it.
+            cause = f" ({type(exc.__cause__).__name__}: {exc.__cause__})" if exc.__cause__ is not None else ""
             with self._lock:
                 self._stats["tx_errors"] += 1
-                self._last_tx_error = f"{type(exc).__name__}: {exc}"
+                self._last_tx_error = f"{type(exc).__name__}: {exc}{cause}"
                 if fault_on_error:
-                    self._enter_fault(f"bus error on send of 0x{msg.arbitration_id:03X}: {exc}")
+                    self._enter_fault(f"bus error on send of 0x{msg.arbitration_id:03X}: {exc}{cause}")
             return False
         with self._lock:
             self._stats["frames_sent"] += 1
@@ -972,7 +980,7 @@ class CanBridge:
             rx_index = self._rx_index
             if msg.is_error_frame:
                 self._stats["error_frames"] += 1
-                self._enter_fault(f"error frame on the bus (0x{msg.arbitration_id:X})")
+                self._enter_fault(f"bus error: error frame on the bus (0x{msg.arbitration_id:X})")
                 return False
         try:
             frame = self.codec.decode(msg)
@@ -1251,7 +1259,7 @@ class CanBridge:
         except Exception:  # noqa: BLE001 - back ends without a state property
             return
         if state == can.BusState.ERROR:
-            self._fault("bus-off (bus state ERROR)")
+            self._fault("bus error: bus-off (bus state ERROR)")
 
 
 def _ack_result_name(result: int) -> str:

@@ -116,6 +116,8 @@ REFLEXES = (
            "ENABLE and SET_ZERO only from a confirmed standstill, else refused"),
     Reflex("watchdog echo", ("watchdog_ms",), "ENABLE refused unless every joint echoes the watchdog time"),
     Reflex("loop supervision", ("loop_stall_periods",), "the stream loop stalled (missed periods, blocked recv)"),
+    Reflex("bus error", ("send_timeout_s", "bus_state_poll_hz"),
+           "a send that fails or takes longer than send_timeout_s, a receive error, an error frame, bus-off"),
     Reflex("E-STOP send", ("estop_send_attempts",), "estop() retries at once and raises if the frame did not go"),
     Reflex("recovery mode", ("recovery_speed_fraction",), "a joint parked beyond its limit moves back slowly"),
     Reflex("zeroing", ("standstill_samples", "standstill_rad_s"),

@@ -83,7 +83,7 @@ def open_hardware(params: NodeParams) -> tuple[CanBridge, MrjSimulator | None, l
                            v_max_rad_s=tuple(float(v) for v in c.v_max_rad_s),
                            a_max_rad_s2=None if c.a_max_rad_s2 is None else tuple(float(v) for v in c.a_max_rad_s2),
                            j_max_rad_s3=None if c.j_max_rad_s3 is None else tuple(float(v) for v in c.j_max_rad_s3),
-                           stop_timeout_s=c.stop_timeout_s,
+                           stop_timeout_s=c.stop_timeout_s, send_timeout_s=c.send_timeout_s,
                            feedback_timeout_cycles=c.feedback_timeout_cycles, heartbeat_hz=c.heartbeat_hz,
                            watchdog_ms=c.watchdog_ms)
         try:
@@ -123,6 +123,11 @@ class ArmAngleIkNode(Node):
         try:
             self._param_values = declare(self)        # ParameterError on an unknown name or a wrong type
             self.params = params_from_values(self._param_values, arm=load_arm(self._param_values["arm"]))
+            # Imports leave ~85,000 objects (rclpy, numpy, numba's dispatchers, cantools, ruckig) to the garbage
+            # collector; a full collection of them holds the GIL for ~60 ms here. Frozen before the bridge's
+            # stream starts: a send waiting that long for the GIL fails its timeout (pyserial, slcan).
+            gc.collect()
+            gc.freeze()
             self.bridge, self.simulator, self._buses = open_hardware(self.params)
         except Exception:
             super().destroy_node()
@@ -176,11 +181,10 @@ class ArmAngleIkNode(Node):
             self._stop_timer = self.create_timer(p.run_duration_s, self._on_run_duration)
         self.worker.start()
         threading.Thread(target=self._log_when_ready, name="armangle_ik_ready", daemon=True).start()
-        # Everything alive after start-up (rclpy, numpy, numba's dispatchers, cantools, ruckig: ~85,000 objects)
-        # leaves the garbage collector's reach: a full collection of them holds the GIL for ~20 ms on an idle
-        # host and several times that on a loaded one, where the bridge's stream loop (200 Hz, in this process)
-        # then misses its loop supervision (100 ms) and faults.
-        gc.collect()
+        # What start-up added since (publishers, the worker, the bridge's objects) leaves the collector's reach
+        # too: otherwise a later full collection holds the GIL long enough for the bridge's stream loop (200 Hz,
+        # in this process) to miss its loop supervision (100 ms) on a loaded host. Frozen without a collection
+        # (that held the GIL ~10 ms with the stream running); the garbage of these 0.5 s stays, a few kB.
         gc.freeze()
         if p.auto_enable:
             try:
