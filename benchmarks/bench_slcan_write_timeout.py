@@ -13,7 +13,8 @@ that waits for the GIL past the timeout gets "Write timeout" for data already wr
 * `gc`: one thread running full garbage collections over --gc-objects objects (each holds the GIL, as the
   node's start-up collection did for ~60 ms while the bridge sent heartbeats: the CI failure of stop 19).
 
-This is why BridgeConfig.send_timeout_s is 100 ms (the loop stall time), not 10.
+This is why BridgeConfig.send_timeout_s is 50 ms (below the 100 ms loop stall time), not 10. How often a load
+hits the microseconds in which os.write() has released the GIL depends on the host: the counts vary by run.
 """
 from __future__ import annotations
 

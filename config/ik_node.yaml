@@ -42,7 +42,7 @@
       heartbeat_hz: 50.0
       watchdog_ms: 100
       stop_timeout_s: 2.0        # disable while moving: controlled stop, DISABLE at standstill or after this
-      send_timeout_s: 0.1        # one CAN send; longer -> FAULT "bus error on send" (= the 100 ms loop stall)
+      send_timeout_s: 0.05       # one CAN send; longer -> FAULT "bus error on send" (< watchdog_ms, the loop stall)
     simulator:
       enabled: true              # the simulated MRJ controller on the virtual bus; false for real hardware
     auto_enable: false           # otherwise call the `enable` service

@@ -152,6 +152,8 @@ def test_config_validation():
         CanBridge(None, ARM, BridgeConfig(direction=(1, 1, 1, 0, 1, 1, 1)))
     with pytest.raises(ValueError, match="send_timeout_s"):
         CanBridge(None, ARM, BridgeConfig(send_timeout_s=0.0))
+    with pytest.raises(ValueError, match="send_timeout_s .* below the loop stall time"):   # 100 ms: watchdog_ms
+        CanBridge(None, ARM, BridgeConfig(send_timeout_s=0.1))
 
 
 # Streaming against the simulator ---------------------------------------------------------------------

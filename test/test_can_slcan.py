@@ -4,7 +4,6 @@ a back end whose recv() returns None for non-frame lines (as slcan does for ever
 import os
 import subprocess
 import sys
-import threading
 import time
 import uuid
 from pathlib import Path
@@ -162,48 +161,68 @@ def test_bridge_drives_the_simulator_in_another_process_over_slcan(tmp_path):
     assert not link.exists() and not link.is_symlink()  # removed on SIGTERM
 
 
-def test_a_busy_thread_does_not_fail_slcan_sends_at_the_bridge_send_timeout(tmp_path):
-    """pyserial checks its write timer after handing the GIL back and forth, so a thread that must wait for the
-    GIL gets "Write timeout" for a frame that went out. One CPU-bound thread at Python's default 5 ms switch
-    interval made ~85 % of 10 ms sends fail that way (benchmarks/bench_slcan_write_timeout.py); the node faulted
-    on a heartbeat at start-up that way (a 60 ms garbage collection). At the bridge's send_timeout_s they must go
-    through (a few late ones are load)."""
-    link = tmp_path / "mrj0"
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    sim = subprocess.Popen([sys.executable, "-m", "armangle_ik_ros.mrj_sim.cli", "--slcan-link", str(link),
-                            "--status-hz", "0"], cwd=REPO, env=env, stdout=subprocess.DEVNULL)
-    stop = threading.Event()
 
-    def spin():
-        x = 0
-        while not stop.is_set():
-            x += 1
+class _WaitAfterWrite:
+    """serial.serialposix's `os`, whose write() returns only after WAIT_S: the wait for the GIL that a thread
+    has after os.write() released it (a 60 ms garbage collection elsewhere in the node did that)."""
 
-    busy = threading.Thread(target=spin, daemon=True)
+    WAIT_S = 0.02
+
+    def __getattr__(self, name):
+        return getattr(os, name)
+
+    @staticmethod
+    def write(fd, data):
+        n = os.write(fd, data)
+        time.sleep(_WaitAfterWrite.WAIT_S)
+        return n
+
+
+def test_a_wait_for_the_gil_after_a_complete_write_does_not_fail_a_send_at_the_bridge_timeout(monkeypatch):
+    """pyserial checks its write timer after os.write() returns, so a frame that went out is reported as
+    "Write timeout" when the thread then waited longer than the timeout: at the old 10 ms every such send
+    failed. At the bridge's send_timeout_s the same sends go through (and every frame reaches the bus)."""
+    import serial.serialposix
+
+    ch = f"gil-wait-{uuid.uuid4().hex}"
+    gw = SlcanPtyGateway(open_bus("virtual", ch)).start()
+    listener = open_bus("virtual", ch)
+    bus = open_bus("slcan", gw.channel, 1_000_000, sleep_after_open=0)
+    msg = can.Message(arbitration_id=0x7F0, is_extended_id=False, data=bytes(8))   # not an MRJ id
+
+    def send_all(timeout_s, n=5):
+        errors = []
+        for _ in range(n):
+            try:
+                bus.send(msg, timeout=timeout_s)
+            except can.CanError as exc:
+                errors.append(repr(exc.__cause__))
+        received = 0
+        while listener.recv(timeout=0.5) is not None:
+            received += 1
+            if received == n:
+                break
+        return errors, received
+
     try:
-        t_end = time.monotonic() + 30.0
-        while not link.is_symlink() and time.monotonic() < t_end and sim.poll() is None:
-            time.sleep(0.05)
-        assert link.is_symlink(), "the simulator did not create its slcan link"
-        bus = open_bus("slcan", str(link), 1_000_000, sleep_after_open=0)
-        msg = can.Message(arbitration_id=0x7F0, is_extended_id=False, data=bytes(8))   # not an MRJ id
-        errors, n_sends = [], 100
-        switch_s = sys.getswitchinterval()
-        try:
-            sys.setswitchinterval(0.005)    # Python's default (conftest, like the node, sets 0.5 ms)
-            busy.start()
-            for _ in range(n_sends):
-                try:
-                    bus.send(msg, timeout=BridgeConfig().send_timeout_s)
-                except can.CanError as exc:
-                    errors.append(repr(exc.__cause__))
-                time.sleep(0.005)
-        finally:
-            stop.set()
-            sys.setswitchinterval(switch_s)
-            bus.shutdown()
-        assert len(errors) <= 5, f"{len(errors)} of {n_sends} sends failed: {errors[:3]}"
+        assert wait_until_open(gw)
+        monkeypatch.setattr(serial.serialposix, "os", _WaitAfterWrite())
+        errors, received = send_all(0.01)
+        assert len(errors) == 5 and received == 5, (errors, received)    # sent, yet reported as timed out
+        assert "Write timeout" in errors[0], errors
+        assert BridgeConfig().send_timeout_s >= 2 * _WaitAfterWrite.WAIT_S  # room for scheduling on top
+        errors, received = send_all(BridgeConfig().send_timeout_s)
+        assert errors == [] and received == 5, (errors, received)
     finally:
-        stop.set()
-        sim.terminate()
-        sim.wait(10)
+        monkeypatch.undo()
+        bus.shutdown()
+        listener.shutdown()
+        gw.close()
+        gw.bus.shutdown()
+
+
+def wait_until_open(gw, timeout_s=5.0):
+    t_end = time.monotonic() + timeout_s
+    while not gw.is_open and time.monotonic() < t_end:
+        time.sleep(0.01)
+    return gw.is_open

@@ -78,19 +78,22 @@ def test_pose_from_another_process_reaches_joint_states(tmp_path):
     assert node.returncode == 0, log_path.read_text()[-3000:]
 
 
-def test_the_node_freezes_its_start_up_objects_before_it_enables_the_bridge():
+def test_the_node_collects_and_freezes_before_the_bridge_starts_and_freezes_again_before_enable():
     """A full garbage collection of the node process's start-up objects (~85,000: rclpy, numpy, numba's
-    dispatchers, cantools, ruckig) holds the GIL for ~20 ms on an idle host and several times that on a loaded
-    one, beyond the bridge's loop supervision (100 ms): with one core kept busy, test_signal_stops_the_node_in_order
-    faulted that way in 6 of 6 runs, none with the freeze. The node moves them out of the collector's reach
-    (gc.freeze) before it enables the bridge. Its own process: the test process freezes before every test."""
+    dispatchers, cantools, ruckig) holds the GIL for ~20-60 ms on an idle host and several times that on a
+    loaded one, beyond the bridge's loop supervision (100 ms): with one core kept busy,
+    test_signal_stops_the_node_in_order faulted that way in 6 of 6 runs, none with the freeze. And run while the
+    bridge already streamed, it made a pyserial (slcan) heartbeat send time out. So the node collects and freezes
+    before the bridge starts (no frames sent yet) and freezes what start-up added after it (young generations
+    collected only) before it enables the bridge. Its own process: the test process freezes before every test."""
     code = "\n".join([
         "import gc",
         "from armangle_ik_ros.can_bridge import CanBridge",
         "from armangle_ik_ros.node.ik_node import RunningNode",
         "events = []",
-        "real_freeze, real_enable = gc.freeze, CanBridge.enable",
+        "real_freeze, real_enable, real_start = gc.freeze, CanBridge.enable, CanBridge.start",
         "gc.freeze = lambda: (events.append(('freeze', len(gc.get_objects()))), real_freeze())[1]",
+        "CanBridge.start = lambda self: (events.append(('start', 0)), real_start(self))[1]",
         "CanBridge.enable = lambda self, *a, **k: (events.append(('enable', gc.get_freeze_count())),",
         "                                          real_enable(self, *a, **k))[1]",
         "with RunningNode({'auto_enable': True, 'can.channel': 'gc_freeze_test'}) as running:",
@@ -102,8 +105,9 @@ def test_the_node_freezes_its_start_up_objects_before_it_enables_the_bridge():
     assert out.returncode == 0, out.stdout + out.stderr
     events = ast.literal_eval(out.stdout.strip().splitlines()[-1])
     names = [e[0] for e in events]
-    assert names[:2] == ["freeze", "enable"], events
-    assert events[0][1] > 10_000 and events[1][1] >= events[0][1] // 2, events  # start-up objects frozen
+    assert names[:4] == ["freeze", "start", "freeze", "enable"], events
+    assert events[0][1] > 10_000, events                  # the imports' objects, frozen before the stream starts
+    assert events[3][1] >= events[0][1] + events[2][1] // 2, events   # and what start-up added, before enable
 
 
 def _ignore_sigint():

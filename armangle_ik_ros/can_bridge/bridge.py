@@ -134,12 +134,11 @@ class BridgeConfig:
     enable_feedback_max_age_s: float = 0.35
     #: enable() waits (up to its timeout) until every joint reports |velocity| <= this.
     standstill_rad_s: float = 0.002
-    #: Timeout of one bus.send() -> FAULT "bus error on send". The loop stall time (100 ms at the defaults), not
-    #: 10 ms: pyserial (the slcan back end) checks its write timer after waiting for the GIL and then raises
-    #: "Write timeout" for data that went out (one CPU-bound thread at the default switch interval: ~85 % of
-    #: 10 ms sends, none at 20 ms and up; benchmarks/bench_slcan_write_timeout.py). A send may block as long as
-    #: the loop may stall: either reflex then reports a bus that really blocks, and the joints' watchdog stops.
-    send_timeout_s: float = 0.1
+    #: Timeout of one bus.send() -> FAULT "bus error on send"; must be below the loop stall time (100 ms at the
+    #: defaults), so that a bus that really blocks is reported as one. Not 10 ms: pyserial (the slcan back end)
+    #: checks its write timer after waiting for the GIL and then raises "Write timeout" for data that went out
+    #: (a 60 ms garbage collection in the node did that; benchmarks/bench_slcan_write_timeout.py).
+    send_timeout_s: float = 0.05
     #: E-STOP frame repeat rate while in ESTOP (the first one goes out at once from estop()).
     estop_repeat_hz: float = 10.0
     #: estop() tries this many sends at once before it raises EstopSendError (then the loop retries each cycle).
@@ -196,8 +195,6 @@ class CanBridge:
                                             SPEED_LIMIT_MAX_DEG_S)
         if not cfg.stop_timeout_s > 0:
             raise ValueError(f"stop_timeout_s must be > 0, got {cfg.stop_timeout_s}")
-        if not cfg.send_timeout_s > 0:
-            raise ValueError(f"send_timeout_s must be > 0, got {cfg.send_timeout_s}")
         if not 1 <= int(cfg.feedback_timeout_cycles) < 128:
             raise ValueError("feedback_timeout_cycles must be 1..127 (the sequence echo is 8 bits)")
         if int(cfg.estop_send_attempts) < 1:
@@ -226,6 +223,9 @@ class CanBridge:
         self.loop_stall_periods = (int(sup.loop_stall_periods) if sup.loop_stall_periods is not None
                                    else max(2, int(wd / 1000.0 / self.period_s)))
         self._stall_limit_s = self.loop_stall_periods * self.period_s
+        if not 0 < cfg.send_timeout_s < self._stall_limit_s:
+            raise ValueError(f"send_timeout_s must be > 0 and below the loop stall time ({self._stall_limit_s:g} s, "
+                             f"from watchdog_ms or loop_stall_periods), got {cfg.send_timeout_s}")
         # The stream objects of normal operation; recovery mode (enable(recovery=True)) swaps in slow ones.
         self._normal_stream = (self.map, self.motion, self.reflex, self.speed_limit_deg_s)
         self._stream_map = self.map

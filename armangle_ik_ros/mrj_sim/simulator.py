@@ -65,6 +65,9 @@ BRAKING_CURVE_FRACTION = 0.5
 STANDSTILL_RAD_S = 0.0035
 #: Frames closer than this to the physics clock are handled there (the frames of one stream cycle come together).
 FRAME_TIME_RESOLUTION_S = 0.0002
+#: Timeout of one feedback send: a missed send is a missed slot (counted in tx_errors). 50 ms as the bridge's:
+#: on slcan, pyserial reports a timeout for a frame that went out when the thread waited for the GIL.
+SEND_TIMEOUT_S = 0.05
 
 
 class MrjSimulator:
@@ -657,7 +660,7 @@ class MrjSimulator:
 
     def _send_raw(self, msg: can.Message) -> None:
         try:
-            self.bus.send(msg, timeout=0.01)
+            self.bus.send(msg, timeout=SEND_TIMEOUT_S)
             self.stats["frames_sent"] += 1
         except Exception:  # noqa: BLE001 - the real controller would just miss the slot
             self.stats["tx_errors"] += 1

@@ -183,8 +183,9 @@ class ArmAngleIkNode(Node):
         threading.Thread(target=self._log_when_ready, name="armangle_ik_ready", daemon=True).start()
         # What start-up added since (publishers, the worker, the bridge's objects) leaves the collector's reach
         # too: otherwise a later full collection holds the GIL long enough for the bridge's stream loop (200 Hz,
-        # in this process) to miss its loop supervision (100 ms) on a loaded host. Frozen without a collection
-        # (that held the GIL ~10 ms with the stream running); the garbage of these 0.5 s stays, a few kB.
+        # in this process) to miss its loop supervision (100 ms) on a loaded host. Only the young generations are
+        # collected first (a full collection held the GIL ~10 ms with the stream running).
+        gc.collect(1)
         gc.freeze()
         if p.auto_enable:
             try:

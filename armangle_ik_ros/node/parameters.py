@@ -66,8 +66,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
                                "arm file's jerk limits (never above them)."),
     "can.stop_timeout_s": (2.0, "disable while moving: longest wait after the controlled stop for every joint to "
                                 "report standstill before DISABLE goes out anyway, s."),
-    "can.send_timeout_s": (0.1, "Longest wait of one CAN send before the bridge faults ('bus error on send'), s; "
-                                "the default is the loop stall time (can.watchdog_ms)."),
+    "can.send_timeout_s": (0.05, "Longest wait of one CAN send before the bridge faults ('bus error on send'), s; "
+                                 "below the loop stall time (can.watchdog_ms)."),
     # 10 cycles (50 ms at 200 Hz), not 3: solver threads share the GIL with the bridge, and 3 cycles
     # (15 ms) faulted the bridge in tests while poses were being solved.
     "can.feedback_timeout_cycles": (10, "Stream cycles without feedback before the bridge faults."),
@@ -205,7 +205,7 @@ class CanOptions:
     a_max_rad_s2: np.ndarray | None = None
     j_max_rad_s3: np.ndarray | None = None
     stop_timeout_s: float = 2.0
-    send_timeout_s: float = 0.1
+    send_timeout_s: float = 0.05
 
 
 @dataclass(frozen=True)
