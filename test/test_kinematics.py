@@ -470,3 +470,27 @@ def test_config_index_names_the_row_of_config_of():
     for q in [np.array([0.1, s2 * 0.5, 0.2, s4 * 0.7, 0.3, s6 * 0.4, 0.1]) for s2 in (1, -1, 0) for s4 in (1, -1, 0)
               for s6 in (1, -1, 0)]:
         assert tuple(ALL_CONFIGS[_config_index(q)]) == config_of(q)
+
+
+def test_a_candidate_that_fails_the_fk_check_does_not_prune_other_configurations(backend):
+    """The global search prunes by the best value found before the FK check; where that candidate then fails
+    the check, a configuration it pruned may hold the best verified answer. At pos_tol_m = rot_tol_rad =
+    2e-16 (rounding level) candidates fail often: solve() must still give the best of the 8 configurations
+    each solved alone (before the fix: no answer on 9 and a worse one on 52 of 300 such iiwa14 poses)."""
+    arm = arm_of("iiwa14")
+    tol = dict(pos_tol_m=2e-16, rot_tol_rad=2e-16, backend=backend)
+    n_checked = 0
+    for q in random_q(arm, 40, seed=7):
+        T = forward_kinematics(arm, q)
+        res = solve(arm, T, **tol)
+        alone = [solve(arm, T, config=tuple(c), **tol) for c in ALL_CONFIGS]
+        best = min((r.objective for r in alone if r.ok), default=None)
+        if best is None:
+            assert not res.ok
+            continue
+        assert res.ok, (q.tolist(), res.message)
+        assert_solution(arm, T, res.q)
+        assert res.position_error_m <= 2e-16 and res.orientation_error_rad <= 2e-16
+        assert res.objective <= best + 1e-12, (q.tolist(), res.objective, best)
+        n_checked += 1
+    assert n_checked >= 30

@@ -1584,6 +1584,33 @@ if AVAILABLE:
                    end_f, n_end)
             _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
                             arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info)
+            n_used = 0
+            for ic in range(C):
+                n_used += use_stage[ic]
+            if out_info[7] > 0 and n_used > 1:
+                # A candidate failed the FK check, and its value had pruned pieces of other configurations (or
+                # left their arcs unbuilt): each configuration again on its own, the best verified answer wins
+                # (ties: the lower index). Never on random poses at the default tolerances (0 of 9,000, near
+                # t2 = 0 / t6 = 0 included); at pos_tol_m = 2e-16 it changed 61 of 300 answers.
+                one = np.zeros(C, dtype=np.bool_)
+                q1 = np.empty(7)
+                info1 = np.zeros(out_info.shape[0])
+                for ic in range(C):
+                    if not use_stage[ic]:
+                        continue
+                    one[:] = False
+                    one[ic] = True
+                    info1[:] = 0.0
+                    _global_configs(T, K, t4, spec, configs, one, lo, hi, mid, half, qprev, has_prev, d, alpha,
+                                    opts, arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q1, info1)
+                    out_info[7] += info1[7]
+                    if info1[0] >= 0 and (out_info[0] < 0 or info1[1] < out_info[1]
+                                          or (info1[1] == out_info[1] and info1[0] < out_info[0])):
+                        _put(q_out, q1)
+                        out_info[0] = info1[0]
+                        out_info[1] = info1[1]
+                        out_info[2] = info1[2]
+                        out_info[5] = info1[5]
         if out_info[0] >= 0:
             pos, ang, fro = _fk_error(d, alpha, q_out, T)
             out_info[3] = pos
