@@ -45,8 +45,11 @@ MDEG_RAD = math.pi / 180_000.0  # independent of the package constant
 # the 3-cycle default is exercised by test_stop_one_joint_feedback_faults_within_timeout_cycles.
 # Loop supervision likewise: a test thread that computes (a solve, 1e5 commands) or a loaded machine stalls the
 # stream thread for 100+ ms here, so 100 periods (0.5 s) rather than the default 10; test_can_supervision trips
-# it with a blocked recv.
-FUNCTIONAL_CFG = BridgeConfig(feedback_timeout_cycles=40, supervision=SupervisionConfig(loop_stall_periods=100))
+# it with a blocked recv. And the joints' watchdog to match (500 ms, as the node tests): at 100 ms a 100+ ms
+# stall of this process faulted test_wire_eq54_path_streams_every_cycle in a fresh-clone CI run ("joint 1:
+# reports fault+watchdog"); test_killed_stream_joints_hold_within_watchdog trips the 100 ms default.
+FUNCTIONAL_CFG = BridgeConfig(feedback_timeout_cycles=40, watchdog_ms=500,
+                              supervision=SupervisionConfig(loop_stall_periods=100))
 
 
 def wait_until(pred, timeout_s=2.0, step_s=0.005):
@@ -399,7 +402,7 @@ class FailingBus(VirtualBus):
 
 
 def test_killed_stream_joints_hold_within_watchdog():
-    r = Rig(bridge_bus=HangingBus)
+    r = Rig(dataclasses.replace(FUNCTIONAL_CFG, watchdog_ms=BridgeConfig().watchdog_ms), bridge_bus=HangingBus)
     try:
         b, sim = r.bridge, r.sim
         b.enable()

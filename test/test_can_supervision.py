@@ -42,7 +42,8 @@ from armangle_ik_ros.mrj_sim import simulator as sim_module
 DEG = math.pi / 180.0
 SUP = SupervisionConfig()
 # FUNCTIONAL_CFG with a 500 ms joint watchdog, as the node tests: a loaded machine stalls the stream for 100+ ms
-# at times, and a joint watchdog trip would hide the reflex under test. test_can_bridge covers the 100 ms default.
+# at times, and a joint watchdog trip would hide the reflex under test (FUNCTIONAL_CFG has it too now).
+# test_can_bridge.test_killed_stream_joints_hold_within_watchdog covers the 100 ms default.
 CFG = dataclasses.replace(FUNCTIONAL_CFG, watchdog_ms=500)
 
 
