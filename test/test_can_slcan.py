@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_can_bridge import wait_until
 
 from armangle_ik_ros.can_bridge import BridgeConfig, BridgeState, CanBridge, SupervisionConfig, open_bus
 from armangle_ik_ros.kinematics.arm import ArmModel
@@ -161,7 +162,6 @@ def test_bridge_drives_the_simulator_in_another_process_over_slcan(tmp_path):
     assert not link.exists() and not link.is_symlink()  # removed on SIGTERM
 
 
-
 class _WaitAfterWrite:
     """serial.serialposix's `os`, whose write() returns only after WAIT_S: the wait for the GIL that a thread
     has after os.write() released it (a 60 ms garbage collection elsewhere in the node did that)."""
@@ -205,7 +205,7 @@ def test_a_wait_for_the_gil_after_a_complete_write_does_not_fail_a_send_at_the_b
         return errors, received
 
     try:
-        assert wait_until_open(gw)
+        assert wait_until(lambda: gw.is_open, 5.0)
         monkeypatch.setattr(serial.serialposix, "os", _WaitAfterWrite())
         errors, received = send_all(0.01)
         assert len(errors) == 5 and received == 5, (errors, received)    # sent, yet reported as timed out
@@ -219,10 +219,3 @@ def test_a_wait_for_the_gil_after_a_complete_write_does_not_fail_a_send_at_the_b
         listener.shutdown()
         gw.close()
         gw.bus.shutdown()
-
-
-def wait_until_open(gw, timeout_s=5.0):
-    t_end = time.monotonic() + timeout_s
-    while not gw.is_open and time.monotonic() < t_end:
-        time.sleep(0.01)
-    return gw.is_open

@@ -1584,10 +1584,7 @@ if AVAILABLE:
                    end_f, n_end)
             _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
                             arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info)
-            n_used = 0
-            for ic in range(C):
-                n_used += use_stage[ic]
-            if out_info[7] > 0 and n_used > 1:
+            if out_info[7] > 0 and np.count_nonzero(use_stage) > 1:
                 # A candidate failed the FK check, and its value had pruned pieces of other configurations (or
                 # left their arcs unbuilt): each configuration again on its own, the best verified answer wins
                 # (ties: the lower index). Never on random poses at the default tolerances (0 of 9,000, near
