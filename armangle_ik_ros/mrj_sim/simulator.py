@@ -63,6 +63,7 @@ SERVO_DAMPING = 0.8
 BRAKING_CURVE_FRACTION = 0.5
 #: A joint refuses ENABLE and SET_ZERO while it moves faster than this (rad/s, about 0.2 deg/s).
 STANDSTILL_RAD_S = 0.0035
+_ENABLED = int(JointMode.ENABLED)   # (an IntEnum compared with an array costs ~8 us a time)
 #: Frames closer than this to the physics clock are handled there (the frames of one stream cycle come together).
 FRAME_TIME_RESOLUTION_S = 0.0002
 #: Timeout of one feedback send: a missed send is a missed slot (counted in tx_errors). 50 ms as the bridge's:
@@ -133,6 +134,10 @@ class MrjSimulator:
         self.tick_s = float(tick_s)
         if self.velocity_gain_1_s.max() * self.tick_s > 0.5:
             raise ValueError("servo bandwidth too high for tick_s (velocity gain * tick_s must stay <= 0.5)")
+        # The servo's constants as per-joint Python floats, for _integrate's scalar loop.
+        self._servo_floats = tuple(np.broadcast_to(np.asarray(x, float), (N_JOINTS,)).tolist() for x in (
+            self.position_gain_1_s, self.velocity_gain_1_s, self.accel_rad_s2,
+            2.0 * BRAKING_CURVE_FRACTION * self.accel_rad_s2, self.brake_rad_s2))
 
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -565,38 +570,55 @@ class MrjSimulator:
         self._t = now
         n = min(int(math.ceil(dt_total / self.tick_s)), 2000)
         dt = dt_total / n
-        servo = self._mode == JointMode.ENABLED
-        vlim = np.minimum(self.vmax_rad_s, self._speed_cap) * self._speed_factor
-        a_servo = self.accel_rad_s2
-        kp, kv = self.position_gain_1_s, self.velocity_gain_1_s
+        servo = self._mode == _ENABLED
+        # Scalar floats, joint by joint: this runs every tick and for every frame with a time of its own, in the
+        # node's process when the simulator is its back end, and numpy's per-call overhead on 7-element arrays
+        # (~1.5 us an operation here) took the GIL from the CAN bridge's stream loop. Same IEEE operations as the
+        # array form, so the same numbers.
+        servo_l = servo.tolist()
+        all_servo = all(servo_l)
+        vlim = (np.minimum(self.vmax_rad_s, self._speed_cap) * self._speed_factor).tolist()
+        kp, kv, a_servo, braking_gain, brake_rad_s2 = self._servo_floats
+        brake = [b * dt for b in brake_rad_s2]
+        stuck = self._stuck.tolist()
+        drift = self._drift.tolist()
+        p, v = self._p.tolist(), self._v.tolist()
+        sp, sp_speed = self._sp.tolist(), self._sp_speed.tolist()
+        sqrt = math.sqrt
         for k in range(n):
             t_k = t0 + (k + 1) * dt
-            while self._lagged and self._lagged[0][0] <= t_k:   # delayed set-points fall due
-                due, i, target = self._lagged.popleft()
-                self._apply_setpoint(i, target, due)
-            e = self._sp - self._p
-            # Position loop -> velocity command, limited by v and by the braking curve sqrt(2 b |e|).
-            v_cmd = kp * e
-            # (plus the set-point's own speed: a moving set-point is tracked, not braked for)
-            cap = np.minimum(vlim, self._sp_speed + np.sqrt(2.0 * BRAKING_CURVE_FRACTION * a_servo * np.abs(e)))
-            v_cmd = np.clip(v_cmd, -cap, cap)
-            # Velocity loop -> acceleration, limited by the joint's own acceleration limit.
-            a_cmd = np.clip(kv * (v_cmd - self._v), -a_servo, a_servo)
-            v_servo = np.clip(self._v + a_cmd * dt, -vlim, vlim)
-            b = self.brake_rad_s2 * dt
-            v_brake = np.clip(0.0, self._v - b, self._v + b)
-            self._v = np.where(servo, v_servo, v_brake)
-            if self._stuck.any():                              # blocked: no motion whatever the servo does
-                self._v = np.where(self._stuck, 0.0, self._v)
-            if self._drift.any():                              # moved by an outside force
-                self._v = np.where(self._drift != 0.0, self._drift, self._v)
-            self._p = self._p + self._v * dt
-        # A braked joint stays where it stopped; later set-points start from there.
-        self._sp = np.where(servo, self._sp, self._p)
-        self._sp_speed = np.where(servo, self._sp_speed, 0.0)
-        if not servo.all() and self._lagged:
-            for i in np.nonzero(~servo)[0]:
-                self._drop_lagged(int(i))
+            if self._lagged and self._lagged[0][0] <= t_k:
+                while self._lagged and self._lagged[0][0] <= t_k:   # delayed set-points fall due
+                    due, i, target = self._lagged.popleft()
+                    self._apply_setpoint(i, target, due)
+                sp, sp_speed = self._sp.tolist(), self._sp_speed.tolist()
+            for j in range(N_JOINTS):
+                e = sp[j] - p[j]
+                vj = v[j]
+                if servo_l[j]:
+                    # Position loop -> velocity command, limited by v and by the braking curve sqrt(2 b |e|)
+                    # (plus the set-point's own speed: a moving set-point is tracked, not braked for).
+                    cap = min(vlim[j], sp_speed[j] + sqrt(braking_gain[j] * abs(e)))
+                    v_cmd = min(max(kp[j] * e, -cap), cap)
+                    # Velocity loop -> acceleration, limited by the joint's own acceleration limit.
+                    a_cmd = min(max(kv[j] * (v_cmd - vj), -a_servo[j]), a_servo[j])
+                    vj = min(max(vj + a_cmd * dt, -vlim[j]), vlim[j])
+                else:                                          # braking to a stop
+                    vj = min(max(0.0, vj - brake[j]), vj + brake[j])
+                if stuck[j]:                                   # blocked: no motion whatever the servo does
+                    vj = 0.0
+                if drift[j] != 0.0:                            # moved by an outside force
+                    vj = drift[j]
+                v[j] = vj
+                p[j] = p[j] + vj * dt
+        self._p, self._v = np.array(p), np.array(v)
+        if not all_servo:
+            # A braked joint stays where it stopped; later set-points start from there.
+            self._sp = np.where(servo, self._sp, self._p)
+            self._sp_speed = np.where(servo, self._sp_speed, 0.0)
+            if self._lagged:
+                for i in np.nonzero(~servo)[0]:
+                    self._drop_lagged(int(i))
 
     # Transmit ----------------------------------------------------------------------------------
     def _send_feedback(self, i: int, now: float) -> None:
