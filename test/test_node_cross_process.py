@@ -121,8 +121,12 @@ def test_signal_stops_the_node_in_order(tmp_path, sig):
     have invalidated. The node starts with SIGINT ignored, as when a shell starts it in the background."""
     log_path = tmp_path / "ik_node.log"
     with log_path.open("w") as log:
+        # Relaxed CAN timing, as in the other node tests: this test is about the order of the stop, and a 100 ms
+        # stall of the node process on the shared 2-core machine (seen once while the sender started) would
+        # fault the bridge's loop supervision at its default before the signal.
         node = subprocess.Popen([sys.executable, "-m", "armangle_ik_ros.node.ik_node", "--ros-args",
-                                 "-p", "auto_enable:=true", "-p", f"can.channel:=signal_test_{int(sig)}"],
+                                 "-p", "auto_enable:=true", "-p", f"can.channel:=signal_test_{int(sig)}",
+                                 "-p", "can.watchdog_ms:=500", "-p", "can.feedback_timeout_cycles:=40"],
                                 cwd=REPO, env=_env(), stdout=log, stderr=subprocess.STDOUT, text=True,
                                 preexec_fn=_ignore_sigint)
         try:
