@@ -538,3 +538,27 @@ def test_simulator_slowed_and_stuck_joint():
         bus.shutdown()
 
 
+
+
+def test_stream_pace_reports_a_stretched_stream_only():
+    """StreamPace measures the seconds the stream took between the path samples it saw (by cycle stamps) against
+    the samples' own time: approach cycles do not count, a stream on time (or within STREAM_STRETCH_REPORTED) adds
+    nothing to the result, a slower one says by how much and how often the loop fell behind."""
+    dt = 0.005
+    on_time = jt.StreamPace(dt, late_cycles_at_start=3)
+    assert on_time.stretch_text(3) == "" and on_time.timed_and_streamed_s() is None
+    on_time.observe(None, 100.0)                       # approach: ignored
+    on_time.observe(10, 101.0)
+    assert on_time.timed_and_streamed_s() is None      # one sample seen: no span yet
+    on_time.observe(210, 101.0 + 200 * dt * jt.STREAM_STRETCH_REPORTED)
+    timed, streamed = on_time.timed_and_streamed_s()
+    assert timed == pytest.approx(200 * dt) and streamed == pytest.approx(200 * dt * jt.STREAM_STRETCH_REPORTED)
+    assert on_time.stretch_text(9) == ""
+
+    late = jt.StreamPace(dt, late_cycles_at_start=3)
+    late.observe(0, 50.0)
+    late.observe(100, 50.0 + 0.75)                     # 0.5 s of samples in 0.75 s
+    late.observe(None, 51.0)                           # the hold after the end: ignored
+    text = late.stretch_text(15)
+    assert "took 1.50x its timed duration" in text and "0.750 s for 0.500 s of samples" in text
+    assert "fell more than a cycle behind 12 times" in text

@@ -399,15 +399,20 @@ def _one_joint_move(client, joint: int, distance_rad: float):
 
 
 def test_slowed_joint_violates_the_path_tolerance(system):
-    """Joint 4 moves 0.06 rad in 2 s (the motion layer's rest-to-rest cubic: peak 1.5 * 0.06 / 2 = 0.045 rad/s) and
-    is slowed to 70 % of that peak: it falls behind the reference by at most 0.0099 rad (the area where the
-    reference is faster), within the drive's 1 deg window, and beyond the goal's path tolerance of 0.005 rad."""
+    """Joint 4 moves 0.015 rad in 2 s (the motion layer's rest-to-rest cubic: peak 1.5 * 0.015 / 2 = 0.01125 rad/s)
+    and is slowed to 30 % of that peak: it falls behind the reference by up to 0.0088 rad, beyond the goal's path
+    tolerance of 0.002 rad. The bridge sends one sample per cycle, so a stream loop that runs late slows the
+    reference too (on an idle 2-core VM the stream took 1.3-1.46x its time, and a joint slowed to 70 % of the
+    peak stayed within 0.005 rad in 2 of 3 runs, as in a CI run): at 30 % the lag still passes 0.002 rad while the
+    stream runs up to ~2.4x slower. The move is shorter than the drive's 1 deg following window, so the drive
+    cannot fault first."""
     host, client = system
     F = client.F
-    joint, distance, duration = 3, 0.06, 2.0
+    joint, distance, duration = 3, 0.015, 2.0
     _, q_end = _one_joint_move(client, joint, distance)
-    cap = 0.7 * 1.5 * distance / duration
-    tolerance = 0.005
+    cap = 0.3 * 1.5 * distance / duration
+    tolerance = 0.002
+    assert distance < DRIVE_FOLLOWING_WINDOW_RAD
     goal = _goal(F, [(duration, q_end)])
     goal.path_tolerance.append(_tolerance(NAMES[joint], tolerance))
     host.command(f"slow {joint + 1} {cap / ARM.velocity_limit_rad_s[joint]:.6f}")   # silent: no fault reported
@@ -424,7 +429,32 @@ def test_slowed_joint_violates_the_path_tolerance(system):
     errors = np.array([abs(fb.error.positions[joint]) for _, fb in feedback])
     assert errors[-1] > tolerance and np.all(errors[:-1] <= tolerance), errors
     assert errors.max() < DRIVE_FOLLOWING_WINDOW_RAD
-    assert len(feedback) < duration * 20
+    caught_at_s = float(result.error_string.split(" at t = ")[1].split(" s")[0])   # trajectory time, not wall time
+    assert 0.0 < caught_at_s < duration, result.error_string
+
+
+def test_a_late_stream_loop_stretches_the_trajectory_and_the_result_says_so(system):
+    """The node process is busy (a thread holds the GIL 4 ms in every 20 ms): the bridge's stream loop runs late,
+    and as it sends one sample per cycle (each step within v_max and a_max) the trajectory takes longer than
+    timed. It still succeeds, and its result says by how much and why."""
+    host, client = system
+    F = client.F
+    joint, distance, duration = 1, 0.02, 1.0
+    _, q_end = _one_joint_move(client, joint, distance)
+    goal = _goal(F, [(duration, q_end)])
+    host.command("stall 4 20")
+    try:
+        t0 = time.monotonic()
+        status, result, _ = client.run(goal)
+        elapsed = time.monotonic() - t0
+    finally:
+        host.command("recover")
+    assert status == 4 and result.error_code == F.Result.SUCCESSFUL, result.error_string
+    assert "its timed duration to stream" in result.error_string, result.error_string
+    assert "fell more than a cycle behind" in result.error_string, result.error_string
+    ratio = float(result.error_string.split("it took ")[1].split("x its timed duration")[0])
+    assert ratio > 1.05 and elapsed > 1.05 * duration, (ratio, elapsed)
+    assert np.max(np.abs(client.q_now() - q_end)) <= 0.002 + RAD_PER_MDEG
 
 
 def test_stuck_joint_violates_the_goal_tolerance_after_goal_time(system):

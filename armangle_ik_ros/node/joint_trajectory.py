@@ -287,3 +287,48 @@ def points_to_time(traj: JointTrajectoryInput, q_measured_rad, q_reference_rad, 
                                                f"({off[j]:.6g} rad away, start tolerance {start_tolerance_rad:g}"
                                                " rad); start at the current position or later than t = 0")
     return TrajectoryPoints(q.copy(), t.copy(), traj.stamp_ns, False)
+
+
+#: A trajectory that streamed more than this factor slower than it was timed says so in its result.
+STREAM_STRETCH_REPORTED = 1.05
+
+
+class StreamPace:
+    """How long the stream took for the path samples it was seen passing, by the bridge's cycle stamps.
+
+    The bridge sends one sample per cycle, so each step on the wire stays within v_max and a_max; a stream loop
+    that runs late (a busy process, the simulator in it) therefore stretches the trajectory: it never runs
+    faster than timed, but may run slower, and a result that says "done" must then say by how much."""
+
+    def __init__(self, dt_s: float, late_cycles_at_start: int) -> None:
+        self.dt_s = float(dt_s)
+        self._late_at_start = int(late_cycles_at_start)
+        self._first: tuple[int, float] | None = None
+        self._last: tuple[int, float] | None = None
+
+    def observe(self, path_sample: int | None, cycle_stamp_s: float) -> None:
+        """A cycle of this trajectory's path (its sample index and stamp); approach cycles (None) are ignored."""
+        if path_sample is None:
+            return
+        if self._first is None:
+            self._first = (int(path_sample), float(cycle_stamp_s))
+        self._last = (int(path_sample), float(cycle_stamp_s))
+
+    def timed_and_streamed_s(self) -> tuple[float, float] | None:
+        """(seconds of samples passed, seconds the stream took for them), None before two samples were seen."""
+        if self._first is None or self._last[0] <= self._first[0]:
+            return None
+        return (self._last[0] - self._first[0]) * self.dt_s, self._last[1] - self._first[1]
+
+    def stretch_text(self, late_cycles_now: int) -> str:
+        """'' when the stream kept its time (within STREAM_STRETCH_REPORTED), else what the result must add."""
+        spans = self.timed_and_streamed_s()
+        if spans is None:
+            return ""
+        timed_s, streamed_s = spans
+        if streamed_s <= STREAM_STRETCH_REPORTED * timed_s:
+            return ""
+        late = int(late_cycles_now) - self._late_at_start
+        return (f"; it took {streamed_s / timed_s:.2f}x its timed duration to stream ({streamed_s:.3f} s for "
+                f"{timed_s:.3f} s of samples: the stream loop fell more than a cycle behind {late} times, and the "
+                "bridge sends one sample per cycle)")
