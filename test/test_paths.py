@@ -315,6 +315,24 @@ def test_without_window_first_point_0_is_free_but_near_q_start(iiwa):
     assert np.linalg.norm(res.q_rad[0] - far) <= np.linalg.norm(free.q_rad[0] - far) + 1e-12
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_zero_first_step_without_window_first_warns_nothing_and_changes_nothing(iiwa, backend):
+    """dt_s[0] = 0 (a path stamped from now) is allowed without window_first: point 0 has no window, and the
+    search gives the same motion as with any dt_s[0], without a divide-by-zero warning (its unused step scale)."""
+    import warnings
+
+    rng = np.random.default_rng(9)
+    q, Ts = _smooth_trajectory(iiwa, rng, 40, 0.01, 0.5)
+    dt = np.full(len(Ts), 0.01)
+    dt[0] = 0.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = solve_path(iiwa, Ts, q_start_rad=q[0], dt_s=dt, backend=backend)
+    assert_motion(iiwa, Ts, res, dt)
+    ref = solve_path(iiwa, Ts, q_start_rad=q[0], dt_s=0.01, backend=backend)
+    assert np.array_equal(res.q_rad, ref.q_rad) and np.array_equal(res.psi_rad, ref.psi_rad)
+
+
 def test_window_first_far_from_the_path_is_proven_impossible_at_point_0(iiwa):
     Ts = eq54_circle()[:20]
     q_start = np.zeros(7)

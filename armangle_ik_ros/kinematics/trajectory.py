@@ -421,7 +421,11 @@ class _Search:
         self._dblock = (-1, None, None, None)
         self._block = (-1, None)
         # Step cost gamma * mean over joints of (dq / (v_max dt))^2: 1 for a step at full speed on every joint.
-        self.inv_scale = 1.0 / (ctx.w_full[:len(self.K)] * math.sqrt(7.0))
+        # Entry 0 is never used (point 0 is scored from q_start by start_costs) and its window is 0 when dt_s[0]
+        # is: left 0 rather than inf (a divide-by-zero warning on every such path).
+        w_full = ctx.w_full[:len(self.K)]
+        self.inv_scale = np.zeros_like(w_full)
+        self.inv_scale[1:] = 1.0 / (w_full[1:] * math.sqrt(7.0))
         self.start_mode = 0 if ctx.q_start is None else (2 if ctx.window_first else 1)
         self.q_start = ctx.q_start if ctx.q_start is not None else np.zeros(7)
 
