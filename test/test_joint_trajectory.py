@@ -550,10 +550,15 @@ def test_stream_pace_reports_a_stretched_stream_only():
     on_time.observe(None, 100.0)                       # approach: ignored
     on_time.observe(10, 101.0)
     assert on_time.timed_and_streamed_s() is None      # one sample seen: no span yet
-    on_time.observe(210, 101.0 + 200 * dt * jt.STREAM_STRETCH_REPORTED)
+    on_time.observe(210, 101.0 + 200 * dt * jt.STREAM_STRETCH_REPORTED + 0.99 * dt)
     timed, streamed = on_time.timed_and_streamed_s()
-    assert timed == pytest.approx(200 * dt) and streamed == pytest.approx(200 * dt * jt.STREAM_STRETCH_REPORTED)
+    assert timed == pytest.approx(200 * dt) and streamed == pytest.approx(200 * dt * 1.05 + 0.99 * dt)
     assert on_time.stretch_text(9) == ""
+    # A short span whose last stamp is a period late (caught up, no time lost) is no stretch either.
+    short = jt.StreamPace(dt, late_cycles_at_start=0)
+    short.observe(4, 10.0)
+    short.observe(14, 10.0 + 10 * dt + 0.99 * dt)
+    assert short.stretch_text(0) == ""
 
     late = jt.StreamPace(dt, late_cycles_at_start=3)
     late.observe(0, 50.0)
@@ -561,4 +566,4 @@ def test_stream_pace_reports_a_stretched_stream_only():
     late.observe(None, 51.0)                           # the hold after the end: ignored
     text = late.stretch_text(15)
     assert "took 1.50x its timed duration" in text and "0.750 s for 0.500 s of samples" in text
-    assert "fell more than a cycle behind 12 times" in text
+    assert "fell more than a cycle behind 12 times while the goal ran" in text

@@ -434,15 +434,16 @@ def test_slowed_joint_violates_the_path_tolerance(system):
 
 
 def test_a_late_stream_loop_stretches_the_trajectory_and_the_result_says_so(system):
-    """The node process is busy (a thread holds the GIL 4 ms in every 20 ms): the bridge's stream loop runs late,
-    and as it sends one sample per cycle (each step within v_max and a_max) the trajectory takes longer than
-    timed. It still succeeds, and its result says by how much and why."""
+    """The node process is busy (a thread holds the GIL 12 ms in every 40 ms, longer than the 5 ms stream period):
+    the bridge's stream loop falls more than a cycle behind and resynchronizes, and as it sends one sample per
+    cycle (each step within v_max * dt and a_max * dt^2) the trajectory takes longer than timed. It still succeeds,
+    and its result says by how much and how often the loop fell behind."""
     host, client = system
     F = client.F
     joint, distance, duration = 1, 0.02, 1.0
     _, q_end = _one_joint_move(client, joint, distance)
     goal = _goal(F, [(duration, q_end)])
-    host.command("stall 4 20")
+    host.command("stall 12 40")
     try:
         t0 = time.monotonic()
         status, result, _ = client.run(goal)
@@ -451,9 +452,9 @@ def test_a_late_stream_loop_stretches_the_trajectory_and_the_result_says_so(syst
         host.command("recover")
     assert status == 4 and result.error_code == F.Result.SUCCESSFUL, result.error_string
     assert "its timed duration to stream" in result.error_string, result.error_string
-    assert "fell more than a cycle behind" in result.error_string, result.error_string
     ratio = float(result.error_string.split("it took ")[1].split("x its timed duration")[0])
-    assert ratio > 1.05 and elapsed > 1.05 * duration, (ratio, elapsed)
+    behind = int(result.error_string.split("fell more than a cycle behind ")[1].split(" times")[0])
+    assert ratio > 1.05 and behind > 0 and elapsed > ratio * duration * 0.95, (ratio, behind, elapsed)
     assert np.max(np.abs(client.q_now() - q_end)) <= 0.002 + RAD_PER_MDEG
 
 

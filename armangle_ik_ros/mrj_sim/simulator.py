@@ -134,10 +134,6 @@ class MrjSimulator:
         self.tick_s = float(tick_s)
         if self.velocity_gain_1_s.max() * self.tick_s > 0.5:
             raise ValueError("servo bandwidth too high for tick_s (velocity gain * tick_s must stay <= 0.5)")
-        # The servo's constants as per-joint Python floats, for _integrate's scalar loop.
-        self._servo_floats = tuple(np.broadcast_to(np.asarray(x, float), (N_JOINTS,)).tolist() for x in (
-            self.position_gain_1_s, self.velocity_gain_1_s, self.accel_rad_s2,
-            2.0 * BRAKING_CURVE_FRACTION * self.accel_rad_s2, self.brake_rad_s2))
 
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -574,12 +570,14 @@ class MrjSimulator:
         # Scalar floats, joint by joint: this runs every tick and for every frame with a time of its own, in the
         # node's process when the simulator is its back end, and numpy's per-call overhead on 7-element arrays
         # (~1.5 us an operation here) took the GIL from the CAN bridge's stream loop. Same IEEE operations as the
-        # array form, so the same numbers.
+        # array form, so the same numbers, up to the sign of a zero (min/max break ties as they come).
         servo_l = servo.tolist()
         all_servo = all(servo_l)
         vlim = (np.minimum(self.vmax_rad_s, self._speed_cap) * self._speed_factor).tolist()
-        kp, kv, a_servo, braking_gain, brake_rad_s2 = self._servo_floats
-        brake = [b * dt for b in brake_rad_s2]
+        kp, kv = _floats7(self.position_gain_1_s), _floats7(self.velocity_gain_1_s)
+        a_servo = self.accel_rad_s2.tolist()
+        braking_gain = (2.0 * BRAKING_CURVE_FRACTION * self.accel_rad_s2).tolist()
+        brake = (self.brake_rad_s2 * dt).tolist()
         stuck = self._stuck.tolist()
         drift = self._drift.tolist()
         p, v = self._p.tolist(), self._v.tolist()
@@ -686,6 +684,12 @@ class MrjSimulator:
             self.stats["frames_sent"] += 1
         except Exception:  # noqa: BLE001 - the real controller would just miss the slot
             self.stats["tx_errors"] += 1
+
+
+def _floats7(x) -> list[float]:
+    """A scalar or a (7,) array as 7 Python floats (np.broadcast_to costs ~12 us a call here)."""
+    a = np.asarray(x, dtype=float)
+    return [float(a)] * N_JOINTS if a.ndim == 0 else a.reshape(N_JOINTS).tolist()
 
 
 def _vec(values, what: str) -> np.ndarray:

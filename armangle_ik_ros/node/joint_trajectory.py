@@ -321,14 +321,16 @@ class StreamPace:
         return (self._last[0] - self._first[0]) * self.dt_s, self._last[1] - self._first[1]
 
     def stretch_text(self, late_cycles_now: int) -> str:
-        """'' when the stream kept its time (within STREAM_STRETCH_REPORTED), else what the result must add."""
+        """'' when the stream kept its time (within STREAM_STRETCH_REPORTED and one period), else what the result
+        must add."""
         spans = self.timed_and_streamed_s()
         if spans is None:
             return ""
         timed_s, streamed_s = spans
-        if streamed_s <= STREAM_STRETCH_REPORTED * timed_s:
+        # A cycle up to a period late is caught up at once (no time lost), so its stamp may be one period late.
+        if streamed_s <= STREAM_STRETCH_REPORTED * timed_s + self.dt_s:
             return ""
         late = int(late_cycles_now) - self._late_at_start
         return (f"; it took {streamed_s / timed_s:.2f}x its timed duration to stream ({streamed_s:.3f} s for "
-                f"{timed_s:.3f} s of samples: the stream loop fell more than a cycle behind {late} times, and the "
-                "bridge sends one sample per cycle)")
+                f"{timed_s:.3f} s of samples: the stream loop fell more than a cycle behind {late} times while the "
+                "goal ran, and the bridge sends one sample per cycle)")
