@@ -222,7 +222,11 @@ class RecordingBridge:
             else:
                 path_id, k, path = now
                 ref = Reference(path.q_rad[k], path.v_rad_s[k], path.a_rad_s2[k], Mode.PATH, k, path_id, k)
-        return SimpleNamespace(reference=ref)
+        return SimpleNamespace(reference=ref, stamp_s=time.monotonic())
+
+    @property
+    def stats(self):
+        return {"late_cycles": 0}
 
     def commanded(self):
         return self.reference().reference.position_rad
@@ -566,4 +570,4 @@ def test_stream_pace_reports_a_stretched_stream_only():
     late.observe(None, 51.0)                           # the hold after the end: ignored
     text = late.stretch_text(15)
     assert "took 1.50x its timed duration" in text and "0.750 s for 0.500 s of samples" in text
-    assert "fell more than a cycle behind 12 times while the goal ran" in text
+    assert "fell more than a cycle behind 12 times while it ran" in text

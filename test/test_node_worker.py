@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import threading
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,7 +16,8 @@ from armangle_ik_ros.node.path_runner import MotionWorker
 
 class FakeBridge:
     """Records targets; optionally blocks inside command() until `gate` is set; can refuse. follow() plays a
-    timed path in wall time (one sample per period), as the bridge's stream would."""
+    timed path in wall time (one sample per period, or per `slowdown` periods: a stream loop that runs late),
+    as the bridge's stream would, and reference() stamps each sample's cycle."""
 
     class State:
         name = "ENABLED"
@@ -30,6 +32,23 @@ class FakeBridge:
         self.state, self.last_fault = self.State(), None
         self.paths, self.stops = [], 0
         self._path = None
+        self.slowdown, self.late_cycles = 1.0, 0
+
+    @property
+    def stats(self):
+        return {"late_cycles": self.late_cycles}
+
+    def _k(self):
+        return int((time.monotonic() - self._path[2]) / (self.period_s * self.slowdown))
+
+    def reference(self):
+        """The latest cycle of the path being played: its sample and the time that cycle started."""
+        path = self._path
+        if path is None:
+            return None
+        k = int((time.monotonic() - path[2]) / (self.period_s * self.slowdown))
+        ref = SimpleNamespace(path_id=path[0], path_sample=k)
+        return SimpleNamespace(reference=ref, stamp_s=path[2] + k * self.period_s * self.slowdown)
 
     def follow(self, path):
         if self.refuse:
@@ -41,7 +60,7 @@ class FakeBridge:
     def path_progress(self, path_id):
         if self._path is None or self._path[0] != path_id:
             return None
-        k = int((time.monotonic() - self._path[2]) / self.period_s)
+        k = self._k()
         if k >= len(self._path[1].q_rad) - 1:
             self._path = None
             return None
@@ -155,6 +174,32 @@ def test_path_points_are_published_as_the_stream_passes_them(arm):
             assert np.linalg.norm(forward_kinematics(arm, qq)[:3, 3] - T[:3, 3]) <= 1e-9
         assert time.monotonic() - t0 >= path.duration_s - 0.05      # published as streamed, not at once
         assert reports[-1].ok and "streamed" in reports[-1].message
+    finally:
+        w.stop()
+
+
+@pytest.mark.parametrize("slowdown", [1.0, 1.5])
+def test_a_path_that_streamed_slower_than_timed_says_so(arm, slowdown):
+    """The bridge sends one sample per cycle, so a stream loop that falls behind stretches a path: the worker's
+    'streamed' report says by how much (from the cycles' stamps) and how often the loop fell behind; a path
+    streamed on time says nothing of the kind."""
+    bridge = FakeBridge()
+    bridge.slowdown = slowdown
+    w, reports, commands = _worker(arm, bridge)
+    try:
+        w.submit_path(_path_poses(arm, 5), np.array([0.0, 0.1, 0.1, 0.1, 0.1]))
+        assert _wait(lambda: bridge.paths, 30.0)
+        time.sleep(0.2)
+        bridge.late_cycles = 7                       # while it streams (seconds): counted from its start
+        assert _wait(lambda: w.idle() and reports and "streamed" in reports[-1].message, 30.0)
+        message = reports[-1].message
+        assert reports[-1].ok, message
+        if slowdown == 1.0:
+            assert "timed duration" not in message, message
+        else:
+            ratio = float(message.split("it took ")[1].split("x its timed duration")[0])
+            assert ratio == pytest.approx(slowdown, abs=0.011), message
+            assert "fell more than a cycle behind 7 times while it ran" in message, message
     finally:
         w.stop()
 

@@ -332,5 +332,5 @@ class StreamPace:
             return ""
         late = int(late_cycles_now) - self._late_at_start
         return (f"; it took {streamed_s / timed_s:.2f}x its timed duration to stream ({streamed_s:.3f} s for "
-                f"{timed_s:.3f} s of samples: the stream loop fell more than a cycle behind {late} times while the "
-                "goal ran, and the bridge sends one sample per cycle)")
+                f"{timed_s:.3f} s of samples: the stream loop fell more than a cycle behind {late} times while it "
+                "ran, and the bridge sends one sample per cycle)")

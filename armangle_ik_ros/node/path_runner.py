@@ -28,6 +28,7 @@ import numpy as np
 
 from ..kinematics.arm import ArmModel
 from ..motion import SampledPath
+from .joint_trajectory import StreamPace
 from .parameters import SolverOptions
 from .report import Report, ReportStatus
 from .solver_jobs import JOBS
@@ -303,9 +304,10 @@ class MotionWorker:
         rep.message = (f"path of {n} points solved and timed ({timed['message']}); streaming for "
                        f"{sampled.duration_s:.3f} s after the move to its first point")
         self.on_report(rep)
-        if self._watch_path(rep, path_id, q, sampled.point_sample()):
+        stretch = self._watch_path(rep, path_id, q, sampled.point_sample())
+        if stretch is not None:
             rep.message = (f"path of {n} points streamed ({_kept(rep)}); largest joint step "
-                           f"{rep.max_joint_step_rad:.6g} rad; {rep.config_changes} configuration changes")
+                           f"{rep.max_joint_step_rad:.6g} rad; {rep.config_changes} configuration changes{stretch}")
             self.on_report(rep)
 
     def _follow(self, rep: Report, sampled: SampledPath, n: int) -> int | None:
@@ -319,15 +321,17 @@ class MotionWorker:
             self.on_report(rep)
             return None
 
-    def _watch_path(self, rep: Report, path_id: int, q: np.ndarray, point_sample: np.ndarray) -> bool:
-        """Publish each point as the stream passes it; stop in a controlled way if cancelled. True once the
-        stream has passed the last point; False (reported) if cancelled or streaming stopped (FAULT, ESTOP)."""
+    def _watch_path(self, rep: Report, path_id: int, q: np.ndarray, point_sample: np.ndarray) -> str | None:
+        """Publish each point as the stream passes it; stop in a controlled way if cancelled. Once the stream has
+        passed the last point: StreamPace's text ('' unless the stream ran > 5 % slower than timed); None
+        (reported) if cancelled or streaming stopped (FAULT, ESTOP)."""
         n, published = len(q), 0
         period = float(self.bridge.period_s)
+        pace = StreamPace(period, self._late_cycles())
         while True:
             if self._cancel.wait(period):
                 self._cancelled(rep, published, n)
-                return False
+                return None
             # A bridge that stops streaming (FAULT, ESTOP) no longer steps its reference: path_progress would keep
             # the last sample, and this loop would wait until the next target (then report the path cancelled).
             if _state_name(self.bridge) != "ENABLED":
@@ -335,6 +339,9 @@ class MotionWorker:
             k = self.bridge.path_progress(path_id)
             if k is None:                            # finished
                 break
+            cycle = self.bridge.reference()
+            if cycle is not None and cycle.reference.path_id == path_id:
+                pace.observe(cycle.reference.path_sample, cycle.stamp_s)
             while published < n and point_sample[published] <= k:
                 self._published(q[published])
                 published += 1
@@ -345,11 +352,14 @@ class MotionWorker:
                            + (f" ({self.bridge.last_fault})" if getattr(self.bridge, "last_fault", None) else ""))
             self.stats["rejected"] += 1
             self.on_report(rep)
-            return False
+            return None
         while published < n:                         # the last samples: at the end, at rest
             self._published(q[published])
             published += 1
-        return True
+        return pace.stretch_text(self._late_cycles())
+
+    def _late_cycles(self) -> int:
+        return int(self.bridge.stats.get("late_cycles", 0))
 
     def _published(self, q: np.ndarray) -> None:
         self.stats["commands"] += 1
@@ -396,8 +406,9 @@ class MotionWorker:
             rep.message = (f"joint trajectory of {n} points timed ({_kept(rep)}); streaming for "
                            f"{sampled.duration_s:.3f} s after the move to its first point")
             self.on_report(rep)
-            if self._watch_path(rep, path_id, q, sampled.point_sample()[job.first_point:]):
-                rep.message = f"joint trajectory of {n} points streamed ({_kept(rep)})"
+            stretch = self._watch_path(rep, path_id, q, sampled.point_sample()[job.first_point:])
+            if stretch is not None:
+                rep.message = f"joint trajectory of {n} points streamed ({_kept(rep)}){stretch}"
                 self.on_report(rep)
         except Exception as exc:
             rep.ok, rep.status, rep.message = False, ReportStatus.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}"
