@@ -530,7 +530,9 @@ def test_receive_fuzz_over_the_bus_while_streaming(rig):
 
 # Motion on the wire (issue 10): set-points recorded by the listener ---------------------------------
 def wire_cycles(msgs):
-    """(K, 7) set-point counts, one row per stream cycle (frames of one cycle share Sp_Seq)."""
+    """(K, 7) set-point counts, one row per stream cycle (frames of one cycle share Sp_Seq). The first and the
+    last cycle may be cut (a drain runs while the stream thread sends a cycle's frames) and are then left out;
+    every other cycle must be complete."""
     rows, cur, seq = [], {}, None
     for m in msgs:
         if not SETPOINT_BASE_ID < m.arbitration_id <= SETPOINT_BASE_ID + 7:
@@ -538,14 +540,31 @@ def wire_cycles(msgs):
         j = m.arbitration_id - SETPOINT_BASE_ID
         s = m.data[6]
         if seq is not None and s != seq:
-            assert len(cur) == 7, f"incomplete cycle {seq}: joints {sorted(cur)}"
-            rows.append([cur[k] for k in range(1, 8)])
+            first_cut = not rows and len(cur) < 7 and sorted(cur) == list(range(8 - len(cur), 8))
+            assert len(cur) == 7 or first_cut, f"incomplete cycle {seq}: joints {sorted(cur)}"
+            if len(cur) == 7:
+                rows.append([cur[k] for k in range(1, 8)])
             cur = {}
         seq = s
         cur[j] = int.from_bytes(bytes(m.data[:4]), "little", signed=True)
     if len(cur) == 7:
         rows.append([cur[k] for k in range(1, 8)])
     return np.array(rows, dtype=np.int64).reshape(-1, 7)
+
+
+def test_wire_cycles_leaves_out_a_cut_first_and_last_cycle_only():
+    """A drain can start or end inside a cycle's seven frames; a cycle cut anywhere else is a defect."""
+    def frames(seq, joints):
+        return [can.Message(arbitration_id=SETPOINT_BASE_ID + j, data=bytes([j, 0, 0, 0, 0, 0, seq, 0]),
+                            is_extended_id=False) for j in joints]
+
+    msgs = frames(5, range(3, 8)) + frames(6, range(1, 8)) + frames(7, range(1, 8)) + frames(8, range(1, 4))
+    c = wire_cycles(msgs)
+    assert c.shape == (2, 7) and c[:, 0].tolist() == [1, 1] and c[0].tolist() == list(range(1, 8))
+    with pytest.raises(AssertionError, match="incomplete cycle 6"):
+        wire_cycles(frames(5, range(1, 8)) + frames(6, range(1, 6)) + frames(7, range(1, 8)))
+    with pytest.raises(AssertionError, match="incomplete cycle 5"):            # a first cycle missing its tail
+        wire_cycles(frames(5, range(1, 4)) + frames(6, range(1, 8)))
 
 
 def assert_wire_within(c, bridge, jerk_stride=None):
