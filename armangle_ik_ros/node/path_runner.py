@@ -304,10 +304,10 @@ class MotionWorker:
         rep.message = (f"path of {n} points solved and timed ({timed['message']}); streaming for "
                        f"{sampled.duration_s:.3f} s after the move to its first point")
         self.on_report(rep)
-        stretch = self._watch_path(rep, path_id, q, sampled.point_sample())
-        if stretch is not None:
+        if self._watch_path(rep, path_id, q, sampled.point_sample()):
             rep.message = (f"path of {n} points streamed ({_kept(rep)}); largest joint step "
-                           f"{rep.max_joint_step_rad:.6g} rad; {rep.config_changes} configuration changes{stretch}")
+                           f"{rep.max_joint_step_rad:.6g} rad; {rep.config_changes} configuration changes"
+                           f"{rep.stream_stretch}")
             self.on_report(rep)
 
     def _follow(self, rep: Report, sampled: SampledPath, n: int) -> int | None:
@@ -321,17 +321,17 @@ class MotionWorker:
             self.on_report(rep)
             return None
 
-    def _watch_path(self, rep: Report, path_id: int, q: np.ndarray, point_sample: np.ndarray) -> str | None:
-        """Publish each point as the stream passes it; stop in a controlled way if cancelled. Once the stream has
-        passed the last point: StreamPace's text ('' unless the stream ran > 5 % slower than timed); None
-        (reported) if cancelled or streaming stopped (FAULT, ESTOP)."""
+    def _watch_path(self, rep: Report, path_id: int, q: np.ndarray, point_sample: np.ndarray) -> bool:
+        """Publish each point as the stream passes it; stop in a controlled way if cancelled. True once the
+        stream has passed the last point (rep.stream_stretch: StreamPace's text, '' unless the stream ran > 5 %
+        slower than timed); False (reported) if cancelled or streaming stopped (FAULT, ESTOP)."""
         n, published = len(q), 0
         period = float(self.bridge.period_s)
         pace = StreamPace(period, self._late_cycles())
         while True:
             if self._cancel.wait(period):
                 self._cancelled(rep, published, n)
-                return None
+                return False
             # A bridge that stops streaming (FAULT, ESTOP) no longer steps its reference: path_progress would keep
             # the last sample, and this loop would wait until the next target (then report the path cancelled).
             if _state_name(self.bridge) != "ENABLED":
@@ -352,11 +352,12 @@ class MotionWorker:
                            + (f" ({self.bridge.last_fault})" if getattr(self.bridge, "last_fault", None) else ""))
             self.stats["rejected"] += 1
             self.on_report(rep)
-            return None
+            return False
         while published < n:                         # the last samples: at the end, at rest
             self._published(q[published])
             published += 1
-        return pace.stretch_text(self._late_cycles())
+        rep.stream_stretch = pace.stretch_text(self._late_cycles())
+        return True
 
     def _late_cycles(self) -> int:
         return int(self.bridge.stats.get("late_cycles", 0))
@@ -406,9 +407,8 @@ class MotionWorker:
             rep.message = (f"joint trajectory of {n} points timed ({_kept(rep)}); streaming for "
                            f"{sampled.duration_s:.3f} s after the move to its first point")
             self.on_report(rep)
-            stretch = self._watch_path(rep, path_id, q, sampled.point_sample()[job.first_point:])
-            if stretch is not None:
-                rep.message = f"joint trajectory of {n} points streamed ({_kept(rep)}){stretch}"
+            if self._watch_path(rep, path_id, q, sampled.point_sample()[job.first_point:]):
+                rep.message = f"joint trajectory of {n} points streamed ({_kept(rep)}){rep.stream_stretch}"
                 self.on_report(rep)
         except Exception as exc:
             rep.ok, rep.status, rep.message = False, ReportStatus.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}"

@@ -53,6 +53,7 @@ class Report:
     max_step_ratio: float | None = None          # max |dq_j| / (v_max_j dt_i) along the path; <= 1 by design
     latency_s: float | None = None               # target received -> bridge.command returned
     retime_factor: float | None = None           # path duration / stamped duration (1.0: stamps kept)
+    stream_stretch: str = ""                     # StreamPace's text once streamed: '' unless the stream ran late
     seq: int = 0                                 # numbered by the node as reports arrive
 
     def __post_init__(self) -> None:

@@ -238,7 +238,6 @@ class JointTrajectoryInterface:
         final_q = plan.final_q_rad
         at_rest = (final_q, np.zeros_like(final_q), np.zeros_like(final_q))
         clock = self.executor.clock
-        pace = jt.StreamPace(dt_s, self.executor.late_cycles())
         next_tick = clock()
         while True:
             stopped = self._stop_reason(goal, execution)
@@ -250,19 +249,18 @@ class JointTrajectoryInterface:
                 late_s = clock() - execution.end_s
                 self._publish_feedback(goal.handle, plan.duration_s + late_s, at_rest, measured)
                 bad = jt.goal_violation(tol, names, final_q, measured[0], measured[1])
+                stretch = execution.report.stream_stretch          # set before end_s (Execution._on_done)
                 if bad is None:
                     return "SUCCESSFUL", (f"trajectory of {plan.duration_s:.3f} s done ({plan.timing}), every "
                                           f"joint within its goal tolerance {late_s:.3f} s after its end"
-                                          f"{pace.stretch_text(self.executor.late_cycles())}"), "succeed"
+                                          f"{stretch}"), "succeed"
                 if late_s > tol.goal_time_s:
                     return jt.GOAL_TOLERANCE_VIOLATED, (f"{bad}, {late_s:.3f} s after the trajectory's end "
                                                         f"(goal_time_tolerance {tol.goal_time_s:g} s)"
-                                                        f"{pace.stretch_text(self.executor.late_cycles())}"), "abort"
+                                                        f"{stretch}"), "abort"
             elif execution.started.is_set() and measured is not None:
-                stamped = self.executor.stamped_reference()
-                ref = None if stamped is None else stamped[0]
+                ref = self.executor.reference()
                 if ref is not None and ref.path_id == execution.path_id:   # its approach or its samples
-                    pace.observe(ref.path_sample, stamped[1])
                     t = 0.0 if ref.path_sample is None else ref.path_sample * dt_s
                     desired = (ref.position_rad, ref.velocity_rad_s, ref.acceleration_rad_s2)
                     self._publish_feedback(goal.handle, t, desired, measured)

@@ -4,9 +4,9 @@
     execution = executor.start(timed, start_at_s)  # the bridge follows it (bridge.follow), through the worker
     execution.started.wait(); execution.path_id
     executor.reference()                           # the motion layer's reference of the latest stream cycle
-    executor.stamped_reference(), .late_cycles()   # the same with its cycle's stamp; the loop's late cycles
     execution.stop()                               # controlled stop (bridge.stop_motion), within a_max and j_max
-    execution.done, .report, .end_s                # how it ended; when the stream passed its last sample
+    execution.done, .report, .end_s                # how it ended (report.stream_stretch: the worker's StreamPace);
+                                                   # when the stream passed its last sample
 
 Timing is the path timing of a target_path (motion.time_path: the stamps kept when the velocity and acceleration
 limits allow them, else retimed slower with a warning giving the factor, or refused with path_timing 'reject').
@@ -71,9 +71,9 @@ class Execution:
         self.started.set()
 
     def _on_done(self, report: Report) -> None:
+        self.report = report                      # first: a reader that sees end_s finds the report
         if report.ok:
             self.end_s = self._clock()
-        self.report = report
         self.done.set()
 
 
@@ -107,15 +107,6 @@ class MotionExecutor:
         """The motion layer's reference of the latest stream cycle (None before the first set-point)."""
         cycle = self.bridge.reference()
         return None if cycle is None else cycle.reference
-
-    def stamped_reference(self) -> tuple[Reference, float] | None:
-        """(reference, the time.monotonic() stamp of its stream cycle) of the latest cycle, or None."""
-        cycle = self.bridge.reference()
-        return None if cycle is None else (cycle.reference, float(cycle.stamp_s))
-
-    def late_cycles(self) -> int:
-        """Stream cycles the bridge's loop has run more than a period late (each delays the rest of a path)."""
-        return int(self.bridge.stats.get("late_cycles", 0))
 
     def time(self, traj: jt.JointTrajectoryInput, start_tolerance_rad: float, joint_names) -> TimedTrajectory:
         """The points from where the arm is (jt.points_to_time), timed by the motion layer. Raises
