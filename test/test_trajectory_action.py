@@ -391,6 +391,18 @@ def test_new_goal_preempts_the_old_one(system):
 DRIVE_FOLLOWING_WINDOW_RAD = math.radians(1.0)
 
 
+def _run_injected(host, client, goal, injection: str):
+    """Run `goal` with a host fault injection (`slow ...`, `stall ...`) in force, and `recover` after it whatever
+    happens. Returns (status, result, feedback, elapsed_s)."""
+    host.command(injection)
+    try:
+        t0 = time.monotonic()
+        status, result, feedback = client.run(goal)
+        return status, result, feedback, time.monotonic() - t0
+    finally:
+        host.command("recover")
+
+
 def _one_joint_move(client, joint: int, distance_rad: float):
     q_start = client.q_now()
     q_end = q_start.copy()
@@ -415,11 +427,8 @@ def test_slowed_joint_violates_the_path_tolerance(system):
     assert distance < DRIVE_FOLLOWING_WINDOW_RAD
     goal = _goal(F, [(duration, q_end)])
     goal.path_tolerance.append(_tolerance(NAMES[joint], tolerance))
-    host.command(f"slow {joint + 1} {cap / ARM.velocity_limit_rad_s[joint]:.6f}")   # silent: no fault reported
-    try:
-        status, result, feedback = client.run(goal)
-    finally:
-        host.command("recover")
+    status, result, feedback, _ = _run_injected(host, client, goal,     # silent: no fault reported
+                                                f"slow {joint + 1} {cap / ARM.velocity_limit_rad_s[joint]:.6f}")
     assert status == 6 and result.error_code == F.Result.PATH_TOLERANCE_VIOLATED, result.error_string
     assert f"joint {NAMES[joint]} position error" in result.error_string and f"{tolerance:g} rad" in result.error_string
     assert "controlled stop" in result.error_string
@@ -443,13 +452,7 @@ def test_a_late_stream_loop_stretches_the_trajectory_and_the_result_says_so(syst
     joint, distance, duration = 1, 0.02, 1.0
     _, q_end = _one_joint_move(client, joint, distance)
     goal = _goal(F, [(duration, q_end)])
-    host.command("stall 12 40")
-    try:
-        t0 = time.monotonic()
-        status, result, _ = client.run(goal)
-        elapsed = time.monotonic() - t0
-    finally:
-        host.command("recover")
+    status, result, _, elapsed = _run_injected(host, client, goal, "stall 12 40")
     assert status == 4 and result.error_code == F.Result.SUCCESSFUL, result.error_string
     assert "its timed duration to stream" in result.error_string, result.error_string
     ratio = float(result.error_string.split("it took ")[1].split("x its timed duration")[0])
@@ -469,13 +472,7 @@ def test_stuck_joint_violates_the_goal_tolerance_after_goal_time(system):
     goal = _goal(F, [(1.0, q_end)])
     goal.path_tolerance.append(_tolerance(NAMES[joint], -1.0))     # no path check on this joint: the goal catches it
     goal.goal_time_tolerance = seconds_to_duration(0.7, Duration())
-    host.command(f"slow {joint + 1} 0.0")
-    try:
-        t0 = time.monotonic()
-        status, result, feedback = client.run(goal)
-        elapsed = time.monotonic() - t0
-    finally:
-        host.command("recover")
+    status, result, feedback, elapsed = _run_injected(host, client, goal, f"slow {joint + 1} 0.0")
     assert status == 6 and result.error_code == F.Result.GOAL_TOLERANCE_VIOLATED, result.error_string
     assert f"joint {NAMES[joint]} position error 0.01" in result.error_string
     assert "goal_time_tolerance 0.7 s" in result.error_string
