@@ -54,12 +54,6 @@ def rig():
     r.close()
 
 
-def full_cycles(msgs):
-    """wire_cycles() of the frames from the first complete cycle on (a drain can start inside one)."""
-    first = next(k for k, m in enumerate(msgs) if m.arbitration_id == 0x201)
-    return wire_cycles(msgs[first:])
-
-
 def enabled_rig(rig):
     assert wait_until(lambda: np.all(np.isfinite(rig.bridge.measured().position_rad)))
     rig.bridge.enable()
@@ -455,7 +449,7 @@ def test_joint_parked_beyond_its_limit_recovers_slowly_into_range():
         r.drain()
         b.command(target)
         assert b.wait_motion_done(timeout_s=10.0), b.last_fault
-        c = full_cycles(r.drain())
+        c = wire_cycles(r.drain())
         f = SUP.recovery_speed_fraction
         v_counts = f * b.limits.velocity_rad_s * b.period_s / MDEG_RAD + 1
         assert np.all(np.abs(np.diff(c, axis=0)) <= v_counts)                 # slow on the wire

@@ -427,17 +427,6 @@ def wire():
     rig.close()
 
 
-def _whole_cycles(msgs):
-    """The frames without a first stream cycle cut short: the bridge streams (hold) set-points all the time, so
-    the drain before may have taken the first joints of the first cycle seen here."""
-    from test_can_bridge import SETPOINT_BASE_ID
-
-    seqs = [(i, m.data[6]) for i, m in enumerate(msgs) if SETPOINT_BASE_ID < m.arbitration_id <= SETPOINT_BASE_ID + 7]
-    if not seqs or sum(seq == seqs[0][1] for _, seq in seqs) == 7:
-        return msgs
-    return msgs[next((i for i, seq in seqs if seq != seqs[0][1]), len(msgs)):]
-
-
 def test_joint_trajectory_on_the_wire(wire):
     """Stamps kept: the set-points pass the points at their stamps, every cycle within v_max and a_max, and the
     measured joints end on the last point."""
@@ -454,7 +443,7 @@ def test_joint_trajectory_on_the_wire(wire):
     assert execution.done.wait(15.0) and execution.report.ok, execution.report
     assert b.wait_motion_done(timeout_s=2.0) and b.state.name == "ENABLED", b.last_fault
     assert _wait(lambda: np.max(np.abs(b.measured().position_rad - q2)) <= 2 * MDEG_RAD, 3.0)
-    c = wire_cycles(_whole_cycles(wire.rig.drain()))        # (the hold after the end is recorded too)
+    c = wire_cycles(wire.rig.drain())        # (the hold after the end is recorded too)
     assert_wire_within(c, b)
     # The stream is the sampled path cycle by cycle, from where the arm was held (no approach move) to where it
     # holds at the end. Where it begins is found by its shape: a cycle off gives errors of v dt, tens of counts.
@@ -480,7 +469,7 @@ def test_stop_on_the_wire_is_a_controlled_stop(wire):
     execution.stop()
     assert execution.done.wait(5.0) and execution.report.status == "CANCELLED"
     assert b.wait_motion_done(timeout_s=2.0) and b.state.name == "ENABLED", b.last_fault
-    c = wire_cycles(_whole_cycles(wire.rig.drain()))
+    c = wire_cycles(wire.rig.drain())
     assert_wire_within(c, b, jerk_stride=8)                        # the stop within a_max and j_max too
     assert np.all(c[-1] == c[-2])                                  # at rest, part-way
     q_stop = b.commanded()
