@@ -434,14 +434,15 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     opts = _options(options)
     backend = resolve_backend(opts.backend)
     search = opts.search
-    if np.iscomplexobj(T):
-        return _fail(IKStatus.INVALID_INPUT, "pose must be real, got a complex array", backend, search)
-    try:
-        T = np.asarray(T, dtype=float)
-    except (TypeError, ValueError) as exc:
-        return _fail(IKStatus.INVALID_INPUT, f"pose is not a numeric 4x4 array: {exc}", backend, search)
-    if T.shape != (4, 4):
-        return _fail(IKStatus.INVALID_INPUT, f"pose must be 4x4, got shape {T.shape}", backend, search)
+    if type(T) is not np.ndarray or T.dtype != np.float64 or T.shape != (4, 4):  # (the common case skips these)
+        if np.iscomplexobj(T):
+            return _fail(IKStatus.INVALID_INPUT, "pose must be real, got a complex array", backend, search)
+        try:
+            T = np.asarray(T, dtype=float)
+        except (TypeError, ValueError) as exc:
+            return _fail(IKStatus.INVALID_INPUT, f"pose is not a numeric 4x4 array: {exc}", backend, search)
+        if T.shape != (4, 4):
+            return _fail(IKStatus.INVALID_INPUT, f"pose must be 4x4, got shape {T.shape}", backend, search)
     if config is not None:
         try:
             cfg_arr = np.array([_check_config(config)], dtype=np.int64)
@@ -530,6 +531,14 @@ def _domains_of(arm, T, configs, lo, hi) -> dict:
 _ALL_CONFIGS_I64 = np.ascontiguousarray(ALL_CONFIGS, dtype=np.int64)
 _STAGES_FROM_OWN = [[_ALL_CONFIGS_I64[i:i + 1], np.delete(_ALL_CONFIGS_I64, i, axis=0)] for i in range(8)]
 _USE_ALL = {n: np.ones(n, dtype=bool) for n in (1, 7, 8)}
+# the rows of those stage arrays as config tuples (a tuple of numpy ints costs ~2 us per answer)
+_ROW_TUPLES = {id(a): [tuple(r) for r in a.tolist()] for a in [_ALL_CONFIGS_I64] + [a for st in _STAGES_FROM_OWN
+                                                                                    for a in st]}
+
+
+def _row_tuples(configs) -> list:
+    rows = _ROW_TUPLES.get(id(configs))
+    return rows if rows is not None else [tuple(r) for r in configs.tolist()]
 # the kernel's out_info: config index, total, psi, pos err, ang err, flags, arcs, unverified candidates,
 # objective evaluations, derivative evaluations (the last two: the global search's work, for the benchmark)
 N_INFO = 10
@@ -549,13 +558,14 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
     n_arcs = 0
     for configs in stages:
         q = np.empty(7)
-        info = np.zeros(N_INFO)
+        out = np.zeros(N_INFO)
         _fast.solve_configs(T, arm.geometry_m, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev, configs,
-                            arm.d_m, arm.alpha_rad, opts.packed, _USE_ALL[len(configs)], q, info)
+                            arm.d_m, arm.alpha_rad, opts.packed, _USE_ALL[len(configs)], q, out)
+        info = out.tolist()  # Python floats: each read of a numpy scalar costs ~0.1 us here
         examined.append(configs)
         n_arcs += int(info[6])
         if info[0] >= 0:
-            cfg = tuple(int(c) for c in configs[int(info[0])])
+            cfg = _row_tuples(configs)[int(info[0])]
             flags = int(info[5])
             all_notes = list(notes) + _notes_from_flags(flags, has_prev) if flags else notes
             status = IKStatus.SINGULAR if (singular or flags) else IKStatus.OK
@@ -564,10 +574,9 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
             def lazy(cfg=cfg, all_cfgs=all_cfgs):
                 doms = _domains_of(arm, T, all_cfgs, lo, hi)
                 return doms[cfg], doms
-            return IKResult(True, status, q, float(info[2]), cfg, message="; ".join(all_notes),
-                            objective=float(info[1]), position_error_m=float(info[3]),
-                            orientation_error_rad=float(info[4]), lazy=lazy, backend=backend, search=search,
-                            rotation_projected=projected)
+            return IKResult(True, status, q, info[2], cfg, message="; ".join(all_notes) if all_notes else "",
+                            objective=info[1], position_error_m=info[3], orientation_error_rad=info[4], lazy=lazy,
+                            backend=backend, search=search, rotation_projected=projected)
     all_cfgs = np.concatenate(examined)
     preferred = tuple(int(c) for c in stages[0][0])
 
