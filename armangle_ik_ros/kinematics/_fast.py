@@ -1205,9 +1205,10 @@ if AVAILABLE:
         return (beta + gamma) * math.sqrt(diag)
 
     @njit(cache=True, **NO_RC)
-    def _box_bound(qa, qb, lo, hi, mid, half, qprev, has_prev, beta, gamma):
+    def _box_bound(qa, qb, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma):
         """Lower bound of the objective on a piece where every joint is monotone: each joint within the range
-        of its two end values (at a singular end, the one-sided limits: see _global_configs)."""
+        of its two end values (at a singular end, the one-sided limits: see _global_configs). ihalf: 1 / the
+        half ranges (the bounds multiply by them; computed once per solve instead of 21 divisions a call)."""
         acc = 0.0
         dacc = 0.0
         # per end: |x|^2 and |x - x_prev|^2 (x normalized joints), for the tangent bounds below
@@ -1218,7 +1219,7 @@ if AVAILABLE:
         for j in range(7):
             tmin = min(qa[j], qb[j])
             tmax = max(qa[j], qb[j])
-            ih = 1.0 / half[j]
+            ih = ihalf[j]
             acc += _gap2(tmin, tmax, mid[j], ih)
             xa = (qa[j] - mid[j]) * ih
             xb = (qb[j] - mid[j]) * ih
@@ -1250,7 +1251,7 @@ if AVAILABLE:
                 c = kx * (qe[j] - mid[j])
                 if use_prev:
                     c += kd * (qe[j] - qprev[j])
-                ih = 1.0 / half[j]
+                ih = ihalf[j]
                 tb += min(0.0, sgn * c * (qb[j] - qa[j]) * (ih * ih))
             if use_prev:
                 fe += gamma * ndx
@@ -1754,16 +1755,19 @@ if AVAILABLE:
         qs = np.empty(7)
         dq = np.empty(7)
         q_end = np.empty(7)
+        ihalf = np.empty(7)
+        for j in range(7):
+            ihalf[j] = 1.0 / half[j]
         _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
                      arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info,
                      q, qm, qc, cand_f, cand_psi, cand_ic, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb, P_ic, P_kind,
-                     P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end)
+                     P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end, ihalf)
 
     @njit(cache=True, **NO_RC)
     def _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
                      arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info,
                      q, qm, qc, cand_f, cand_psi, cand_ic, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb, P_ic, P_kind,
-                     P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end):
+                     P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end, ihalf):
         """Branch and bound over the arcs of all configurations at once, with every joint's exact range as
         the bound: an arc is split at the critical points of its joints (eq. 35 stationary points, cos t2 /
         cos t6 extremes, q_prev's arm angle) into monotone pieces; a piece whose bound cannot beat the best
@@ -1823,8 +1827,8 @@ if AVAILABLE:
             # the piece with the lowest bound
             k = -1
             lbk = np.inf
-            for i in range(n_pool):
-                if P_kind[i] >= 0 and P_lb[i] < lbk:
+            for i in range(n_pool):  # a finished entry's bound is inf (set where it finishes): one array to scan
+                if P_lb[i] < lbk:
                     lbk = P_lb[i]
                     k = i
             if k < 0 or lbk >= ub - PRUNE_TOL:
@@ -1836,6 +1840,7 @@ if AVAILABLE:
             if P_kind[k] == 3:
                 # a configuration that can still beat the best: its arcs now
                 P_kind[k] = -1
+                P_lb[k] = np.inf
                 built |= 1 << ic
                 i0 = n_all
                 n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma,
@@ -1914,7 +1919,7 @@ if AVAILABLE:
                     _put(P_qb[slot], qs)
                     P_da[slot] = np.nan
                     P_db[slot] = np.nan
-                    P_lb[slot] = _box_bound(qm, qs, lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                    P_lb[slot] = _box_bound(qm, qs, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma)
                     if P_kind[slot] == 2:
                         P_lb[slot] = lbk
                     _put(qm, q)
@@ -1947,17 +1952,18 @@ if AVAILABLE:
                 _put(P_qb[r], P_qb[k])
                 P_da[r] = np.nan
                 P_db[r] = P_db[k]
-                P_lb[r] = _box_bound(q, P_qb[r], lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                P_lb[r] = _box_bound(q, P_qb[r], lo, hi, mid, ihalf, qprev, has_prev, beta, gamma)
                 P_b[k] = m
                 _put(P_qb[k], q)
                 P_db[k] = np.nan
-                P_lb[k] = _box_bound(P_qa[k], q, lo, hi, mid, half, qprev, has_prev, beta, gamma)
+                P_lb[k] = _box_bound(P_qa[k], q, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma)
                 if P_kind[k] == 2:  # not monotone: the children keep the parent's (valid) bound
                     P_lb[k] = lbk
                     P_lb[r] = lbk
                 continue
             # a leaf: a local minimum inside where f' goes from - to +
             P_kind[k] = -1
+            P_lb[k] = np.inf
             da = P_da[k]
             if da != da:
                 n_deriv += 1
