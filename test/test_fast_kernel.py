@@ -298,3 +298,49 @@ def test_config_bound_where_a_joint_only_touches_the_atan2_cut(l2):
             f = 0.5 * np.linalg.norm((Q - mid) / half, axis=-1)
             lb = _fast._config_bound(ic, configs, t4, mid, half, mid, False, 0.5, 1.0, spec)
             assert lb <= f.min() + 1e-12, (mid0, cfg, lb, f.min())
+
+
+@pytest.mark.parametrize("name", ["iiwa14", "humanoid_sec7_3"])
+def test_reused_work_buffers_carry_nothing_between_solves(name):
+    """solve() keeps one set of kernel work buffers per thread and solve_batch one per chunk of poses: no solve may
+    read what an earlier one left there. Buffers filled with NaN and junk, then shared by solves of every kind
+    (all 8 configurations, q_prev's own, one configuration, both searches, windows with no solution) give bit
+    for bit what fresh buffers give."""
+    from armangle_ik_ros.kinematics import solver
+
+    arm = ArmModel.preset(name)
+    rng = np.random.default_rng(7)
+    wf, wi, wb = _fast.new_work()
+    wf[:] = np.nan
+    wi[:] = rng.integers(-10**6, 10**6, size=wi.shape)
+    wb[:] = rng.random(wb.shape) < 0.5
+    all8 = np.ascontiguousarray(ALL_CONFIGS, dtype=np.int64)
+    n_ok = n_fail = 0
+    for k in range(40):
+        q = rng.uniform(arm.lower_rad, arm.upper_rad)
+        T = forward_kinematics(arm, q)
+        own = all8[solver._config_index(q):solver._config_index(q) + 1]
+        lo, hi = arm.lower_rad.copy(), arm.upper_rad.copy()
+        if k % 5 == 4:  # a window around q for joint 2 that another joint's window makes infeasible
+            lo[1], hi[1] = q[1] - 1e-3, q[1] + 1e-3
+            lo[0], hi[0] = q[0] + 0.5, min(q[0] + 0.6, arm.upper_rad[0])
+        for search in ("global", "interval"):
+            packed = solver._options({"search": search}).packed
+            for configs, qprev, has_prev in ((all8, np.zeros(7), False), (own, q + 1e-3, True),
+                                             (all8[3:4], np.zeros(7), False)):
+                use = np.ones(len(configs), dtype=bool)
+                args = (T, arm.geometry_m, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev, configs,
+                        arm.d_m, arm.alpha_rad, packed, use)
+                q_fresh, info_fresh = np.zeros(7), np.zeros(solver.N_INFO)
+                _fast.solve_configs(*args, q_fresh, info_fresh)
+                q_reused, info_reused = np.zeros(7), np.zeros(solver.N_INFO)
+                _fast.solve_configs_ws(*args, q_reused, info_reused, wf, wi, wb)
+                np.testing.assert_array_equal(info_reused, info_fresh)
+                np.testing.assert_array_equal(q_reused, q_fresh)
+                if info_fresh[0] >= 0:
+                    n_ok += 1
+                    assert pose_error(T, forward_kinematics(arm, q_fresh))[0] <= 1e-9
+                    assert np.all(q_fresh >= lo - 1e-9) and np.all(q_fresh <= hi + 1e-9)
+                else:
+                    n_fail += 1
+    assert n_ok > 100 and n_fail > 10  # both kinds ran

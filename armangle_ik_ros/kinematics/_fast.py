@@ -1526,49 +1526,115 @@ if AVAILABLE:
                                      end_f, n_end)
         return n_all
 
+    # The work arrays of one solve, carved from three flat buffers (float64, int64, bool) that a caller can
+    # keep between solves: ~55 small allocations and frees were ~3 us of a ~40 us solve (an empty solve_configs
+    # took 3.2 us here). Sizes for up to 8 configurations; _global_configs' part follows solve_configs' own.
+    _POOL_F = 3 * 7 + 2 * N_CAND + 32 + 2 + 5 * POOL + 14 * POOL + 20 + 4 * 7
+    _POOL_I = N_CAND + 2 + 2 * POOL
+    _POOL_B = 2
+    WORK_F = 84 + 2 + 8 * ARC_CAP * 17 + 2 * ARC_CAP + 2 * ARC_CAP + 2 * N_SPEC + 7 + 126 + 2 * MAX_ROOTS \
+        + N_CUTS + 4 * N_CUTS + 2 * ARC_CAP + 14 * ARC_CAP + _POOL_F
+    WORK_I = 8 * ARC_CAP * 2 + 2 * ARC_CAP + 2 + 2 * MAX_ROOTS + 2 * N_CUTS + 2 + 2 * ARC_CAP + 2 + _POOL_I
+    WORK_B = 2 + ARC_CAP + _POOL_B
+
+    @njit(cache=True)
+    def new_work():
+        """The three work buffers of solve_configs_ws (one set per thread: a solve writes all of them)."""
+        return np.empty(WORK_F), np.empty(WORK_I, dtype=np.int64), np.empty(WORK_B, dtype=np.bool_)
+
     # nogil: the CAN bridge's streaming thread must keep its period while a pose is being solved.
     @njit(cache=True, nogil=True)
     def solve_configs(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage,
                       q_out, out_info):
-        """One pose over the configurations (C, 3) flagged in use_stage (C,): the best verified solution.
+        """solve_configs_ws with work buffers of its own."""
+        wf, wi, wb = new_work()
+        solve_configs_ws(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage, q_out,
+                         out_info, wf, wi, wb)
+
+    @njit(cache=True, nogil=True)
+    def solve_configs_ws(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage,
+                         q_out, out_info, wf, wi, wb):
+        """One pose over the configurations (C, 3) (C <= 8) flagged in use_stage (C,): the best verified
+        solution.
 
         opts[7] selects the search: 0 global (branch and bound over monotone pieces, every local minimum),
         1 interval (Algorithm 1 per arc, arcs pruned by a closed-form lower bound). Ties go to the lower
         configuration index. Writes q_out (7,) and out_info = (config index or -1, total, psi, position
-        error m, angle error rad, singular-fallback flags, feasible arcs, candidates that failed the check)."""
+        error m, angle error rad, singular-fallback flags, feasible arcs, candidates that failed the check).
+        wf, wi, wb: work buffers (new_work()); every array carved from them is written before it is read."""
         C = configs.shape[0]
-        K = np.empty((2, 14, 3))
-        t4 = np.empty(2)
-        done = np.zeros(2, dtype=np.bool_)
+        if C > 8 or wf.shape[0] < WORK_F or wi.shape[0] < WORK_I or wb.shape[0] < WORK_B:
+            raise ValueError("solve_configs_ws: at most 8 configurations, and work buffers from new_work()")
         cap = C * ARC_CAP
-        arc_lo = np.empty(cap)
-        arc_hi = np.empty(cap)
-        arc_cfg = np.empty(cap, dtype=np.int64)
-        arc_lb = np.empty(cap)
-        arc_qa = np.empty((cap, 7))
-        arc_qb = np.empty((cap, 7))
-        arc_fl = np.empty(cap, dtype=np.int64)
-        tmp_lo = np.empty(ARC_CAP)
-        tmp_hi = np.empty(ARC_CAP)
+        of = 0
+        K = wf[of:of + 84].reshape((2, 14, 3))
+        of += 84
+        t4 = wf[of:of + 2]
+        of += 2
+        arc_lo = wf[of:of + cap]
+        of += cap
+        arc_hi = wf[of:of + cap]
+        of += cap
+        arc_lb = wf[of:of + cap]
+        of += cap
+        arc_qa = wf[of:of + 7 * cap].reshape((cap, 7))
+        of += 7 * cap
+        arc_qb = wf[of:of + 7 * cap].reshape((cap, 7))
+        of += 7 * cap
+        tmp_lo = wf[of:of + ARC_CAP]
+        of += ARC_CAP
+        tmp_hi = wf[of:of + ARC_CAP]
+        of += ARC_CAP
+        bounds = wf[of:of + 2 * ARC_CAP].reshape((2, ARC_CAP))
+        of += 2 * ARC_CAP
+        spec = wf[of:of + 2 * N_SPEC].reshape((2, N_SPEC))
+        of += 2 * N_SPEC
+        qi = wf[of:of + 7]
+        of += 7
+        buf = wf[of:of + 126].reshape((14, 3, 3))
+        of += 126
+        roots = wf[of:of + 2 * MAX_ROOTS]
+        of += 2 * MAX_ROOTS
+        seams = wf[of:of + N_CUTS]
+        of += N_CUTS
+        cut_x = wf[of:of + 2 * N_CUTS].reshape((2, N_CUTS))
+        of += 2 * N_CUTS
+        cut_fd = wf[of:of + 2 * N_CUTS].reshape((2, N_CUTS))
+        of += 2 * N_CUTS
+        end_x = wf[of:of + 2 * ARC_CAP].reshape((2, ARC_CAP))
+        of += 2 * ARC_CAP
+        end_q = wf[of:of + 14 * ARC_CAP].reshape((2, ARC_CAP, 7))
+        of += 14 * ARC_CAP
+        oi = 0
+        arc_cfg = wi[oi:oi + cap]
+        oi += cap
+        arc_fl = wi[oi:oi + cap]
+        oi += cap
+        masks = wi[oi:oi + 2 * ARC_CAP].reshape((2, ARC_CAP))
+        oi += 2 * ARC_CAP
+        n_pieces = wi[oi:oi + 2]
+        oi += 2
+        tags = wi[oi:oi + 2 * MAX_ROOTS]
+        oi += 2 * MAX_ROOTS
+        cut_j = wi[oi:oi + 2 * N_CUTS].reshape((2, N_CUTS))
+        oi += 2 * N_CUTS
+        n_cut = wi[oi:oi + 2]
+        oi += 2
+        end_f = wi[oi:oi + 2 * ARC_CAP].reshape((2, ARC_CAP))
+        oi += 2 * ARC_CAP
+        n_end = wi[oi:oi + 2]
+        oi += 2
+        done = wb[0:2]
+        ok = wb[2:2 + ARC_CAP]
+        ob = 2 + ARC_CAP
+        done[:] = False
+        n_pieces[:] = 0
+        n_cut[:] = 0
+        n_end[:] = 0
+        pool_f = wf[of:of + _POOL_F]
+        pool_i = wi[oi:oi + _POOL_I]
+        pool_b = wb[ob:ob + _POOL_B]
         beta, gamma = opts[1], opts[2]
-        bounds = np.empty((2, ARC_CAP))
-        masks = np.empty((2, ARC_CAP), dtype=np.int64)
-        n_pieces = np.zeros(2, dtype=np.int64)
-        spec = np.empty((2, N_SPEC))
-        qi = np.empty(7)
-        buf = np.empty((14, 3, 3))
-        roots = np.empty(2 * MAX_ROOTS)
-        tags = np.empty(2 * MAX_ROOTS, dtype=np.int64)
-        ok = np.empty(ARC_CAP, dtype=np.bool_)
-        seams = np.empty(N_CUTS)
-        cut_x = np.empty((2, N_CUTS))
-        cut_fd = np.empty((2, N_CUTS))
-        cut_j = np.empty((2, N_CUTS), dtype=np.int64)
-        n_cut = np.zeros(2, dtype=np.int64)
-        end_x = np.empty((2, ARC_CAP))
-        end_q = np.empty((2, ARC_CAP, 7))
-        end_f = np.empty((2, ARC_CAP), dtype=np.int64)
-        n_end = np.zeros(2, dtype=np.int64)
         out_info[7] = 0
         if opts[7] == 1:
             n_all = _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4,
@@ -1584,7 +1650,8 @@ if AVAILABLE:
             dom = (tmp_lo, tmp_hi, bounds, masks, n_pieces, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
                    end_f, n_end)
             _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
-                            arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info)
+                            arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info, pool_f,
+                            pool_i, pool_b)
             if out_info[7] > 0 and np.count_nonzero(use_stage) > 1:
                 # A candidate failed the FK check, and its value had pruned pieces of other configurations (or
                 # left their arcs unbuilt): each configuration again on its own, the best verified answer wins
@@ -1600,7 +1667,8 @@ if AVAILABLE:
                     one[ic] = True
                     info1[:] = 0.0
                     _global_configs(T, K, t4, spec, configs, one, lo, hi, mid, half, qprev, has_prev, d, alpha,
-                                    opts, arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q1, info1)
+                                    opts, arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q1, info1,
+                                    pool_f, pool_i, pool_b)
                     out_info[7] += info1[7]
                     if info1[0] >= 0 and (out_info[0] < 0 or info1[1] < out_info[1]
                                           or (info1[1] == out_info[1] and info1[0] < out_info[0])):
@@ -1730,32 +1798,50 @@ if AVAILABLE:
 
     @njit(cache=True)
     def _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
-                        arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info):
-        """Branch and bound over all configurations (see _global_core); allocates its work arrays."""
-        q = np.empty(7)
-        qm = np.empty(7)
-        qc = np.empty(7)
-        cand_f = np.empty(N_CAND)
-        cand_psi = np.empty(N_CAND)
-        cand_ic = np.empty(N_CAND, dtype=np.int64)
-        crit = np.empty((2, 16))
-        n_crit = np.zeros(2, dtype=np.int64)
-        psi_prev = np.zeros(2)
-        seen = np.zeros(2, dtype=np.bool_)
-        P_a = np.empty(POOL)
-        P_b = np.empty(POOL)
-        P_lb = np.empty(POOL)
-        P_ic = np.empty(POOL, dtype=np.int64)
-        P_kind = np.full(POOL, -1, dtype=np.int64)
-        P_qa = np.empty((POOL, 7))
-        P_qb = np.empty((POOL, 7))
-        P_da = np.empty(POOL)
-        P_db = np.empty(POOL)
-        cuts = np.empty(20)
-        qs = np.empty(7)
-        dq = np.empty(7)
-        q_end = np.empty(7)
-        ihalf = np.empty(7)
+                        arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info, wf, wi, wb):
+        """Branch and bound over all configurations (see _global_core); its work arrays are carved from wf, wi,
+        wb (_POOL_F, _POOL_I, _POOL_B long)."""
+        q = wf[0:7]
+        qm = wf[7:14]
+        qc = wf[14:21]
+        of = 21
+        cand_f = wf[of:of + N_CAND]
+        of += N_CAND
+        cand_psi = wf[of:of + N_CAND]
+        of += N_CAND
+        crit = wf[of:of + 32].reshape((2, 16))
+        of += 32
+        psi_prev = wf[of:of + 2]
+        of += 2
+        P_a = wf[of:of + POOL]
+        of += POOL
+        P_b = wf[of:of + POOL]
+        of += POOL
+        P_lb = wf[of:of + POOL]
+        of += POOL
+        P_da = wf[of:of + POOL]
+        of += POOL
+        P_db = wf[of:of + POOL]
+        of += POOL
+        P_qa = wf[of:of + 7 * POOL].reshape((POOL, 7))
+        of += 7 * POOL
+        P_qb = wf[of:of + 7 * POOL].reshape((POOL, 7))
+        of += 7 * POOL
+        cuts = wf[of:of + 20]
+        of += 20
+        qs = wf[of:of + 7]
+        dq = wf[of + 7:of + 14]
+        q_end = wf[of + 14:of + 21]
+        ihalf = wf[of + 21:of + 28]
+        cand_ic = wi[0:N_CAND]
+        n_crit = wi[N_CAND:N_CAND + 2]
+        P_ic = wi[N_CAND + 2:N_CAND + 2 + POOL]
+        P_kind = wi[N_CAND + 2 + POOL:N_CAND + 2 + 2 * POOL]
+        seen = wb[0:2]
+        n_crit[:] = 0
+        psi_prev[:] = 0.0
+        seen[:] = False
+        P_kind[:] = -1
         for j in range(7):
             ihalf[j] = 1.0 / half[j]
         _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
@@ -2056,27 +2142,36 @@ if AVAILABLE:
 
     @njit(cache=True, parallel=True, nogil=True)
     def solve_batch_kernel(Ts, valid, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts,
-                           own_first, Q, ok, flags_out):
-        """Poses Ts (N, 4, 4) in parallel: the best configuration of each (own_first: q_prev's first)."""
+                           own_first, Q, ok, flags_out, n_chunks):
+        """Poses Ts (N, 4, 4) in parallel: the best configuration of each (own_first: q_prev's first), in
+        n_chunks contiguous chunks (a few per thread), each with one set of work buffers."""
         N = Ts.shape[0]
         C = configs.shape[0]
-        for i in prange(N):
-            if not valid[i]:
-                continue
+        n_chunks = max(1, min(N, n_chunks))  # work buffers per chunk of poses, not per pose
+        for ch in prange(n_chunks):
+            wf, wi, wb = new_work()
             q = np.empty(7)
             info = np.zeros(10)
             use = np.ones(C, dtype=np.bool_)
-            qp = qprev[i]
-            if own_first:
-                for ic in range(C):
-                    use[ic] = (((qp[1] >= 0) * 2 - 1) == configs[ic, 0] and ((qp[3] >= 0) * 2 - 1) == configs[ic, 1]
-                               and ((qp[5] >= 0) * 2 - 1) == configs[ic, 2])
-            solve_configs(Ts[i], geom, lo, hi, mid, half, qp, has_prev, configs, d, alpha, opts, use, q, info)
-            if own_first and info[0] < 0:
-                for ic in range(C):
-                    use[ic] = not use[ic]
-                solve_configs(Ts[i], geom, lo, hi, mid, half, qp, has_prev, configs, d, alpha, opts, use, q, info)
-            if info[0] >= 0:
-                Q[i, :] = q
-                ok[i] = True
-                flags_out[i] = int(info[5])
+            for i in range(ch * N // n_chunks, (ch + 1) * N // n_chunks):
+                if not valid[i]:
+                    continue
+                info[:] = 0.0
+                use[:] = True
+                qp = qprev[i]
+                if own_first:
+                    for ic in range(C):
+                        use[ic] = (((qp[1] >= 0) * 2 - 1) == configs[ic, 0]
+                                   and ((qp[3] >= 0) * 2 - 1) == configs[ic, 1]
+                                   and ((qp[5] >= 0) * 2 - 1) == configs[ic, 2])
+                solve_configs_ws(Ts[i], geom, lo, hi, mid, half, qp, has_prev, configs, d, alpha, opts, use, q, info,
+                                 wf, wi, wb)
+                if own_first and info[0] < 0:
+                    for ic in range(C):
+                        use[ic] = not use[ic]
+                    solve_configs_ws(Ts[i], geom, lo, hi, mid, half, qp, has_prev, configs, d, alpha, opts, use, q,
+                                     info, wf, wi, wb)
+                if info[0] >= 0:
+                    Q[i, :] = q
+                    ok[i] = True
+                    flags_out[i] = int(info[5])

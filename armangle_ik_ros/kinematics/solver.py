@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import enum
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -556,11 +557,13 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
     qprev = qp if has_prev else _ZERO7
     examined = []
     n_arcs = 0
+    wf, wi, wb = _work_buffers()
     for configs in stages:
         q = np.empty(7)
         out = np.zeros(N_INFO)
-        _fast.solve_configs(T, arm.geometry_m, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev, configs,
-                            arm.d_m, arm.alpha_rad, opts.packed, _USE_ALL[len(configs)], q, out)
+        _fast.solve_configs_ws(T, arm.geometry_m, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev,
+                               configs, arm.d_m, arm.alpha_rad, opts.packed, _USE_ALL[len(configs)], q, out, wf, wi,
+                               wb)
         info = out.tolist()  # Python floats: each read of a numpy scalar costs ~0.1 us here
         examined.append(configs)
         n_arcs += int(info[6])
@@ -588,6 +591,16 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
 
 
 _ZERO7 = np.zeros(7)
+_WORK = threading.local()
+
+
+def _work_buffers():
+    """This thread's work buffers for the compiled kernel (a solve overwrites them all; threads solve at once)."""
+    work = getattr(_WORK, "buffers", None)
+    if work is None:
+        work = _WORK.buffers = (np.empty(_fast.WORK_F), np.empty(_fast.WORK_I, dtype=np.int64),
+                                np.empty(_fast.WORK_B, dtype=bool))
+    return work
 
 
 def solve_all(arm: ArmModel, T, **options) -> dict:
@@ -680,11 +693,13 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
     singular = (np.hypot(p_sw[:, 0], p_sw[:, 1]) == 0.0) | (np.abs(cos_t4) >= 1.0 - ELBOW_STRAIGHT_TOL)
     flags = np.zeros(N, dtype=np.int64)
     if backend == "numba" and N:
+        from numba import get_num_threads  # (numba is there: the numba back end runs)
+
         own_first = qp is not None and config is None
         _fast.solve_batch_kernel(np.ascontiguousarray(Tsafe), valid, arm.geometry_m, arm.lower_rad.copy(),
                                  arm.upper_rad.copy(), arm.mid_rad, arm.half_range_rad,
                                  qp if qp is not None else np.zeros((N, 7)), qp is not None, configs, arm.d_m,
-                                 arm.alpha_rad, opts.packed, own_first, Q, ok, flags)
+                                 arm.alpha_rad, opts.packed, own_first, Q, ok, flags, 8 * get_num_threads())
     elif N:
         _solve_batch_numpy(arm, Tsafe, valid, qp, config, configs, opts, Q, ok, flags)
     Q[~ok] = np.nan
