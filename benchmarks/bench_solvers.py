@@ -102,11 +102,12 @@ def time_breakdown(arm, Ts) -> dict:
     q = np.empty(7)
     info = np.zeros(N_INFO)
     work = np.zeros((len(Ts), 3))
+    wf, wi, wb = _fast.new_work()  # kept between calls, as solve() keeps one set per thread
 
     def kernel(T):
         info[:] = 0.0
-        _fast.solve_configs(T, arm.geometry_m, lo, hi, arm.mid_rad, arm.half_range_rad, zero, False,
-                            _ALL_CONFIGS_I64, arm.d_m, arm.alpha_rad, opts.packed, use, q, info)
+        _fast.solve_configs_ws(T, arm.geometry_m, lo, hi, arm.mid_rad, arm.half_range_rad, zero, False,
+                               _ALL_CONFIGS_I64, arm.d_m, arm.alpha_rad, opts.packed, use, q, info, wf, wi, wb)
 
     kernel(Ts[0])
     solve(arm, Ts[0])
