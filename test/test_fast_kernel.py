@@ -303,44 +303,64 @@ def test_config_bound_where_a_joint_only_touches_the_atan2_cut(l2):
 @pytest.mark.parametrize("name", ["iiwa14", "humanoid_sec7_3"])
 def test_reused_work_buffers_carry_nothing_between_solves(name):
     """solve() keeps one set of kernel work buffers per thread and solve_batch one per chunk of poses: no solve may
-    read what an earlier one left there. Buffers filled with NaN and junk, then shared by solves of every kind
-    (all 8 configurations, q_prev's own, one configuration, both searches, windows with no solution) give bit
-    for bit what fresh buffers give."""
+    depend on what the buffers held before it. One set shared by solves of every kind (all 8 configurations, q_prev's
+    own, the other 7, one configuration, both searches, a tolerance that makes the FK check refuse candidates and
+    so runs the per-configuration fallback, windows with no solution) gives bit for bit what a set zeroed before
+    each call gives, and what a set filled with NaN and junk before each call gives."""
     from armangle_ik_ros.kinematics import solver
 
     arm = ArmModel.preset(name)
     rng = np.random.default_rng(7)
-    wf, wi, wb = _fast.new_work()
-    wf[:] = np.nan
-    wi[:] = rng.integers(-10**6, 10**6, size=wi.shape)
-    wb[:] = rng.random(wb.shape) < 0.5
+    shared = _fast.new_work()
+    zeroed = _fast.new_work()
+    junk = _fast.new_work()
+
+    def refill(bufs, fill):
+        wf, wi, wb = bufs
+        if fill == "zero":
+            wf[:] = 0.0
+            wi[:] = 0
+            wb[:] = False
+        else:
+            wf[:] = np.nan
+            wi[:] = rng.integers(-10**6, 10**6, size=wi.shape)
+            wb[:] = rng.random(wb.shape) < 0.5
+    refill(shared, "junk")
     all8 = np.ascontiguousarray(ALL_CONFIGS, dtype=np.int64)
-    n_ok = n_fail = 0
+    option_sets = [{}, {"search": "interval"}, {"pos_tol_m": 2e-16}]
+    n_ok = n_fail = n_refused = 0
     for k in range(40):
         q = rng.uniform(arm.lower_rad, arm.upper_rad)
         T = forward_kinematics(arm, q)
-        own = all8[solver._config_index(q):solver._config_index(q) + 1]
+        ic = solver._config_index(q)
         lo, hi = arm.lower_rad.copy(), arm.upper_rad.copy()
         if k % 5 == 4:  # a window around q for joint 2 that another joint's window makes infeasible
             lo[1], hi[1] = q[1] - 1e-3, q[1] + 1e-3
             lo[0], hi[0] = q[0] + 0.5, min(q[0] + 0.6, arm.upper_rad[0])
-        for search in ("global", "interval"):
-            packed = solver._options({"search": search}).packed
-            for configs, qprev, has_prev in ((all8, np.zeros(7), False), (own, q + 1e-3, True),
+        for options in option_sets:
+            packed = solver._options(options).packed
+            for configs, qprev, has_prev in ((all8, np.zeros(7), False), (all8[ic:ic + 1], q + 1e-3, True),
+                                             (np.delete(all8, ic, axis=0), q + 1e-3, True),
                                              (all8[3:4], np.zeros(7), False)):
                 use = np.ones(len(configs), dtype=bool)
                 args = (T, arm.geometry_m, lo, hi, arm.mid_rad, arm.half_range_rad, qprev, has_prev, configs,
                         arm.d_m, arm.alpha_rad, packed, use)
-                q_fresh, info_fresh = np.zeros(7), np.zeros(solver.N_INFO)
-                _fast.solve_configs(*args, q_fresh, info_fresh)
-                q_reused, info_reused = np.zeros(7), np.zeros(solver.N_INFO)
-                _fast.solve_configs_ws(*args, q_reused, info_reused, wf, wi, wb)
-                np.testing.assert_array_equal(info_reused, info_fresh)
-                np.testing.assert_array_equal(q_reused, q_fresh)
-                if info_fresh[0] >= 0:
+                answers = []
+                for bufs, fill in ((zeroed, "zero"), (junk, "junk"), (shared, None)):
+                    if fill:
+                        refill(bufs, fill)
+                    q_out, info = np.zeros(7), np.zeros(solver.N_INFO)
+                    _fast.solve_configs_ws(*args, q_out, info, *bufs)
+                    answers.append((q_out, info))
+                for q_out, info in answers[1:]:
+                    np.testing.assert_array_equal(info, answers[0][1])
+                    np.testing.assert_array_equal(q_out, answers[0][0])
+                q_out, info = answers[0]
+                n_refused += info[7] > 0
+                if info[0] >= 0:
                     n_ok += 1
-                    assert pose_error(T, forward_kinematics(arm, q_fresh))[0] <= 1e-9
-                    assert np.all(q_fresh >= lo - 1e-9) and np.all(q_fresh <= hi + 1e-9)
+                    assert pose_error(T, forward_kinematics(arm, q_out))[0] <= max(1e-9, options.get("pos_tol_m", 0))
+                    assert np.all(q_out >= lo - 1e-9) and np.all(q_out <= hi + 1e-9)
                 else:
                     n_fail += 1
-    assert n_ok > 100 and n_fail > 10  # both kinds ran
+    assert n_ok > 100 and n_fail > 10 and n_refused > 10  # all three kinds ran

@@ -1561,7 +1561,9 @@ if AVAILABLE:
         1 interval (Algorithm 1 per arc, arcs pruned by a closed-form lower bound). Ties go to the lower
         configuration index. Writes q_out (7,) and out_info = (config index or -1, total, psi, position
         error m, angle error rad, singular-fallback flags, feasible arcs, candidates that failed the check).
-        wf, wi, wb: work buffers (new_work()); every array carved from them is written before it is read."""
+        wf, wi, wb: work buffers (new_work()); what they hold before the call does not change the answer (the
+        counters and flags that were zero-initialised are reset here and in _global_configs; the one stale
+        read, q_prev's arm angle on an elbow branch this pose never computed, is never used)."""
         C = configs.shape[0]
         if C > 8 or wf.shape[0] < WORK_F or wi.shape[0] < WORK_I or wb.shape[0] < WORK_B:
             raise ValueError("solve_configs_ws: at most 8 configurations, and work buffers from new_work()")
@@ -2144,7 +2146,8 @@ if AVAILABLE:
     def solve_batch_kernel(Ts, valid, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts,
                            own_first, Q, ok, flags_out, n_chunks):
         """Poses Ts (N, 4, 4) in parallel: the best configuration of each (own_first: q_prev's first), in
-        n_chunks contiguous chunks (a few per thread), each with one set of work buffers."""
+        n_chunks contiguous chunks (one per thread: prange schedules statically), each with one set of work
+        buffers."""
         N = Ts.shape[0]
         C = configs.shape[0]
         n_chunks = max(1, min(N, n_chunks))  # work buffers per chunk of poses, not per pose

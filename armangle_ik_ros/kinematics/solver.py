@@ -699,7 +699,7 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
         _fast.solve_batch_kernel(np.ascontiguousarray(Tsafe), valid, arm.geometry_m, arm.lower_rad.copy(),
                                  arm.upper_rad.copy(), arm.mid_rad, arm.half_range_rad,
                                  qp if qp is not None else np.zeros((N, 7)), qp is not None, configs, arm.d_m,
-                                 arm.alpha_rad, opts.packed, own_first, Q, ok, flags, 8 * get_num_threads())
+                                 arm.alpha_rad, opts.packed, own_first, Q, ok, flags, get_num_threads())
     elif N:
         _solve_batch_numpy(arm, Tsafe, valid, qp, config, configs, opts, Q, ok, flags)
     Q[~ok] = np.nan
