@@ -133,9 +133,11 @@ def test_bridge_drives_the_simulator_in_another_process_over_slcan(tmp_path):
         assert link.is_symlink(), "the simulator did not create its slcan link"
         bus = open_bus("slcan", str(link), 1_000_000, sleep_after_open=0)
         try:
-            # 20 cycles of staleness and data age, not the default 3: two Python processes share 2 cores in CI and
-            # the pty adds latency spikes of tens of ms under load (loop supervision relaxed likewise).
-            with CanBridge(bus, ARM, BridgeConfig(rate_hz=200.0, feedback_timeout_cycles=20,
+            # 60 cycles (300 ms) of staleness and data age, not the default 3: two Python processes share 2 cores in CI
+            # and the pty adds latency spikes under load (loop supervision relaxed likewise); a fresh-clone CI on an
+            # otherwise idle VM once saw 21 cycles (105 ms) here. The reflexes themselves are tripped by fault
+            # injection in test_can_supervision; this test is the two-process link.
+            with CanBridge(bus, ARM, BridgeConfig(rate_hz=200.0, feedback_timeout_cycles=60,
                                                   supervision=SupervisionConfig(loop_stall_periods=100))) as bridge:
                 bridge.enable(timeout_s=3.0)
                 rng = np.random.default_rng(3)
