@@ -581,7 +581,7 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
                             objective=info[1], position_error_m=info[3], orientation_error_rad=info[4], lazy=lazy,
                             backend=backend, search=search, rotation_projected=projected)
     all_cfgs = np.concatenate(examined)
-    preferred = tuple(int(c) for c in stages[0][0])
+    preferred = _row_tuples(stages[0])[0]
 
     def lazy_fail(all_cfgs=all_cfgs, preferred=preferred):
         doms = _domains_of(arm, T, all_cfgs, lo, hi)
@@ -598,8 +598,7 @@ def _work_buffers():
     """This thread's work buffers for the compiled kernel (a solve overwrites them all; threads solve at once)."""
     work = getattr(_WORK, "buffers", None)
     if work is None:
-        work = _WORK.buffers = (np.empty(_fast.WORK_F), np.empty(_fast.WORK_I, dtype=np.int64),
-                                np.empty(_fast.WORK_B, dtype=bool))
+        work = _WORK.buffers = _fast.new_work()
     return work
 
 
