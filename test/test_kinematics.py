@@ -21,6 +21,7 @@ from armangle_ik_ros.kinematics import (
     solve_batch,
 )
 from armangle_ik_ros.kinematics import intervals as iv
+from armangle_ik_ros.kinematics import solver as solver_module
 from armangle_ik_ros.kinematics.rotations import rpy_to_matrix
 from armangle_ik_ros.paper_targets import eq54_circle, sec7_1_pose
 
@@ -393,6 +394,55 @@ def test_bad_config_and_options_raise(backend):
         solve(arm, T, wrong_option=1, backend=backend)
     with pytest.raises(ValueError):
         solve(arm, T, n=2, backend=backend)
+
+
+def test_options_are_checked_on_every_call_and_kept_by_value(backend):
+    """solve() keeps validated options between calls (by value and type): every call still gets the options
+    it passed, and a refused value is refused every time, after a valid one that compares equal."""
+    arm = arm_of("iiwa14")
+    q = np.array([0.2, 0.6, -0.3, 1.2, 0.4, 0.9, -0.5])
+    T = forward_kinematics(arm, q)
+    base = solve(arm, T, beta=0.25, backend=backend)
+    assert base.ok
+    assert_solution(arm, T, base.q)
+    again = solve(arm, T, beta=0.25, backend=backend)
+    assert again.objective == base.objective and np.array_equal(again.q, base.q)
+    # the weight is used, not a cached neighbour's: beta scales the objective (the pose term is ~1e-16)
+    x = (base.q - arm.mid_rad) / arm.half_range_rad
+    assert base.objective == pytest.approx(0.25 * np.linalg.norm(x), abs=1e-12)
+    tripled = solve(arm, T, beta=0.75, backend=backend)
+    assert tripled.objective == pytest.approx(3.0 * base.objective, rel=1e-9)
+    assert solve(arm, T, beta=np.float64(0.25), backend=backend).objective == base.objective
+    solve(arm, T, gamma=1, backend=backend)
+    for _ in range(2):
+        with pytest.raises(ValueError):
+            solve(arm, T, gamma=True, backend=backend)  # True == 1, but a bool is not a weight
+        with pytest.raises(ValueError):
+            solve(arm, T, beta=[0.5], backend=backend)  # unhashable: checked, refused
+        with pytest.raises(ValueError):
+            solve(arm, T, n=2, backend=backend)
+    for k in range(3 * solver_module._OPTIONS_CACHE_MAX):
+        solve(arm, T, beta=0.5 + 1e-3 * k, backend=backend, search="interval")
+    assert len(solver_module._OPTIONS_CACHE) <= solver_module._OPTIONS_CACHE_MAX
+
+
+def test_q_prev_in_any_layout_gives_the_same_answer(backend):
+    """q_prev as a contiguous float64 array (the fast path), a strided view, a list or float32 values:
+    one answer, and the caller's array is not changed."""
+    arm = arm_of("iiwa14")
+    q = np.array([0.2, 0.6, -0.3, 1.2, 0.4, 0.9, -0.5])
+    T = forward_kinematics(arm, q + 1e-3)
+    wide = np.zeros(14)
+    wide[::2] = q
+    ref = solve(arm, T, q_prev=q.copy(), backend=backend)
+    assert ref.ok and np.max(np.abs(ref.q - q)) < 1e-2
+    assert_solution(arm, T, ref.q)
+    for qp in (wide[::2], q.tolist(), q.reshape(1, 7)):
+        res = solve(arm, T, q_prev=qp, backend=backend)
+        assert res.ok and np.array_equal(res.q, ref.q) and res.objective == ref.objective
+    held = q.copy()
+    solve(arm, forward_kinematics(arm, q), q_prev=held, backend=backend)
+    assert np.array_equal(held, q)
 
 
 def test_solve_all_gives_each_configuration(backend):

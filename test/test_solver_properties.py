@@ -352,7 +352,8 @@ def test_bad_input_is_invalid_input(backend):
     T = forward_kinematics(arm, np.full(7, 0.3))
     for kwargs in ({"config": (1.9, 1, -1.5)}, {"config": (1, 0, 1)}, {"config": (1, 1)},
                    {"lower_rad": np.full(7, np.nan)}, {"upper_rad": [math.nan] + [1.0] * 6},
-                   {"q_prev": np.full(7, np.nan)}, {"q_prev": np.zeros(7) + 0j}):
+                   {"q_prev": np.full(7, np.nan)}, {"q_prev": np.array([0.0, 0.0, np.inf, 0.0, 0.0, 0.0, 0.0])},
+                   {"q_prev": [0.0] * 6 + [math.nan]}, {"q_prev": np.zeros(6)}, {"q_prev": np.zeros(7) + 0j}):
         res = solve(arm, T, backend=backend, **kwargs)
         assert not res.ok and res.status == IKStatus.INVALID_INPUT and res.message, kwargs
     res = solve(arm, T.astype(complex), backend=backend)

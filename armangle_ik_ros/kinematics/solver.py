@@ -179,6 +179,12 @@ class IKResult:
 
 
 _DEFAULT_OPTIONS = None
+# Validated options by their (name, value) items and the values' types: building and checking a SolveOptions
+# took ~10 us here, a fifth of a solve, for every call that passes an option (e.g. search="global"). The
+# types are part of the key because True and 1 hash alike but only 1 is a valid weight; keyword order is
+# too (another order is another entry). Never handed out, so never mutated.
+_OPTIONS_CACHE: dict = {}
+_OPTIONS_CACHE_MAX = 64
 
 
 def _options(options) -> SolveOptions:
@@ -187,10 +193,22 @@ def _options(options) -> SolveOptions:
         if _DEFAULT_OPTIONS is None:
             _DEFAULT_OPTIONS = SolveOptions()
         return _DEFAULT_OPTIONS
+    try:
+        key = (*options.items(), *map(type, options.values()))
+        cached = _OPTIONS_CACHE.get(key)
+    except TypeError:  # an unhashable value: validated (and refused) below, never cached
+        key = cached = None
+    if cached is not None:
+        return cached
     unknown = set(options) - set(SolveOptions.__dataclass_fields__)
     if unknown:
         raise TypeError(f"unknown solver option(s): {sorted(unknown)}")
-    return SolveOptions(**options)
+    opts = SolveOptions(**options)
+    if key is not None:
+        if len(_OPTIONS_CACHE) >= _OPTIONS_CACHE_MAX:
+            _OPTIONS_CACHE.clear()
+        _OPTIONS_CACHE[key] = opts
+    return opts
 
 
 def validate_poses(Ts) -> np.ndarray:
@@ -451,8 +469,12 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
             return _fail(IKStatus.INVALID_INPUT, str(exc), backend, search)
     qp = None
     if q_prev is not None:
-        qp, why = _real_array(q_prev, "q_prev", (7,))
-        if why or not np.all(np.isfinite(qp)):
+        if type(q_prev) is np.ndarray and q_prev.dtype == np.float64 and q_prev.shape == (7,):
+            qp, why = q_prev.copy(), None  # the common case skips _real_array's conversions
+        else:
+            qp, why = _real_array(q_prev, "q_prev", (7,))
+        # (math.isfinite over a list: numpy's isfinite + all was 3 us of a solve here)
+        if why or not all(map(math.isfinite, qp.tolist())):
             return _fail(IKStatus.INVALID_INPUT, why or "q_prev must be 7 finite joint angles", backend, search)
     if lower_rad is not None or upper_rad is not None:
         why = _check_limits(lower_rad, upper_rad)
