@@ -11,6 +11,7 @@ from armangle_ik_ros.kinematics import (
     ALL_CONFIGS,
     ArmModel,
     IKStatus,
+    _fast,
     config_of,
     feasible_arm_angles,
     forward_kinematics,
@@ -427,8 +428,9 @@ def test_options_are_checked_on_every_call_and_kept_by_value(backend):
 
 
 def test_q_prev_in_any_layout_gives_the_same_answer(backend):
-    """q_prev as a contiguous float64 array (the fast path), a strided view, a list or float32 values:
-    one answer, and the caller's array is not changed."""
+    """q_prev as a contiguous float64 array, a strided or read-only one (all three on solve()'s float64 path),
+    a list or a (1, 7) array: one answer, the caller's array not changed, and no new compiled signature of the
+    kernel (the float64 path hands it a contiguous, writable copy)."""
     arm = arm_of("iiwa14")
     q = np.array([0.2, 0.6, -0.3, 1.2, 0.4, 0.9, -0.5])
     T = forward_kinematics(arm, q + 1e-3)
@@ -437,9 +439,14 @@ def test_q_prev_in_any_layout_gives_the_same_answer(backend):
     ref = solve(arm, T, q_prev=q.copy(), backend=backend)
     assert ref.ok and np.max(np.abs(ref.q - q)) < 1e-2
     assert_solution(arm, T, ref.q)
-    for qp in (wide[::2], q.tolist(), q.reshape(1, 7)):
+    frozen = q.copy()
+    frozen.setflags(write=False)
+    n_sigs = len(_fast.solve_configs_ws.signatures) if backend == "numba" else 0
+    for qp in (wide[::2], frozen, q.tolist(), q.reshape(1, 7)):
         res = solve(arm, T, q_prev=qp, backend=backend)
         assert res.ok and np.array_equal(res.q, ref.q) and res.objective == ref.objective
+    if backend == "numba":
+        assert len(_fast.solve_configs_ws.signatures) == n_sigs
     held = q.copy()
     solve(arm, forward_kinematics(arm, q), q_prev=held, backend=backend)
     assert np.array_equal(held, q)

@@ -182,7 +182,8 @@ _DEFAULT_OPTIONS = None
 # Validated options by their (name, value) items and the values' types: building and checking a SolveOptions
 # took ~10 us here, a fifth of a solve, for every call that passes an option (e.g. search="global"). The
 # types are part of the key because True and 1 hash alike but only 1 is a valid weight; keyword order is
-# too (another order is another entry). Never handed out, so never mutated.
+# too (another order is another entry). -0.0 and 0.0 share an entry (only a zero objective's sign can
+# differ). Never handed out, so never mutated.
 _OPTIONS_CACHE: dict = {}
 _OPTIONS_CACHE_MAX = 64
 
@@ -196,7 +197,7 @@ def _options(options) -> SolveOptions:
     try:
         key = (*options.items(), *map(type, options.values()))
         cached = _OPTIONS_CACHE.get(key)
-    except TypeError:  # an unhashable value: validated (and refused) below, never cached
+    except Exception:  # noqa: BLE001 -- unhashable (or its hash or == raises): validated below, not cached
         key = cached = None
     if cached is not None:
         return cached
@@ -470,7 +471,9 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     qp = None
     if q_prev is not None:
         if type(q_prev) is np.ndarray and q_prev.dtype == np.float64 and q_prev.shape == (7,):
-            qp, why = q_prev.copy(), None  # the common case skips _real_array's conversions
+            # the common case skips _real_array's conversions; the copy is C-contiguous and writable as the
+            # kernel's compiled signature is (a strided or read-only array would compile another one)
+            qp, why = q_prev.copy(), None
         else:
             qp, why = _real_array(q_prev, "q_prev", (7,))
         # (math.isfinite over a list: numpy's isfinite + all was 3 us of a solve here)
