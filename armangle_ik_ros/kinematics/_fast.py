@@ -1532,10 +1532,11 @@ if AVAILABLE:
     _POOL_F = 3 * 7 + 2 * N_CAND + 32 + 2 + 5 * POOL + 14 * POOL + 20 + 4 * 7
     _POOL_I = N_CAND + 2 + 2 * POOL
     _POOL_B = 2
+    N_OUT = 10  # out_info's length (solver.N_INFO): the per-configuration rerun's own copy
     WORK_F = 84 + 2 + 8 * ARC_CAP * 17 + 2 * ARC_CAP + 2 * ARC_CAP + 2 * N_SPEC + 7 + 126 + 2 * MAX_ROOTS \
-        + N_CUTS + 4 * N_CUTS + 2 * ARC_CAP + 14 * ARC_CAP + _POOL_F
+        + N_CUTS + 4 * N_CUTS + 2 * ARC_CAP + 14 * ARC_CAP + _POOL_F + 7 + N_OUT
     WORK_I = 8 * ARC_CAP * 2 + 2 * ARC_CAP + 2 + 2 * MAX_ROOTS + 2 * N_CUTS + 2 + 2 * ARC_CAP + 2 + _POOL_I
-    WORK_B = 2 + ARC_CAP + _POOL_B
+    WORK_B = 2 + ARC_CAP + _POOL_B + 8
 
     @njit(cache=True)
     def new_work():
@@ -1551,22 +1552,10 @@ if AVAILABLE:
         solve_configs_ws(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage, q_out,
                          out_info, wf, wi, wb)
 
-    @njit(cache=True, nogil=True)
-    def solve_configs_ws(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage,
-                         q_out, out_info, wf, wi, wb):
-        """One pose over the configurations (C, 3) (C <= 8) flagged in use_stage (C,): the best verified
-        solution.
-
-        opts[7] selects the search: 0 global (branch and bound over monotone pieces, every local minimum),
-        1 interval (Algorithm 1 per arc, arcs pruned by a closed-form lower bound). Ties go to the lower
-        configuration index. Writes q_out (7,) and out_info = (config index or -1, total, psi, position
-        error m, angle error rad, singular-fallback flags, feasible arcs, candidates that failed the check).
-        wf, wi, wb: work buffers (new_work()); what they hold before the call does not change the answer (the
-        counters and flags that were zero-initialised are reset here and in _global_configs; the one stale
-        read, q_prev's arm angle on an elbow branch this pose never computed, is never used)."""
-        C = configs.shape[0]
-        if C > 8 or wf.shape[0] < WORK_F or wi.shape[0] < WORK_I or wb.shape[0] < WORK_B:
-            raise ValueError("solve_configs_ws: at most 8 configurations, and work buffers from new_work()")
+    @njit(cache=True, inline="always")
+    def _carve(wf, wi, wb, C):
+        """solve_configs_ws' work arrays as views of the buffers (inlined: the views take the caller's
+        reference-counting mode)."""
         cap = C * ARC_CAP
         of = 0
         K = wf[of:of + 84].reshape((2, 14, 3))
@@ -1629,60 +1618,114 @@ if AVAILABLE:
         done = wb[0:2]
         ok = wb[2:2 + ARC_CAP]
         ob = 2 + ARC_CAP
-        done[:] = False
-        n_pieces[:] = 0
-        n_cut[:] = 0
-        n_end[:] = 0
         pool_f = wf[of:of + _POOL_F]
         pool_i = wi[oi:oi + _POOL_I]
         pool_b = wb[ob:ob + _POOL_B]
-        beta, gamma = opts[1], opts[2]
-        out_info[7] = 0
+        of += _POOL_F
+        q1 = wf[of:of + 7]
+        info1 = wf[of + 7:of + 7 + N_OUT]
+        one = wb[ob + _POOL_B:ob + _POOL_B + 8]
+        return (K, t4, arc_lo, arc_hi, arc_lb, arc_qa, arc_qb, tmp_lo, tmp_hi, bounds, spec, qi, buf, roots, seams,
+                cut_x, cut_fd, end_x, end_q, arc_cfg, arc_fl, masks, n_pieces, tags, cut_j, n_cut, end_f, n_end, done,
+                ok, pool_f, pool_i, pool_b, q1, info1, one)
+
+    @njit(cache=True, nogil=True)
+    def solve_configs_ws(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage,
+                         q_out, out_info, wf, wi, wb):
+        """One pose over the configurations (C, 3) (C <= 8) flagged in use_stage (C,): the best verified
+        solution.
+
+        opts[7] selects the search: 0 global (branch and bound over monotone pieces, every local minimum),
+        1 interval (Algorithm 1 per arc, arcs pruned by a closed-form lower bound). Ties go to the lower
+        configuration index. Writes q_out (7,) and out_info = (config index or -1, total, psi, position
+        error m, angle error rad, singular-fallback flags, feasible arcs, candidates that failed the check).
+        wf, wi, wb: work buffers (new_work()); what they hold before the call does not change the answer (the
+        counters and flags that were zero-initialised are reset here and in _global_configs; the one stale
+        read, q_prev's arm angle on an elbow branch this pose never computed, is never used)."""
+        C = configs.shape[0]
+        if C > 8 or wf.shape[0] < WORK_F or wi.shape[0] < WORK_I or wb.shape[0] < WORK_B:
+            raise ValueError("solve_configs_ws: at most 8 configurations, and work buffers from new_work()")
         if opts[7] == 1:
-            n_all = _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4,
-                                done, arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
-                                masks, n_pieces, spec, qi, buf, roots, tags, ok, seams, cut_x, cut_fd, cut_j, n_cut,
-                                end_x, end_q, end_f, n_end)
-            out_info[6] = n_all
-            _interval_configs(T, K, t4, spec, configs, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
-                              arc_lo, arc_hi, arc_cfg, arc_lb, n_all, q_out, out_info)
+            _interval_ws(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage, q_out,
+                         out_info, wf, wi, wb)
         else:
-            _branch_stage(T, geom, lo, hi, configs, use_stage, K, t4, done, bounds, masks, n_pieces, spec, qi, buf,
-                          roots, tags, cut_x, cut_fd, cut_j, n_cut)
-            dom = (tmp_lo, tmp_hi, bounds, masks, n_pieces, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
-                   end_f, n_end)
-            _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
-                            arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info, pool_f,
-                            pool_i, pool_b)
-            if out_info[7] > 0 and np.count_nonzero(use_stage) > 1:
-                # A candidate failed the FK check, and its value had pruned pieces of other configurations (or
-                # left their arcs unbuilt): each configuration again on its own, the best verified answer wins
-                # (ties: the lower index). Never on random poses at the default tolerances (0 of 9,000, near
-                # t2 = 0 / t6 = 0 included); at pos_tol_m = 2e-16 it changed 61 of 300 answers.
-                one = np.zeros(C, dtype=np.bool_)
-                q1 = np.empty(7)
-                info1 = np.zeros(out_info.shape[0])
-                for ic in range(C):
-                    if not use_stage[ic]:
-                        continue
-                    one[:] = False
-                    one[ic] = True
-                    info1[:] = 0.0
-                    _global_configs(T, K, t4, spec, configs, one, lo, hi, mid, half, qprev, has_prev, d, alpha,
-                                    opts, arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q1, info1,
-                                    pool_f, pool_i, pool_b)
-                    out_info[7] += info1[7]
-                    if info1[0] >= 0 and (out_info[0] < 0 or info1[1] < out_info[1]
-                                          or (info1[1] == out_info[1] and info1[0] < out_info[0])):
-                        _put(q_out, q1)
-                        out_info[0] = info1[0]
-                        out_info[1] = info1[1]
-                        out_info[2] = info1[2]
-                        out_info[5] = info1[5]
+            _global_ws(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage, q_out,
+                       out_info, wf, wi, wb)
         if out_info[0] >= 0:
             pos, ang, fro = _fk_error(d, alpha, q_out, T)
             out_info[3] = pos
             out_info[4] = ang
+
+    @njit(cache=True)
+    def _interval_ws(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage, q_out,
+                     out_info, wf, wi, wb):
+        """solve_configs_ws with search="interval" (Algorithm 1 allocates: compiled with reference counting)."""
+        C = configs.shape[0]
+        (K, t4, arc_lo, arc_hi, arc_lb, arc_qa, arc_qb, tmp_lo, tmp_hi, bounds, spec, qi, buf, roots, seams, cut_x,
+         cut_fd, end_x, end_q, arc_cfg, arc_fl, masks, n_pieces, tags, cut_j, n_cut, end_f, n_end, done, ok, pool_f,
+         pool_i, pool_b, q1, info1, one) = _carve(wf, wi, wb, C)
+        done[:] = False
+        n_pieces[:] = 0
+        n_cut[:] = 0
+        n_end[:] = 0
+        out_info[7] = 0
+        beta, gamma = opts[1], opts[2]
+        n_all = _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4,
+                            done, arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
+                            masks, n_pieces, spec, qi, buf, roots, tags, ok, seams, cut_x, cut_fd, cut_j, n_cut,
+                            end_x, end_q, end_f, n_end)
+        out_info[6] = n_all
+        _interval_configs(T, K, t4, spec, configs, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+                          arc_lo, arc_hi, arc_cfg, arc_lb, n_all, q_out, out_info)
+
+    @njit(cache=True, **NO_RC)
+    def _global_ws(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage, q_out,
+                   out_info, wf, wi, wb):
+        """solve_configs_ws with the global search: nothing here allocates, so it is compiled without reference
+        counting (the ~55 views of the buffers and the arrays handed on cost no atomic increments: an empty
+        call took 3.8 us, ~1.3 us of it numba's dispatch)."""
+        C = configs.shape[0]
+        (K, t4, arc_lo, arc_hi, arc_lb, arc_qa, arc_qb, tmp_lo, tmp_hi, bounds, spec, qi, buf, roots, seams, cut_x,
+         cut_fd, end_x, end_q, arc_cfg, arc_fl, masks, n_pieces, tags, cut_j, n_cut, end_f, n_end, done, ok, pool_f,
+         pool_i, pool_b, q1, info1, one) = _carve(wf, wi, wb, C)
+        done[:] = False
+        n_pieces[:] = 0
+        n_cut[:] = 0
+        n_end[:] = 0
+        out_info[7] = 0
+        _branch_stage(T, geom, lo, hi, configs, use_stage, K, t4, done, bounds, masks, n_pieces, spec, qi, buf,
+                      roots, tags, cut_x, cut_fd, cut_j, n_cut)
+        dom = (tmp_lo, tmp_hi, bounds, masks, n_pieces, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
+               end_f, n_end)
+        _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+                        arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info, pool_f,
+                        pool_i, pool_b)
+        n_used = 0
+        for ic in range(C):
+            n_used += use_stage[ic]
+        if out_info[7] > 0 and n_used > 1:
+            # A candidate failed the FK check, and its value had pruned pieces of other configurations (or
+            # left their arcs unbuilt): each configuration again on its own, the best verified answer wins
+            # (ties: the lower index). Never on random poses at the default tolerances (0 of 9,000, near
+            # t2 = 0 / t6 = 0 included); at pos_tol_m = 2e-16 it changed 61 of 300 answers.
+            use_one = one[:C]
+            for ic in range(C):
+                if not use_stage[ic]:
+                    continue
+                use_one[:] = False
+                use_one[ic] = True
+                info1[:] = 0.0
+                _global_configs(T, K, t4, spec, configs, use_one, lo, hi, mid, half, qprev, has_prev, d, alpha,
+                                opts, arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q1, info1,
+                                pool_f, pool_i, pool_b)
+                out_info[7] += info1[7]
+                if info1[0] >= 0 and (out_info[0] < 0 or info1[1] < out_info[1]
+                                      or (info1[1] == out_info[1] and info1[0] < out_info[0])):
+                    _put(q_out, q1)
+                    out_info[0] = info1[0]
+                    out_info[1] = info1[1]
+                    out_info[2] = info1[2]
+                    out_info[5] = info1[5]
 
     @njit(cache=True)
     def _interval_configs(T, K, t4, spec, configs, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
@@ -1798,7 +1841,7 @@ if AVAILABLE:
             n_pool += 1
         return ub, n_cand, n_pool, n_eval
 
-    @njit(cache=True)
+    @njit(cache=True, **NO_RC)
     def _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
                         arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info, wf, wi, wb):
         """Branch and bound over all configurations (see _global_core); its work arrays are carved from wf, wi,
