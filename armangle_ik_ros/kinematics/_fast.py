@@ -1554,8 +1554,8 @@ if AVAILABLE:
 
     @njit(cache=True, inline="always")
     def _carve(wf, wi, wb, C):
-        """solve_configs_ws' work arrays as views of the buffers (inlined: the views take the caller's
-        reference-counting mode)."""
+        """solve_configs_ws' work arrays as views of the buffers, its branch flags and counts reset (inlined:
+        the views take the caller's reference-counting mode)."""
         cap = C * ARC_CAP
         of = 0
         K = wf[of:of + 84].reshape((2, 14, 3))
@@ -1625,6 +1625,10 @@ if AVAILABLE:
         q1 = wf[of:of + 7]
         info1 = wf[of + 7:of + 7 + N_OUT]
         one = wb[ob + _POOL_B:ob + _POOL_B + 8]
+        done[:] = False  # the counters and flags a solve reads before it writes them
+        n_pieces[:] = 0
+        n_cut[:] = 0
+        n_end[:] = 0
         return (K, t4, arc_lo, arc_hi, arc_lb, arc_qa, arc_qb, tmp_lo, tmp_hi, bounds, spec, qi, buf, roots, seams,
                 cut_x, cut_fd, end_x, end_q, arc_cfg, arc_fl, masks, n_pieces, tags, cut_j, n_cut, end_f, n_end, done,
                 ok, pool_f, pool_i, pool_b, q1, info1, one)
@@ -1664,10 +1668,6 @@ if AVAILABLE:
         (K, t4, arc_lo, arc_hi, arc_lb, arc_qa, arc_qb, tmp_lo, tmp_hi, bounds, spec, qi, buf, roots, seams, cut_x,
          cut_fd, end_x, end_q, arc_cfg, arc_fl, masks, n_pieces, tags, cut_j, n_cut, end_f, n_end, done, ok, pool_f,
          pool_i, pool_b, q1, info1, one) = _carve(wf, wi, wb, C)
-        done[:] = False
-        n_pieces[:] = 0
-        n_cut[:] = 0
-        n_end[:] = 0
         out_info[7] = 0
         beta, gamma = opts[1], opts[2]
         n_all = _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4,
@@ -1688,10 +1688,6 @@ if AVAILABLE:
         (K, t4, arc_lo, arc_hi, arc_lb, arc_qa, arc_qb, tmp_lo, tmp_hi, bounds, spec, qi, buf, roots, seams, cut_x,
          cut_fd, end_x, end_q, arc_cfg, arc_fl, masks, n_pieces, tags, cut_j, n_cut, end_f, n_end, done, ok, pool_f,
          pool_i, pool_b, q1, info1, one) = _carve(wf, wi, wb, C)
-        done[:] = False
-        n_pieces[:] = 0
-        n_cut[:] = 0
-        n_end[:] = 0
         out_info[7] = 0
         _branch_stage(T, geom, lo, hi, configs, use_stage, K, t4, done, bounds, masks, n_pieces, spec, qi, buf,
                       roots, tags, cut_x, cut_fd, cut_j, n_cut)
