@@ -1528,7 +1528,8 @@ if AVAILABLE:
 
     # The work arrays of one solve, carved from three flat buffers (float64, int64, bool) that a caller can
     # keep between solves: ~55 small allocations and frees were ~3 us of a ~40 us solve (an empty solve_configs
-    # took 3.2 us here). Sizes for up to 8 configurations; _global_configs' part follows solve_configs' own.
+    # took 3.2 us here). Sizes for up to 8 configurations; _global_configs' part follows solve_configs' own,
+    # then the per-configuration rerun's q (7), out_info (N_OUT) and configuration flags (8).
     _POOL_F = 3 * 7 + 2 * N_CAND + 32 + 2 + 5 * POOL + 14 * POOL + 20 + 4 * 7
     _POOL_I = N_CAND + 2 + 2 * POOL
     _POOL_B = 2
@@ -1644,7 +1645,7 @@ if AVAILABLE:
         configuration index. Writes q_out (7,) and out_info = (config index or -1, total, psi, position
         error m, angle error rad, singular-fallback flags, feasible arcs, candidates that failed the check).
         wf, wi, wb: work buffers (new_work()); what they hold before the call does not change the answer (the
-        counters and flags that were zero-initialised are reset here and in _global_configs; the one stale
+        counters and flags that were zero-initialised are reset in _carve and _global_configs; the one stale
         read, q_prev's arm angle on an elbow branch this pose never computed, is never used)."""
         C = configs.shape[0]
         if C > 8 or wf.shape[0] < WORK_F or wi.shape[0] < WORK_I or wb.shape[0] < WORK_B:
