@@ -60,11 +60,12 @@ SLCAN_SIM = "armangle-ik-mrj-sim --slcan-link /tmp/mrj0 &"
 SLCAN_NODE = ("ik_node --ros-args -p can.interface:=slcan -p can.channel:=/tmp/mrj0 -p simulator.enabled:=false "
               "-p auto_enable:=true")
 MAKE_DEMO, MAKE_TEST = "make demo", "make test"
+ACTIVATE = "make venv && source .venv/bin/activate"
 
-RUN_HERE = {SOLVE, SOLVE_JSON, DOMAIN, URDF, REPRODUCE, SEND_POSE, SEND_PATH, SLCAN_SIM, SLCAN_NODE, MAKE_DEMO}
+RUN_HERE = {SOLVE, SOLVE_JSON, DOMAIN, URDF, REPRODUCE, SEND_POSE, SEND_PATH, SLCAN_SIM, SLCAN_NODE, MAKE_DEMO,
+            ACTIVATE}
 COVERED_ELSEWHERE = {
     MAKE_TEST: "this suite is what it runs",
-    "source .venv/bin/activate": "_env() puts this environment's bin first on PATH, as activating it does",
     "ros2 launch armangle_ik_ros armangle_ik.launch.py rviz:=true [params_file:=my.yaml] [namespace:=left_arm]":
         "launch is not on PyPI: test_colcon_layout reads the installed launch file through a stand-in",
     "sudo apt install python3-colcon-common-extensions python3-rosdep": "a ROS 2 apt machine (Ubuntu 24.04)",
@@ -104,6 +105,19 @@ def test_python_examples(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.splitlines() == ["OK (1, 1, 1) True", "True (1, 1, 1) (1000, 7) 20% of v_max*dt"]
+
+
+def test_activate_line_puts_the_commands_on_path(tmp_path):
+    """The README's first shell line, as a new user types it in the clone, with no venv on PATH: make venv
+    (building .venv on a first run, a no-op once make test built it) and activation give armangle-ik. (In a
+    fresh clone without that line, `source .venv/bin/activate` fails: there is no .venv before a make.)"""
+    env = _env()
+    env["PATH"] = os.pathsep.join(p for p in env["PATH"].split(os.pathsep) if Path(p) != BIN)
+    env.pop("VIRTUAL_ENV", None)
+    out = subprocess.run(["bash", "-c", f"{ACTIVATE} && cd {tmp_path} && command -v armangle-ik && {SOLVE}"],
+                         cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert str(REPO / ".venv" / "bin" / "armangle-ik") in out.stdout and "status   OK" in out.stdout
 
 
 def test_solver_cli_examples(tmp_path):
