@@ -1205,10 +1205,12 @@ if AVAILABLE:
         return (beta + gamma) * math.sqrt(diag)
 
     @njit(cache=True, **NO_RC)
-    def _box_bound(qa, qb, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma):
+    def _box_bound(qa, qb, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub):
         """Lower bound of the objective on a piece where every joint is monotone: each joint within the range
         of its two end values (at a singular end, the one-sided limits: see _global_configs). ihalf: 1 / the
-        half ranges (the bounds multiply by them; computed once per solve instead of 21 divisions a call)."""
+        half ranges (the bounds multiply by them; computed once per solve instead of 21 divisions a call).
+        ub: the best value found; where the box alone already prunes the piece, the tangent bounds (which only
+        raise it) are skipped."""
         acc = 0.0
         dacc = 0.0
         # per end: |x|^2 and |x - x_prev|^2 (x normalized joints), for the tangent bounds below
@@ -1232,6 +1234,8 @@ if AVAILABLE:
                 nda2 += da * da
                 ndb2 += db * db
         lb = _norm_bound(acc, dacc, has_prev, beta, gamma)
+        if _safe_bound(lb) >= ub - PRUNE_TOL:
+            return _safe_bound(lb)  # pruned as it is (ub only falls)
         # Tangent bounds at both ends: f is convex in x (a sum of norms), and x(psi) - x(end) lies in the
         # box of the end-to-end changes (each joint monotone), so f >= f(end) + min over the box of the
         # gradient's inner product with it.
@@ -2047,7 +2051,7 @@ if AVAILABLE:
                     _put(P_qb[slot], qs)
                     P_da[slot] = np.nan
                     P_db[slot] = np.nan
-                    P_lb[slot] = _box_bound(qm, qs, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma)
+                    P_lb[slot] = _box_bound(qm, qs, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
                     if P_kind[slot] == 2:
                         P_lb[slot] = lbk
                     _put(qm, q)
@@ -2080,11 +2084,11 @@ if AVAILABLE:
                 _put(P_qb[r], P_qb[k])
                 P_da[r] = np.nan
                 P_db[r] = P_db[k]
-                P_lb[r] = _box_bound(q, P_qb[r], lo, hi, mid, ihalf, qprev, has_prev, beta, gamma)
+                P_lb[r] = _box_bound(q, P_qb[r], lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
                 P_b[k] = m
                 _put(P_qb[k], q)
                 P_db[k] = np.nan
-                P_lb[k] = _box_bound(P_qa[k], q, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma)
+                P_lb[k] = _box_bound(P_qa[k], q, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
                 if P_kind[k] == 2:  # not monotone: the children keep the parent's (valid) bound
                     P_lb[k] = lbk
                     P_lb[r] = lbk
