@@ -313,7 +313,7 @@ if AVAILABLE:
 
     @njit(cache=True, inline="always")
     def _add_roots(A, B, C, roots, m):
-        R = math.hypot(A, B)
+        R = math.sqrt(A * A + B * B)  # (libm's hypot guards over/underflow that O(1) coefficients never reach)
         if R > ROOT_TOL:
             x = -C / R
             if abs(x) <= 1.0:
@@ -331,7 +331,7 @@ if AVAILABLE:
         for jj in range(2):
             row = COSINE_ROWS[jj, 1]
             ka, kb, kc = K[row, 0], K[row, 1], K[row, 2]
-            R = math.hypot(ka, kb)
+            R = math.sqrt(ka * ka + kb * kb)
             if R > ROOT_TOL:
                 peak = math.atan2(ka, kb)
                 if abs(abs(kc + R) - 1.0) <= TOUCH_TOL:
@@ -398,7 +398,7 @@ if AVAILABLE:
             row = COSINE_ROWS[jj, 1]
             # one sinusoid cos t = ka sin + kb cos + kc, up to four levels z (the windows of lambda = +-1;
             # limits symmetric about 0 give the same two twice: solved once)
-            R = math.hypot(K[row, 0], K[row, 1])
+            R = math.sqrt(K[row, 0] * K[row, 0] + K[row, 1] * K[row, 1])
             if R <= ROOT_TOL:
                 continue
             phi = math.atan2(K[row, 1], K[row, 0])
@@ -683,7 +683,7 @@ if AVAILABLE:
         for e in range(2):
             row = COSINE_ROWS[e, 1]
             ka, kb, kc = K[row, 0], K[row, 1], K[row, 2]
-            R = math.hypot(ka, kb)
+            R = math.sqrt(ka * ka + kb * kb)
             peak = math.atan2(ka, kb)
             o = 40 + 4 * e
             spec[o] = peak
