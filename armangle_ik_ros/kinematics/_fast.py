@@ -58,6 +58,8 @@ else:
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
+HALF_PI = 0.5 * math.pi
+COS_HALF_PI = math.cos(HALF_PI)  # 6.1e-17, what math.cos gives there
 SEAM_SIGN_RAD = 1e-6           # a tangent joint this near +-pi sits at a seam: its sign is the one the arc continues
 MAX_ROOTS = 32
 N_CUTS = 12                    # seam cuts: 8 +-pi crossings of tangent joints, 4 touching points of t2 / t6
@@ -581,7 +583,14 @@ if AVAILABLE:
         t20, t21, t22, t23 = 0.0, 0.0, 1.0, 0.0
         for j in range(7):
             ct, st = math.cos(q[j]), math.sin(q[j])
-            ca, sa = math.cos(alpha[j]), math.sin(alpha[j])
+            a = alpha[j]
+            # an SRS arm's alphas are +-pi/2 and 0: libm's cos / sin of them as constants (same bits)
+            if a == HALF_PI or a == -HALF_PI:
+                ca, sa = COS_HALF_PI, math.copysign(1.0, a)
+            elif a == 0.0:
+                ca, sa = 1.0, 0.0
+            else:
+                ca, sa = math.cos(a), math.sin(a)
             dj = d[j]
             t00, t01, t02, t03 = (t00 * ct + t01 * st, -t00 * st * ca + t01 * ct * ca + t02 * sa,
                                   t00 * st * sa - t01 * ct * sa + t02 * ca, t02 * dj + t03)
