@@ -218,6 +218,59 @@ def test_fast_atan2_is_libm_to_a_few_ulp():
             assert (g == w and math.copysign(1, g) == math.copysign(1, w)) or (g != g and w != w), (a, b, g, w)
 
 
+def _box_pieces(arm, rng, n):
+    """n random monotone-piece boxes (qa, qb) within iiwa14's limits."""
+    for _ in range(n):
+        qa = rng.uniform(arm.lower_rad, arm.upper_rad)
+        yield qa, np.clip(qa + rng.normal(scale=0.2, size=7), arm.lower_rad, arm.upper_rad)
+
+
+def test_box_bound_without_q_prev_is_the_exact_minimum_over_the_box():
+    """Without q_prev the objective is one norm, whose least value over a box is the distance to the box
+    (per joint): _box_bound returns that (lowered by its rounding margin) for any ub, checked against 4,000
+    points drawn in each box and the box's nearest point to the middle (where it is attained)."""
+    arm = ArmModel.preset("iiwa14")
+    rng = np.random.default_rng(12)
+    lo, hi, mid, half = arm.lower_rad, arm.upper_rad, arm.mid_rad, arm.half_range_rad
+    for qa, qb in _box_pieces(arm, rng, 200):
+        got = {_fast._box_bound(qa, qb, lo, hi, mid, 1.0 / half, np.zeros(7), False, 0.5, 1.0, ub)
+               for ub in (math.inf, -math.inf, 0.3, 1.0)}
+        assert len(got) == 1
+        bound = got.pop()
+        X = rng.uniform(np.minimum(qa, qb), np.maximum(qa, qb), size=(4000, 7))
+        nearest = np.clip(mid, np.minimum(qa, qb), np.maximum(qa, qb))
+        f = 0.5 * np.linalg.norm((np.vstack([X, nearest]) - mid) / half, axis=1)
+        assert bound <= f.min()
+        assert f[-1] - bound <= 1e-9 * f[-1] + 2e-12
+
+
+def test_box_bound_skips_the_tangent_bounds_only_where_the_box_prunes():
+    """With q_prev, _box_bound(.., ub) may stop at the box bound only where that already prunes the piece
+    (>= ub - PRUNE_TOL): the prune decision is that of the full bound for every ub, and a piece that is kept
+    gets the full bound, bit for bit. ub is drawn around both bounds, where a wrong threshold would show."""
+    arm = ArmModel.preset("iiwa14")
+    rng = np.random.default_rng(11)
+    lo, hi, mid = arm.lower_rad, arm.upper_rad, arm.mid_rad
+    ihalf = 1.0 / arm.half_range_rad
+    tol = _fast.PRUNE_TOL
+    n_skipped = n_kept = 0
+    for qa, qb in _box_pieces(arm, rng, 400):
+        qprev = rng.uniform(lo, hi)
+        full = _fast._box_bound(qa, qb, lo, hi, mid, ihalf, qprev, True, 0.5, 1.0, math.inf)
+        box = _fast._box_bound(qa, qb, lo, hi, mid, ihalf, qprev, True, 0.5, 1.0, -math.inf)
+        assert box <= full
+        for ub in (box, box + 0.5 * tol, box + 2 * tol, full, full + 0.5 * tol, full + 2 * tol,
+                   0.5 * (box + full), rng.uniform(0.0, 2.0)):
+            got = _fast._box_bound(qa, qb, lo, hi, mid, ihalf, qprev, True, 0.5, 1.0, ub)
+            assert (got >= ub - tol) == (full >= ub - tol), (qa, qb, ub, got, full)
+            if got < ub - tol:
+                assert got == full
+                n_kept += 1
+            else:
+                n_skipped += got != full
+    assert n_skipped > 0 and n_kept > 0  # both paths ran, and the tangent bounds raised some pieces
+
+
 @pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"])
 def test_config_bound_is_below_the_objective_at_every_arm_angle(name):
     """The global search skips a configuration whose whole-circle bound cannot beat the best value found, so

@@ -1218,8 +1218,11 @@ if AVAILABLE:
         """Lower bound of the objective on a piece where every joint is monotone: each joint within the range
         of its two end values (at a singular end, the one-sided limits: see _global_configs). ihalf: 1 / the
         half ranges (the bounds multiply by them; computed once per solve instead of 21 divisions a call).
-        ub: the best value found; where the box alone already prunes the piece, the tangent bounds (which only
-        raise it) are skipped."""
+        With q_prev (gamma > 0) the two norms' box minima are taken apart, and the tangent bounds at the
+        ends can raise that; they are skipped where the box alone already prunes the piece (ub: the best
+        value found, which only falls). Without, the box bound is already the exact minimum of the one norm
+        over the box (the distance to it is separable per joint), which no tangent bound can exceed."""
+        use_prev = has_prev and gamma != 0.0
         acc = 0.0
         dacc = 0.0
         # per end: |x|^2 and |x - x_prev|^2 (x normalized joints), for the tangent bounds below
@@ -1232,23 +1235,23 @@ if AVAILABLE:
             tmax = max(qa[j], qb[j])
             ih = ihalf[j]
             acc += _gap2(tmin, tmax, mid[j], ih)
-            xa = (qa[j] - mid[j]) * ih
-            xb = (qb[j] - mid[j]) * ih
-            na2 += xa * xa
-            nb2 += xb * xb
             if has_prev:
                 dacc += _gap2(tmin, tmax, qprev[j], ih)
+            if use_prev:
+                xa = (qa[j] - mid[j]) * ih
+                xb = (qb[j] - mid[j]) * ih
+                na2 += xa * xa
+                nb2 += xb * xb
                 da = (qa[j] - qprev[j]) * ih
                 db = (qb[j] - qprev[j]) * ih
                 nda2 += da * da
                 ndb2 += db * db
         lb = _norm_bound(acc, dacc, has_prev, beta, gamma)
-        if _safe_bound(lb) >= ub - PRUNE_TOL:
-            return _safe_bound(lb)  # pruned as it is (ub only falls)
+        if not use_prev or _safe_bound(lb) >= ub - PRUNE_TOL:
+            return _safe_bound(lb)
         # Tangent bounds at both ends: f is convex in x (a sum of norms), and x(psi) - x(end) lies in the
         # box of the end-to-end changes (each joint monotone), so f >= f(end) + min over the box of the
         # gradient's inner product with it.
-        use_prev = has_prev and gamma != 0.0
         for end in range(2):
             qe = qa if end == 0 else qb
             sgn = 1.0 if end == 0 else -1.0
