@@ -2108,22 +2108,24 @@ if AVAILABLE:
             # a leaf: a local minimum inside where f' goes from - to +
             P_kind[k] = -1
             P_lb[k] = np.inf
+            # f' at an end only while the other end still allows f'(a) < 0 < f'(b) (a known f'(b) <= 0 needs no
+            # f'(a), an f'(a) >= 0 no f'(b)); an end left unevaluated is evaluated by its neighbour if needed
             da = P_da[k]
-            if da != da:
+            db = P_db[k]
+            if da != da and not db <= 0.0:
                 n_deriv += 1
                 da = _fprime(K[bb], t4[bb], l2, l6, a, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, qm, dq,
                              P_qa[k], True)
-            db = P_db[k]
-            if db != db:
+            if db != db and da < 0.0:
                 n_deriv += 1
                 db = _fprime(K[bb], t4[bb], l2, l6, b, lo, hi, mid, half, beta, gamma, qprev, has_prev, -1.0, qm,
                              dq, P_qb[k], True)
             # neighbours share ends: hand the derivatives on
             for i in range(n_pool):
                 if P_kind[i] == 1 and P_ic[i] == ic:
-                    if P_a[i] == b:
+                    if P_a[i] == b and db == db:
                         P_da[i] = db
-                    elif P_b[i] == a:
+                    elif P_b[i] == a and da == da:
                         P_db[i] = da
             if da < 0.0 and db > 0.0:
                 x, n_it = _refine(K[bb], t4[bb], l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev,
