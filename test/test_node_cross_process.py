@@ -54,7 +54,7 @@ def test_pose_from_another_process_reaches_joint_states(tmp_path):
                                 cwd=REPO, env=_env(), capture_output=True, text=True, timeout=60)
         assert sender.returncode == 0, sender.stdout + sender.stderr
         assert wait_for(lambda: client.n_targets() > 0, 20.0), \
-            "no joint_target; node log:\n" + log_path.read_text()[-3000:]
+            "no joint_target; send-pose said: " + sender.stdout + "; node log:\n" + log_path.read_text()[-3000:]
         q_cmd = np.array(client.targets[-1].position)
         assert np.linalg.norm(forward_kinematics(arm, q_cmd)[:3, 3] - T_goal[:3, 3]) <= 1e-9
 

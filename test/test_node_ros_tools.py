@@ -10,6 +10,7 @@ import pytest
 pytest.importorskip("rclpy")
 from builtin_interfaces.msg import Time
 
+from armangle_ik_ros.cli import ros_tools
 from armangle_ik_ros.cli.ros_tools import add_ros_subcommands, circle_poses, pose_from_args
 from armangle_ik_ros.kinematics.rotations import quat_to_matrix, rpy_to_matrix
 from armangle_ik_ros.node.conversions import path_message, path_to_arrays
@@ -56,3 +57,29 @@ def test_send_path_circles_and_stamps():
         circle_poses("eq54", 10, radius_m=-1.0)
     with pytest.raises(SystemExit):
         p.parse_args(["send-path", "--circle", "eq99"])
+
+
+def test_publishing_waits_for_the_match_to_settle(monkeypatch):
+    """wait_for_subscriber returns only MATCH_SETTLE_S after the publisher first sees a subscriber (the
+    subscriber may not have matched the publisher yet, and a best-effort reader drops what comes before),
+    and False without sleeping past the timeout when none comes."""
+    clock = {"t": 0.0}
+    monkeypatch.setattr(ros_tools.time, "monotonic", lambda: clock["t"])
+    monkeypatch.setattr(ros_tools.time, "sleep", lambda dt: clock.update(t=clock["t"] + dt))
+
+    class Pub:
+        def __init__(self, match_at_s):
+            self.match_at_s = match_at_s
+
+        def get_subscription_count(self):
+            return int(clock["t"] >= self.match_at_s)
+
+    tool = ros_tools._Publisher.__new__(ros_tools._Publisher)
+    tool.pub = Pub(match_at_s=1.0)
+    assert tool.wait_for_subscriber(5.0)
+    assert clock["t"] >= 1.0 + ros_tools.MATCH_SETTLE_S - 1e-9
+    assert ros_tools.MATCH_SETTLE_S >= 0.5
+    clock["t"] = 0.0
+    tool.pub = Pub(match_at_s=10.0)
+    assert not tool.wait_for_subscriber(2.0)
+    assert 2.0 <= clock["t"] < 2.1

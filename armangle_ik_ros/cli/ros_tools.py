@@ -89,6 +89,11 @@ def pose_from_args(args) -> tuple[np.ndarray, np.ndarray]:
 
 
 LINGER_S = 0.3
+# A match the publisher sees is not yet one the subscriber sees: each side learns of the other from its own
+# discovery messages, and a sample that reaches a reader before it has matched this writer is dropped -- for
+# good where the reader is best-effort (the node's target_pose). Under load (CI, 2026-12-23) that lag lost a
+# pose; so the tools publish only once a subscriber has been matched for this long.
+MATCH_SETTLE_S = 0.5
 
 
 class _Publisher:
@@ -110,11 +115,14 @@ class _Publisher:
         return self.node.get_clock().now().to_msg()
 
     def wait_for_subscriber(self, timeout_s: float) -> bool:
+        """True once a subscriber has been matched for MATCH_SETTLE_S (within timeout_s of the start; the
+        settling may end after it); False if none came. timeout_s <= 0: do not wait at all."""
         if timeout_s <= 0:
             return True
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.pub.get_subscription_count() > 0:
+                time.sleep(MATCH_SETTLE_S)
                 return True
             time.sleep(0.05)
         return False
