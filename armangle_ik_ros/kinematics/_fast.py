@@ -314,8 +314,14 @@ if AVAILABLE:
         return f
 
     @njit(cache=True, inline="always")
+    def _amplitude(a, b):
+        """hypot(a, b) of a sinusoid's coefficients as sqrt(a a + b b): libm's hypot (2.4 % of the kernel's
+        samples) guards an over/underflow that these O(1) coefficients never reach."""
+        return math.sqrt(a * a + b * b)
+
+    @njit(cache=True, inline="always")
     def _add_roots(A, B, C, roots, m):
-        R = math.sqrt(A * A + B * B)  # (libm's hypot guards over/underflow that O(1) coefficients never reach)
+        R = _amplitude(A, B)
         if R > ROOT_TOL:
             x = -C / R
             if abs(x) <= 1.0:
@@ -333,7 +339,7 @@ if AVAILABLE:
         for jj in range(2):
             row = COSINE_ROWS[jj, 1]
             ka, kb, kc = K[row, 0], K[row, 1], K[row, 2]
-            R = math.sqrt(ka * ka + kb * kb)
+            R = _amplitude(ka, kb)
             if R > ROOT_TOL:
                 peak = math.atan2(ka, kb)
                 if abs(abs(kc + R) - 1.0) <= TOUCH_TOL:
@@ -400,7 +406,7 @@ if AVAILABLE:
             row = COSINE_ROWS[jj, 1]
             # one sinusoid cos t = ka sin + kb cos + kc, up to four levels z (the windows of lambda = +-1;
             # limits symmetric about 0 give the same two twice: solved once)
-            R = math.sqrt(K[row, 0] * K[row, 0] + K[row, 1] * K[row, 1])
+            R = _amplitude(K[row, 0], K[row, 1])
             if R <= ROOT_TOL:
                 continue
             phi = math.atan2(K[row, 1], K[row, 0])
@@ -692,7 +698,7 @@ if AVAILABLE:
         for e in range(2):
             row = COSINE_ROWS[e, 1]
             ka, kb, kc = K[row, 0], K[row, 1], K[row, 2]
-            R = math.sqrt(ka * ka + kb * kb)
+            R = _amplitude(ka, kb)
             peak = math.atan2(ka, kb)
             o = 40 + 4 * e
             spec[o] = peak
@@ -1257,21 +1263,16 @@ if AVAILABLE:
             sgn = 1.0 if end == 0 else -1.0
             nx = math.sqrt(na2 if end == 0 else nb2)
             ndx = math.sqrt(nda2 if end == 0 else ndb2)
-            if nx == 0.0 or (use_prev and ndx == 0.0):
+            if nx == 0.0 or ndx == 0.0:
                 continue
-            fe = beta * nx
             kx = beta / nx
-            kd = gamma / ndx if use_prev else 0.0
+            kd = gamma / ndx
             tb = 0.0
             for j in range(7):
-                c = kx * (qe[j] - mid[j])
-                if use_prev:
-                    c += kd * (qe[j] - qprev[j])
+                c = kx * (qe[j] - mid[j]) + kd * (qe[j] - qprev[j])
                 ih = ihalf[j]
                 tb += min(0.0, sgn * c * (qb[j] - qa[j]) * (ih * ih))
-            if use_prev:
-                fe += gamma * ndx
-            lb = max(lb, fe + tb)
+            lb = max(lb, beta * nx + gamma * ndx + tb)
         return _safe_bound(lb)
 
     @njit(cache=True, **NO_RC)
