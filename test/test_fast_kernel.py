@@ -417,3 +417,53 @@ def test_reused_work_buffers_carry_nothing_between_solves(name):
                 else:
                     n_fail += 1
     assert n_ok > 100 and n_fail > 10 and n_refused > 10  # all three kinds ran
+
+
+@pytest.mark.parametrize("name", ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"])
+def test_fprime_at_a_touching_point_is_the_one_sided_slope(name):
+    """At an arm angle where t2 (t6) touches 0 or +-pi -- a point that cuts the arc, so a piece end where the
+    leaf search reads f' -- the closed-form rates are 0 / 0 and the fallback's t3 = 0 is no joint value
+    the piece passes through: _fprime at such an end must give the slope of the objective on that side
+    (its one-sided limit), checked against slopes 2.5e-5 to 2e-4 rad inside, extrapolated to the end. Before,
+    it took the fallback's joints and rounding's rates: on the pose below f'(0+) came out +0.0037 against a
+    slope of -0.047, and the leaf search dropped the piece holding the optimum at D_LEAF = 0.2."""
+    arm = ArmModel.preset(name)
+    rng = np.random.default_rng(5)
+    geom, lo, hi, mid, half = arm.geometry_m, arm.lower_rad, arm.upper_rad, arm.mid_rad, arm.half_range_rad
+    Q0 = rng.uniform(lo, hi, size=(24, 7))
+    Q0[:12, 1] = 0.0
+    Q0[12:, 5] = 0.0
+    if name == "paper_sec7_1":  # check_optimum's pose 403 (seed 0), the case above
+        Q0[0] = [-0.292804752901358, -0.0, -2.0262865878690266, 2.134229431075163, 0.2969500450867497,
+                 0.8432330780728003, 0.6676108797021953]
+    K = np.empty((14, 3))
+    touch = np.empty(8)
+    q, dq, q_end, qh = (np.empty(7) for _ in range(4))
+    n_checked = 0
+
+    def f(l2, l6, psi):
+        _fast.joints_one(K, t4, l2, l6, psi, False, qh)
+        return 0.5 * math.sqrt(float(np.sum(((qh - mid) / half) ** 2)))
+
+    for q0 in Q0:
+        T = forward_kinematics(arm, q0)
+        for l4 in (1.0, -1.0):
+            t4 = _fast.coefficients_one(T, *geom, l4, K)
+            if not np.isfinite(t4):
+                continue
+            for psi0 in touch[:_fast._touch_points(K, touch, 0)]:
+                for l2 in (1.0, -1.0):
+                    for l6 in (1.0, -1.0):
+                        for side in (1.0, -1.0):
+                            _fast.joints_one(K, t4, l2, l6, psi0 + side * _fast.SIDE_RAD, False, q_end)
+                            got = _fast._fprime(K, t4, l2, l6, psi0, lo, hi, mid, half, 0.5, 1.0, np.zeros(7),
+                                                False, side, q, dq, q_end, True)
+                            # slopes over [h, 2h] and [h/4, h/2] inside, extrapolated to 0 (their error is
+                            # linear in the distance: f'' reaches ~600 beside a fast t1 / t3)
+                            s1, s2 = (side * (f(l2, l6, psi0 + 2 * side * h) - f(l2, l6, psi0 + side * h)) / h
+                                      for h in (1e-4, 2.5e-5))
+                            slope = s2 - (s1 - s2) / 3.0
+                            assert abs(got - slope) <= 1e-2 * max(1.0, abs(slope)), (q0.tolist(), psi0, l2, l6,
+                                                                                     side, got, slope)
+                            n_checked += 1
+    assert n_checked >= 100

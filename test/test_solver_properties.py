@@ -179,6 +179,28 @@ def test_singular_arc_end_is_solved_with_the_best_split(q0, backend):
     assert float(objective(arm, res.q)) <= best + 1e-9
 
 
+@pytest.mark.parametrize("q0", [
+    # theta2 = 0 in the pose's own q: its arm angle is a touching point that cuts the arc (paper_sec7_1)
+    [0.5308508730169099, 0.0, 1.9375313731359998, 1.2320666064043195, 0.036060936398838006, 0.52867408755105,
+     -1.0386215520985516],
+    # check_optimum's pose 403 (paper_sec7_1, seed 0): the optimum 0.055 rad from the touching point
+    [-0.292804752901358, -0.0, -2.0262865878690266, 2.134229431075163, 0.2969500450867497, 0.8432330780728003,
+     0.6676108797021953],
+])
+def test_optimum_beside_a_touching_point_is_found(q0, backend):
+    """The optimum lies on a piece that ends at a touching point (t2 = 0 there): the search reads f' at that
+    end, where the closed-form rates are 0 / 0 and the joints the fallback's. With those, the kernel judged
+    the first pose's piece free of a minimum and answered 6.1e-6 worse than the scan (13 of 6,000 poses
+    with t2 = 0 or t6 = 0, up to 1.2e-4 worse); the second was found only by the leaf size (D_LEAF)."""
+    arm = ARMS["paper_sec7_1"]
+    T = forward_kinematics(arm, np.array(q0))
+    res = solve(arm, T, backend=backend)
+    assert res.ok
+    assert_solution(arm, T, res.q)
+    best, _ = scan(arm, T, searched(arm, T, None))
+    assert float(objective(arm, res.q)) <= best + 1e-9, (float(objective(arm, res.q)), best)
+
+
 @pytest.mark.parametrize("pair", [(1, 0, 2), (5, 4, 6)])
 def test_singular_fallback_splits_the_sum_like_q_prev(pair, backend):
     """At theta2 = 0 (theta6 = 0) only theta1 + theta3 (theta5 + theta7) is defined: with q_prev the answer

@@ -1127,6 +1127,13 @@ if AVAILABLE:
             dst[i] = src[i]
 
     @njit(cache=True, inline="always")
+    def _same7(x, y):
+        for j in range(7):
+            if x[j] != y[j]:
+                return False
+        return True
+
+    @njit(cache=True, inline="always")
     def _push(cand_f, cand_psi, cand_ic, n_cand, f, psi, ic):
         """Record an improvement of the best value (the list is kept best last; when full, the oldest,
         worst entry goes). Returns the new count."""
@@ -1149,6 +1156,34 @@ if AVAILABLE:
         _put(qc, q)
         return _objective(qc, lo, hi, mid, half, beta, gamma, qprev, has_prev)
 
+    # f' at a piece end takes the one-sided limits (_singular_rates) where |sin t2| (|sin t6|) is below
+    # SING_END_SIN and the end within ~SING_END_RAD of the point where it is 0 (|sin t| over its rate): the
+    # closed-form rates lose ~1e-16 / sin^2 t there, the limits are first order in the distance.
+    SING_END_SIN = 1e-6
+    SING_END_RAD = 1e-6
+
+    @njit(cache=True, **NO_RC)
+    def _singular_rates(K, e, lam, s, c, side, g, q, dq):
+        """One-sided rates (side +1: psi increasing) of the shoulder's (e = 0) or the wrist's (e = 1) joints at
+        an arm angle psi0 where sin t2 (sin t6) = 0, and the tangent joints' one-sided values into q (the
+        direction lam (f_n', f_d') side in which (f_n, f_d) leaves the origin: the fallback's t3 = 0, and even
+        the joints SIDE_RAD away where t2 moves slowly, are not values the piece passes through). There
+        f_n = f_d = 0 for both tangent joints, and f_n'' = c_n, f_d'' = c_d (a sinusoid a sin + b cos + c has
+        f'' = c - f), so eq. 35's ratio, 0 / 0 to rounding, tends to (f_d' c_n - f_n' c_d) / (2 (f_n'^2 +
+        f_d'^2)) from either side; |sin t| = hypot(f_n1, f_d1) grows as |psi - psi0| hypot(f_n1', f_d1'), so
+        the cosine joint lam acos(g) moves at side lam times that away from t = 0, against it away from +-pi."""
+        for k in range(2):
+            j, rn, rd = TANGENT_ROWS[2 * e + k, 0], TANGENT_ROWS[2 * e + k, 1], TANGENT_ROWS[2 * e + k, 2]
+            dn = K[rn, 0] * c - K[rn, 1] * s
+            dd = K[rd, 0] * c - K[rd, 1] * s
+            w = dn * dn + dd * dd
+            dq[j] = (dd * K[rn, 2] - dn * K[rd, 2]) / (2.0 * w) if w > 0.0 else 0.0
+            if w > 0.0:  # the direction (f_n, f_d) leaves the origin in: the joint's one-sided value
+                q[j] = fast_atan2(side * lam * dn, side * lam * dd)
+            if k == 0:
+                rate = side * lam * math.sqrt(w)
+                dq[COSINE_ROWS[e, 0]] = rate if g > 0.0 else -rate
+
     @njit(cache=True, **NO_RC)
     def _fprime(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, side, q, dq, q_end,
                 at_end):
@@ -1157,15 +1192,13 @@ if AVAILABLE:
         cosine joints (|sin t2| = hypot(f_n1, f_d1), |sin t6| = hypot(f_n5, f_d5)). at_end: psi is a piece's
         end and q_end the joints the piece continues there; a tangent joint at +-pi (a seam: the end of
         an arc) takes q_end's sign, not the one rounding or q_prev's side would give it -- with the other
-        sign (q - q_prev) flips and f' has the wrong sign (a joint moving at ~300 rad/rad next to t2 = 0)."""
+        sign (q - q_prev) flips and f' has the wrong sign (a joint moving at ~300 rad/rad next to t2 = 0).
+        An end at a point where t2 (t6) is 0 or +-pi -- a touching point, which cuts the arc -- takes the
+        one-sided limits of that side's joints and rates (_singular_rates): eq. 35 and g' / |sin t| are 0 / 0
+        there, and the joints there are the fallback's."""
         s, c = math.sin(psi), math.cos(psi)
         joints_sc(K, t4, l2, l6, s, c, False, q)
         _resolve_cut(q, lo, hi, qprev, has_prev)
-        if at_end:
-            for e in range(4):
-                j = TANGENT_ROWS[e, 0]
-                if abs(q[j]) > PI - SEAM_SIGN_RAD and abs(q_end[j]) > PI - SEAM_SIGN_RAD and q[j] * q_end[j] < 0.0:
-                    q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
         den0 = 0.0
         den2 = 0.0
         for e in range(4):
@@ -1187,6 +1220,17 @@ if AVAILABLE:
             den = den0 if e == 0 else den2
             lam = l2 if e == 0 else l6
             dq[j] = -lam * gp / math.sqrt(den) if den > 0.0 else 0.0
+            if at_end and den < SING_END_SIN * SING_END_SIN:
+                rn, rd = TANGENT_ROWS[2 * e, 1], TANGENT_ROWS[2 * e, 2]
+                dn = K[rn, 0] * c - K[rn, 1] * s
+                dd = K[rd, 0] * c - K[rd, 1] * s
+                if den <= SING_END_RAD * SING_END_RAD * (dn * dn + dd * dd):
+                    _singular_rates(K, e, lam, s, c, side, _row(K, row, s, c), q, dq)
+        if at_end:
+            for e in range(4):
+                j = TANGENT_ROWS[e, 0]
+                if abs(q[j]) > PI - SEAM_SIGN_RAD and abs(q_end[j]) > PI - SEAM_SIGN_RAD and q[j] * q_end[j] < 0.0:
+                    q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
         dq[3] = 0.0
         acc = 0.0
         gx = 0.0
@@ -2121,12 +2165,13 @@ if AVAILABLE:
                 n_deriv += 1
                 db = _fprime(K[bb], t4[bb], l2, l6, b, lo, hi, mid, half, beta, gamma, qprev, has_prev, -1.0, qm,
                              dq, P_qb[k], True)
-            # neighbours share ends: hand the derivatives on
+            # neighbours share ends: hand the derivatives on where they also share the end's joints (not at a
+            # singular cut or a seam, where each side continues other joints and has its own one-sided f')
             for i in range(n_pool):
                 if P_kind[i] == 1 and P_ic[i] == ic:
-                    if P_a[i] == b and db == db:
+                    if P_a[i] == b and db == db and _same7(P_qa[i], P_qb[k]):
                         P_da[i] = db
-                    elif P_b[i] == a and da == da:
+                    elif P_b[i] == a and da == da and _same7(P_qb[i], P_qa[k]):
                         P_db[i] = da
             if da < 0.0 and db > 0.0:
                 x, n_it = _refine(K[bb], t4[bb], l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev,
