@@ -201,6 +201,44 @@ def test_optimum_beside_a_touching_point_is_found(q0, backend):
     assert float(objective(arm, res.q)) <= best + 1e-9, (float(objective(arm, res.q)), best)
 
 
+def test_shoulder_and_wrist_singular_at_once_is_solved(backend):
+    """theta2 = theta6 = 0 in the pose's own q: at its arm angle both sums t1 + t3 and t5 + t7 are free, and
+    in configuration (1, 1, 1) that arm angle is the only feasible one (an isolated point), reachable only
+    with both sums split anew. The kernel scored each pair's splits with the other pair's fallback split
+    (t5 = 0) outside the limits -- every split inf -- and said JOINT_LIMITS; over all 8 configurations it
+    answered 0.016 worse. The answer must be the best split of both sums: checked against a dense scan of
+    each split (the objective is separable in the two pairs without q_prev)."""
+    arm = ARMS["paper_sec7_1"]
+    q0 = np.array([-0.6300654521334439, 0.0, -1.4126407704185682, 1.1502997701249158, -0.3741324233780363, 0.0,
+                   -1.9750899096262715])
+    T = forward_kinematics(arm, q0)
+    lo, hi, mid, half = arm.lower_rad, arm.upper_rad, arm.mid_rad, arm.half_range_rad
+    # joints 2, 4, 6 are fixed at this arm angle (theta2 = theta6 = 0); each sum's best split on a dense grid
+    x = (np.array([0.0, q0[3], 0.0]) - mid[[1, 3, 5]]) / half[[1, 3, 5]]
+    sumsq = float(np.sum(x * x))
+    for ia, ib in ((0, 2), (4, 6)):
+        lowest = np.inf
+        for k in (-1, 0, 1):
+            total = q0[ia] + q0[ib] + 2 * math.pi * k
+            s_lo, s_hi = max(lo[ia], total - hi[ib]), min(hi[ia], total - lo[ib])
+            if s_lo <= s_hi:
+                ta = np.linspace(s_lo, s_hi, 200001)
+                xa, xb = (ta - mid[ia]) / half[ia], (total - ta - mid[ib]) / half[ib]
+                lowest = min(lowest, float(np.min(xa * xa + xb * xb)))
+        sumsq += lowest
+    best = BETA * math.sqrt(sumsq)
+    res = solve(arm, T, config=(1, 1, 1), backend=backend)
+    assert res.ok and res.status == IKStatus.SINGULAR, res
+    assert_solution(arm, T, res.q)
+    assert abs(res.q[1]) < 1e-9 and abs(res.q[5]) < 1e-9
+    assert float(objective(arm, res.q)) <= best + 1e-9, (float(objective(arm, res.q)), best)
+    res = solve(arm, T, backend=backend)  # all 8: never worse than that point, nor than the scan elsewhere
+    assert res.ok
+    assert_solution(arm, T, res.q)
+    scanned, _ = scan(arm, T, searched(arm, T, None))
+    assert float(objective(arm, res.q)) <= min(best, scanned) + 1e-9, (float(objective(arm, res.q)), best, scanned)
+
+
 @pytest.mark.parametrize("pair", [(1, 0, 2), (5, 4, 6)])
 def test_singular_fallback_splits_the_sum_like_q_prev(pair, backend):
     """At theta2 = 0 (theta6 = 0) only theta1 + theta3 (theta5 + theta7) is defined: with q_prev the answer

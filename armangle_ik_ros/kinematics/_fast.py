@@ -897,6 +897,11 @@ if AVAILABLE:
         for j in range(7):
             if q[j] < lo[j] - LIMIT_TOL_RAD or q[j] > hi[j] + LIMIT_TOL_RAD:
                 return np.inf
+        return _norm_objective(q, mid, half, beta, gamma, qprev, has_prev)
+
+    @njit(cache=True, inline="always")
+    def _norm_objective(q, mid, half, beta, gamma, qprev, has_prev):
+        """The objective without the limits (resplit_singular's splits keep their own pair within them)."""
         acc = 0.0
         dacc = 0.0
         for j in range(7):
@@ -915,7 +920,9 @@ if AVAILABLE:
         """See search.split_objective_min: where only t1 + t3 (t5 + t7) is defined, the split of the sum with
         the lowest objective within the limits (golden section between the limits' middle's and q_prev's
         projections on each line t_a + t_b = S + 2 pi k); the fallback's split if nothing beats it.
-        Candidates are tried in q itself (only t_a, t_b change), the best split is left there."""
+        Candidates are tried in q itself (only t_a, t_b change), the best split is left there; they are scored
+        without the limits, as the numpy reference scores them: with both pairs singular, the other pair's
+        fallback split may be outside them until its own turn (which made every split score inf)."""
         c = q
         g = (math.sqrt(5.0) - 1.0) / 2.0
         for pair in range(2):
@@ -942,24 +949,24 @@ if AVAILABLE:
                 x1 = b - g * (b - a)
                 x2 = a + g * (b - a)
                 c[ia], c[ib] = x1, total - x1
-                f1 = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                f1 = _norm_objective(c, mid, half, beta, gamma, qprev, has_prev)
                 c[ia], c[ib] = x2, total - x2
-                f2 = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                f2 = _norm_objective(c, mid, half, beta, gamma, qprev, has_prev)
                 for _ in range(60 if b > a else 0):
                     if f1 <= f2:
                         b, x2, f2 = x2, x1, f1
                         x1 = b - g * (b - a)
                         c[ia], c[ib] = x1, total - x1
-                        f1 = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                        f1 = _norm_objective(c, mid, half, beta, gamma, qprev, has_prev)
                     else:
                         a, x1, f1 = x1, x2, f2
                         x2 = a + g * (b - a)
                         c[ia], c[ib] = x2, total - x2
-                        f2 = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                        f2 = _norm_objective(c, mid, half, beta, gamma, qprev, has_prev)
                 for r in range(3):
                     s_a = s_mid if r == 0 else (s_prev if r == 1 else (x1 if f1 <= f2 else x2))
                     c[ia], c[ib] = s_a, total - s_a
-                    f = _pair_objective(c, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                    f = _norm_objective(c, mid, half, beta, gamma, qprev, has_prev)
                     if f < f_best:
                         f_best = f
                         best_a, best_b = c[ia], c[ib]
