@@ -1,5 +1,7 @@
 """Every example in the README runs as written and shows what the README says it shows.
 
+The command lines run as a new user types them: each in a new shell, from the clone's root, with no virtual
+environment on PATH (the README's first line, `make venv`, builds .venv; the lines call .venv/bin/ themselves).
 Each command line of the README's ```bash blocks, and each ```python block, is listed here with the check of its
 output, or (where it cannot run here: a ROS 2 apt install, sudo, another machine) with the test that covers it
 instead. A README example missing from both lists fails the test, so a new example needs a check.
@@ -9,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -45,25 +48,37 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _run(cmd: str, cwd: Path, timeout_s: float = 300.0) -> subprocess.CompletedProcess:
-    return subprocess.run(["bash", "-c", cmd], cwd=cwd, env=_env(), capture_output=True, text=True, timeout=timeout_s)
+def _bare_env() -> dict[str, str]:
+    """A new user's shell: no virtual environment active, nothing of this project on PATH or PYTHONPATH."""
+    env = dict(os.environ)             # conftest: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, this session's domain
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
+                                  if p and Path(p).resolve() not in (BIN.resolve(), (REPO / ".venv" / "bin").resolve()))
+    for name in ("VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME"):
+        env.pop(name, None)
+    return env
 
 
-SOLVE = "armangle-ik solve  --arm paper_sec7_1 --xyz 0.5 0.2 0.7 --quat 0.683 0.683 0 0.259"
+def _run(cmd: str, timeout_s: float = 300.0) -> subprocess.CompletedProcess:
+    """One README line, as written, in a new shell in the clone's root."""
+    return subprocess.run(["bash", "-c", cmd], cwd=REPO, env=_bare_env(), capture_output=True, text=True,
+                          timeout=timeout_s)
+
+
+MAKE_VENV = "make venv"
+SOLVE = ".venv/bin/armangle-ik solve  --arm paper_sec7_1 --xyz 0.5 0.2 0.7 --quat 0.683 0.683 0 0.259"
 SOLVE_JSON = SOLVE + " --config 1 1 1 --json"
-DOMAIN = "armangle-ik domain --arm iiwa14 --xyz 0.4 0.2 0.6 --rpy 180 0 0 --plot domain.png"
-URDF = "armangle-ik urdf   --arm iiwa14 --base-xyz 0 0 0.8 --tool-xyz 0 0 0.12 > iiwa14.urdf"
-REPRODUCE = "armangle-ik reproduce"
-SEND_POSE = "armangle-ik send-pose 0.4 0.2 0.6 --rpy 180 0 0"
-SEND_PATH = "armangle-ik send-path --circle eq54"
-SLCAN_SIM = "armangle-ik-mrj-sim --slcan-link /tmp/mrj0 &"
-SLCAN_NODE = ("ik_node --ros-args -p can.interface:=slcan -p can.channel:=/tmp/mrj0 -p simulator.enabled:=false "
-              "-p auto_enable:=true")
+DOMAIN = ".venv/bin/armangle-ik domain --arm iiwa14 --xyz 0.4 0.2 0.6 --rpy 180 0 0 --plot domain.png"
+URDF = ".venv/bin/armangle-ik urdf   --arm iiwa14 --base-xyz 0 0 0.8 --tool-xyz 0 0 0.12 > iiwa14.urdf"
+REPRODUCE = ".venv/bin/armangle-ik reproduce"
+SEND_POSE = ".venv/bin/armangle-ik send-pose 0.4 0.2 0.6 --rpy 180 0 0"
+SEND_PATH = ".venv/bin/armangle-ik send-path --circle eq54"
+SLCAN_SIM = ".venv/bin/armangle-ik-mrj-sim --slcan-link /tmp/mrj0 &"
+SLCAN_NODE = (".venv/bin/ik_node --ros-args -p can.interface:=slcan -p can.channel:=/tmp/mrj0 "
+              "-p simulator.enabled:=false -p auto_enable:=true")
 MAKE_DEMO, MAKE_TEST = "make demo", "make test"
-ACTIVATE = "make venv && source .venv/bin/activate"
 
-RUN_HERE = {SOLVE, SOLVE_JSON, DOMAIN, URDF, REPRODUCE, SEND_POSE, SEND_PATH, SLCAN_SIM, SLCAN_NODE, MAKE_DEMO,
-            ACTIVATE}
+RUN_HERE = {MAKE_VENV, SOLVE, SOLVE_JSON, DOMAIN, URDF, REPRODUCE, SEND_POSE, SEND_PATH, SLCAN_SIM, SLCAN_NODE,
+            MAKE_DEMO}
 COVERED_ELSEWHERE = {
     MAKE_TEST: "this suite is what it runs",
     "ros2 launch armangle_ik_ros armangle_ik.launch.py rviz:=true [params_file:=my.yaml] [namespace:=left_arm]":
@@ -107,21 +122,27 @@ def test_python_examples(tmp_path):
     assert proc.stdout.splitlines() == ["OK (1, 1, 1) True", "True (1, 1, 1) (1000, 7) 20% of v_max*dt"]
 
 
-def test_activate_line_puts_the_commands_on_path(tmp_path):
-    """The README's first shell line, as a new user types it in the clone, with no venv on PATH: make venv
-    (building .venv on a first run, a no-op once make test built it) and activation give armangle-ik. (In a
-    fresh clone without that line, `source .venv/bin/activate` fails: there is no .venv before a make.)"""
-    env = _env()
-    env["PATH"] = os.pathsep.join(p for p in env["PATH"].split(os.pathsep) if Path(p) != BIN)
-    env.pop("VIRTUAL_ENV", None)
-    out = subprocess.run(["bash", "-c", f"{ACTIVATE} && cd {tmp_path} && command -v armangle-ik && {SOLVE}"],
-                         cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+@pytest.fixture(scope="module")
+def made_venv():
+    """The README's first line, run as written (it builds .venv on a first run; a no-op once make test built it).
+    The shells of the other lines then find nothing of this project on PATH: only .venv/bin/ as they write it."""
+    assert shutil.which("armangle-ik", path=_bare_env()["PATH"]) is None, "an armangle-ik on the bare PATH"
+    out = _run(MAKE_VENV, timeout_s=900)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    assert str(REPO / ".venv" / "bin" / "armangle-ik") in out.stdout and "status   OK" in out.stdout
+    assert (REPO / ".venv" / "bin" / "armangle-ik").is_file()
 
 
-def test_solver_cli_examples(tmp_path):
-    out = _run(SOLVE, tmp_path)
+def _fresh(*paths: Path) -> None:
+    """Remove what an earlier run of a README line left in the clone, so that the check sees this run's file."""
+    for path in paths:
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
+
+
+def test_solver_cli_examples(made_venv):
+    out = _run(SOLVE)
     assert out.returncode == 0, out.stderr
     assert "status   OK" in out.stdout and "config   (l2, l4, l6) = (1, 1, 1)" in out.stdout
     # The paper's two disjoint intervals of configuration (1, 1, 1), as the README quotes them.
@@ -129,19 +150,20 @@ def test_solver_cli_examples(tmp_path):
     fk = re.search(r"FK error (\S+) m, (\S+) rad", out.stdout)
     assert float(fk.group(1)) <= 1e-12 and float(fk.group(2)) <= 1e-12
 
-    out = _run(SOLVE_JSON, tmp_path)
+    out = _run(SOLVE_JSON)
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
     assert res["ok"] and res["status"] == "OK" and res["config"] == [1, 1, 1] and len(res["q_rad"]) == 7
 
-    out = _run(DOMAIN, tmp_path)
+    _fresh(REPO / "domain.png", REPO / "iiwa14.urdf")
+    out = _run(DOMAIN)
     assert out.returncode == 0, out.stderr
-    assert "wrote domain.png" in out.stdout and (tmp_path / "domain.png").read_bytes()[:4] == b"\x89PNG"
+    assert "wrote domain.png" in out.stdout and (REPO / "domain.png").read_bytes()[:4] == b"\x89PNG"
     assert out.stdout.count("config (") == 8                   # every configuration's domain
 
-    out = _run(URDF, tmp_path)
+    out = _run(URDF)
     assert out.returncode == 0, out.stderr
-    root = ET.parse(tmp_path / "iiwa14.urdf").getroot()
+    root = ET.parse(REPO / "iiwa14.urdf").getroot()
     mount = [j for j in root.findall("joint") if j.get("name") == "base_mount"][0]
     tool = [j for j in root.findall("joint") if j.get("name") == "tool_joint"][0]
     assert mount.find("origin").get("xyz") == "0.0 0.0 0.8" and tool.find("origin").get("xyz") == "0.0 0.0 0.12"
@@ -149,16 +171,17 @@ def test_solver_cli_examples(tmp_path):
         [f"iiwa_joint_{i}" for i in range(1, 8)]
 
 
-def test_reproduce_example(tmp_path):
+def test_reproduce_example(made_venv):
     """As written but with a smaller Sec. 7.4 sphere and without the peers (the full run takes minutes; the
     GUIDE keeps long checks out of the suite)."""
-    out = _run(REPRODUCE + " --n 40 --skip-peers", tmp_path, timeout_s=600)
+    _fresh(REPO / "out" / "reproduce")
+    out = _run(REPRODUCE + " --n 40 --skip-peers", timeout_s=600)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    assert (tmp_path / "out" / "reproduce").is_dir() and any((tmp_path / "out" / "reproduce").iterdir())
+    assert (REPO / "out" / "reproduce").is_dir() and any((REPO / "out" / "reproduce").iterdir())
 
 
-def test_make_demo():
-    out = subprocess.run(["make", "demo"], cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
+def test_make_demo(made_venv):
+    out = _run(MAKE_DEMO, timeout_s=600)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]   # 0 only if every point streamed, no fault
     for figure in ("errors.png", "joints.png", "psi_domain.png", "tracking_3d.png"):
         assert (REPO / "out" / "demo" / figure).is_file(), figure
@@ -189,7 +212,7 @@ def node_process(tmp_path):
                 proc.wait()
 
 
-def test_send_pose_and_send_path_reach_a_running_node(node_process, tmp_path):
+def test_send_pose_and_send_path_reach_a_running_node(made_venv, node_process):
     rclpy = pytest.importorskip("rclpy")
     from armangle_ik_ros.node.client import NodeClient, wait_for
 
@@ -199,10 +222,10 @@ def test_send_pose_and_send_path_reach_a_running_node(node_process, tmp_path):
     client = NodeClient("armangle_ik_readme_watcher", context=context)
     try:
         assert wait_for(lambda: client.latest_q() is not None, 20.0)
-        out = _run(SEND_POSE, tmp_path, timeout_s=60)
+        out = _run(SEND_POSE, timeout_s=60)
         assert out.returncode == 0 and "published pose" in out.stdout, out.stdout + out.stderr
         assert wait_for(lambda: client.n_targets() >= 1, 20.0), log.read_text()[-3000:]
-        out = _run(SEND_PATH, tmp_path, timeout_s=60)
+        out = _run(SEND_PATH, timeout_s=60)
         assert out.returncode == 0 and "eq54 circle, 1000 points" in out.stdout, out.stdout + out.stderr
         assert wait_for(lambda: len(client.trajectories) >= 1, 60.0), log.read_text()[-3000:]
         assert len(client.trajectories[-1].points) == 1000
@@ -214,12 +237,12 @@ def test_send_pose_and_send_path_reach_a_running_node(node_process, tmp_path):
     assert proc.wait(20) == 0, log.read_text()[-3000:]
 
 
-def test_slcan_two_process_example(tmp_path):
+def test_slcan_two_process_example(made_venv, tmp_path):
     """The two commands as written, with a private pty link instead of /tmp/mrj0 (shared by every user of this
     machine); the node must reach ENABLED through the simulator in the other process."""
     link = str(tmp_path / "mrj0")
     sim_cmd, node_cmd = SLCAN_SIM.replace("/tmp/mrj0", link).rstrip(" &"), SLCAN_NODE.replace("/tmp/mrj0", link)
-    sim = subprocess.Popen(["bash", "-c", f"exec {sim_cmd}"], cwd=tmp_path, env=_env(), stdout=subprocess.PIPE,
+    sim = subprocess.Popen(["bash", "-c", f"exec {sim_cmd}"], cwd=REPO, env=_bare_env(), stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     log = tmp_path / "node.log"
     node = None
@@ -229,8 +252,8 @@ def test_slcan_two_process_example(tmp_path):
             time.sleep(0.05)
         assert os.path.exists(link), "simulator did not create its pty link"
         with log.open("w") as fh:
-            node = subprocess.Popen(["bash", "-c", f"exec {node_cmd} -p run_duration_s:=4.0"], cwd=tmp_path,
-                                    env=_env(), stdout=fh, stderr=subprocess.STDOUT, text=True)
+            node = subprocess.Popen(["bash", "-c", f"exec {node_cmd} -p run_duration_s:=4.0"], cwd=REPO,
+                                    env=_bare_env(), stdout=fh, stderr=subprocess.STDOUT, text=True)
             assert node.wait(60) == 0, log.read_text()[-3000:]
         text = log.read_text()
         # Enabled through the simulator in the other process: the example works. (Staying enabled for the
