@@ -31,6 +31,9 @@ FIGURES = ("errors.png", "joints.png", "psi_domain.png", "tracking_3d.png", "mot
 # simulator threads back for longer than that. The demo allows 100 ms and 500 ms (flags to change them).
 DEMO_FEEDBACK_TIMEOUT_CYCLES = 20
 DEMO_WATCHDOG_MS = 500
+# A first run on a fresh clone compiles the numba kernels in the node's solver warm-up: 75 s of CPU for the pose
+# kernels and 45 s for the path kernels, over 2 min of wall time on a busy 2-core machine.
+DEMO_WARM_UP_TIMEOUT_S = 900.0
 
 
 # Summary (pure numpy: the test calls it without ROS) -----------------------------------------------------
@@ -253,11 +256,13 @@ def _stamp_s(stamp) -> float:
 def run_on_node(arm_name: str, Ts, rate_hz: float, progress: _Progress, timeout_s: float = 40.0,
                 settle_s: float = 0.5, channel: str | None = None,
                 feedback_timeout_cycles: int = DEMO_FEEDBACK_TIMEOUT_CYCLES,
-                watchdog_ms: int = DEMO_WATCHDOG_MS, moves=()) -> Recording:
+                watchdog_ms: int = DEMO_WATCHDOG_MS, moves=(),
+                warm_up_timeout_s: float = DEMO_WARM_UP_TIMEOUT_S) -> Recording:
     """Start the node (simulator on a virtual bus), enable it, send Ts as a Path and record until every point
     has been commanded (or the node reports a failure, or timeout_s); then send each pose of `moves` as a
     target_pose (the last one while the one before still moves). A listener on the bus records the frames.
-    Raises RuntimeError on a refusal."""
+    The path is sent once the node's solver has warmed up (up to warm_up_timeout_s: a first run compiles the
+    numba kernels). Raises RuntimeError on a refusal."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
@@ -318,7 +323,13 @@ def run_on_node(arm_name: str, Ts, rate_hz: float, progress: _Progress, timeout_
             raise RuntimeError("no joint_states from the node, or its enable service is not up, within 10 s")
         # Enable once the solver has warmed up (imports, JIT): on a small machine the warm-up's CPU load beside
         # an enabled stream only adds to the risk of a feedback timeout, and the path waits for it anyway.
-        spin_until(node.worker.ready.is_set, 60.0)
+        if not node.worker.ready.is_set():
+            progress.say("waiting for the solver's warm-up (a first run compiles the numba kernels: 1-3 min on a "
+                         "2-core machine, cached for the runs after it)")
+        if not spin_until(node.worker.ready.is_set, warm_up_timeout_s):
+            raise RuntimeError(f"the node's solver did not finish its warm-up within {warm_up_timeout_s:g} s "
+                               f"(--warm-up-timeout-s)")
+        progress.say(f"solver ready (warm-up {node.worker.warm_up_s or 0.0:.1f} s)")
         future = enable.call_async(Trigger.Request())
         spin_until(future.done, 5.0)
         if not future.done() or not future.result().success:
@@ -488,6 +499,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate-hz", type=float, default=100.0, help="path point rate, Hz (default 100)")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="figure folder (default out/demo)")
     ap.add_argument("--timeout-s", type=float, default=40.0, help="limit for planning and for streaming, s")
+    ap.add_argument("--warm-up-timeout-s", type=float, default=DEMO_WARM_UP_TIMEOUT_S,
+                    help="limit for the solver's warm-up before the path is sent, s (a first run compiles the "
+                         "numba kernels; default %(default)s)")
     ap.add_argument("--feedback-timeout-cycles", type=int, default=DEMO_FEEDBACK_TIMEOUT_CYCLES,
                     help="node parameter can.feedback_timeout_cycles (default %(default)s; the node's own is 3)")
     ap.add_argument("--watchdog-ms", type=int, default=DEMO_WATCHDOG_MS,
@@ -517,7 +531,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         try:
             rec = run_on_node(arm_name, Ts, args.rate_hz, progress, timeout_s=args.timeout_s, moves=demo_moves(arm),
-                              feedback_timeout_cycles=args.feedback_timeout_cycles, watchdog_ms=args.watchdog_ms)
+                              feedback_timeout_cycles=args.feedback_timeout_cycles, watchdog_ms=args.watchdog_ms,
+                              warm_up_timeout_s=args.warm_up_timeout_s)
         except RuntimeError as exc:
             progress.say(f"FAILED: {exc}")
             return 1

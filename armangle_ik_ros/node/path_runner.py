@@ -183,7 +183,11 @@ class MotionWorker:
         try:
             self.warm_up_s = self._solve("warm_up", self.arm, self.solver.kwargs(), self._solver is not None)
         except Exception as exc:  # noqa: BLE001 - report; each target will try (and report) again
-            self.on_report(Report("solver", False, ReportStatus.INTERNAL_ERROR, f"solver warm-up failed: {exc}"))
+            with self._lock:
+                stopping = self._stopping
+            if not stopping:  # stop() closing the solver process mid warm-up is a shutdown, not a failure
+                self.on_report(Report("solver", False, ReportStatus.INTERNAL_ERROR,
+                                      f"solver warm-up failed: {exc}"))
         self.ready.set()
         while True:
             with self._lock:
