@@ -183,6 +183,7 @@ def test_reproduce_example(made_venv):
 def test_make_demo(made_venv):
     out = _run(MAKE_DEMO, timeout_s=600)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]   # 0 only if every point streamed, no fault
+    assert "leaked" not in out.stdout + out.stderr, out.stderr[-3000:]          # nanobind's exit report of Ruckig
     for figure in ("errors.png", "joints.png", "psi_domain.png", "tracking_3d.png"):
         assert (REPO / "out" / "demo" / figure).is_file(), figure
 
@@ -235,6 +236,8 @@ def test_send_pose_and_send_path_reach_a_running_node(made_venv, node_process):
         rclpy.shutdown(context=context)
     proc.send_signal(signal.SIGINT)
     assert proc.wait(20) == 0, log.read_text()[-3000:]
+    # nanobind lists every Ruckig object alive at interpreter exit as a leak (~30 lines): the bridge releases them
+    assert "leaked" not in log.read_text(), log.read_text()[-3000:]
 
 
 def test_slcan_two_process_example(made_venv, tmp_path):

@@ -418,6 +418,9 @@ class CanBridge:
         if self._atexit is not None:
             atexit.unregister(self._atexit)
             self._atexit = None
+        if not any(t.is_alive() for t in self._threads if t is not threading.current_thread()):
+            with self._lock:
+                self.motion.release()  # CLOSED, and no stream thread left to step it
 
     def __enter__(self) -> CanBridge:
         return self.start()

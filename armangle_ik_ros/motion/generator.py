@@ -96,6 +96,13 @@ class MotionGenerator:
                          self._path_id if self._mode in (Mode.APPROACH, Mode.PATH) else None,
                          self._path_k if self._mode is Mode.PATH else None)
 
+    def release(self) -> None:
+        """Drop the Ruckig objects (the owner is closing): nanobind reports each Ruckig instance still alive at
+        interpreter exit as a leak, ~30 lines at every node exit. The generator plans nothing after this."""
+        self._otg = None
+        self._inp = None
+        self._traj = None
+
     def reset(self, q_rad: ArrayLike) -> None:
         """Hold at rest at q_rad (e.g. the measured position at ENABLE); forgets any move or path."""
         q = np.asarray(q_rad, dtype=float).reshape(N_JOINTS)
