@@ -324,8 +324,8 @@ def run_on_node(arm_name: str, Ts, rate_hz: float, progress: _Progress, timeout_
         # Enable once the solver has warmed up (imports, JIT): on a small machine the warm-up's CPU load beside
         # an enabled stream only adds to the risk of a feedback timeout, and the path waits for it anyway.
         if not node.worker.ready.is_set():
-            progress.say("waiting for the solver's warm-up (a first run compiles the numba kernels: 1-3 min on a "
-                         "2-core machine, cached for the runs after it)")
+            progress.say("waiting for the solver's warm-up (a first run compiles the numba kernels: a few minutes "
+                         "on a 2-core machine, cached for the runs after it)")
         if not spin_until(node.worker.ready.is_set, warm_up_timeout_s):
             raise RuntimeError(f"the node's solver did not finish its warm-up within {warm_up_timeout_s:g} s "
                                f"(--warm-up-timeout-s)")
@@ -484,12 +484,13 @@ def write_figures(arm, Ts, q_planned, psi_rad, limit_domains, out_dir, t_planned
 
 # Main ---------------------------------------------------------------------------------------------------
 def isolate_dds() -> None:
-    """NETWORK RULE: DDS stays on loopback, in a domain of its own; called by main() before rclpy starts (not at
-    import: tests import this module and keep their session's domain). ARMANGLE_TEST_DOMAIN_ID, if set, is
-    the domain, so that a developer's or CI's runs share one."""
+    """NETWORK RULE: DDS stays on loopback; called by main() before rclpy starts (not at import: tests import
+    this module and keep their session's domain). The domain: ARMANGLE_TEST_DOMAIN_ID if set (a developer's or
+    CI's runs share one), else the user's ROS_DOMAIN_ID (to watch the demo from another terminal of this
+    machine), else one of its own, drawn at random (the demo's first line prints it)."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.pop("ROS_STATIC_PEERS", None)
-    os.environ["ROS_DOMAIN_ID"] = (os.environ.get("ARMANGLE_TEST_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = (os.environ.get("ARMANGLE_TEST_DOMAIN_ID") or os.environ.get("ROS_DOMAIN_ID")
                                    or str(random.SystemRandom().randint(1, 101)))
 
 

@@ -116,6 +116,12 @@ def test_importing_the_demo_sets_no_environment():
             "assert os.environ['ROS_DOMAIN_ID'] == '77' and os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'")
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
+    # a user's own ROS_DOMAIN_ID is kept (to watch the demo from another terminal); unset, one is drawn
+    code = ("import os, armangle_ik_ros.demo as d; os.environ['ROS_DOMAIN_ID'] = '42'; d.isolate_dds(); "
+            "assert os.environ['ROS_DOMAIN_ID'] == '42'; del os.environ['ROS_DOMAIN_ID']; d.isolate_dds(); "
+            "assert 1 <= int(os.environ['ROS_DOMAIN_ID']) <= 101")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
 
 
 def test_fk_position_bound_holds_for_joint_errors_within_it():
