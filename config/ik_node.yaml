@@ -5,8 +5,9 @@
 # Not listed because they default from the arm file (set them to override):
 #   joint_names, can.v_max_rad_s, can.a_max_rad_s2, can.j_max_rad_s3 (the arm's velocity, acceleration and
 #   jerk limits; an override may only be lower), simulator.initial_position_rad (0, clipped).
-# A name the node does not know is an error at start. `ros2 param set` works for the solver.* weights and
-# options, the *_rate_hz rates, quaternion_tolerance and the timeouts; everything else is read-only.
+# A name the node does not know is an error at start. `ros2 param set` works for solver.alpha, .beta, .gamma,
+# .n, .eps, .preferred_config, joint_state_rate_hz, joint_command_rate_hz, diagnostics_rate_hz, path_rate_hz,
+# quaternion_tolerance, enable_timeout_s and tf_timeout_s (parameters.RUNTIME_PARAMETERS); the rest is read-only.
 # `/**` matches the node under any name and namespace (a launch file may rename or namespace it).
 /**:
   ros__parameters:
