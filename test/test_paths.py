@@ -20,6 +20,7 @@ from armangle_ik_ros.kinematics import (
     forward_kinematics,
     joints_at,
     pose_error,
+    solve,
     solve_path,
 )
 from armangle_ik_ros.kinematics import trajectory as trajectory_module
@@ -313,6 +314,24 @@ def test_without_window_first_point_0_is_free_but_near_q_start(iiwa):
     free = solve_path(iiwa, Ts, dt_s=0.01)
     # Scored with the least change from q_start: point 0 is nearer it than without q_start.
     assert np.linalg.norm(res.q_rad[0] - far) <= np.linalg.norm(free.q_rad[0] - far) + 1e-12
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("window_first", [False, True])
+def test_a_one_point_path_from_q_start_is_a_motion(iiwa, backend, window_first):
+    """A Path of one pose from the arm's position (what the node sends for a one-pose nav_msgs/Path): point 0's
+    candidates outside the limits, NaN where out of reach, once got a NaN start cost, which argmin picked:
+    RuntimeError "fails verification". q_start solves the pose itself, so the answer, scored with the least
+    change from it, stays within the search's grid of it."""
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = [0.4, -0.2, 0.6]
+    q_start = solve(iiwa, T).q
+    res = solve_path(iiwa, T[None], q_start_rad=q_start, dt_s=0.01, window_first=window_first, backend=backend)
+    assert_motion(iiwa, T[None], res, 0.01, q_start=q_start, window_first=window_first)
+    assert res.message.startswith("1 point solved")
+    # q_start itself solves the pose: the motion stays within a few grid steps of it
+    assert np.max(np.abs(res.q_rad[0] - q_start)) <= 0.01
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -590,6 +590,8 @@ if AVAILABLE:
         n = q.shape[0]
         C = base.copy()
         for i in range(n):
+            if not C[i] < np.inf:  # outside the limits (joints maybe NaN): stays inf, as path_graph's
+                continue
             if start_mode >= 1:
                 acc = 0.0
                 for j in range(7):

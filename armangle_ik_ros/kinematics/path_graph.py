@@ -581,12 +581,14 @@ def _parent_windows(K, t4, l2, l6, psi_parents, q_parents, lo, hi, w, band):
 
 def start_costs(q, base, q_start, start_mode, gamma, half, w0):
     """Point 0: node cost; start_mode 1 adds gamma ||(q - q_start) / half|| (least change from q_start),
-    2 also keeps only candidates within the window w0 of q_start."""
+    2 also keeps only candidates within the window w0 of q_start. A candidate outside the limits (its joints may
+    be NaN, out of reach) keeps its inf: a NaN cost is what argmin picks, the motion of a one-point path."""
     C = base.copy()
+    ok = np.isfinite(C)
     if start_mode >= 1:
-        C = C + gamma * np.sqrt(np.sum(((q - q_start) / half) ** 2, axis=1))
+        C[ok] += gamma * np.sqrt(np.sum(((q[ok] - q_start) / half) ** 2, axis=1))
     if start_mode == 2:
-        C = np.where(np.all(np.abs(q - q_start) <= w0 + TOL_RAD, axis=1), C, np.inf)
+        C[ok] = np.where(np.all(np.abs(q[ok] - q_start) <= w0 + TOL_RAD, axis=1), C[ok], np.inf)
     return C
 
 

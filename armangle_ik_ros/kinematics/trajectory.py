@@ -331,7 +331,8 @@ class _Context:
             # A motion through every point up to a pose that no arm angle can serve.
             bad = self._bad_pose_result(self.n, res.attempts, (psi, q, cfg))
             return bad
-        res.message = (f"{self.n} points solved in configuration {cfg} (largest step {100 * ratio:.1f} % of "
+        points = f"{self.n} point" + ("s" if self.n != 1 else "")
+        res.message = (f"{points} solved in configuration {cfg} (largest step {100 * ratio:.1f} % of "
                        f"v_max*dt, grid {2 * math.pi / M:.2g} rad)")
         return res
 
