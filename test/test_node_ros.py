@@ -201,7 +201,7 @@ def test_bad_input_leaves_node_alive_and_sends_nothing(system):
     assert wait_for(lambda: client.n_targets() == n_cmd + 1, 10.0)
 
 
-def test_services(system):
+def test_services(system, capfd):
     node, client = system
     assert wait_for(node.worker.idle, 20.0)
     refused = client.call("set_zero")
@@ -219,11 +219,60 @@ def test_services(system):
     assert wait_for(lambda: np.max(np.abs(client.latest_q() - node.bridge.measured().position_rad)) <= RAD_PER_MDEG,
                     5.0)
     q_before = client.latest_q()
+    capfd.readouterr()
     zeroed = client.call("set_zero")
     assert zeroed.success, zeroed.message
+    # the new offsets, which the user must put into can.zero_offset_rad, are in the node's ROS log (the bridge's
+    # Python log record, through RosLogHandler; before, an INFO record of the bridge went nowhere)
+    time.sleep(0.2)
+    err = capfd.readouterr().err
+    assert "zero_offset_rad is now" in err and "[armangle_ik]" in err, err[-2000:]
     # set_zero zeroes in place (issue 11): the joints report offset 0 here and the bridge's zero_offset_rad becomes
     # this pose, so the model frame, and joint_states, stay where they were.
     assert np.max(np.abs(node.bridge.zero_offset_rad - q_before)) <= RAD_PER_MDEG
     assert wait_for(lambda: np.max(np.abs(client.latest_q() - q_before)) <= RAD_PER_MDEG, 5.0)
     bridge_diag = [s for d in client.diagnostics[-3:] for s in d.status if s.name == "armangle_ik: bridge"]
     assert bridge_diag and values(bridge_diag[-1])["bridge_state"] == "DISABLED"
+
+
+def test_ros_log_handler_forwards_the_package_log_at_its_severity():
+    """The pure rooms log with Python's logging; the node forwards their records to its ROS logger (one call
+    site per severity, as rclpy requires), and stops when the node is destroyed."""
+    import logging
+
+    from armangle_ik_ros.node.ik_node import RosLogHandler
+
+    class Fake:
+        def __init__(self):
+            self.seen = []
+
+        def error(self, msg):
+            self.seen.append(("error", msg))
+
+        def warning(self, msg):
+            self.seen.append(("warning", msg))
+
+        def info(self, msg):
+            self.seen.append(("info", msg))
+
+    fake = Fake()
+    handler = RosLogHandler(fake).attach()
+    bridge_log = logging.getLogger("armangle_ik_ros.can_bridge.bridge")
+    try:
+        bridge_log.error("CAN bridge FAULT: %s", "test")
+        bridge_log.warning("w")
+        bridge_log.info("zeroed")
+        bridge_log.debug("not shown")
+    finally:
+        handler.detach()
+    bridge_log.error("after detach")
+    assert fake.seen == [("error", "CAN bridge FAULT: test"), ("warning", "w"), ("info", "zeroed")]
+    # the real rclpy logger takes the handler's calls at several severities
+    real = RosLogHandler(rclpy.logging.get_logger("armangle_ik_log_handler_test")).attach()
+    try:
+        bridge_log.error("e")
+        bridge_log.warning("w")
+        bridge_log.info("i")
+        bridge_log.error("e again")
+    finally:
+        real.detach()

@@ -10,6 +10,7 @@ target, diagnostics.py formats /diagnostics, self_test.py is `--self-test`.
 from __future__ import annotations
 
 import gc
+import logging
 import os
 import signal
 import sys
@@ -113,6 +114,42 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durabi
 FEEDBACK_MAX_AGE_S = 0.5
 
 
+class RosLogHandler(logging.Handler):
+    """Python logging of the package's pure rooms (the CAN bridge's faults, zeroing, refusals; path timing) into
+    the node's ROS log, each record at its severity. Without it such a record went to Python's last-resort
+    handler: a bare stderr line for a warning or worse (a FAULT without severity, time or node name), nothing
+    for INFO (the new zero offsets of set_zero)."""
+
+    LOGGER = "armangle_ik_ros"
+
+    def __init__(self, ros_logger) -> None:
+        super().__init__(logging.INFO)
+        self._ros = ros_logger
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            msg = self.format(record)
+            # One call site per severity: rclpy refuses a call site that logs at two.
+            if record.levelno >= logging.ERROR:
+                self._ros.error(msg)
+            elif record.levelno >= logging.WARNING:
+                self._ros.warning(msg)
+            else:
+                self._ros.info(msg)
+        except Exception:  # noqa: BLE001 - logging must never raise into the bridge's threads
+            self.handleError(record)
+
+    def attach(self) -> RosLogHandler:
+        pkg = logging.getLogger(self.LOGGER)
+        if pkg.level == logging.NOTSET:
+            pkg.setLevel(logging.INFO)
+        pkg.addHandler(self)
+        return self
+
+    def detach(self) -> None:
+        logging.getLogger(self.LOGGER).removeHandler(self)
+
+
 class ArmAngleIkNode(Node):
     """Subscribes target_pose / target_path, publishes joint_states / end_pose / joint_command / joint_target /
     planned_trajectory / robot_description / /diagnostics, serves enable / disable / estop / clear_fault /
@@ -128,8 +165,11 @@ class ArmAngleIkNode(Node):
             # stream starts: a send waiting that long for the GIL fails its timeout (pyserial, slcan).
             gc.collect()
             gc.freeze()
+            self._log_handler = RosLogHandler(self.get_logger()).attach()
             self.bridge, self.simulator, self._buses = open_hardware(self.params)
         except Exception:
+            if getattr(self, "_log_handler", None) is not None:
+                self._log_handler.detach()
             super().destroy_node()
             raise
         p = self.params
@@ -452,6 +492,7 @@ class ArmAngleIkNode(Node):
                 self.simulator.stop()
             for bus in self._buses:
                 bus.shutdown()
+            self._log_handler.detach()
         return super().destroy_node()
 
 
