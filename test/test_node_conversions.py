@@ -35,6 +35,13 @@ def test_pose_round_trip_and_normalization():
         scaled = conv.pose_to_matrix(msg)
         np.testing.assert_allclose(scaled.T, T, atol=1e-12)
         assert abs(scaled.quat_norm - 3.0) < 1e-12
+        # Near the top of the float range (its square overflows): still the same orientation, its norm said.
+        for k in (1e300,):
+            o.x, o.y, o.z, o.w = (k / 3 * v for v in (o.x, o.y, o.z, o.w))
+            extreme = conv.pose_to_matrix(msg)
+            np.testing.assert_allclose(extreme.T, T, atol=1e-12)
+            assert abs(extreme.quat_norm / k - 1.0) < 1e-12
+            o.x, o.y, o.z, o.w = (3 / k * v for v in (o.x, o.y, o.z, o.w))
 
 
 @pytest.mark.parametrize("field,value,match", [

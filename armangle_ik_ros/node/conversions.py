@@ -40,7 +40,9 @@ def pose_to_matrix(pose: Pose) -> PoseInput:
         raise InputError(f"position is not finite: {p.tolist()}")
     if not np.all(np.isfinite(q)):
         raise InputError(f"orientation quaternion is not finite: {q.tolist()}")
-    norm = float(np.linalg.norm(q))
+    big = float(np.max(np.abs(q)))
+    # |q| through q / max|q|: (1e300, 1e300, 0, 0) squared overflows to inf, and q / inf is the zero quaternion
+    norm = big * float(np.linalg.norm(q / big)) if big > 0.0 else 0.0
     if norm < 1e-9:
         raise InputError("orientation quaternion is zero (x = y = z = w = 0)")
     return PoseInput(pose_matrix(p, quat_to_matrix(q / norm)), norm)
