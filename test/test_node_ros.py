@@ -208,6 +208,11 @@ def test_services(system, capfd):
     assert not refused.success and "DISABLED" in refused.message
     assert node.bridge.state.name == "ENABLED"
     assert client.call("estop").success and node.bridge.state.name == "ESTOP"
+    # in ESTOP, disable sends DISABLE but does not leave it; set_zero names the way out (clear_fault)
+    stays = client.call("disable")
+    assert "stays ESTOP until clear_fault" in stays.message and node.bridge.state.name == "ESTOP", stays.message
+    zero_refused = client.call("set_zero")
+    assert not zero_refused.success and "call clear_fault first" in zero_refused.message, zero_refused.message
     n_cmd, seq = client.n_targets(), client.last_report_seq()
     client.send_pose(_goal(node.params.arm)[1])
     status = client.wait_report(seq, lambda s: s.level == DiagnosticStatus.ERROR, 10.0)

@@ -384,6 +384,8 @@ class ArmAngleIkNode(Node):
                 result = action()
                 response.success = result is not False
                 response.message = f"{name}: bridge {_state_name(self.bridge)}"
+                if isinstance(result, str):
+                    response.message += f" ({result})"
                 if not response.success:
                     response.message = f"{name} failed: bridge {_state_name(self.bridge)}"
             except Exception as exc:  # noqa: BLE001 - a refusal is an answer, not a crash
@@ -405,7 +407,11 @@ class ArmAngleIkNode(Node):
 
     def _disable(self):
         self.worker.cancel()
-        return self.bridge.disable()
+        self.bridge.disable()
+        state = _state_name(self.bridge)
+        if state in ("FAULT", "ESTOP"):
+            return f"DISABLE sent to every joint; the bridge stays {state} until clear_fault"
+        return None
 
     def _estop(self):
         from ..can_bridge import EstopSendError
@@ -423,7 +429,8 @@ class ArmAngleIkNode(Node):
     def _set_zero(self):
         state = _state_name(self.bridge)
         if state != "DISABLED":
-            raise RuntimeError(f"set_zero needs the bridge DISABLED, it is {state}; call disable first")
+            then = "clear_fault" if state in ("FAULT", "ESTOP") else "disable"
+            raise RuntimeError(f"set_zero needs the bridge DISABLED, it is {state}; call {then} first")
         return self.bridge.set_zero()
 
     # Parameters at run time -------------------------------------------------------------------------------
