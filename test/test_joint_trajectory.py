@@ -5,6 +5,7 @@ real bridge and simulator on a virtual bus (the wire within the limits, a contro
 simulator's slowed / stuck joint."""
 from __future__ import annotations
 
+import math
 import threading
 import time
 from types import SimpleNamespace
@@ -82,6 +83,7 @@ def _bad(points, **fields):
     (lambda: _bad([(1.0, _q(0.1))], effort=[1.0] * 7), "effort is not supported"),
     (lambda: _bad([(1.0, _q(0.1))], positions=[0.0] * 6), "6 positions for 7 joints"),
     (lambda: _bad([(1.0, _q(0.1))], accelerations=[0.0] * 3), "3 accelerations"),
+    (lambda: _bad([(1.0, _q(0.1))], accelerations=[math.nan] * 7), "point 0: accelerations not finite"),
     (lambda: _bad([(1.0, _q(0.1)), (2.0, _q(0.2))], velocities=[0.0] * 7), "point 1 has no velocities while"),
 ])
 def test_bad_trajectories_are_invalid_goals(make, words):

@@ -142,6 +142,9 @@ def trajectory_from_msg(msg, joint_names, lower_rad, upper_rad, v_max_rad_s) -> 
         if len(p.effort):
             raise TrajectoryRejected(INVALID_GOAL, f"point {i}: effort is not supported (the arm is position "
                                                    "controlled); leave it empty")
+        if len(p.accelerations) and not np.all(np.isfinite(np.asarray(p.accelerations, dtype=float))):
+            # not used (the timing is ours), but a planner that sends NaN has failed: refuse rather than guess
+            raise TrajectoryRejected(INVALID_GOAL, f"point {i}: accelerations not finite")
         q[i] = np.asarray(p.positions, dtype=float)[order]
         if v is not None:
             v[i] = np.asarray(p.velocities, dtype=float)[order]
