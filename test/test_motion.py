@@ -223,8 +223,9 @@ def test_sampled_path_leaving_joint_limits_is_refused():
     q, t = eased_path()
     lower = np.minimum(ARM.lower_rad, q.min(axis=0))
     upper = q.max(axis=0) - np.deg2rad(0.5)     # points beyond the "limits"
-    with pytest.raises(PathTimingError, match="leaves the limits"):
+    with pytest.raises(PathTimingError, match="leaves the limits") as err:
         time_path(q, LIM, DT, time_s=t, lower_rad=lower, upper_rad=upper)
+    assert err.value.leaves_limits          # the node reports it as JOINT_LIMITS, not PATH_TOO_FAST
 
 
 def test_stamps_must_increase():

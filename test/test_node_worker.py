@@ -223,6 +223,24 @@ def test_too_fast_path_is_retimed_or_rejected(arm, policy):
         w.stop()
 
 
+def test_a_path_whose_interpolation_leaves_the_limits_is_joint_limits_not_too_fast(arm):
+    """The timing's refusal names its cause: the spline between the points leaving a limit is JOINT_LIMITS
+    (a path that is not too fast was reported PATH_TOO_FAST)."""
+    bridge = FakeBridge()
+    w, reports, commands = _worker(arm, bridge, path_timing="retime")
+    w.time_path = lambda q, t: {"ok": False, "message": "the interpolated path leaves the limits of joint 7 at "
+                                "-3.054341 rad (1.000 s into the path)", "factor": 1.0, "path": None,
+                                "leaves_limits": True}
+    try:
+        w.submit_path(_path_poses(arm, 20), np.full(20, 0.05))
+        assert _wait(lambda: w.idle() and reports and reports[-1].kind == "path" and not reports[-1].ok, 30.0)
+        last = reports[-1]
+        assert last.status == "JOINT_LIMITS" and "leaves the limits of joint 7" in last.message, last.message
+        assert bridge.paths == [] and commands == []
+    finally:
+        w.stop()
+
+
 def test_a_bridge_fault_ends_a_streaming_path_at_once(arm):
     """A faulted bridge stops stepping its reference (path_progress keeps the last sample): the worker must report the
     fault and be free for the next target, not wait for the path's end."""

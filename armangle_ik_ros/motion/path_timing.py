@@ -37,9 +37,11 @@ _TOPPRA_MARGIN = 0.98
 class PathTimingError(ValueError):
     """A path that cannot be timed as asked (stamps too fast with policy "reject", limits left, ...)."""
 
-    def __init__(self, message: str, factor: float | None = None):
+    def __init__(self, message: str, factor: float | None = None, leaves_limits: bool = False):
         super().__init__(message)
         self.factor = factor
+        #: the interpolation between the points leaves the joint limits (not a question of speed)
+        self.leaves_limits = leaves_limits
 
 
 @dataclass(frozen=True)
@@ -149,7 +151,7 @@ def time_path(q_rad: ArrayLike, limits: JointLimits, dt_s: float, time_s: ArrayL
         if out.any():
             k, j = np.argwhere(out)[0]
             raise PathTimingError(f"the interpolated path leaves the limits of joint {j + 1} at "
-                                  f"{path.q_rad[k, j]:.6f} rad ({k * dt_s:.3f} s into the path)")
+                                  f"{path.q_rad[k, j]:.6f} rad ({k * dt_s:.3f} s into the path)", leaves_limits=True)
     return path
 
 

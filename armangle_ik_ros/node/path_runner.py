@@ -288,7 +288,8 @@ class MotionWorker:
         timed = self.time_path(q, np.cumsum(steps))
         rep.retime_factor = timed["factor"]
         if not timed["ok"]:
-            rep.ok, rep.status = False, ReportStatus.PATH_TOO_FAST
+            rep.ok = False
+            rep.status = ReportStatus.JOINT_LIMITS if timed.get("leaves_limits") else ReportStatus.PATH_TOO_FAST
             rep.message = f"path of {_points(n)} not streamed: {timed['message']}"
             self.stats["rejected"] += 1
             self.on_report(rep)

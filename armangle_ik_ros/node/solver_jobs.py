@@ -70,7 +70,7 @@ def time_path_job(q: np.ndarray, limits: tuple[np.ndarray, np.ndarray, np.ndarra
                          upper_rad=upper_rad)
     except PathTimingError as exc:
         return {"ok": False, "message": str(exc), "factor": exc.factor, "path": None,
-                "time_s": time.perf_counter() - t0}
+                "leaves_limits": exc.leaves_limits, "time_s": time.perf_counter() - t0}
     if path.stamps_kept:
         message = "stamps kept"
     else:
