@@ -329,7 +329,9 @@ def run_on_node(arm_name: str, Ts, rate_hz: float, progress: _Progress, timeout_
         if not spin_until(node.worker.ready.is_set, warm_up_timeout_s):
             raise RuntimeError(f"the node's solver did not finish its warm-up within {warm_up_timeout_s:g} s "
                                f"(--warm-up-timeout-s)")
-        progress.say(f"solver ready (warm-up {node.worker.warm_up_s or 0.0:.1f} s)")
+        if node.worker.warm_up_s is None:
+            raise RuntimeError("the node's solver warm-up failed (its /diagnostics and log say why)")
+        progress.say(f"solver ready (warm-up {node.worker.warm_up_s:.1f} s)")
         future = enable.call_async(Trigger.Request())
         spin_until(future.done, 5.0)
         if not future.done() or not future.result().success:
@@ -484,14 +486,15 @@ def write_figures(arm, Ts, q_planned, psi_rad, limit_domains, out_dir, t_planned
 
 # Main ---------------------------------------------------------------------------------------------------
 def isolate_dds() -> None:
-    """NETWORK RULE: DDS stays on loopback; called by main() before rclpy starts (not at import: tests import
-    this module and keep their session's domain). The domain: ARMANGLE_TEST_DOMAIN_ID if set (a developer's or
-    CI's runs share one), else the user's ROS_DOMAIN_ID (to watch the demo from another terminal of this
-    machine), else one of its own, drawn at random (the demo's first line prints it)."""
+    """NETWORK RULE: DDS stays on loopback, in a domain of its own; called by main() before rclpy starts (not at
+    import: tests import this module and keep their session's domain). ARMANGLE_TEST_DOMAIN_ID, if set, is the
+    domain (a developer's or CI's runs share one); else one is drawn, never the user's ROS_DOMAIN_ID: a real
+    ik_node listening there would take the demo's enable and circle. The demo's first line prints it."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.pop("ROS_STATIC_PEERS", None)
-    os.environ["ROS_DOMAIN_ID"] = (os.environ.get("ARMANGLE_TEST_DOMAIN_ID") or os.environ.get("ROS_DOMAIN_ID")
-                                   or str(random.SystemRandom().randint(1, 101)))
+    users = os.environ.get("ROS_DOMAIN_ID", "")
+    drawn = random.SystemRandom().choice([d for d in range(1, 102) if str(d) != users.strip()])
+    os.environ["ROS_DOMAIN_ID"] = os.environ.get("ARMANGLE_TEST_DOMAIN_ID") or str(drawn)
 
 
 def main(argv: list[str] | None = None) -> int:

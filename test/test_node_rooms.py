@@ -116,10 +116,11 @@ def test_importing_the_demo_sets_no_environment():
             "assert os.environ['ROS_DOMAIN_ID'] == '77' and os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'")
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
-    # a user's own ROS_DOMAIN_ID is kept (to watch the demo from another terminal); unset, one is drawn
-    code = ("import os, armangle_ik_ros.demo as d; os.environ['ROS_DOMAIN_ID'] = '42'; d.isolate_dds(); "
-            "assert os.environ['ROS_DOMAIN_ID'] == '42'; del os.environ['ROS_DOMAIN_ID']; d.isolate_dds(); "
-            "assert 1 <= int(os.environ['ROS_DOMAIN_ID']) <= 101")
+    # never the user's own ROS_DOMAIN_ID, where a real ik_node may listen; unset, any of 1..101
+    code = ("import os, armangle_ik_ros.demo as d\n"
+            "for _ in range(300):\n"
+            "    os.environ['ROS_DOMAIN_ID'] = '42'; d.isolate_dds(); assert os.environ['ROS_DOMAIN_ID'] != '42'\n"
+            "del os.environ['ROS_DOMAIN_ID']; d.isolate_dds(); assert 1 <= int(os.environ['ROS_DOMAIN_ID']) <= 101")
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
 

@@ -273,7 +273,10 @@ def test_ros_log_handler_forwards_the_package_log_at_its_severity():
     bridge_log.error("after detach")
     assert fake.seen == [("error", "CAN bridge FAULT: test"), ("warning", "w"), ("info", "zeroed")]
     # the real rclpy logger takes the handler's calls at several severities
-    real = RosLogHandler(rclpy.logging.get_logger("armangle_ik_log_handler_test")).attach()
+    real = RosLogHandler(rclpy.logging.get_logger("armangle_ik_log_handler_test"))
+    failed = []
+    real.handleError = failed.append       # emit() swallows an rclpy error (call site at two severities): see it
+    real.attach()
     try:
         bridge_log.error("e")
         bridge_log.warning("w")
@@ -281,3 +284,4 @@ def test_ros_log_handler_forwards_the_package_log_at_its_severity():
         bridge_log.error("e again")
     finally:
         real.detach()
+    assert failed == []

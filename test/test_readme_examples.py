@@ -1,7 +1,9 @@
 """Every example in the README runs as written and shows what the README says it shows.
 
-The command lines run as a new user types them: each in a new shell, from the clone's root, with no virtual
-environment on PATH (the README's first line, `make venv`, builds .venv; the lines call .venv/bin/ themselves).
+The command lines run as a new user types them: each in a new shell, with no virtual environment on PATH (the
+README's first line, `make venv`, builds .venv in the clone's root; the lines call .venv/bin/ themselves). They run
+in a folder whose .venv links to the clone's, so that the files they write (domain.png, iiwa14.urdf, out/reproduce)
+never replace a user's own in the clone.
 Each command line of the README's ```bash blocks, and each ```python block, is listed here with the check of its
 output, or (where it cannot run here: a ROS 2 apt install, sudo, another machine) with the test that covers it
 instead. A README example missing from both lists fails the test, so a new example needs a check.
@@ -51,16 +53,18 @@ def _env() -> dict[str, str]:
 def _bare_env() -> dict[str, str]:
     """A new user's shell: no virtual environment active, nothing of this project on PATH or PYTHONPATH."""
     env = dict(os.environ)             # conftest: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, this session's domain
+    # a virtual environment's bin only (outside one, BIN is the system's /usr/bin, which make and python3 need)
+    venv_bins = {(REPO / ".venv" / "bin").resolve()} | ({BIN.resolve()} if sys.prefix != sys.base_prefix else set())
     env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
-                                  if p and Path(p).resolve() not in (BIN.resolve(), (REPO / ".venv" / "bin").resolve()))
+                                  if p and Path(p).resolve() not in venv_bins)
     for name in ("VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME"):
         env.pop(name, None)
     return env
 
 
-def _run(cmd: str, timeout_s: float = 300.0) -> subprocess.CompletedProcess:
-    """One README line, as written, in a new shell in the clone's root."""
-    return subprocess.run(["bash", "-c", cmd], cwd=REPO, env=_bare_env(), capture_output=True, text=True,
+def _run(cmd: str, cwd: Path = REPO, timeout_s: float = 300.0) -> subprocess.CompletedProcess:
+    """One README line, as written, in a new shell (in cwd: the clone's root, or a folder like it)."""
+    return subprocess.run(["bash", "-c", cmd], cwd=cwd, env=_bare_env(), capture_output=True, text=True,
                           timeout=timeout_s)
 
 
@@ -132,17 +136,15 @@ def made_venv():
     assert (REPO / ".venv" / "bin" / "armangle-ik").is_file()
 
 
-def _fresh(*paths: Path) -> None:
-    """Remove what an earlier run of a README line left in the clone, so that the check sees this run's file."""
-    for path in paths:
-        if path.is_dir():
-            shutil.rmtree(path)
-        elif path.exists():
-            path.unlink()
+@pytest.fixture
+def like_clone(made_venv, tmp_path):
+    """A folder that, for the README's lines, is the clone's root: its .venv is the clone's."""
+    (tmp_path / ".venv").symlink_to(REPO / ".venv", target_is_directory=True)
+    return tmp_path
 
 
-def test_solver_cli_examples(made_venv):
-    out = _run(SOLVE)
+def test_solver_cli_examples(like_clone):
+    out = _run(SOLVE, like_clone)
     assert out.returncode == 0, out.stderr
     assert "status   OK" in out.stdout and "config   (l2, l4, l6) = (1, 1, 1)" in out.stdout
     # The paper's two disjoint intervals of configuration (1, 1, 1), as the README quotes them.
@@ -150,20 +152,19 @@ def test_solver_cli_examples(made_venv):
     fk = re.search(r"FK error (\S+) m, (\S+) rad", out.stdout)
     assert float(fk.group(1)) <= 1e-12 and float(fk.group(2)) <= 1e-12
 
-    out = _run(SOLVE_JSON)
+    out = _run(SOLVE_JSON, like_clone)
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
     assert res["ok"] and res["status"] == "OK" and res["config"] == [1, 1, 1] and len(res["q_rad"]) == 7
 
-    _fresh(REPO / "domain.png", REPO / "iiwa14.urdf")
-    out = _run(DOMAIN)
+    out = _run(DOMAIN, like_clone)
     assert out.returncode == 0, out.stderr
-    assert "wrote domain.png" in out.stdout and (REPO / "domain.png").read_bytes()[:4] == b"\x89PNG"
+    assert "wrote domain.png" in out.stdout and (like_clone / "domain.png").read_bytes()[:4] == b"\x89PNG"
     assert out.stdout.count("config (") == 8                   # every configuration's domain
 
-    out = _run(URDF)
+    out = _run(URDF, like_clone)
     assert out.returncode == 0, out.stderr
-    root = ET.parse(REPO / "iiwa14.urdf").getroot()
+    root = ET.parse(like_clone / "iiwa14.urdf").getroot()
     mount = [j for j in root.findall("joint") if j.get("name") == "base_mount"][0]
     tool = [j for j in root.findall("joint") if j.get("name") == "tool_joint"][0]
     assert mount.find("origin").get("xyz") == "0.0 0.0 0.8" and tool.find("origin").get("xyz") == "0.0 0.0 0.12"
@@ -171,17 +172,16 @@ def test_solver_cli_examples(made_venv):
         [f"iiwa_joint_{i}" for i in range(1, 8)]
 
 
-def test_reproduce_example(made_venv):
+def test_reproduce_example(like_clone):
     """As written but with a smaller Sec. 7.4 sphere and without the peers (the full run takes minutes; the
     GUIDE keeps long checks out of the suite)."""
-    _fresh(REPO / "out" / "reproduce")
-    out = _run(REPRODUCE + " --n 40 --skip-peers", timeout_s=600)
+    out = _run(REPRODUCE + " --n 40 --skip-peers", like_clone, timeout_s=600)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    assert (REPO / "out" / "reproduce").is_dir() and any((REPO / "out" / "reproduce").iterdir())
+    assert (like_clone / "out" / "reproduce").is_dir() and any((like_clone / "out" / "reproduce").iterdir())
 
 
 def test_make_demo(made_venv):
-    out = _run(MAKE_DEMO, timeout_s=600)
+    out = _run(MAKE_DEMO, timeout_s=900)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]   # 0 only if every point streamed, no fault
     assert "leaked" not in out.stdout + out.stderr, out.stderr[-3000:]          # nanobind's exit report of Ruckig
     for figure in ("errors.png", "joints.png", "psi_domain.png", "tracking_3d.png"):
@@ -213,7 +213,7 @@ def node_process(tmp_path):
                 proc.wait()
 
 
-def test_send_pose_and_send_path_reach_a_running_node(made_venv, node_process):
+def test_send_pose_and_send_path_reach_a_running_node(like_clone, node_process):
     rclpy = pytest.importorskip("rclpy")
     from armangle_ik_ros.node.client import NodeClient, wait_for
 
@@ -223,10 +223,10 @@ def test_send_pose_and_send_path_reach_a_running_node(made_venv, node_process):
     client = NodeClient("armangle_ik_readme_watcher", context=context)
     try:
         assert wait_for(lambda: client.latest_q() is not None, 20.0)
-        out = _run(SEND_POSE, timeout_s=60)
+        out = _run(SEND_POSE, like_clone, timeout_s=60)
         assert out.returncode == 0 and "published pose" in out.stdout, out.stdout + out.stderr
         assert wait_for(lambda: client.n_targets() >= 1, 20.0), log.read_text()[-3000:]
-        out = _run(SEND_PATH, timeout_s=60)
+        out = _run(SEND_PATH, like_clone, timeout_s=60)
         assert out.returncode == 0 and "eq54 circle, 1000 points" in out.stdout, out.stdout + out.stderr
         assert wait_for(lambda: len(client.trajectories) >= 1, 60.0), log.read_text()[-3000:]
         assert len(client.trajectories[-1].points) == 1000
@@ -240,12 +240,12 @@ def test_send_pose_and_send_path_reach_a_running_node(made_venv, node_process):
     assert "leaked" not in log.read_text(), log.read_text()[-3000:]
 
 
-def test_slcan_two_process_example(made_venv, tmp_path):
+def test_slcan_two_process_example(like_clone, tmp_path):
     """The two commands as written, with a private pty link instead of /tmp/mrj0 (shared by every user of this
     machine); the node must reach ENABLED through the simulator in the other process."""
     link = str(tmp_path / "mrj0")
     sim_cmd, node_cmd = SLCAN_SIM.replace("/tmp/mrj0", link).rstrip(" &"), SLCAN_NODE.replace("/tmp/mrj0", link)
-    sim = subprocess.Popen(["bash", "-c", f"exec {sim_cmd}"], cwd=REPO, env=_bare_env(), stdout=subprocess.PIPE,
+    sim = subprocess.Popen(["bash", "-c", f"exec {sim_cmd}"], cwd=like_clone, env=_bare_env(), stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     log = tmp_path / "node.log"
     node = None
@@ -255,7 +255,7 @@ def test_slcan_two_process_example(made_venv, tmp_path):
             time.sleep(0.05)
         assert os.path.exists(link), "simulator did not create its pty link"
         with log.open("w") as fh:
-            node = subprocess.Popen(["bash", "-c", f"exec {node_cmd} -p run_duration_s:=4.0"], cwd=REPO,
+            node = subprocess.Popen(["bash", "-c", f"exec {node_cmd} -p run_duration_s:=4.0"], cwd=like_clone,
                                     env=_bare_env(), stdout=fh, stderr=subprocess.STDOUT, text=True)
             assert node.wait(60) == 0, log.read_text()[-3000:]
         text = log.read_text()

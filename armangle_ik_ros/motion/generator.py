@@ -102,6 +102,7 @@ class MotionGenerator:
         self._otg = None
         self._inp = None
         self._traj = None
+        self._mode = Mode.HOLD  # step() holds the last reference, plans nothing
 
     def reset(self, q_rad: ArrayLike) -> None:
         """Hold at rest at q_rad (e.g. the measured position at ENABLE); forgets any move or path."""

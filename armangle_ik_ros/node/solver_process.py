@@ -80,11 +80,11 @@ def main() -> int:
         os.nice(SOLVER_NICENESS)          # below the node's stream loop (module docstring)
     except OSError:                       # a platform without nice(): keep running, at the node's priority
         pass
-    # The jobs' own log records (path timing's retime warning) are in their replies, which the node reports:
-    # not printed a second time, bare, on the stderr this process shares with the node.
-    pkg_log = logging.getLogger("armangle_ik_ros")
-    pkg_log.addHandler(logging.NullHandler())
-    pkg_log.propagate = False
+    # Path timing's retime warning is in its job's reply, which the node reports: not printed a second time,
+    # bare, on the stderr this process shares with the node (any other record still is).
+    timing_log = logging.getLogger("armangle_ik_ros.motion.path_timing")
+    timing_log.addHandler(logging.NullHandler())
+    timing_log.propagate = False
     # Our stdout is the reply channel: keep a private handle to it and send prints to stderr.
     replies = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)

@@ -145,8 +145,9 @@ class JointTrajectoryInterface:
             return None
         ahead_s = (plan.points.stamp_ns - stamp_to_ns(self.node.get_clock().now().to_msg())) * 1e-9
         if ahead_s > 1.0:  # the trajectory waits for its header stamp: say so, a silent wait looks like a hang
-            self.node.get_logger().info(f"joint trajectory of {len(plan.points.q_rad)} point(s) accepted: it starts "
-                                        f"at its header stamp, {ahead_s:.3f} s from now")
+            n = len(plan.points.q_rad) - int(plan.points.prepended_start)
+            self.node.get_logger().info(f"joint trajectory of {n} point(s) accepted: it starts at its header "
+                                        f"stamp, {ahead_s:.3f} s from now")
         return self.executor.clock() + ahead_s if ahead_s > 0 else None
 
     def _preempt_active(self, by: str) -> None:
