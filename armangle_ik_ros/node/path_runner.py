@@ -30,7 +30,7 @@ from ..kinematics.arm import ArmModel
 from ..motion import SampledPath
 from .joint_trajectory import StreamPace
 from .parameters import SolverOptions
-from .report import Report, ReportStatus
+from .report import Report, ReportStatus, points_text
 from .solver_jobs import JOBS
 from .solver_process import SolverProcess
 
@@ -290,7 +290,7 @@ class MotionWorker:
         if not timed["ok"]:
             rep.ok = False
             rep.status = ReportStatus.JOINT_LIMITS if timed.get("leaves_limits") else ReportStatus.PATH_TOO_FAST
-            rep.message = f"path of {_points(n)} not streamed: {timed['message']}"
+            rep.message = f"path of {points_text(n)} not streamed: {timed['message']}"
             self.stats["rejected"] += 1
             self.on_report(rep)
             return
@@ -306,11 +306,11 @@ class MotionWorker:
         path_id = self._follow(rep, sampled, n)
         if path_id is None:
             return
-        rep.message = (f"path of {_points(n)} solved and timed ({timed['message']}); streaming for "
+        rep.message = (f"path of {points_text(n)} solved and timed ({timed['message']}); streaming for "
                        f"{sampled.duration_s:.3f} s after the move to its first point")
         self.on_report(rep)
         if self._watch_path(rep, path_id, q, sampled.point_sample()):
-            rep.message = (f"path of {_points(n)} streamed ({_kept(rep)}); largest joint step "
+            rep.message = (f"path of {points_text(n)} streamed ({_kept(rep)}); largest joint step "
                            f"{rep.max_joint_step_rad:.6g} rad; {rep.config_changes} configuration changes"
                            f"{rep.stream_stretch}")
             self.on_report(rep)
@@ -321,7 +321,8 @@ class MotionWorker:
             return self.bridge.follow(sampled)
         except Exception as exc:  # noqa: BLE001 - LimitError, ValueError, or a bridge state refusal
             rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
-            rep.message = f"{_what(rep)} of {_points(n)} not streamed: bridge refused it: {type(exc).__name__}: {exc}"
+            rep.message = (f"{_what(rep)} of {points_text(n)} not streamed: bridge refused it: "
+                           f"{type(exc).__name__}: {exc}")
             self.stats["rejected"] += 1
             self.on_report(rep)
             return None
@@ -409,11 +410,11 @@ class MotionWorker:
                 return
             if job.on_start is not None:
                 job.on_start(path_id)
-            rep.message = (f"joint trajectory of {_points(n)} timed ({_kept(rep)}); streaming for "
+            rep.message = (f"joint trajectory of {points_text(n)} timed ({_kept(rep)}); streaming for "
                            f"{sampled.duration_s:.3f} s after the move to its first point")
             self.on_report(rep)
             if self._watch_path(rep, path_id, q, sampled.point_sample()[job.first_point:]):
-                rep.message = f"joint trajectory of {_points(n)} streamed ({_kept(rep)}){rep.stream_stretch}"
+                rep.message = f"joint trajectory of {points_text(n)} streamed ({_kept(rep)}){rep.stream_stretch}"
                 self.on_report(rep)
         except Exception as exc:
             rep.ok, rep.status, rep.message = False, ReportStatus.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}"
@@ -421,10 +422,6 @@ class MotionWorker:
         finally:
             if job.on_done is not None:
                 job.on_done(rep)
-
-
-def _points(n: int) -> str:
-    return f"{n} point" + ("" if n == 1 else "s")
 
 
 def _state_name(bridge: object) -> str:

@@ -62,3 +62,8 @@ class Report:
     @property
     def is_warning(self) -> bool:
         return not self.ok and self.status.is_warning
+
+
+def points_text(n: int) -> str:
+    """'1 point', 'n points': the reports' count of a path's or a trajectory's points."""
+    return f"{n} point" + ("" if n == 1 else "s")

@@ -34,7 +34,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from . import joint_trajectory as jt
 from .conversions import seconds_to_duration, stamp_to_ns
-from .report import Report, ReportStatus
+from .report import Report, ReportStatus, points_text
 from .trajectory_executor import Execution, MotionExecutor, TimedTrajectory
 
 #: A header stamp up to this far in the past counts as "now" (the sender's clock and the network).
@@ -146,7 +146,7 @@ class JointTrajectoryInterface:
         ahead_s = (plan.points.stamp_ns - stamp_to_ns(self.node.get_clock().now().to_msg())) * 1e-9
         if ahead_s > 1.0:  # the trajectory waits for its header stamp: say so, a silent wait looks like a hang
             n = len(plan.points.q_rad) - int(plan.points.prepended_start)
-            self.node.get_logger().info(f"joint trajectory of {n} point(s) accepted: it starts at its header "
+            self.node.get_logger().info(f"joint trajectory of {points_text(n)} accepted: it starts at its header "
                                         f"stamp, {ahead_s:.3f} s from now")
         return self.executor.clock() + ahead_s if ahead_s > 0 else None
 
