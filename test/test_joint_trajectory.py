@@ -301,19 +301,30 @@ def test_too_fast_is_retimed_or_rejected_as_path_timing_says(policy):
         w.stop()
 
 
-def test_a_spline_that_would_leave_the_limits_is_refused():
-    """The spline through (0, low), (1, high), (2, high) swings about 11 % of the step past `high` before it settles:
-    with `high` 2 mrad below joint 4's upper limit and a 0.1 rad step, past the limit."""
+def test_a_joint_that_ends_on_its_limit_is_not_swung_past_it():
+    """Through (0, low), (1, high), (2, high) the C2 spline swings about 11 % of the step past `high` before it
+    settles: with `high` 2 mrad below joint 4's upper limit and a 0.1 rad step, past the limit (such a
+    trajectory was refused, INVALID_GOAL). Joint 4 now follows the shape-preserving cubic through its points:
+    accepted, within the limits, through the points at their stamps."""
+    from scipy.interpolate import CubicSpline
+
+    from armangle_ik_ros.motion import discrete_ratios
+
     q_low = _q(0.0).copy()
     q_low[3] = ARM.upper_rad[3] - 0.1
     q_high = q_low.copy()
     q_high[3] = ARM.upper_rad[3] - 0.002
+    c2 = CubicSpline([0.0, 1.0, 2.0], [q_low[3], q_high[3], q_high[3]], bc_type="clamped")
+    assert c2(np.linspace(0.0, 2.0, 20001)).max() > ARM.upper_rad[3]       # what the old interpolation did
     bridge = RecordingBridge(q_low)
     w, executor, _ = _worker(bridge)
     try:
-        with pytest.raises(jt.TrajectoryRejected, match="leaves the limits of joint 4") as err:
-            executor.time(_read(_msg([(1.0, q_high), (2.0, q_high)])), OPTIONS.start_tolerance_rad, NAMES)
-        assert err.value.code == jt.INVALID_GOAL
+        timed = executor.time(_read(_msg([(1.0, q_high), (2.0, q_high)])), OPTIONS.start_tolerance_rad, NAMES)
+        s = timed.sampled
+        assert s.q_rad[:, 3].max() <= q_high[3] and np.all(s.q_rad <= ARM.upper_rad)
+        np.testing.assert_allclose(s.q_rad[s.point_sample()], [q_low, q_high, q_high], atol=1e-12)
+        rv, ra = discrete_ratios(s.q_rad, s.dt_s, bridge.planning_limits)
+        assert rv <= 1.0 and ra <= 1.0
     finally:
         w.stop()
 

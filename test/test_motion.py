@@ -228,6 +228,73 @@ def test_sampled_path_leaving_joint_limits_is_refused():
     assert err.value.leaves_limits          # the node reports it as JOINT_LIMITS, not PATH_TOO_FAST
 
 
+def _riding_a_limit(n, seed, joint, upper):
+    """A solved path as the solver gives one on the edge of its feasible domain: joint `joint` follows a smooth
+    swing that the limit cuts off (points on the limit for a while), the other joints a smooth swing inside."""
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0.0, 1.0, n)
+    q = ARM.mid_rad + np.outer(np.sin(np.pi * s), rng.uniform(-0.3, 0.3, 7))
+    limit = ARM.upper_rad[joint] if upper else ARM.lower_rad[joint]
+    swing = limit - (1.0 if upper else -1.0) * rng.uniform(0.2, 0.6) * np.cos(np.pi * s * rng.uniform(1.0, 3.0))
+    q[:, joint] = np.minimum(swing, limit) if upper else np.maximum(swing, limit)
+    return q, limit
+
+
+def _c2_leaves(q, t):
+    """Whether the clamped C2 spline through the points (what the motion layer interpolated before) passes the
+    joint limits between them: from a dense scan, independent of the motion layer's exact range."""
+    from scipy.interpolate import CubicSpline
+
+    x = np.linspace(t[0], t[-1], 200 * len(t))
+    qs = CubicSpline(t, q, axis=0, bc_type="clamped")(x)
+    return bool(np.any(qs > ARM.upper_rad + 1e-9) or np.any(qs < ARM.lower_rad - 1e-9))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), joint=st.integers(0, 6), upper=st.booleans(),
+       step_s=st.sampled_from([0.01, 0.025, 0.15]))
+def test_a_joint_riding_its_limit_is_timed_within_it(seed, joint, upper, step_s):
+    """Points on a joint limit: the C2 spline would swing past it between them (the path was refused as
+    JOINT_LIMITS); that joint now follows the shape-preserving cubic, which stays within its points. Stamps
+    kept (0.15 s apart, on the sample grid) or too fast and retimed (TOPP-RA, stretched where its samples
+    exceed)."""
+    from hypothesis import assume
+
+    n = 40
+    q, limit = _riding_a_limit(n, seed, joint, upper)
+    t = np.arange(n) * step_s
+    assume(_c2_leaves(q, t))
+    path = time_path(q, LIM, DT, time_s=t, lower_rad=ARM.lower_rad, upper_rad=ARM.upper_rad)
+    assert np.all(path.q_rad <= ARM.upper_rad + 1e-12) and np.all(path.q_rad >= ARM.lower_rad - 1e-12)
+    assert_within(path.q_rad, jerk=False)
+    # The points' range per joint holds every sample of the shape-preserving joint.
+    assert path.q_rad[:, joint].max() <= q[:, joint].max() + 1e-12
+    assert path.q_rad[:, joint].min() >= q[:, joint].min() - 1e-12
+    np.testing.assert_array_equal(path.q_rad[[0, -1]], q[[0, -1]])
+    assert not path.v_rad_s[[0, -1]].any()
+    if path.stamps_kept:                                       # passes every point at its stamp
+        assert np.allclose(path.q_rad[path.point_sample()], q, atol=1e-12)
+    else:
+        k = np.round(path.point_time_s / DT).astype(int)
+        assert np.max(np.abs(path.q_rad[k] - q)) < 0.02
+
+
+def test_spline_range_is_exact():
+    """_spline_range (the stationary points of each cubic piece) against a dense scan of random splines."""
+    from scipy.interpolate import CubicSpline
+
+    from armangle_ik_ros.motion.path_timing import _spline_range
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        t = np.cumsum(rng.uniform(0.05, 1.0, 12))
+        sp = CubicSpline(t, rng.normal(size=(12, 7)), axis=0, bc_type="clamped")
+        lo, hi = _spline_range(sp)
+        qs = sp(np.linspace(t[0], t[-1], 200_000))
+        assert np.all(lo <= qs.min(axis=0) + 1e-12) and np.all(hi >= qs.max(axis=0) - 1e-12)
+        assert np.allclose(lo, qs.min(axis=0), atol=1e-6) and np.allclose(hi, qs.max(axis=0), atol=1e-6)
+
+
 def test_stamps_must_increase():
     q, t = eased_path(n=5)
     t[3] = t[2]

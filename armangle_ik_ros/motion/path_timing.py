@@ -9,6 +9,11 @@ acceleration:
   the stamps anywhere (path speed ds/dt <= 1, with s the stamps' own time), so only the parts that are too fast
   slow down, and the result reports the factor; policy "reject" raises PathTimingError with that factor.
 
+A joint whose spline would swing past its limits between two points (points on or next to a limit: a solved
+path riding the edge of its feasible domain) follows instead the shape-preserving cubic through its points
+(PCHIP slopes, zero at both ends: between two points it stays within their values), C1 rather than C2; the other
+joints keep the C2 spline. TOPP-RA times the same geometry (not-a-knot for the C2 joints).
+
 The samples are checked again as the wire will see them (finite differences at the stream period): TOPP-RA
 enforces its constraints at grid points only, so a sampled path that exceeds a limit by a little is
 stretched uniformly until it does not.
@@ -32,6 +37,10 @@ _GRID_PER_POINT = 2
 _GRID_MIN, _GRID_MAX = 101, 4001
 #: TOPP-RA plans within this fraction of the limits: its constraints hold at grid points only.
 _TOPPRA_MARGIN = 0.98
+#: a sample may pass a joint limit by this much (rounding), no more
+_LIMIT_TOL_RAD = 1e-12
+#: uniform stretches of a sampled path that still exceeds a limit, before giving up
+_STRETCHES = 8
 
 
 class PathTimingError(ValueError):
@@ -94,11 +103,58 @@ def _stamps(time_s, n: int, default_dt_s: float | None) -> np.ndarray:
     return t
 
 
-def _spline(t: np.ndarray, q: np.ndarray):
+def _spline(t: np.ndarray, q: np.ndarray, bc_type: str, lower_rad, upper_rad):
+    """The C2 cubic spline through the points (a PPoly over t, axis 0), each joint that it would take past the
+    limits between two points replaced by the shape-preserving cubic through that joint's points."""
     from scipy.interpolate import CubicSpline
 
-    # Clamped: zero velocity at both ends, so the path starts and ends at rest.
-    return CubicSpline(t, q, axis=0, bc_type="clamped")
+    spline = CubicSpline(t, q, axis=0, bc_type=bc_type)
+    if lower_rad is None or upper_rad is None:
+        return spline
+    lo_rad, hi_rad = _spline_range(spline)
+    points_inside = (q.min(axis=0) >= lower_rad - _LIMIT_TOL_RAD) & (q.max(axis=0) <= upper_rad + _LIMIT_TOL_RAD)
+    swings = ((lo_rad < lower_rad - _LIMIT_TOL_RAD) | (hi_rad > upper_rad + _LIMIT_TOL_RAD)) & points_inside
+    if not swings.any():
+        return spline
+    from scipy.interpolate import PPoly
+
+    hull = _shape_preserving(t, q)
+    c = spline.c.copy()
+    c[:, :, swings] = hull.c[:, :, swings]
+    log.info("the C2 spline through the path's points would swing past the limits of joint(s) %s between points: "
+             "they follow the shape-preserving (C1) cubic through their points instead",
+             ", ".join(str(j + 1) for j in np.flatnonzero(swings)))
+    return PPoly(c, t)
+
+
+def _shape_preserving(t: np.ndarray, q: np.ndarray):
+    """Cubic Hermite through the points with PCHIP's slopes (Fritsch-Carlson, scipy's PchipInterpolator), zero
+    at both ends (at rest). Within each interval it is monotone between its two points' values (PCHIP's slopes
+    satisfy the Fritsch-Carlson bounds and a zero end slope keeps them), so it never leaves the points' range."""
+    from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
+
+    slopes = PchipInterpolator(t, q, axis=0).derivative()(t)
+    slopes[0] = 0.0
+    slopes[-1] = 0.0
+    return CubicHermiteSpline(t, q, slopes, axis=0)
+
+
+def _spline_range(spline) -> tuple[np.ndarray, np.ndarray]:
+    """(7,) lowest and highest value of a piecewise cubic over its whole interval: at the knots or where its
+    derivative vanishes inside an interval (exact, not sampled)."""
+    c = spline.c                                   # (4, m, 7): c0 x^3 + c1 x^2 + c2 x + c3, x in [0, h]
+    h = np.diff(spline.x)[:, None]
+    a, b, d = 3.0 * c[0], 2.0 * c[1], c[2]         # derivative a x^2 + b x + d
+    disc = b * b - 4.0 * a * d
+    root = np.sqrt(np.maximum(disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        quad = np.stack([(-b + root) / (2.0 * a), (-b - root) / (2.0 * a)])
+        lin = -d / b
+    x = np.where(a != 0.0, quad, np.where(b != 0.0, lin, np.nan)[None])
+    x = np.where((disc >= 0.0) & (x > 0.0) & (x < h), x, 0.0)     # outside the interval: its start instead
+    vals = ((c[0] * x + c[1]) * x + c[2]) * x + c[3]
+    ends = np.concatenate([c[3], [spline(spline.x[-1])]])
+    return np.minimum(vals.min(axis=(0, 1)), ends.min(axis=0)), np.maximum(vals.max(axis=(0, 1)), ends.max(axis=0))
 
 
 def _continuous_ratios(spline, t: np.ndarray, dt_s: float, limits: JointLimits) -> tuple[float, float]:
@@ -121,7 +177,8 @@ def time_path(q_rad: ArrayLike, limits: JointLimits, dt_s: float, time_s: ArrayL
     """Time the joint path q_rad (N >= 2, 7) and sample it every dt_s (the stream period).
 
     time_s: (N,) stamps (any origin) or None for default_dt_s between points. lower_rad / upper_rad: joint
-    limits the interpolated samples must respect (the spline may swing past points near a limit).
+    limits the interpolated samples must respect (a joint the C2 spline would swing past them between points
+    follows the shape-preserving cubic instead; a sample outside them all the same raises).
     Raises PathTimingError (policy "reject" with stamps too fast, limits left) or ValueError (bad input).
     """
     if policy not in POLICIES:
@@ -133,21 +190,24 @@ def time_path(q_rad: ArrayLike, limits: JointLimits, dt_s: float, time_s: ArrayL
     if q.ndim != 2 or q.shape[1] != 7 or len(q) < 2 or not np.all(np.isfinite(q)):
         raise ValueError(f"q_rad must be (N >= 2, 7) finite joint points, got shape {q.shape}")
     t = _stamps(time_s, len(q), default_dt_s)
-    spline = _spline(t, q)
+    lo = hi = None
+    if lower_rad is not None and upper_rad is not None:
+        lo, hi = np.asarray(lower_rad, dtype=float), np.asarray(upper_rad, dtype=float)
+    # Clamped: zero velocity at both ends, so the path starts and ends at rest.
+    spline = _spline(t, q, "clamped", lo, hi)
     rv, ra = _continuous_ratios(spline, t, dt_s, limits)
     if rv <= 1.0 and ra <= 1.0:
-        path = _stretch_until_within(_sample_spline(spline, t, q, dt_s), limits)
+        path = _stretch_until_within(_Motion(spline, float(t[-1]), t, float(t[-1]), "stamps", q), dt_s, limits)
     else:
-        path = _stretch_until_within(_sample_toppra(t, q, limits, dt_s), limits)
+        path = _stretch_until_within(_toppra_motion(t, q, limits, lo, hi), dt_s, limits)
         what = (f"path stamps too fast: moving as stamped (from rest to rest) needs {100 * rv:.0f} % of v_max and "
                 f"{100 * ra:.0f} % of a_max; within the limits it takes {path.duration_s:.3f} s, "
                 f"{path.retime_factor:.3f}x the stamped {t[-1]:.3f} s")
         if policy == "reject":
             raise PathTimingError(what + "; rejected (path timing policy 'reject')", path.retime_factor)
         log.warning("%s; retimed with TOPP-RA", what)
-    if lower_rad is not None and upper_rad is not None:
-        lo, hi = np.asarray(lower_rad, dtype=float), np.asarray(upper_rad, dtype=float)
-        out = (path.q_rad < lo - 1e-12) | (path.q_rad > hi + 1e-12)
+    if lo is not None:
+        out = (path.q_rad < lo - _LIMIT_TOL_RAD) | (path.q_rad > hi + _LIMIT_TOL_RAD)
         if out.any():
             k, j = np.argwhere(out)[0]
             raise PathTimingError(f"the interpolated path leaves the limits of joint {j + 1} at "
@@ -162,21 +222,34 @@ def _grid_times(t_end: float, dt_s: float) -> tuple[np.ndarray, float]:
     return np.arange(m + 1) * dt_s, t_end / (m * dt_s)
 
 
-def _sample_spline(spline, t: np.ndarray, q: np.ndarray, dt_s: float) -> SampledPath:
-    ts, s = _grid_times(float(t[-1]), dt_s)
-    x = np.minimum(ts * s, t[-1])
-    return _at_rest_ends(SampledPath(dt_s, spline(x), spline(x, 1) * s, spline(x, 2) * s * s, t / s,
-                                     float(t[-1]), stamps_kept=bool(s > 1.0 - 1e-9), timing="stamps"),
-                         q[0], q[-1])
+@dataclass(frozen=True)
+class _Motion:
+    """A timed path before sampling: motion(x, order) is the position (0), velocity (1) or acceleration (2) at
+    times x in [0, duration_s], from rest to rest, passing point k at point_time_s[k]."""
 
+    motion: object
+    duration_s: float
+    point_time_s: np.ndarray
+    stamped_duration_s: float
+    timing: str
+    q_points: np.ndarray
 
-def _at_rest_ends(path: SampledPath, first, last) -> SampledPath:
-    """Exactly the first and last points, at rest (the spline's own round-off aside)."""
-    for k, q in ((0, first), (-1, last)):
-        path.q_rad[k] = q
-        path.v_rad_s[k] = 0.0
-        path.a_rad_s2[k] = 0.0
-    return path
+    def sampled(self, dt_s: float, stretch: float = 1.0, stretches: int = 0) -> SampledPath:
+        """Sampled every dt_s, `stretch` times slower (uniformly) and rounded up to whole sample periods."""
+        ts, s = _grid_times(self.duration_s * stretch, dt_s)
+        k = s / stretch                             # motion time per sample time (<= 1)
+        x = np.minimum(ts * k, self.duration_s)
+        m = self.motion
+        kept = self.timing == "stamps" and stretches == 0 and bool(k > 1.0 - 1e-9)
+        path = SampledPath(dt_s, np.asarray(m(x, 0), dtype=float), np.asarray(m(x, 1), dtype=float) * k,
+                           np.asarray(m(x, 2), dtype=float) * k * k, self.point_time_s / k, self.stamped_duration_s,
+                           stamps_kept=kept, timing=self.timing + ("+stretch" if stretches else ""))
+        # Exactly the first and last points, at rest (the interpolation's own round-off aside).
+        for i, q in ((0, self.q_points[0]), (-1, self.q_points[-1])):
+            path.q_rad[i] = q
+            path.v_rad_s[i] = 0.0
+            path.a_rad_s2[i] = 0.0
+        return path
 
 
 class _PathSpeedCap:
@@ -198,13 +271,36 @@ class _PathSpeedCap:
         return Cap()
 
 
-def _sample_toppra(t: np.ndarray, q: np.ndarray, limits: JointLimits, dt_s: float) -> SampledPath:
-    import toppra
+class _GeometricPath:
+    """A piecewise polynomial (scipy PPoly over s) as a TOPP-RA geometric path."""
+
+    def __new__(cls, spline, s_end: float):
+        from toppra.interpolator import AbstractGeometricPath
+
+        class Path(AbstractGeometricPath):
+            def __init__(self):
+                self._orders = (spline, spline.derivative(1), spline.derivative(2))
+
+            def __call__(self, path_positions, order=0):
+                return self._orders[order](path_positions)
+
+            @property
+            def dof(self):
+                return spline.c.shape[2]
+
+            @property
+            def path_interval(self):
+                return np.array([0.0, s_end])
+
+        return Path()
+
+
+def _toppra_motion(t: np.ndarray, q: np.ndarray, limits: JointLimits, lower_rad, upper_rad) -> _Motion:
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
     # The geometry only (not-a-knot: no boundary condition bends it); TOPP-RA starts and ends it at rest.
-    path = toppra.SplineInterpolator(t, q, bc_type="not-a-knot")
+    path = _GeometricPath(_spline(t, q, "not-a-knot", lower_rad, upper_rad), float(t[-1]))
     grid = np.linspace(0.0, t[-1], int(np.clip(_GRID_PER_POINT * len(t) + 1, _GRID_MIN, _GRID_MAX)))
     constraints = [constraint.JointVelocityConstraint(_TOPPRA_MARGIN * limits.velocity_rad_s),
                    constraint.JointAccelerationConstraint(_TOPPRA_MARGIN * limits.acceleration_rad_s2),
@@ -220,39 +316,26 @@ def _sample_toppra(t: np.ndarray, q: np.ndarray, limits: JointLimits, dt_s: floa
         seg = np.where(sd[:-1] + sd[1:] > 0, 2.0 * ds / (sd[:-1] + sd[1:]), 0.0)
     t_grid = np.concatenate([[0.0], np.cumsum(seg)])
     duration = float(traj.duration)
-    ts, s = _grid_times(duration, dt_s)
-    x = np.minimum(ts * s, duration)
-    point_time = np.interp(t, data.gridpoints, t_grid) * (duration / max(t_grid[-1], 1e-300)) / s
-    return _at_rest_ends(SampledPath(dt_s, np.asarray(traj(x), dtype=float), np.asarray(traj(x, 1)) * s,
-                                     np.asarray(traj(x, 2)) * s * s, point_time, float(t[-1]), stamps_kept=False,
-                                     timing="toppra"), q[0], q[-1])
+    point_time = np.interp(t, data.gridpoints, t_grid) * (duration / max(t_grid[-1], 1e-300))
+    return _Motion(traj, duration, point_time, float(t[-1]), "toppra", q)
 
 
-def _stretch_until_within(path: SampledPath, limits: JointLimits) -> SampledPath:
-    """Check the samples as finite differences; stretch time uniformly (resampling) while they exceed."""
-    for _ in range(4):
+def _stretch_until_within(motion: _Motion, dt_s: float, limits: JointLimits) -> SampledPath:
+    """Sample the motion and check the samples as finite differences; while they exceed a limit, sample the same
+    motion again, uniformly slower (never interpolating between samples: that could pass a joint limit)."""
+    stretch = 1.0
+    path = motion.sampled(dt_s)
+    for n in range(1, _STRETCHES + 1):
         rv, ra = discrete_ratios(path.q_rad, path.dt_s, limits)
         if rv <= 1.0 and ra <= 1.0:
             return path
-        f = _uniform_factor(rv, ra) * 1.001
-        path = _resample(path, f)
+        # At least one sample period longer: the duration is rounded up to whole periods, and where the
+        # acceleration jumps (a C1 joint, TOPP-RA between its grid points) the samples' ratio moves with their phase.
+        whole_periods = (len(path.q_rad) - 1) * dt_s / motion.duration_s
+        stretch = max(stretch * _uniform_factor(rv, ra) * 1.001, whole_periods * (1.0 + 1e-9))
+        path = motion.sampled(dt_s, stretch, n)
     rv, ra = discrete_ratios(path.q_rad, path.dt_s, limits)
     if rv > 1.0 or ra > 1.0:
         raise PathTimingError(f"sampled path exceeds the limits after retiming ({100 * rv:.1f} % of v_max, "
                               f"{100 * ra:.1f} % of a_max)")
     return path
-
-
-def _resample(path: SampledPath, factor: float) -> SampledPath:
-    """The same motion, factor times slower, sampled again at dt (piecewise-cubic Hermite in time)."""
-    from scipy.interpolate import CubicHermiteSpline
-
-    dt = path.dt_s
-    t_old = np.arange(len(path.q_rad)) * dt
-    herm = CubicHermiteSpline(t_old, path.q_rad, path.v_rad_s, axis=0)
-    ts, s = _grid_times(t_old[-1] * factor, dt)
-    x = np.minimum(ts * s / factor, t_old[-1])
-    k = s / factor
-    return _at_rest_ends(SampledPath(dt, herm(x), herm(x, 1) * k, herm(x, 2) * k * k, path.point_time_s / k,
-                                     path.stamped_duration_s, stamps_kept=False, timing=path.timing + "+stretch"),
-                         path.q_rad[0].copy(), path.q_rad[-1].copy())

@@ -6,7 +6,8 @@ error code that fits it (INVALID_JOINTS, INVALID_GOAL, OLD_HEADER_TIMESTAMP), so
 refuse the same things with the same words.
 
 Timing and interpolation are the motion layer's (motion.time_path, as for a target_path): the C2 spline through
-the points, from rest to rest, its stamps kept when the joints' velocity and acceleration limits allow them.
+the points (a joint it would swing past a limit: the shape-preserving cubic), from rest to rest, its stamps kept
+when the joints' velocity and acceleration limits allow them.
 As joint_trajectory_controller does, a first point later than t = 0 is reached from where the arm is (that
 position becomes the point at t = 0), and a first point at t = 0 must be where the arm is (within
 start_tolerance_rad). Velocities in the message are checked against the limits; the spline sets its own.

@@ -110,8 +110,8 @@ class MotionExecutor:
 
     def time(self, traj: jt.JointTrajectoryInput, start_tolerance_rad: float, joint_names) -> TimedTrajectory:
         """The points from where the arm is (jt.points_to_time), timed by the motion layer. Raises
-        TrajectoryRejected (INVALID_GOAL: start too far, too fast with path_timing 'reject', a spline that would
-        leave the joint limits)."""
+        TrajectoryRejected (INVALID_GOAL: start too far, too fast with path_timing 'reject', a sample outside the
+        joint limits)."""
         measured = self.measured()
         ref = self.reference()
         points = jt.points_to_time(traj, None if measured is None else measured[0],
