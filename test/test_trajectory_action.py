@@ -307,6 +307,20 @@ def _tolerance(name: str, position: float, velocity: float = 0.0):
     return JointTolerance(name=name, position=float(position), velocity=float(velocity), acceleration=0.0)
 
 
+def test_a_last_point_still_moving_ends_at_rest_and_the_node_says_so(system):
+    """The timing is from rest to rest: a last point with velocities above stopped_velocity_tolerance_rad_s
+    ends at rest on that point; the node warns, naming the joint (it used to say nothing)."""
+    host, client = system
+    F = client.F
+    q_end = _target(0.1)
+    v_end = np.zeros(7)
+    v_end[2] = 0.2
+    status, result, _ = client.run(_goal(F, [(1.5, q_end)], velocities=[v_end]))
+    assert status == 4 and result.error_code == F.Result.SUCCESSFUL, (status, result.error_string, host.log())
+    assert wait_for(lambda: f"asks joint {NAMES[2]} for 0.2 rad/s" in host.log(), 5.0), host.log()
+    assert "ends at rest on that point" in host.log()
+
+
 def test_each_invalid_goal_gets_its_code_and_moves_nothing(system):
     host, client = system
     F = client.F

@@ -132,6 +132,8 @@ class JointTrajectoryInterface:
             if late_s > PAST_STAMP_GRACE_S:
                 raise jt.TrajectoryRejected(jt.OLD_HEADER_TIMESTAMP, f"header stamp is {late_s:.3f} s in the past: "
                                             "it would start part-way through; stamp it 0 (start now) or later")
+        if traj.v_rad_s is not None:
+            self._warn_final_velocity(traj.v_rad_s[-1])
         try:
             return self.executor.time(traj, self.options.start_tolerance_rad, self.joint_names)
         except jt.TrajectoryRejected:
@@ -139,6 +141,15 @@ class JointTrajectoryInterface:
         except Exception as exc:  # e.g. the solver process lost: refuse, with the reason
             raise jt.TrajectoryRejected(jt.INVALID_GOAL, f"internal error while timing the trajectory: "
                                         f"{type(exc).__name__}: {exc}") from exc
+
+    def _warn_final_velocity(self, v_last_rad_s: np.ndarray) -> None:
+        """The timing is from rest to rest: a last point that asks to keep moving ends at rest there. Say so (the
+        goal's velocity check expects rest anyway)."""
+        j = int(np.argmax(np.abs(v_last_rad_s)))
+        if abs(v_last_rad_s[j]) > self.options.stopped_velocity_tolerance_rad_s:
+            self.node.get_logger().warning(
+                f"joint trajectory: its last point asks joint {self.joint_names[j]} for {v_last_rad_s[j]:.6g} rad/s; "
+                "the motion is timed from rest to rest and ends at rest on that point")
 
     def _start_at_s(self, plan: TimedTrajectory) -> float | None:
         if not plan.points.stamp_ns:
