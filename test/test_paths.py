@@ -387,6 +387,86 @@ def test_too_fast_path_is_proven_impossible(iiwa, backend):
         assert independent_reach(iiwa, Ts[:2], tuple(cfg), 0.001) == 1
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_too_fast_failure_names_the_windows_and_its_limit_claims_hold(iiwa, backend):
+    """A joint-space arc from the stretched pose (q = 0), steps up to 15 v_max*dt: only the
+    windows block it. The reported configuration is one where the failing point is within the limits, and every
+    "outside its limits at every arm angle" in any configuration's binding holds on a dense scan (it was
+    claimed for all seven joints where the point lay outside the configuration's domain, from NaN joints)."""
+    direction = np.array([1, .5, -1, 1, .5, -.5, 1])
+    q = iiwa.mid_rad + 0.3 * np.outer(np.linspace(0.0, 1.0, 5), iiwa.half_range_rad * direction)
+    Ts = forward_kinematics(iiwa, q)
+    dt = 0.01
+    assert np.max(np.abs(np.diff(q, axis=0)) / (iiwa.velocity_limit_rad_s * dt)) > 10
+    res = solve_path(iiwa, Ts, dt_s=dt, backend=backend)
+    assert not res.ok and res.status == IKStatus.JOINT_LIMITS and res.failed_index == 1
+    assert res.binding and all(b.startswith("joint ") and " window" in b for b in res.binding), res.binding
+    psi = np.linspace(-math.pi, math.pi, 20001)
+    k = res.failed_index
+    q_best = joints_at(iiwa, Ts[k], psi, res.config)
+    assert np.any(np.all((q_best >= iiwa.lower_rad) & (q_best <= iiwa.upper_rad), axis=1))   # within the limits
+    for a in res.attempts:
+        qs = joints_at(iiwa, Ts[a.failed_index], psi, a.config)
+        for b in a.binding:
+            if "outside its limits at every arm angle" in b:
+                j = int(b.split()[1]) - 1
+                inside = (qs[:, j] >= iiwa.lower_rad[j] - 1e-9) & (qs[:, j] <= iiwa.upper_rad[j] + 1e-9)
+                assert not inside.any(), (a.config, b)
+        if a.domain_empty:
+            assert not np.any(np.all((qs >= iiwa.lower_rad) & (qs <= iiwa.upper_rad), axis=1)), a.config
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_failure_at_point_0_names_the_limit_that_blocks(iiwa, backend):
+    """The tool pointing down just above the base: no arm angle is within the limits (single solve:
+    JOINT_LIMITS). The binding names the joint whose limit, left out alone, lets an arm angle through, checked
+    on a dense scan (it said "several limits and windows together": the grid's joints were NaN there)."""
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = [0.1, 0.0, 0.986]
+    assert solve(iiwa, T).status == IKStatus.JOINT_LIMITS
+    res = solve_path(iiwa, T[None], backend=backend)
+    assert not res.ok and res.failed_index == 0 and res.binding, res.message
+    psi = np.linspace(-math.pi, math.pi, 20001)
+    named = [int(b.split()[1]) - 1 for b in res.binding if b.startswith("joint ") and " limit" in b]
+    assert named, res.binding
+    for j in named:
+        keep = np.arange(7) != j
+        unblocked = False
+        for cfg in ALL_CONFIGS:
+            qs = joints_at(iiwa, T, psi, tuple(cfg))
+            inside = (qs >= iiwa.lower_rad - 1e-9) & (qs <= iiwa.upper_rad + 1e-9)
+            assert not np.any(np.all(inside, axis=1))                  # truly blocked with every limit
+            unblocked |= bool(np.any(np.all(inside[:, keep], axis=1)))
+        assert unblocked, (j, res.binding)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_float32_rounded_poses_are_projected_and_solved(iiwa, backend):
+    """Poses rounded to float32 (rotations orthonormal to ~1e-7, within the 1e-6 validity check): solve()
+    projects them onto SO(3); solve_path raised RuntimeError (its 1e-9 FK verification of the motion against
+    the unprojected poses). Now each such point is projected, listed, and said in the message."""
+    from armangle_ik_ros.kinematics.solver import orthonormality_error, project_rotations
+
+    q = np.array([0.1, 0.5, 0.2, 1.0, 0.3, 0.4, 0.5]) + np.outer(np.linspace(0.0, 0.2, 30), np.ones(7))
+    Ts = forward_kinematics(iiwa, q).astype(np.float32).astype(float)
+    rounded = np.flatnonzero(orthonormality_error(Ts) > 1e-12)
+    assert rounded.size > 0
+    res = solve_path(iiwa, Ts, dt_s=0.05, backend=backend)
+    assert res.ok, res.message
+    np.testing.assert_array_equal(res.rotations_projected, rounded)
+    assert "nearest rotation" in res.message and f"{rounded.size} point" in res.message
+    proj = Ts.copy()
+    proj[rounded] = project_rotations(Ts[rounded])
+    pos, ang = pose_error(proj, forward_kinematics(iiwa, res.q_rad))
+    assert pos.max() <= 1e-9 and ang.max() <= 1e-9
+    assert iiwa.within_limits(res.q_rad)
+    pos, ang = pose_error(Ts, forward_kinematics(iiwa, res.q_rad))
+    assert pos.max() <= 1e-6 and ang.max() <= 1e-6                   # the data's own rounding, no more
+    with pytest.raises(ValueError, match="complex"):
+        solve_path(iiwa, Ts.astype(complex), dt_s=0.05, backend=backend)
+
+
 def test_elbow_beyond_its_limit_mid_path(iiwa):
     """Point 3 needs theta4 beyond its limit for every arm angle (theta4 does not depend on psi)."""
     q = np.tile(np.array([0.2, 0.5, 0.1, 1.2, 0.3, 0.6, 0.2]), (6, 1))

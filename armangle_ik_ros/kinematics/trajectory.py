@@ -82,6 +82,8 @@ class PathAttempt:
     message: str = ""
     prefix: tuple | None = field(default=None, repr=False, compare=False)  # (psi, q) up to failed_index - 1
     proof_index: int | None = None
+    #: no arm angle of this configuration is within the joint limits at failed_index (windows aside)
+    domain_empty: bool = False
 
 
 @dataclass
@@ -105,6 +107,9 @@ class PathResult:
     proven_infeasible: bool = False   # the over-approximation shows that no motion reaches failed_index
     resolution_rad: float = float("nan")             # grid step of the last search
     backend: str = ""                 # "numba" or "numpy"
+    #: points whose rotation was not orthonormal to rounding (within the validity check): solved for their
+    #: nearest rotation (SVD projection), as solve() does; errors are against that
+    rotations_projected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def configs_tried(self) -> list:
@@ -184,9 +189,12 @@ def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None,
     kern, backend_name = _kernels(backend)
     if backend_name == "numba":
         _warm_up_numba()
+    if np.iscomplexobj(Ts):
+        raise ValueError("Ts must be real poses, got a complex array")
     Ts = np.asarray(Ts, dtype=float)
     if Ts.ndim != 3 or Ts.shape[1:] != (4, 4) or len(Ts) == 0:
         raise ValueError(f"Ts must be (N, 4, 4) with N >= 1, got {Ts.shape}")
+    Ts, projected = _project_rounded_rotations(Ts)
     N = len(Ts)
     dt = _durations(dt_s, N)
     v_max = arm.velocity_limit_rad_s if v_max_rad_s is None else np.broadcast_to(
@@ -211,6 +219,11 @@ def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None,
     ctx = _Context(arm, Ts, w, q_start, window_first, opts, kern, solve_options)
     result = ctx.run(cfgs)
     result.backend = backend_name
+    if projected.size:
+        result.rotations_projected = projected
+        result.message += (f"; {_points_text(projected.size)} ({_index_text(projected)}) had a rotation within the "
+                           f"validity check but not orthonormal to rounding: solved for its nearest rotation (SVD "
+                           f"projection onto SO(3)), as solve() does")
     if keep_domains and len(result.q_rad) and result.config is not None:    # the solved prefix on failure
         result.domains = _WindowedDomains(arm, Ts, result.q_rad, result.config, q_start, window_first, w)
     total = time.perf_counter() - t_start
@@ -218,6 +231,31 @@ def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None,
     rest = max(total - float(spent.sum()), 0.0)
     result.solve_time_s = spent + rest / len(spent)
     return result
+
+
+def _project_rounded_rotations(Ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses whose rotation passes the validity check (ORTHONORMAL_TOL) but is not orthonormal to rounding
+    (float32 data) replaced by their nearest rotation, as solve() does: the 1e-9 FK check of the motion found
+    would otherwise refuse it. Returns the poses (a copy when any changed) and the indices projected."""
+    from .constants import ORTHONORMAL_EXACT_TOL
+    from .solver import orthonormality_error, project_rotations, validate_poses
+
+    valid = validate_poses(Ts)
+    orth = orthonormality_error(np.where(valid[:, None, None], Ts, np.eye(4)))
+    proj = np.flatnonzero(valid & (orth > ORTHONORMAL_EXACT_TOL))
+    if proj.size:
+        Ts = Ts.copy()
+        Ts[proj] = project_rotations(Ts[proj])
+    return Ts, proj
+
+
+def _points_text(n: int) -> str:
+    return f"{n} point" + ("s" if n != 1 else "")
+
+
+def _index_text(idx: np.ndarray) -> str:
+    shown = ", ".join(str(int(i)) for i in idx[:5])
+    return shown + (f", ... ({idx.size} in all)" if idx.size > 5 else "")
 
 
 _WARM = {"done": False}
@@ -366,8 +404,9 @@ class _Context:
         return _finish(PathResult(False, status, q, psi, cfg, k, msg, attempts=attempts), self)
 
     def _failure(self, attempts) -> PathResult:
-        # The configuration that got furthest (ties: proven ones first, then the ranking order).
-        best = max(attempts, key=lambda a: (a.failed_index, not a.proven))
+        # The configuration that got furthest (ties: proven ones first, then those where the point is within the
+        # limits, so that the message names what blocks the motion there, then the ranking order).
+        best = max(attempts, key=lambda a: (a.failed_index, not a.proven, not a.domain_empty))
         q, best_psi = np.zeros((0, 7)), np.zeros(0)
         if best.prefix is not None:
             best_psi, q = best.prefix
@@ -582,7 +621,7 @@ class _Search:
         if binding:
             why += "; binding: " + ", ".join(binding)
         return PathAttempt(self.cfg, k, bool(proven), self.h, binding, why, getattr(self, "prefix", None),
-                           k_over if proven else None)
+                           k_over if proven else None, domain_empty=len(self._domain_candidates(k)) == 0)
 
     def unanalysed(self) -> PathAttempt:
         return PathAttempt(self.cfg, self.dead_at, False, self.h, [],
@@ -622,7 +661,10 @@ class _Search:
             extra = [self._domain_candidates(0)]
             if ctx.window_first:
                 extra.append(self._windows(0, ctx.q_start[None]))
-            _, q, _, _ = self._layer(0, np.concatenate(extra))
+            # The grid's joints unmasked (the layer's are NaN outside the domain: every limit would look missed).
+            q = ctx.kern.layer_joints(self.K[0], self.t4[0], self.l2, self.l6,
+                                      np.concatenate([self.grid, *extra]))
+            q = q[~np.isnan(q).any(axis=1)]
             lim = (q >= ctx.lo - path_graph.TOL_RAD) & (q <= ctx.hi + path_graph.TOL_RAD)
             win = (np.abs(q - ctx.q_start) <= ctx.w[0] + path_graph.TOL_RAD if ctx.window_first
                    else np.ones_like(lim))
@@ -634,7 +676,8 @@ class _Search:
                 if ctx.window_first and np.any(np.all(lim, axis=1) & np.all(win[:, keep], axis=1)):
                     out.append(f"{_JOINT[j]} window around q_start (v_max*dt = "
                                f"{math.degrees(ctx.w_full[0, j]):.3g} deg)")
-            return out or ["no single joint: several limits and windows together"]
+            return out or [("no single joint: several limits and windows together" if ctx.window_first else
+                            "no single joint: several limits together")]
         psi_p, q_p, _, C_p, _ = self.layers[k - 1]
         reach = np.nonzero(np.isfinite(C_p))[0]
         if reach.size == 0:
@@ -680,8 +723,15 @@ class _Search:
         least excess), and the joints outside their limits at every candidate."""
         ctx = self.ctx
         inside = (q >= ctx.lo - path_graph.TOL_RAD) & (q <= ctx.hi + path_graph.TOL_RAD)
-        out = [f"{_JOINT[j]} outside its limits at every arm angle" for j in range(7) if not inside[:, j].any()]
+        # The layer's grid joints are NaN outside the point's domain: a joint's own range needs them all.
+        q_all = np.concatenate([ctx.kern.layer_joints(self.K[k], self.t4[k], self.l2, self.l6, self.grid), q])
+        q_all = q_all[~np.isnan(q_all).any(axis=1)]
+        inside_all = (q_all >= ctx.lo - path_graph.TOL_RAD) & (q_all <= ctx.hi + path_graph.TOL_RAD)
+        out = [f"{_JOINT[j]} outside its limits at every arm angle" for j in range(7)
+               if len(q_all) and not inside_all[:, j].any()]
         feas = np.nonzero(np.all(inside, axis=1))[0]
+        if not len(feas) and not out:
+            out = ["no arm angle within all the joint limits at once (the limits together, windows aside)"]
         pick = lambda idx: idx if len(idx) <= 512 else idx[np.linspace(0, len(idx) - 1, 512).astype(int)]  # noqa: E731
         c, p = pick(feas), pick(np.arange(len(psi_p)))
         if len(c) and len(p):
