@@ -223,6 +223,32 @@ def test_too_fast_path_is_retimed_or_rejected(arm, policy):
         w.stop()
 
 
+def test_a_path_far_too_fast_for_the_windows_is_path_too_fast(arm):
+    """Stamps more than path_max_retime_factor too fast: the solver's velocity windows alone block the path
+    (no joint limit does). It is PATH_TOO_FAST, saying so and what to change (it was JOINT_LIMITS)."""
+    bridge = FakeBridge()
+    w, reports, commands = _worker(arm, bridge)
+    try:
+        w.submit_path(_path_poses(arm, 5), np.full(5, 1e-4))        # the whole arc in 0.5 ms
+        assert _wait(lambda: w.idle() and reports and reports[-1].kind == "path", 60.0)
+        last = reports[-1]
+        assert not last.ok and last.status == "PATH_TOO_FAST", (last.status, last.message)
+        assert "only the velocity windows block it" in last.message and "path_max_retime_factor (10)" in last.message
+        assert "window" in last.message.split("binding: ")[1] and bridge.paths == [] and commands == []
+    finally:
+        w.stop()
+
+
+def test_windows_only_reads_the_binding_joints():
+    from armangle_ik_ros.node.path_runner import _windows_only
+
+    assert _windows_only(["joint 4 window, exceeded by every step (by >= 4.37 deg over v_max*dt = 0.75 deg)"])
+    assert _windows_only(["joint 1 window (v_max*dt = 8.5 deg)", "joint 2 window (v_max*dt = 8.5 deg)"])
+    assert not _windows_only(["joint 1 window (v_max*dt = 8.5 deg)", "joint 2 upper limit (120 deg)"])
+    assert not _windows_only(["no single joint: several limits and windows together"])
+    assert not _windows_only([]) and not _windows_only(None)
+
+
 def test_a_path_whose_interpolation_leaves_the_limits_is_joint_limits_not_too_fast(arm):
     """The timing's refusal names its cause: the spline between the points leaving a limit is JOINT_LIMITS
     (a path that is not too fast was reported PATH_TOO_FAST)."""

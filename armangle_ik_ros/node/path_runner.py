@@ -18,6 +18,7 @@ faults). What runs there is solver_jobs.JOBS; the jobs return plain dicts.
 """
 from __future__ import annotations
 
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -33,6 +34,13 @@ from .parameters import SolverOptions
 from .report import Report, ReportStatus, points_text
 from .solver_jobs import JOBS
 from .solver_process import SolverProcess
+
+_WINDOW_BINDING = re.compile(r"^joint [1-7] window\b")
+
+
+def _windows_only(binding) -> bool:
+    """Whether a path solve's binding constraints (PathResult.binding) are velocity windows and nothing else."""
+    return bool(binding) and all(_WINDOW_BINDING.match(b) for b in binding)
 
 
 @dataclass
@@ -279,6 +287,12 @@ class MotionWorker:
             rep.ok = False
             rep.failed_index = idx
             rep.message = f"path stopped at point {idx} of {n} ({path['status']}): {path['message']}"
+            if _windows_only(path.get("binding")):
+                # No limit blocks it, only the continuity windows: the stamps are too fast for the joints.
+                rep.status = ReportStatus.PATH_TOO_FAST
+                rep.message += (f"; only the velocity windows block it: between points {idx - 1} and {idx} a joint "
+                                f"would move faster than path_max_retime_factor ({self.path_max_retime_factor:g}) "
+                                "times v_max: stamp the path slower, or raise path_max_retime_factor")
             self.stats["rejected"] += 1
             self.on_report(rep)
             return

@@ -19,7 +19,8 @@ class ReportStatus(str, enum.Enum):
     INVALID_INPUT = "INVALID_INPUT"      # from the solver, or a target message the node rejected
     BRIDGE_REFUSED = "BRIDGE_REFUSED"    # solved, but the CAN bridge refused the command (state, limits)
     CANCELLED = "CANCELLED"              # a path cut short by a newer target, disable, estop or shutdown
-    PATH_TOO_FAST = "PATH_TOO_FAST"      # path stamps beyond the velocity/acceleration limits, path_timing 'reject'
+    PATH_TOO_FAST = "PATH_TOO_FAST"      # path stamps beyond the velocity/acceleration limits, path_timing 'reject',
+    #                                      or so fast that only the solver's velocity windows block the path
     INTERNAL_ERROR = "INTERNAL_ERROR"    # an exception in the worker or the solver process
 
     def __str__(self) -> str:

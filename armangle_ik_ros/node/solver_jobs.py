@@ -53,7 +53,8 @@ def solve_path_job(arm: ArmModel, Ts: np.ndarray, q_start: np.ndarray | None, st
             "psi_last": float(path.psi_rad[-1]) if len(q) else None,
             "domain_last": _intervals(path.domains[-1]) if path.domains else None,
             "config": None if path.config is None else tuple(int(c) for c in path.config),
-            "failed_index": path.failed_index, "config_changes": int(path.config_changes),
+            "failed_index": path.failed_index, "binding": [str(b) for b in path.binding],
+            "config_changes": int(path.config_changes),
             "max_joint_step_rad": float(path.max_joint_step_rad), "max_step_ratio": float(path.max_step_ratio),
             "solve_time_s": time.perf_counter() - t0}
 
