@@ -295,6 +295,28 @@ def test_spline_range_is_exact():
         assert np.allclose(lo, qs.min(axis=0), atol=1e-6) and np.allclose(hi, qs.max(axis=0), atol=1e-6)
 
 
+def test_bad_limits_and_periods_are_refused_not_ignored():
+    """One limit alone was silently not checked, a NaN limit turned its check off, an infinite dt_s gave a path
+    of infinite duration, a tiny one filled memory: each is refused, saying what."""
+    q, t = eased_path()
+    lo, hi = ARM.lower_rad, ARM.upper_rad
+    with pytest.raises(ValueError, match="both lower_rad and upper_rad"):
+        time_path(q, LIM, DT, time_s=t, lower_rad=q.max(axis=0))
+    with pytest.raises(ValueError, match="finite"):
+        time_path(q, LIM, DT, time_s=t, lower_rad=lo, upper_rad=np.where(np.arange(7) == 1, np.nan, hi))
+    with pytest.raises(ValueError, match=r"lower < upper, not for joint\(s\) \[3\]"):
+        time_path(q, LIM, DT, time_s=t, lower_rad=lo, upper_rad=np.where(np.arange(7) == 2, lo, hi))
+    for dt in (math.inf, math.nan, 0.0, -DT):
+        with pytest.raises(ValueError, match="dt_s must be finite and > 0"):
+            time_path(q, LIM, dt, time_s=t)
+    with pytest.raises(ValueError, match="default_dt_s"):
+        time_path(q, LIM, DT, default_dt_s=math.inf)
+    with pytest.raises(PathTimingError, match="samples"):
+        time_path(q, LIM, 1e-9, time_s=t)
+    path = time_path(q, LIM, DT, time_s=t, lower_rad=lo, upper_rad=hi)       # the same path, well asked
+    assert path.stamps_kept
+
+
 def test_stamps_must_increase():
     q, t = eased_path(n=5)
     t[3] = t[2]

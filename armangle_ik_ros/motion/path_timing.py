@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .limits import JointLimits
+from .limits import JointLimits, position_limits
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +39,8 @@ _GRID_MIN, _GRID_MAX = 101, 4001
 _TOPPRA_MARGIN = 0.98
 #: a sample may pass a joint limit by this much (rounding), no more
 _LIMIT_TOL_RAD = 1e-12
+#: most samples of one timed path (~2 h at 200 Hz; q, v and a then take ~250 MB): more is a mistake (dt_s)
+_MAX_SAMPLES = 1_500_000
 #: uniform stretches of a sampled path that still exceeds a limit, before giving up
 _STRETCHES = 8
 
@@ -90,8 +92,8 @@ def discrete_ratios(q_rad: ArrayLike, dt_s: float, limits: JointLimits) -> tuple
 
 def _stamps(time_s, n: int, default_dt_s: float | None) -> np.ndarray:
     if time_s is None:
-        if default_dt_s is None or not default_dt_s > 0:
-            raise ValueError("a path without stamps needs default_dt_s > 0")
+        if default_dt_s is None or not (math.isfinite(default_dt_s) and default_dt_s > 0):
+            raise ValueError(f"a path without stamps needs a finite default_dt_s > 0, got {default_dt_s}")
         return np.arange(n) * float(default_dt_s)
     t = np.asarray(time_s, dtype=float).reshape(-1)
     if t.shape != (n,) or not np.all(np.isfinite(t)):
@@ -184,15 +186,18 @@ def time_path(q_rad: ArrayLike, limits: JointLimits, dt_s: float, time_s: ArrayL
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
     dt_s = float(dt_s)
-    if not dt_s > 0:
-        raise ValueError(f"dt_s must be > 0, got {dt_s}")
+    if not (math.isfinite(dt_s) and dt_s > 0):
+        raise ValueError(f"dt_s must be finite and > 0, got {dt_s}")
     q = np.asarray(q_rad, dtype=float)
     if q.ndim != 2 or q.shape[1] != 7 or len(q) < 2 or not np.all(np.isfinite(q)):
         raise ValueError(f"q_rad must be (N >= 2, 7) finite joint points, got shape {q.shape}")
     t = _stamps(time_s, len(q), default_dt_s)
+    _grid_times(float(t[-1]), dt_s)           # too many samples already as stamped: refused before any work
     lo = hi = None
-    if lower_rad is not None and upper_rad is not None:
-        lo, hi = np.asarray(lower_rad, dtype=float), np.asarray(upper_rad, dtype=float)
+    if (lower_rad is None) != (upper_rad is None):
+        raise ValueError("give both lower_rad and upper_rad, or neither (one alone would not be checked)")
+    if lower_rad is not None:
+        lo, hi = position_limits(lower_rad, upper_rad)
     # Clamped: zero velocity at both ends, so the path starts and ends at rest.
     spline = _spline(t, q, "clamped", lo, hi)
     rv, ra = _continuous_ratios(spline, t, dt_s, limits)
@@ -218,7 +223,11 @@ def time_path(q_rad: ArrayLike, limits: JointLimits, dt_s: float, time_s: ArrayL
 def _grid_times(t_end: float, dt_s: float) -> tuple[np.ndarray, float]:
     """Sample times 0, dt, ..., M*dt covering t_end, and the scale s = t_end / (M*dt) <= 1 that maps them
     onto [0, t_end] (a slow-down below one sample period, so that every step is one period long)."""
-    m = max(1, int(math.ceil(t_end / dt_s - 1e-9)))
+    periods = t_end / dt_s
+    if not periods <= _MAX_SAMPLES:
+        raise PathTimingError(f"the path would take {periods:.4g} samples of {dt_s:g} s ({t_end:.6g} s): more than "
+                              f"{_MAX_SAMPLES:,}; stream it in parts or at a longer period")
+    m = max(1, int(math.ceil(periods - 1e-9)))
     return np.arange(m + 1) * dt_s, t_end / (m * dt_s)
 
 
