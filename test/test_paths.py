@@ -587,6 +587,13 @@ def test_bad_input_is_refused(iiwa):
         solve_path(iiwa, Ts, dt_s=0.0)
     with pytest.raises(ValueError):
         solve_path(iiwa, Ts, dt_s=0.01, v_max_rad_s=np.zeros(7))
+    # Wrong lengths and a negative first step said so (numpy's broadcast error; arcsin warnings before).
+    with pytest.raises(ValueError, match="one duration or 5"):
+        solve_path(iiwa, Ts, dt_s=np.full(3, 0.01))
+    with pytest.raises(ValueError, match="one value or 7"):
+        solve_path(iiwa, Ts, dt_s=0.01, v_max_rad_s=np.ones(6))
+    with pytest.raises(ValueError, match=r"dt_s\[0\] >= 0"):
+        solve_path(iiwa, Ts, dt_s=np.array([-0.01, 0.01, 0.01, 0.01, 0.01]))
     for bad in ((1, 0, 1), (1.9, 1, 1), (1, 1)):
         with pytest.raises(ValueError):
             solve_path(iiwa, Ts, dt_s=0.01, config=bad)

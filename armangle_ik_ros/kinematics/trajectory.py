@@ -144,9 +144,13 @@ class _WindowedDomains(Sequence):
 
 
 def _durations(dt_s, n_points: int) -> np.ndarray:
-    dt = np.broadcast_to(np.asarray(dt_s, dtype=float), (n_points,)).copy()
-    if not np.all(np.isfinite(dt)) or np.any(dt[1:] <= 0.0):
-        raise ValueError("dt_s must be finite and > 0 for every step")
+    arr = np.asarray(dt_s, dtype=float)
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape != (n_points,)):
+        raise ValueError(f"dt_s must be one duration or {n_points} (one per point), got shape {arr.shape}")
+    dt = np.broadcast_to(arr, (n_points,)).copy()
+    # dt_s[0] (from q_start to point 0) is only used with window_first, and may be 0 otherwise; never negative.
+    if not np.all(np.isfinite(dt)) or np.any(dt[1:] <= 0.0) or dt[0] < 0.0:
+        raise ValueError("dt_s must be finite and > 0 for every step (dt_s[0] >= 0)")
     return dt
 
 
@@ -197,8 +201,13 @@ def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None,
     Ts, projected = _project_rounded_rotations(Ts)
     N = len(Ts)
     dt = _durations(dt_s, N)
-    v_max = arm.velocity_limit_rad_s if v_max_rad_s is None else np.broadcast_to(
-        np.asarray(v_max_rad_s, dtype=float), (7,))
+    if v_max_rad_s is None:
+        v_max = arm.velocity_limit_rad_s
+    else:
+        v_arr = np.asarray(v_max_rad_s, dtype=float)
+        if v_arr.ndim > 1 or (v_arr.ndim == 1 and v_arr.shape != (7,)):
+            raise ValueError(f"v_max_rad_s must be one value or 7 (one per joint), got shape {v_arr.shape}")
+        v_max = np.broadcast_to(v_arr, (7,))
     if not np.all(np.isfinite(v_max)) or np.any(v_max <= 0.0):
         raise ValueError("v_max_rad_s must be finite and > 0 for every joint")
     q_start = None if q_start_rad is None else np.asarray(q_start_rad, dtype=float).reshape(7)
