@@ -122,6 +122,40 @@ def test_bad_paths_are_rejected():
         conv.path_to_arrays(msg, "base_link", 10.0)
 
 
+def test_path_is_the_single_poses_bit_for_bit_and_its_first_bad_point_is_named():
+    """path_to_arrays is vectorized: each pose (non-unit quaternions, several frames) equals pose_to_matrix of
+    it alone, times its frame's pose, exactly; the error is the first bad point's, frame or pose."""
+    rng = np.random.default_rng(5)
+    msg = _path(60)
+    frames = {"base_link": None, "torso": _random_pose(rng), "tool_rack": _random_pose(rng)}
+    names = list(frames)
+    for i, ps in enumerate(msg.poses):
+        scale = float(rng.uniform(0.5, 2.0))
+        o = ps.pose.orientation
+        o.x, o.y, o.z, o.w = o.x * scale, o.y * scale, o.z * scale, o.w * scale
+        ps.header.frame_id = names[i % 3] if i % 4 else ""        # "" takes the path's frame
+
+    def frame_pose(frame_id):
+        if frame_id not in frames:
+            raise conv.InputError(f"unknown frame {frame_id!r}")
+        return frames[frame_id]
+
+    got = conv.path_to_arrays(msg, "base_link", 10.0, frame_pose=frame_pose)
+    for i, ps in enumerate(msg.poses):
+        one = conv.pose_to_matrix(ps.pose)
+        F = frames[ps.header.frame_id or msg.header.frame_id]
+        np.testing.assert_array_equal(got.Ts[i], one.T if F is None else F @ one.T)
+    norms = [conv.pose_to_matrix(ps.pose).quat_norm for ps in msg.poses]
+    assert got.max_quat_norm_error == max(abs(n - 1.0) for n in norms)
+    msg.poses[40].pose.position.y = math.nan
+    msg.poses[50].header.frame_id = "nowhere"
+    with pytest.raises(conv.InputError, match="path point 40: position is not finite"):
+        conv.path_to_arrays(msg, "base_link", 10.0, frame_pose=frame_pose)
+    msg.poses[30].header.frame_id = "nowhere"
+    with pytest.raises(conv.InputError, match="path point 30: unknown frame 'nowhere'"):
+        conv.path_to_arrays(msg, "base_link", 10.0, frame_pose=frame_pose)
+
+
 def test_trajectory_round_trip_is_exact():
     rng = np.random.default_rng(3)
     q = rng.uniform(-3, 3, (11, 7))

@@ -19,12 +19,17 @@ def rpy_to_matrix(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarr
 def quat_to_matrix(q_xyzw) -> np.ndarray:
     """Unit quaternion (x, y, z, w) to a rotation matrix. Raises on a zero or non-finite quaternion;
     the caller decides whether a non-unit one is acceptable (see normalize_quat)."""
-    x, y, z, w = normalize_quat(q_xyzw)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return unit_quats_to_matrices(normalize_quat(q_xyzw)[None])[0]
+
+
+def unit_quats_to_matrices(q_xyzw: np.ndarray) -> np.ndarray:
+    """(N, 4) unit quaternions (x, y, z, w) to (N, 3, 3) rotation matrices, not checked (see quat_to_matrix)."""
+    x, y, z, w = (q_xyzw[:, i] for i in range(4))
+    R = np.empty((len(q_xyzw), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+    return R
 
 
 def normalize_quat(q_xyzw) -> np.ndarray:

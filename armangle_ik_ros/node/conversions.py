@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..kinematics.rotations import pose_matrix, quat_to_matrix
+from ..kinematics.rotations import pose_matrix, quat_to_matrix, unit_quats_to_matrices
 
 if TYPE_CHECKING:   # message types for the annotations only: this module imports no ROS package itself
     from builtin_interfaces.msg import Duration, Time
@@ -86,21 +86,50 @@ def path_to_arrays(path: Path, base_frame_id: str, rate_hz: float,
     if frame_pose is None:
         check_frame(path.header.frame_id, base_frame_id)
         frame_pose = functools.partial(_base_frame_only, base_frame_id=base_frame_id)
-    Ts = np.empty((len(path.poses), 4, 4))
-    stamps = np.empty(len(path.poses), dtype=np.int64)
-    max_err = 0.0
+    # Vectorized (a 1000-pose Path took ~40 ms pose by pose, holding the GIL the stream thread needs); the first
+    # bad point is then converted alone, so that its error is the single-pose one.
+    poses = path.poses
+    vals = np.array([(ps.pose.position.x, ps.pose.position.y, ps.pose.position.z, ps.pose.orientation.x,
+                      ps.pose.orientation.y, ps.pose.orientation.z, ps.pose.orientation.w) for ps in poses],
+                    dtype=float)
+    stamps = np.array([stamp_to_ns(ps.header.stamp) for ps in poses], dtype=np.int64)
+    frame_ids = [ps.header.frame_id or path.header.frame_id for ps in poses]
     frames: dict[str, np.ndarray | None] = {}
-    for i, ps in enumerate(path.poses):
-        frame_id = ps.header.frame_id or path.header.frame_id
-        try:
-            if frame_id not in frames:
+    first_bad_frame = (len(poses), None)
+    for i, frame_id in enumerate(frame_ids):
+        if frame_id not in frames:
+            try:
                 frames[frame_id] = frame_pose(frame_id)
-            pin = pose_to_matrix(ps.pose)
+            except InputError as exc:
+                first_bad_frame = (i, exc)
+                break
+    q = vals[:, 3:]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        big = np.max(np.abs(q), axis=1)
+        # |q| through q / max|q|, as pose_to_matrix: (1e300, 1e300, 0, 0) squared overflows
+        norm = np.where(big > 0.0, big * np.linalg.norm(q / big[:, None], axis=1), 0.0)
+    bad = ~np.all(np.isfinite(vals), axis=1) | ~(norm >= 1e-9)
+    first_bad_pose = int(np.argmax(bad)) if bad.any() else len(poses)
+    if first_bad_frame[0] <= first_bad_pose and first_bad_frame[1] is not None:
+        raise InputError(f"path point {first_bad_frame[0]}: {first_bad_frame[1]}") from first_bad_frame[1]
+    if first_bad_pose < len(poses):
+        try:
+            pose_to_matrix(poses[first_bad_pose].pose)
         except InputError as exc:
-            raise InputError(f"path point {i}: {exc}") from exc
-        Ts[i] = pin.T if frames[frame_id] is None else frames[frame_id] @ pin.T
-        max_err = max(max_err, abs(pin.quat_norm - 1.0))
-        stamps[i] = stamp_to_ns(ps.header.stamp)
+            raise InputError(f"path point {first_bad_pose}: {exc}") from exc
+        raise AssertionError("a pose refused here was accepted alone")    # the two checks are one rule
+    unit = q / norm[:, None]
+    unit = unit / np.linalg.norm(unit, axis=1)[:, None]       # as quat_to_matrix normalizes again
+    Ts = np.zeros((len(poses), 4, 4))
+    Ts[:, :3, :3] = unit_quats_to_matrices(unit)
+    Ts[:, :3, 3] = vals[:, :3]
+    Ts[:, 3, 3] = 1.0
+    frame_arr = np.array(frame_ids, dtype=object)
+    for frame_id, F in frames.items():
+        if F is not None:
+            idx = np.flatnonzero(frame_arr == frame_id)
+            Ts[idx] = F @ Ts[idx]
+    max_err = float(np.max(np.abs(norm - 1.0)))
     if np.all(stamps == 0):
         step = np.full(len(stamps), 1.0 / rate_hz)
         uses = False
