@@ -12,6 +12,30 @@ import sys
 import numpy as np
 
 
+class ArgumentValueError(Exception):
+    """A flag's value that parses but cannot be used (unknown arm, a --plot that is a folder): main() prints
+    'error: <message>' on stderr and exits 2, as `urdf` does for its parameters."""
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())   # a YAML parser's message spans lines
+
+
+def _load_arm(spec: str):
+    from pathlib import Path
+
+    import yaml
+
+    from ..kinematics import ArmModel
+
+    if Path(spec).suffix in (".yaml", ".yml") and not Path(spec).is_file():
+        raise ArgumentValueError(f"--arm {spec!r}: no such file (and no preset of that name)")
+    try:
+        return ArmModel.preset(spec)
+    except (ValueError, OSError, yaml.YAMLError) as exc:
+        raise ArgumentValueError(f"--arm {spec!r}: {_one_line(exc)}") from exc
+
+
 def _pose_args(p) -> None:
     p.add_argument("--arm", default="iiwa14", help="arm preset name or YAML path (default iiwa14)")
     p.add_argument("--xyz", nargs=3, type=float, metavar=("X", "Y", "Z"), required=True, help="position, m")
@@ -40,9 +64,9 @@ def _fmt_intervals(intervals) -> str:
 
 
 def cmd_solve(args) -> int:
-    from ..kinematics import ArmModel, solve
+    from ..kinematics import solve
 
-    arm = ArmModel.preset(args.arm)
+    arm = _load_arm(args.arm)
     res = solve(arm, _pose(args), config=args.config)
     if args.json:
         out = {"ok": res.ok, "status": res.status.name, "message": res.message,
@@ -68,9 +92,13 @@ def cmd_solve(args) -> int:
 
 
 def cmd_domain(args) -> int:
-    from ..kinematics import ALL_CONFIGS, ArmModel, feasible_arm_angles, solve
+    from pathlib import Path
 
-    arm = ArmModel.preset(args.arm)
+    from ..kinematics import ALL_CONFIGS, feasible_arm_angles, solve
+
+    if args.plot and Path(args.plot).is_dir():
+        raise ArgumentValueError(f"--plot {args.plot!r} is a directory; give the PNG file to write")
+    arm = _load_arm(args.arm)
     T = _pose(args)
     try:
         configs = [tuple(args.config)] if args.config else [tuple(int(c) for c in cfg) for cfg in ALL_CONFIGS]
@@ -92,7 +120,10 @@ def cmd_domain(args) -> int:
         if cfg is None:
             res = solve(arm, T)
             cfg = res.config if res.ok else configs[0]
-        path = plot_domain(arm, T, cfg, args.plot)
+        try:
+            path = plot_domain(arm, T, cfg, args.plot)
+        except OSError as exc:
+            raise ArgumentValueError(f"--plot {args.plot!r}: cannot write it: {_one_line(exc)}") from exc
         print(f"wrote {path}")
     return 0
 
@@ -170,7 +201,11 @@ def _missing(sub, names, why) -> None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except ArgumentValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

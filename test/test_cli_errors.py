@@ -1,0 +1,71 @@
+"""armangle-ik on arguments that parse but cannot be used: one line on stderr and exit 2, never a traceback.
+
+Each case runs the CLI as a user does (a new process), in a scratch folder since some commands write files. A
+solve that fails (INVALID_INPUT, UNREACHABLE, ...) is a result, not a bad argument: it prints its status, exit 1.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+POSE = ["--xyz", "0.4", "0.2", "0.6"]
+
+
+def _cli(args, cwd: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH")) if p)
+    return subprocess.run([sys.executable, "-m", "armangle_ik_ros.cli.main", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def _one_line_error(proc: subprocess.CompletedProcess, *words: str) -> str:
+    assert "Traceback" not in proc.stderr, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.fixture
+def scratch(tmp_path):
+    (tmp_path / "a_folder").mkdir()
+    (tmp_path / "a_file").write_text("not a folder\n")
+    return tmp_path
+
+
+BAD_VALUES = [
+    (["solve", "--arm", "nosuch", *POSE], ["error: --arm 'nosuch'", "unknown arm preset"]),
+    (["domain", "--arm", "nosuch", *POSE], ["error: --arm 'nosuch'", "unknown arm preset"]),
+    (["solve", "--arm", "missing.yaml", *POSE], ["error: --arm 'missing.yaml'", "no such file"]),
+    (["domain", "--arm", "missing.yaml", *POSE], ["error: --arm 'missing.yaml'", "no such file"]),
+    (["domain", *POSE, "--plot", "a_folder"], ["error: --plot 'a_folder' is a directory"]),
+]
+
+
+@pytest.mark.parametrize(("args", "words"), BAD_VALUES, ids=[" ".join(args) for args, _ in BAD_VALUES])
+def test_a_bad_argument_value_is_one_error_line_and_exit_2(scratch, args, words):
+    proc = _cli(args, scratch)
+    _one_line_error(proc, *words)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stdout == ""
+    assert sorted(p.name for p in scratch.iterdir()) == ["a_file", "a_folder"]   # nothing written
+    assert (scratch / "a_file").read_text() == "not a folder\n"
+
+
+def test_a_malformed_arm_yaml_is_one_error_line(scratch):
+    (scratch / "broken.yaml").write_text("links_m: [\n")
+    proc = _cli(["solve", "--arm", "broken.yaml", *POSE], scratch)
+    _one_line_error(proc, "error: --arm 'broken.yaml'")
+    assert proc.returncode == 2
+
+
+def test_a_failed_solve_still_prints_its_status_and_exits_1(scratch):
+    proc = _cli(["solve", "--xyz", "nan", "0.2", "0.6"], scratch)
+    assert proc.returncode == 1 and "status   INVALID_INPUT" in proc.stdout, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr
