@@ -44,6 +44,10 @@ BAD_VALUES = [
     (["domain", "--arm", "nosuch", *POSE], ["error: --arm 'nosuch'", "unknown arm preset"]),
     (["solve", "--arm", "missing.yaml", *POSE], ["error: --arm 'missing.yaml'", "no such file"]),
     (["domain", "--arm", "missing.yaml", *POSE], ["error: --arm 'missing.yaml'", "no such file"]),
+    (["solve", *POSE, "--quat", "0", "0", "0", "0"], ["error: --quat is zero"]),
+    (["domain", *POSE, "--quat", "0", "0", "0", "0"], ["error: --quat is zero"]),
+    (["solve", *POSE, "--quat", "nan", "0", "0", "1"], ["error: --quat is not finite", "nan"]),
+    (["domain", *POSE, "--quat", "0", "inf", "0", "1"], ["error: --quat is not finite", "inf"]),
     (["domain", *POSE, "--plot", "a_folder"], ["error: --plot 'a_folder' is a directory"]),
 ]
 
@@ -63,6 +67,31 @@ def test_a_malformed_arm_yaml_is_one_error_line(scratch):
     proc = _cli(["solve", "--arm", "broken.yaml", *POSE], scratch)
     _one_line_error(proc, "error: --arm 'broken.yaml'")
     assert proc.returncode == 2
+
+
+@pytest.mark.parametrize(("quat", "norm"), [(["0", "0", "0", "2"], "2"),
+                                            (["1e300", "1e300", "0", "0"], "1.41421356e+300")])
+def test_a_non_unit_quaternion_is_normalized_with_a_warning_as_the_node_does(scratch, quat, norm):
+    proc = _cli(["solve", *POSE, "--quat", *quat], scratch)
+    line = _one_line_error(proc, "warning: --quat has norm", norm, "normalized")
+    assert line == f"warning: --quat has norm {norm}; normalized"
+    assert proc.returncode == 0 and "status   OK" in proc.stdout, proc.stdout
+    if norm != "2":   # the overflow-free norm: the same pose as (1, 1, 0, 0), not the identity rotation
+        same = _cli(["solve", *POSE, "--quat", "1", "1", "0", "0"], scratch)
+        assert same.returncode == 0 and same.stdout == proc.stdout
+
+
+def test_the_readme_quotes_the_warning_of_its_own_example(scratch):
+    proc = _cli(["solve", "--arm", "paper_sec7_1", "--xyz", "0.5", "0.2", "0.7", "--quat", "0.683", "0.683", "0",
+                 "0.259"], scratch)
+    assert proc.returncode == 0
+    readme = " ".join((REPO / "README.md").read_text().split())
+    assert f"`{_one_line_error(proc, 'warning: --quat has norm')}`" in readme
+
+
+def test_a_unit_quaternion_gets_no_warning(scratch):
+    proc = _cli(["solve", *POSE, "--quat", "0", "0", "0.6", "0.8"], scratch)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
 
 
 def test_a_failed_solve_still_prints_its_status_and_exits_1(scratch):

@@ -13,7 +13,7 @@ import numpy as np
 
 
 class ArgumentValueError(Exception):
-    """A flag's value that parses but cannot be used (unknown arm, a --plot that is a folder): main() prints
+    """A flag's value that parses but cannot be used (unknown arm, zero quaternion, ...): main() prints
     'error: <message>' on stderr and exits 2, as `urdf` does for its parameters."""
 
 
@@ -42,7 +42,9 @@ def _pose_args(p) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--rpy", nargs=3, type=float, metavar=("R", "P", "Y"),
                    help="roll pitch yaw in degrees, R = Rz(Y) Ry(P) Rx(R) (default 0 0 0)")
-    g.add_argument("--quat", nargs=4, type=float, metavar=("QX", "QY", "QZ", "QW"), help="unit quaternion")
+    g.add_argument("--quat", nargs=4, type=float, metavar=("QX", "QY", "QZ", "QW"),
+                   help="unit quaternion (one whose norm is off 1 by more than 1e-6 is normalized with a warning, "
+                        "as the node does; a zero or non-finite one is an error)")
     p.add_argument("--config", nargs=3, type=int, metavar=("L2", "L4", "L6"),
                    help="global configuration, each +1 or -1 (default: best of all 8)")
 
@@ -51,10 +53,28 @@ def _pose(args) -> np.ndarray:
     from ..kinematics.rotations import pose_matrix, quat_to_matrix, rpy_to_matrix
 
     if args.quat is not None:
-        R = quat_to_matrix(args.quat)
+        R = quat_to_matrix(_unit_quat(args.quat))
     else:
         R = rpy_to_matrix(*np.deg2rad(args.rpy or (0.0, 0.0, 0.0)))
     return pose_matrix(args.xyz, R)
+
+
+def _unit_quat(q_xyzw) -> np.ndarray:
+    """--quat as the node takes a target_pose quaternion (node/conversions.py, ik_node.py): a non-finite or zero
+    one is refused, one whose norm is off 1 by more than quaternion_tolerance is normalized with a warning."""
+    from ..node.parameters import PARAMETERS
+
+    q = np.asarray(q_xyzw, dtype=float)
+    if not np.all(np.isfinite(q)):
+        raise ArgumentValueError(f"--quat is not finite: {q.tolist()}")
+    big = float(np.max(np.abs(q)))
+    # |q| through q / max|q|: (1e300, 1e300, 0, 0) squared overflows to inf, and q / inf is the zero quaternion
+    norm = big * float(np.linalg.norm(q / big)) if big > 0.0 else 0.0
+    if norm < 1e-9:
+        raise ArgumentValueError("--quat is zero (x = y = z = w = 0)")
+    if abs(norm - 1.0) > PARAMETERS["quaternion_tolerance"][0]:
+        print(f"warning: --quat has norm {norm:.9g}; normalized", file=sys.stderr)
+    return q / norm
 
 
 def _fmt_intervals(intervals) -> str:
