@@ -49,6 +49,8 @@ BAD_VALUES = [
     (["solve", *POSE, "--quat", "nan", "0", "0", "1"], ["error: --quat is not finite", "nan"]),
     (["domain", *POSE, "--quat", "0", "inf", "0", "1"], ["error: --quat is not finite", "inf"]),
     (["domain", *POSE, "--plot", "a_folder"], ["error: --plot 'a_folder' is a directory"]),
+    (["reproduce", "--out", "a_file", "--n", "1", "--skip-peers"], ["reproduce: --out 'a_file'", "is a file"]),
+    (["reproduce", "--seed", "-1", "--n", "1", "--skip-peers"], ["reproduce: --seed must be >= 0", "-1"]),
 ]
 
 

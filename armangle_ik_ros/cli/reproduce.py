@@ -42,7 +42,7 @@ def add_reproduce_subcommand(subparsers) -> None:
                               description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder (default out/reproduce)")
     p.add_argument("--n", type=int, default=1000, help="sphere points of Section 7.4 (default 1000, the paper's)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the sphere points and peer seeds")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the sphere points and peer seeds, >= 0")
     p.add_argument("--skip-peers", action="store_true", help="do not run TRAC-IK, KDL and DLS")
     p.set_defaults(func=cmd_reproduce)
 
@@ -610,8 +610,16 @@ def cmd_reproduce(args) -> int:
     if args.n < 1:
         print("reproduce: --n must be >= 1", file=sys.stderr)
         return 2
+    if args.seed < 0:   # numpy's default_rng takes no negative seed
+        print(f"reproduce: --seed must be >= 0, got {args.seed}", file=sys.stderr)
+        return 2
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:   # FileExistsError when --out is a file
+        why = "it is a file, not a folder" if isinstance(exc, FileExistsError) else " ".join(str(exc).split())
+        print(f"reproduce: --out {str(out)!r}: cannot make the output folder: {why}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     sections = []
     for label, make in (("7.1 domain", lambda: section_7_1(out, args.seed, args.skip_peers)),
