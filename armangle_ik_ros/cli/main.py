@@ -12,13 +12,39 @@ import sys
 import numpy as np
 
 
+class ArgumentValueError(Exception):
+    """A flag's value that parses but cannot be used (unknown arm, zero quaternion, ...): main() prints
+    'error: <message>' on stderr and exits 2, as `urdf` does for its parameters."""
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())   # a YAML parser's message spans lines
+
+
+def _load_arm(spec: str):
+    from pathlib import Path
+
+    import yaml
+
+    from ..kinematics import ArmModel
+
+    if Path(spec).suffix in (".yaml", ".yml") and not Path(spec).is_file():
+        raise ArgumentValueError(f"--arm {spec!r}: no such file (and no preset of that name)")
+    try:
+        return ArmModel.preset(spec)
+    except (ValueError, OSError, yaml.YAMLError) as exc:
+        raise ArgumentValueError(f"--arm {spec!r}: {_one_line(exc)}") from exc
+
+
 def _pose_args(p) -> None:
     p.add_argument("--arm", default="iiwa14", help="arm preset name or YAML path (default iiwa14)")
     p.add_argument("--xyz", nargs=3, type=float, metavar=("X", "Y", "Z"), required=True, help="position, m")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--rpy", nargs=3, type=float, metavar=("R", "P", "Y"),
                    help="roll pitch yaw in degrees, R = Rz(Y) Ry(P) Rx(R) (default 0 0 0)")
-    g.add_argument("--quat", nargs=4, type=float, metavar=("QX", "QY", "QZ", "QW"), help="unit quaternion")
+    g.add_argument("--quat", nargs=4, type=float, metavar=("QX", "QY", "QZ", "QW"),
+                   help="unit quaternion (one whose norm is off 1 by more than 1e-6 is normalized with a warning, "
+                        "as the node does; a zero or non-finite one is an error)")
     p.add_argument("--config", nargs=3, type=int, metavar=("L2", "L4", "L6"),
                    help="global configuration, each +1 or -1 (default: best of all 8)")
 
@@ -27,10 +53,28 @@ def _pose(args) -> np.ndarray:
     from ..kinematics.rotations import pose_matrix, quat_to_matrix, rpy_to_matrix
 
     if args.quat is not None:
-        R = quat_to_matrix(args.quat)
+        R = quat_to_matrix(_unit_quat(args.quat))
     else:
         R = rpy_to_matrix(*np.deg2rad(args.rpy or (0.0, 0.0, 0.0)))
     return pose_matrix(args.xyz, R)
+
+
+def _unit_quat(q_xyzw) -> np.ndarray:
+    """--quat as the node takes a target_pose quaternion (node/conversions.py, ik_node.py): a non-finite or zero
+    one is refused, one whose norm is off 1 by more than quaternion_tolerance is normalized with a warning."""
+    from ..node.parameters import PARAMETERS
+
+    q = np.asarray(q_xyzw, dtype=float)
+    if not np.all(np.isfinite(q)):
+        raise ArgumentValueError(f"--quat is not finite: {q.tolist()}")
+    big = float(np.max(np.abs(q)))
+    # |q| through q / max|q|: (1e300, 1e300, 0, 0) squared overflows to inf, and q / inf is the zero quaternion
+    norm = big * float(np.linalg.norm(q / big)) if big > 0.0 else 0.0
+    if norm < 1e-9:
+        raise ArgumentValueError("--quat is zero (x = y = z = w = 0)")
+    if abs(norm - 1.0) > PARAMETERS["quaternion_tolerance"][0]:
+        print(f"warning: --quat has norm {norm:.9g}; normalized", file=sys.stderr)
+    return q / norm
 
 
 def _fmt_intervals(intervals) -> str:
@@ -40,9 +84,9 @@ def _fmt_intervals(intervals) -> str:
 
 
 def cmd_solve(args) -> int:
-    from ..kinematics import ArmModel, solve
+    from ..kinematics import solve
 
-    arm = ArmModel.preset(args.arm)
+    arm = _load_arm(args.arm)
     res = solve(arm, _pose(args), config=args.config)
     if args.json:
         out = {"ok": res.ok, "status": res.status.name, "message": res.message,
@@ -68,9 +112,13 @@ def cmd_solve(args) -> int:
 
 
 def cmd_domain(args) -> int:
-    from ..kinematics import ALL_CONFIGS, ArmModel, feasible_arm_angles, solve
+    from pathlib import Path
 
-    arm = ArmModel.preset(args.arm)
+    from ..kinematics import ALL_CONFIGS, feasible_arm_angles, solve
+
+    if args.plot and Path(args.plot).is_dir():
+        raise ArgumentValueError(f"--plot {args.plot!r} is a directory; give the PNG file to write")
+    arm = _load_arm(args.arm)
     T = _pose(args)
     try:
         configs = [tuple(args.config)] if args.config else [tuple(int(c) for c in cfg) for cfg in ALL_CONFIGS]
@@ -92,7 +140,10 @@ def cmd_domain(args) -> int:
         if cfg is None:
             res = solve(arm, T)
             cfg = res.config if res.ok else configs[0]
-        path = plot_domain(arm, T, cfg, args.plot)
+        try:
+            path = plot_domain(arm, T, cfg, args.plot)
+        except OSError as exc:
+            raise ArgumentValueError(f"--plot {args.plot!r}: cannot write it: {_one_line(exc)}") from exc
         print(f"wrote {path}")
     return 0
 
@@ -170,7 +221,11 @@ def _missing(sub, names, why) -> None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except ArgumentValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
