@@ -67,7 +67,10 @@ def test_a_bad_argument_value_is_one_error_line_and_exit_2(scratch, args, words)
 def test_a_malformed_arm_yaml_is_one_error_line(scratch):
     (scratch / "broken.yaml").write_text("links_m: [\n")
     proc = _cli(["solve", "--arm", "broken.yaml", *POSE], scratch)
-    _one_line_error(proc, "error: --arm 'broken.yaml'")
+    _one_line_error(proc, "error: --arm 'broken.yaml'", "not valid YAML")
+    assert proc.returncode == 2
+    proc = _cli(["urdf", "--arm", "broken.yaml"], scratch)      # the node's parameter path (load_arm)
+    _one_line_error(proc, "error: parameter 'arm'", "not valid YAML")
     assert proc.returncode == 2
 
 

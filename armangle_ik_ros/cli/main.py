@@ -24,15 +24,13 @@ def _one_line(exc: BaseException) -> str:
 def _load_arm(spec: str):
     from pathlib import Path
 
-    import yaml
-
     from ..kinematics import ArmModel
 
     if Path(spec).suffix in (".yaml", ".yml") and not Path(spec).is_file():
         raise ArgumentValueError(f"--arm {spec!r}: no such file (and no preset of that name)")
     try:
         return ArmModel.preset(spec)
-    except (ValueError, OSError, yaml.YAMLError) as exc:
+    except (ValueError, OSError) as exc:
         raise ArgumentValueError(f"--arm {spec!r}: {_one_line(exc)}") from exc
 
 

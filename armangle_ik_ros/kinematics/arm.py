@@ -160,7 +160,10 @@ class ArmModel:
 
         path = Path(path)
         with path.open() as fh:
-            data = yaml.safe_load(fh)
+            try:
+                data = yaml.safe_load(fh)
+            except yaml.YAMLError as exc:   # a ValueError, as every other bad arm file is
+                raise ValueError(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from exc
         if not isinstance(data, dict):
             raise ValueError(f"{path}: expected a mapping at top level")
         return cls.from_dict(data, name=path.stem)
