@@ -159,6 +159,13 @@ def test_config_validation():
         CanBridge(None, ARM, BridgeConfig(send_timeout_s=0.1))
 
 
+def test_follow_refuses_what_is_not_a_sampled_path():
+    b = CanBridge(None, ARM)                      # checked before the state: no bus needed
+    for bad in (None, np.zeros((10, 7)), {"q_rad": np.zeros((10, 7))}):
+        with pytest.raises(TypeError, match="SampledPath"):
+            b.follow(bad)
+
+
 # Streaming against the simulator ---------------------------------------------------------------------
 def test_enable_stream_reach_targets_disable(rig):
     b, sim = rig.bridge, rig.sim

@@ -219,6 +219,39 @@ def test_path_rejected_when_not_timed_or_wrong_period():
     assert gen.mode is Mode.HOLD
 
 
+def test_path_that_starts_or_ends_moving_is_refused_nothing_changes():
+    # Halves of a timed path: every step inside is within v_max / a_max, but the stream holds still before the
+    # first sample and after the last, and the step onto / off a moving half is far beyond a_max.
+    q, t = eased_path()
+    path = time_path(q, LIM, DT, time_s=t)
+    gen = generator()
+    gen.reset(path.q_rad[0])
+    half = len(path.q_rad) // 2
+    for part in (slice(0, half), slice(half, None)):
+        cut = type(path)(DT, path.q_rad[part], path.v_rad_s[part], path.a_rad_s2[part], path.point_time_s,
+                         path.stamped_duration_s, True, "test")
+        rv, ra = discrete_ratios(cut.q_rad, DT, LIM)
+        assert rv <= 1.0 and ra <= 1.0                              # the samples alone pass
+        held = np.vstack([cut.q_rad[:1], cut.q_rad, cut.q_rad[-1:]])
+        assert discrete_ratios(held, DT, LIM)[1] > 1.0              # as streamed, they do not
+        before = gen.reference()
+        with pytest.raises(MotionError, match="exceed the limits"):
+            gen.follow(cut)
+        after = gen.reference()
+        assert after.mode is Mode.HOLD and after.path_id is None
+        assert np.array_equal(after.position_rad, before.position_rad)
+    assert gen.follow(path) == 1                                    # the whole path, at rest at both ends
+
+
+@pytest.mark.parametrize("bad", [None, "path", np.zeros((10, 7))])
+def test_follow_needs_a_sampled_path(bad):
+    gen = generator()
+    gen.reset(ARM.mid_rad)
+    with pytest.raises(TypeError, match="SampledPath"):
+        gen.follow(bad)
+    assert gen.mode is Mode.HOLD
+
+
 def test_sampled_path_leaving_joint_limits_is_refused():
     q, t = eased_path()
     lower = np.minimum(ARM.lower_rad, q.min(axis=0))

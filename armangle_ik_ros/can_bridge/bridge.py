@@ -460,9 +460,12 @@ class CanBridge:
         its first sample if the reference is elsewhere, then one sample per cycle. Replaces any move or path in
         progress. Returns the path id for path_progress() / wait_motion_done().
 
-        Raises ValueError / LimitError (wrong period, samples outside the limits or beyond v_max / a_max),
-        BridgeError (not ENABLED, or stopping). Nothing changes then.
+        Raises TypeError (not a SampledPath), ValueError / LimitError (wrong period, samples outside the limits or
+        beyond v_max / a_max, including the steps from rest onto its first sample and off its last), BridgeError
+        (not ENABLED, or stopping). Nothing changes then.
         """
+        if not isinstance(path, SampledPath):
+            raise TypeError(f"follow() needs a SampledPath (motion.time_path), got {type(path).__name__}")
         q = np.asarray(path.q_rad, dtype=float)
         if q.ndim != 2 or q.shape[1] != N_JOINTS or not np.all(np.isfinite(q)):
             raise ValueError(f"path samples must be (M, {N_JOINTS}) finite joint angles")

@@ -25,7 +25,8 @@ AT_PATH_START_RAD = 1e-9
 
 
 class MotionError(ValueError):
-    """A target or path the generator refuses (outside the limits, wrong period, ...). Nothing changed."""
+    """A target or path the generator refuses (outside the limits, wrong period, not at rest at its ends, ...).
+    Nothing changed."""
 
 
 class Mode(enum.Enum):
@@ -124,17 +125,25 @@ class MotionGenerator:
 
     def follow(self, path: SampledPath) -> int:
         """Stream a timed path: a Ruckig approach to its first sample if needed, then one sample per cycle.
-        Returns the path's id (in every Reference while it runs). Raises MotionError; nothing changes then."""
+        Returns the path's id (in every Reference while it runs). Raises TypeError (not a SampledPath) or
+        MotionError (wrong period, outside the limits, beyond v_max / a_max including the steps from rest onto
+        its first sample and off its last); nothing changes then."""
+        if not isinstance(path, SampledPath):
+            raise TypeError(f"follow() needs a SampledPath (motion.time_path), got {type(path).__name__}")
         if abs(path.dt_s - self.dt_s) > 1e-12 * self.dt_s:
             raise MotionError(f"path sampled every {path.dt_s} s, the stream runs every {self.dt_s} s")
         q = np.asarray(path.q_rad, dtype=float)
         if q.ndim != 2 or q.shape[1] != N_JOINTS or len(q) < 2 or not np.all(np.isfinite(q)):
             raise MotionError(f"path samples must be (M >= 2, {N_JOINTS}) finite, got {q.shape}")
         self._check_inside(q, "path")
-        rv, ra = discrete_ratios(q, self.dt_s, self.limits)
+        # The stream holds still before the first sample (after the approach, or holding there) and after the
+        # last: a path that starts or ends moving steps onto / off it far beyond a_max, and the wire step reflex
+        # would fault the arm at speed. Check the samples as streamed, held at both ends.
+        rv, ra = discrete_ratios(np.vstack([q[:1], q, q[-1:]]), self.dt_s, self.limits)
         if rv > 1.0 + 1e-9 or ra > 1.0 + 1e-9:
             raise MotionError(f"path samples exceed the limits ({100 * rv:.1f} % of v_max, {100 * ra:.1f} % of "
-                              "a_max); time it with time_path() first")
+                              "a_max, from rest at its first sample to rest at its last); time it with time_path() "
+                              "first")
         here = (np.max(np.abs(q[0] - self._p)) <= AT_PATH_START_RAD and self._mode is Mode.HOLD)
         traj = None if here else self._plan(q[0])
         self._path_id += 1
