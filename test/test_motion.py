@@ -252,6 +252,47 @@ def test_follow_needs_a_sampled_path(bad):
     assert gen.mode is Mode.HOLD
 
 
+def test_generator_refuses_bad_limits_and_period():
+    for dt in (0.0, -DT, math.nan, math.inf):
+        with pytest.raises(ValueError, match="dt_s"):
+            MotionGenerator(LIM, dt, ARM.lower_rad, ARM.upper_rad)
+    nan_upper = ARM.upper_rad.copy()
+    nan_upper[2] = math.nan
+    swapped_lower = ARM.lower_rad.copy()
+    swapped_lower[5] = ARM.upper_rad[5] + 0.1
+    inf_lower = ARM.lower_rad.copy()
+    inf_lower[0] = -math.inf
+    for lower, upper, joint in ((ARM.lower_rad, nan_upper, 3), (swapped_lower, ARM.upper_rad, 6),
+                                (inf_lower, ARM.upper_rad, 1), (ARM.upper_rad, ARM.upper_rad, 1)):
+        with pytest.raises(ValueError, match=f"joint {joint}:"):
+            MotionGenerator(LIM, DT, lower, upper)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_target_is_a_motion_error_nothing_changes(bad):
+    gen = generator()
+    gen.reset(ARM.mid_rad)
+    target = ARM.mid_rad.copy()
+    target[1] = bad
+    with pytest.raises(MotionError, match="finite"):
+        gen.move_to(target)
+    assert gen.mode is Mode.HOLD and np.array_equal(gen.reference().position_rad, ARM.mid_rad)
+
+
+def test_released_generator_refuses_to_plan():
+    q, t = eased_path()
+    path = time_path(q, LIM, DT, time_s=t)
+    gen = generator()
+    gen.reset(path.q_rad[0])
+    gen.release()
+    with pytest.raises(MotionError, match="released"):
+        gen.move_to(ARM.mid_rad + 0.1)
+    with pytest.raises(MotionError, match="released"):
+        gen.follow(path)                                            # at its start: would need no plan
+    assert gen.stop() == 0.0
+    assert gen.step().mode is Mode.HOLD
+
+
 def test_sampled_path_leaving_joint_limits_is_refused():
     q, t = eased_path()
     lower = np.minimum(ARM.lower_rad, q.min(axis=0))

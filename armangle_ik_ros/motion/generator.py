@@ -12,6 +12,7 @@ Pure: no rclpy, no can, no kinematics; not thread-safe (the CAN bridge calls it 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,8 +26,8 @@ AT_PATH_START_RAD = 1e-9
 
 
 class MotionError(ValueError):
-    """A target or path the generator refuses (outside the limits, wrong period, not at rest at its ends, ...).
-    Nothing changed."""
+    """A target or path the generator refuses (outside the limits, not finite, wrong period, not at rest at its
+    ends, the generator released, ...). Nothing changed."""
 
 
 class Mode(enum.Enum):
@@ -57,11 +58,17 @@ class MotionGenerator:
         from ruckig import DurationDiscretization, InputParameter, Ruckig, Synchronization, Trajectory
 
         self.dt_s = float(dt_s)
-        if not self.dt_s > 0:
-            raise ValueError(f"dt_s must be > 0, got {dt_s}")
+        if not (self.dt_s > 0 and math.isfinite(self.dt_s)):
+            raise ValueError(f"dt_s must be finite and > 0, got {dt_s}")
         self.limits = limits
         self.lower_rad = np.asarray(lower_rad, dtype=float).reshape(N_JOINTS)
         self.upper_rad = np.asarray(upper_rad, dtype=float).reshape(N_JOINTS)
+        # A NaN limit compares False both ways: every target would pass _check_inside.
+        bad = ~(np.isfinite(self.lower_rad) & np.isfinite(self.upper_rad) & (self.lower_rad < self.upper_rad))
+        if bad.any():
+            j = int(np.argmax(bad)) + 1
+            raise ValueError(f"joint limits must be finite with lower_rad < upper_rad; joint {j}: "
+                             f"[{self.lower_rad[j - 1]!r}, {self.upper_rad[j - 1]!r}] rad")
         self._otg = Ruckig(N_JOINTS, self.dt_s)           # calculate() once per target; sampled per cycle
         self._inp = InputParameter(N_JOINTS)
         self._inp.max_velocity = limits.velocity_rad_s.tolist()
@@ -99,7 +106,8 @@ class MotionGenerator:
 
     def release(self) -> None:
         """Drop the Ruckig objects (the owner is closing): nanobind reports each Ruckig instance still alive at
-        interpreter exit as a leak, ~30 lines at every node exit. The generator plans nothing after this."""
+        interpreter exit as a leak, ~30 lines at every node exit. The generator plans nothing after this:
+        step() holds the last reference, stop() returns 0, move_to() and follow() raise MotionError."""
         self._otg = None
         self._inp = None
         self._traj = None
@@ -116,8 +124,13 @@ class MotionGenerator:
     # Commands ---------------------------------------------------------------------------------------------
     def move_to(self, q_rad: ArrayLike) -> float:
         """Move to q_rad and stop there, from the current state (latest target wins). Returns the duration (s).
-        Raises MotionError (outside the limits, or the move would swing outside them); nothing changes then."""
+        Raises MotionError (not finite, outside the limits, the move would swing outside them, or released);
+        nothing changes then."""
+        self._require_planner()
         q = np.asarray(q_rad, dtype=float).reshape(N_JOINTS)
+        if not np.all(np.isfinite(q)):
+            # NaN passes _check_inside (every comparison False); Ruckig would raise its own error type.
+            raise MotionError(f"target must be finite, got {q.tolist()}")
         self._check_inside(q, "target")
         traj = self._plan(q)
         self._start(traj, Mode.MOVE, q)
@@ -127,9 +140,10 @@ class MotionGenerator:
         """Stream a timed path: a Ruckig approach to its first sample if needed, then one sample per cycle.
         Returns the path's id (in every Reference while it runs). Raises TypeError (not a SampledPath) or
         MotionError (wrong period, outside the limits, beyond v_max / a_max including the steps from rest onto
-        its first sample and off its last); nothing changes then."""
+        its first sample and off its last, or released); nothing changes then."""
         if not isinstance(path, SampledPath):
             raise TypeError(f"follow() needs a SampledPath (motion.time_path), got {type(path).__name__}")
+        self._require_planner()
         if abs(path.dt_s - self.dt_s) > 1e-12 * self.dt_s:
             raise MotionError(f"path sampled every {path.dt_s} s, the stream runs every {self.dt_s} s")
         q = np.asarray(path.q_rad, dtype=float)
@@ -203,6 +217,10 @@ class MotionGenerator:
         return self.reference()
 
     # Internals --------------------------------------------------------------------------------------------
+    def _require_planner(self) -> None:
+        if self._otg is None:
+            raise MotionError("the motion generator was released (its owner closed); it plans nothing")
+
     def _check_inside(self, q: np.ndarray, what: str) -> None:
         out = (q < self.lower_rad - 1e-12) | (q > self.upper_rad + 1e-12)
         if out.any():
