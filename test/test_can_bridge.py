@@ -105,6 +105,15 @@ def rig():
     r.close()
 
 
+@pytest.fixture
+def idle_bridge():
+    """A bridge with no bus, never started: for what it checks before its state. Its Ruckig objects are released
+    (nanobind reports any still alive at exit as leaks)."""
+    b = CanBridge(None, ARM)
+    yield b
+    b.motion.release()
+
+
 def setpoints_model(msgs, jmap, joint=None):
     """Decode set-point frames to model radians with our own formula: (n_frames, 7) per joint columns."""
     rows = []
@@ -135,6 +144,31 @@ def test_joint_map_rejects_bad_targets_without_clamping():
     assert np.all(jm.to_wire(ARM.upper_rad) <= jm.wire_upper_mdeg)
 
 
+@pytest.mark.parametrize("bad", [
+    np.zeros((7, 1)), np.zeros((1, 7)), np.zeros((1, 1, 7)),       # were flattened
+    [True] * 7, np.ones(7, dtype=bool), [0.0] * 6 + [True],          # were read as 0.0 / 1.0
+    np.full(7, 0.1 + 5j), [0.1] * 6 + [0.1 + 0j],                    # the imaginary part was dropped
+    ["0.1"] * 7, np.array([0.1] * 7, dtype=object), None, {j: 0.0 for j in range(7)},
+])
+def test_targets_that_are_not_seven_real_numbers_are_refused_not_converted(idle_bridge, bad):
+    b = idle_bridge                               # validation comes before the state check
+    with pytest.raises(ValueError) as err:
+        b.command(bad)
+    assert not isinstance(err.value, LimitError) and "target must" in str(err.value)
+    if bad is not None:                           # (set_zero's default pose)
+        with pytest.raises(ValueError, match="target must"):
+            b.set_zero(pose_model_rad=bad)        # the other entry point that takes a joint vector
+
+
+@pytest.mark.parametrize("good", [np.zeros(7, dtype=np.int64), np.zeros(7, dtype=np.float32), [0] * 7,
+                                  tuple([0.0] * 7), list(np.zeros(7))])
+def test_real_numeric_targets_pass_validation(idle_bridge, good):
+    b = idle_bridge
+    with pytest.raises(BridgeError, match="DISABLED"):                # past validation: refused for the state
+        b.command(good)
+    assert b.map.validate(good).dtype == float
+
+
 def test_joint_map_zero_offset_and_direction():
     zero = np.deg2rad([10, -20, 0, 30, 0, -5, 1])
     sign = (1, -1, 1, -1, 1, 1, -1)
@@ -159,8 +193,8 @@ def test_config_validation():
         CanBridge(None, ARM, BridgeConfig(send_timeout_s=0.1))
 
 
-def test_follow_refuses_what_is_not_a_sampled_path():
-    b = CanBridge(None, ARM)                      # checked before the state: no bus needed
+def test_follow_refuses_what_is_not_a_sampled_path(idle_bridge):
+    b = idle_bridge                               # checked before the state
     for bad in (None, np.zeros((10, 7)), {"q_rad": np.zeros((10, 7))}):
         with pytest.raises(TypeError, match="SampledPath"):
             b.follow(bad)

@@ -435,10 +435,11 @@ class CanBridge:
         together, within the planning limits; targets arriving faster than the stream rate are conflated
         (stats["targets_conflated"]), so a caller's rate never costs the stream more than one plan a cycle.
 
-        Raises ValueError (wrong shape / not finite), LimitError (outside the limits), BridgeError (not
-        ENABLED, or stopping); nothing changes then. A target whose move from the current motion would swing
-        outside the limits while braking is refused at planning: the motion in progress goes on, a warning is
-        logged and stats["targets_refused"] / last_refusal say so.
+        Raises ValueError (not 7 real numbers: a (7,) integer / float array or a sequence of 7 reals, never
+        converted from bool, complex, strings or another shape; or not finite), LimitError (outside the limits),
+        BridgeError (not ENABLED, or stopping); nothing changes then. A target whose move from the current
+        motion would swing outside the limits while braking is refused at planning: the motion in progress goes
+        on, a warning is logged and stats["targets_refused"] / last_refusal say so.
         """
         q = self.map.validate(q_rad)
         with self._lock:

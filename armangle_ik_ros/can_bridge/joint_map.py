@@ -67,13 +67,21 @@ class JointMap:
         return np.clip(counts.astype(np.int64), self.wire_lower_mdeg, self.wire_upper_mdeg)
 
     def validate(self, q_rad: ArrayLike) -> np.ndarray:
-        """A (7,) model target as floats. Raises ValueError for a wrong shape or a non-finite entry and
-        LimitError for a target outside the limits."""
-        q = np.asarray(q_rad, dtype=float)
+        """A (7,) model target as floats: a real numeric array of shape (7,) or a sequence of 7 real numbers.
+        Raises ValueError for anything else (bool, complex, strings, other shapes: never converted) or a
+        non-finite entry, and LimitError for a target outside the limits."""
+        q = np.asarray(q_rad)
+        # float() would drop an imaginary part, read "0.1" or True as numbers, and reshape would flatten
+        # (7, 1) or (1, 7): each of those is a caller's mistake, not a target.
+        if q.dtype.kind not in "iuf":
+            raise ValueError(f"target must be {N_JOINTS} real numbers (rad), got {type(q_rad).__name__} of dtype "
+                             f"{q.dtype}")
+        if not isinstance(q_rad, np.ndarray) and q.shape == (N_JOINTS,) and any(
+                isinstance(x, (bool, np.bool_)) for x in q_rad):   # a bool among floats: numpy made it 0.0/1.0
+            raise ValueError(f"target must be {N_JOINTS} real numbers (rad), got a bool in {list(q_rad)!r}")
         if q.shape != (N_JOINTS,):
-            q = q.reshape(-1)
-            if q.shape != (N_JOINTS,):
-                raise ValueError(f"target must have {N_JOINTS} joint angles, got shape {np.shape(q_rad)}")
+            raise ValueError(f"target must have {N_JOINTS} joint angles, shape ({N_JOINTS},), got shape {q.shape}")
+        q = q.astype(float)
         finite = np.isfinite(q)
         if not finite.all():
             bad = [j for j in JOINTS if not finite[j - 1]]
