@@ -169,6 +169,19 @@ def test_real_numeric_targets_pass_validation(idle_bridge, good):
     assert b.map.validate(good).dtype == float
 
 
+def test_limit_error_prints_the_target_it_refused():
+    jm = JointMap(ARM, (0.0,) * 7, (1,) * 7)
+    q = ARM.mid_rad.copy()
+    q[6] = 1e308                                  # math.degrees(1e308) is inf: no "inf deg"
+    with pytest.raises(LimitError) as err:
+        jm.validate(q)
+    assert f"joint 7: {float(q[6])!r} rad not in" in str(err.value) and "inf" not in str(err.value)
+    q[6] = ARM.upper_rad[6] + 1e-9                # prints as the limit at 4 decimals in degrees
+    with pytest.raises(LimitError) as err:
+        jm.validate(q)
+    assert f"joint 7: {float(q[6])!r} rad (" in str(err.value) and float(q[6]) != float(ARM.upper_rad[6])
+
+
 def test_joint_map_zero_offset_and_direction():
     zero = np.deg2rad([10, -20, 0, 30, 0, -5, 1])
     sign = (1, -1, 1, -1, 1, 1, -1)

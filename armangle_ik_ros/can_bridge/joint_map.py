@@ -89,10 +89,14 @@ class JointMap:
         out = (q < self.lower_rad) | (q > self.upper_rad)
         if out.any():
             j = int(np.argmax(out)) + 1
+            lo, hi, qj = float(self.lower_rad[j - 1]), float(self.upper_rad[j - 1]), float(q[j - 1])
+            # Radians in full (1e-9 rad past a limit must not print as the limit); degrees only where they are
+            # finite (math.degrees(1e308) is inf).
+            deg = math.degrees(qj)
             raise LimitError(
                 f"target outside the joint limits for joint(s) {[k for k in JOINTS if out[k - 1]]}; joint {j}: "
-                f"{math.degrees(q[j - 1]):.4f} deg not in [{math.degrees(self.lower_rad[j - 1]):.4f}, "
-                f"{math.degrees(self.upper_rad[j - 1]):.4f}] deg")
+                f"{qj!r} rad" + (f" ({deg:.4f} deg)" if math.isfinite(deg) else "")
+                + f" not in [{lo!r}, {hi!r}] rad ([{math.degrees(lo):.4f}, {math.degrees(hi):.4f}] deg)")
         return q
 
     def to_wire(self, q_rad: ArrayLike) -> np.ndarray:
