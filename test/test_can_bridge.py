@@ -361,6 +361,7 @@ def test_estop_frame_on_wire_within_one_cycle(rig):
             break
     assert got is not None and got - t0 < b.period_s
     assert b.state is BridgeState.ESTOP
+    assert b.last_fault_time_s is not None and not b.supervisor.streaming   # as an E-STOP from elsewhere
     assert wait_until(lambda: sim.modes() == (JointMode.ESTOP,) * 7, 0.5)
     with pytest.raises(BridgeError):
         b.enable()

@@ -36,7 +36,13 @@ from armangle_ik_ros.can_bridge import (
     LimitError,
     SupervisionConfig,
 )
-from armangle_ik_ros.can_bridge.protocol import ESTOP_ID, FB_POSITION_MAX_MDEG, CommandCode, JointMode
+from armangle_ik_ros.can_bridge.protocol import (
+    COMMAND_BASE_ID,
+    ESTOP_ID,
+    FB_POSITION_MAX_MDEG,
+    CommandCode,
+    JointMode,
+)
 from armangle_ik_ros.mrj_sim import simulator as sim_module
 
 DEG = math.pi / 180.0
@@ -304,6 +310,34 @@ def test_remote_frame_on_the_estop_id_is_an_estop_for_bridge_and_simulator(rig):
     assert wait_until(lambda: all(m is JointMode.ESTOP for m in sim.modes()), 0.5)
 
 
+@pytest.mark.parametrize("source", ["joint", "frame"])
+def test_estop_reported_by_a_joint_is_kept_as_an_estop_frame_is(rig, source):
+    # A button wired to a joint (Fb_Estop in its feedback, nothing on the E-STOP ID) and an E-STOP frame from
+    # another node: the same ESTOP, dated, supervision stopped, DISABLE to every joint.
+    b, sim = enabled_rig(rig)
+    target = b.measured().position_rad.copy()
+    target[3] += 20 * DEG
+    b.command(target)
+    wait_moving(b)
+    rig.drain()
+    t0 = time.monotonic()
+    if source == "joint":
+        sim.press_estop(4)
+    else:
+        rig.listener.send(can.Message(arbitration_id=ESTOP_ID, data=bytes([1, 9]), is_extended_id=False))
+    assert wait_until(lambda: b.state is BridgeState.ESTOP, 1.0), b.state
+    assert ("joint 4" if source == "joint" else "another node") in b.last_fault and "E-STOP" in b.last_fault
+    assert b.last_fault_time_s is not None and t0 <= b.last_fault_time_s <= time.monotonic()
+    assert not b.supervisor.streaming
+    disabled = set()
+    assert wait_until(lambda: disabled.update(
+        m.arbitration_id - COMMAND_BASE_ID for m in rig.drain()
+        if COMMAND_BASE_ID < m.arbitration_id <= COMMAND_BASE_ID + 7 and m.data[0] == CommandCode.DISABLE)
+        or disabled == set(range(1, 8)), 1.0), disabled
+    b.clear_fault()
+    assert b.state is BridgeState.DISABLED and b.last_fault_time_s is None
+
+
 # Zeroing -------------------------------------------------------------------------------------------------
 def test_set_zero_away_from_zero_keeps_the_limits_in_the_model_frame(rig):
     """Zeroed at a true 100 deg: zero_offset_rad becomes 100 deg, and the limits still hold the true joint."""
@@ -501,7 +535,8 @@ TRIPPED_BY = {
     "zeroing": ["test_a_moving_joint_is_refused_enable_and_set_zero",
                 "test_a_joint_refuses_set_zero_while_moving_even_when_the_bridge_would_not",
                 "test_set_zero_away_from_zero_keeps_the_limits_in_the_model_frame"],
-    "E-STOP frame": ["test_remote_frame_on_the_estop_id_is_an_estop_for_bridge_and_simulator"],
+    "E-STOP frame": ["test_remote_frame_on_the_estop_id_is_an_estop_for_bridge_and_simulator",
+                     "test_estop_reported_by_a_joint_is_kept_as_an_estop_frame_is"],
 }
 
 

@@ -208,6 +208,19 @@ def test_any_estop_frame_stops_all_until_clear(host):
     assert host.command(1, CommandCode.ENABLE).result == AckResult.OK
 
 
+def test_estop_button_on_one_joint_stops_it_and_sends_no_frame(host):
+    host.command(3, CommandCode.ENABLE)
+    host.drain()
+    host.sim.press_estop(3)
+    fb = host.wait_for(lambda f: isinstance(f, Feedback) and f.joint == 3 and f.estop, 1.0)
+    assert fb.error == ErrorCode.ESTOP and not fb.enabled
+    assert host.sim.modes()[2] is JointMode.ESTOP
+    assert all(m is not JointMode.ESTOP for k, m in enumerate(host.sim.modes()) if k != 2)
+    assert not any(m.arbitration_id == 0x010 for m in host.drain())    # the host learns it from feedback only
+    assert host.command(3, CommandCode.ENABLE).result == AckResult.REJECTED_STATE
+    assert host.command(3, CommandCode.CLEAR_FAULT).mode == JointMode.DISABLED
+
+
 def test_not_zeroed_joint_refuses_enable():
     h = Host(zeroed=False)
     try:

@@ -519,6 +519,7 @@ class CanBridge:
             if self._state is not BridgeState.ESTOP or self._last_fault_t is None:
                 self._last_fault_t = time.monotonic()
             self._state = BridgeState.ESTOP
+            self.supervisor.stop()                     # streaming stops here too, as in _enter_estop
             self._estop_latched = True
             self._last_fault = "E-STOP requested by host"
             self._estop_counter = (self._estop_counter + 1) & 0xFF
@@ -939,6 +940,18 @@ class CanBridge:
         self._cond.notify_all()
         log.error("CAN bridge FAULT: %s", reason)
 
+    def _enter_estop(self, reason: str, now: float) -> None:
+        """Caller holds _lock. An E-STOP the joints acted on without this host (an E-STOP frame from another node,
+        a joint reporting Fb_Estop): ESTOP, streaming stops, DISABLE goes out. One place, so that both keep the
+        same books (last_fault_time_s, the supervisor's streaming flag)."""
+        self._state = BridgeState.ESTOP
+        self._last_fault = reason
+        self._last_fault_t = now
+        self._disable_pending = True
+        self.supervisor.stop()
+        self._cond.notify_all()
+        log.error("CAN bridge ESTOP: %s", reason)
+
     def _fault(self, reason: str) -> None:
         with self._lock:
             self._enter_fault(reason)
@@ -1010,14 +1023,8 @@ class CanBridge:
                 # Any frame on the E-STOP ID is an E-STOP (docs/can_protocol.md), remote frames too: the joints
                 # stop, and so does this bridge until clear_fault().
                 if self._state not in (BridgeState.CLOSED, BridgeState.ESTOP):
-                    self._state = BridgeState.ESTOP
-                    self._last_fault = ("E-STOP frame from another node on the bus"
-                                        + (" (remote frame)" if frame.remote else ""))
-                    self._last_fault_t = now
-                    self._disable_pending = True
-                    self.supervisor.stop()
-                    self._cond.notify_all()
-                    log.error("CAN bridge ESTOP: %s", self._last_fault)
+                    self._enter_estop("E-STOP frame from another node on the bus"
+                                      + (" (remote frame)" if frame.remote else ""), now)
                 return False
             self._foreign_host_t = now
             if self._state is BridgeState.ENABLED:
@@ -1037,10 +1044,7 @@ class CanBridge:
         self.supervisor.record(i, pos, vel, now)
         if self._state is BridgeState.ENABLED:
             if fb.estop:
-                self._state = BridgeState.ESTOP
-                self._last_fault = f"joint {fb.joint}: reports E-STOP"
-                self._disable_pending = True
-                log.error("CAN bridge ESTOP: %s", self._last_fault)
+                self._enter_estop(f"joint {fb.joint}: reports E-STOP", now)
             elif fb.fault or fb.watchdog or fb.limit or fb.error:
                 flags = [n for n, on in (("fault", fb.fault), ("watchdog", fb.watchdog), ("limit", fb.limit)) if on]
                 self._enter_fault(f"joint {fb.joint}: reports {'+'.join(flags) or 'error'} "

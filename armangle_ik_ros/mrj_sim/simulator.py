@@ -273,6 +273,18 @@ class MrjSimulator:
             self._error[i] = int(code)
             self._last_fb_t[i] = -np.inf  # report at once
 
+    def press_estop(self, joint: int) -> None:
+        """An E-STOP button wired to joint `joint` (1..7): that joint stops (ESTOP, error ESTOP, it brakes and
+        holds) and reports it in Fb_Estop at once; no E-STOP frame goes on the bus, so the host learns of it
+        only from the feedback. CLEAR_FAULT releases it, as after an E-STOP frame."""
+        with self._lock:
+            self._integrate_if_idle(time.monotonic())
+            i = _index(joint)
+            self.stats["estops"] += 1
+            self._mode[i] = JointMode.ESTOP
+            self._error[i] = ErrorCode.ESTOP
+            self._last_fb_t[i] = -np.inf  # report at once
+
     def slow_joint(self, joint: int, speed_factor: float) -> None:
         """Joint `joint` (1..7) moves at most speed_factor times its speed limit (0: stuck, e.g. a dragging brake
         or a collision), silently: it reports no fault and keeps acknowledging. It takes effect from the physics'
