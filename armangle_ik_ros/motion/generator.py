@@ -68,7 +68,7 @@ class MotionGenerator:
         if bad.any():
             j = int(np.argmax(bad)) + 1
             raise ValueError(f"joint limits must be finite with lower_rad < upper_rad; joint {j}: "
-                             f"[{self.lower_rad[j - 1]!r}, {self.upper_rad[j - 1]!r}] rad")
+                             f"[{float(self.lower_rad[j - 1])!r}, {float(self.upper_rad[j - 1])!r}] rad")
         self._otg = Ruckig(N_JOINTS, self.dt_s)           # calculate() once per target; sampled per cycle
         self._inp = InputParameter(N_JOINTS)
         self._inp.max_velocity = limits.velocity_rad_s.tolist()
