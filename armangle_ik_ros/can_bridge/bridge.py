@@ -435,10 +435,11 @@ class CanBridge:
         together, within the planning limits; targets arriving faster than the stream rate are conflated
         (stats["targets_conflated"]), so a caller's rate never costs the stream more than one plan a cycle.
 
-        Raises ValueError (wrong shape / not finite), LimitError (outside the limits), BridgeError (not
-        ENABLED, or stopping); nothing changes then. A target whose move from the current motion would swing
-        outside the limits while braking is refused at planning: the motion in progress goes on, a warning is
-        logged and stats["targets_refused"] / last_refusal say so.
+        Raises ValueError (not 7 real numbers: a (7,) integer / float array or a sequence of 7 reals, never
+        converted from bool, complex, strings or another shape; or not finite), LimitError (outside the limits),
+        BridgeError (not ENABLED, or stopping); nothing changes then. A target whose move from the current
+        motion would swing outside the limits while braking is refused at planning: the motion in progress goes
+        on, a warning is logged and stats["targets_refused"] / last_refusal say so.
         """
         q = self.map.validate(q_rad)
         with self._lock:
@@ -460,9 +461,12 @@ class CanBridge:
         its first sample if the reference is elsewhere, then one sample per cycle. Replaces any move or path in
         progress. Returns the path id for path_progress() / wait_motion_done().
 
-        Raises ValueError / LimitError (wrong period, samples outside the limits or beyond v_max / a_max),
-        BridgeError (not ENABLED, or stopping). Nothing changes then.
+        Raises TypeError (not a SampledPath), ValueError / LimitError (wrong period, samples outside the limits or
+        beyond v_max / a_max, including the steps from rest onto its first sample and off its last), BridgeError
+        (not ENABLED, or stopping). Nothing changes then.
         """
+        if not isinstance(path, SampledPath):
+            raise TypeError(f"follow() needs a SampledPath (motion.time_path), got {type(path).__name__}")
         q = np.asarray(path.q_rad, dtype=float)
         if q.ndim != 2 or q.shape[1] != N_JOINTS or not np.all(np.isfinite(q)):
             raise ValueError(f"path samples must be (M, {N_JOINTS}) finite joint angles")
@@ -515,6 +519,7 @@ class CanBridge:
             if self._state is not BridgeState.ESTOP or self._last_fault_t is None:
                 self._last_fault_t = time.monotonic()
             self._state = BridgeState.ESTOP
+            self.supervisor.stop()                     # streaming stops here too, as in _enter_estop
             self._estop_latched = True
             self._last_fault = "E-STOP requested by host"
             self._estop_counter = (self._estop_counter + 1) & 0xFF
@@ -935,6 +940,18 @@ class CanBridge:
         self._cond.notify_all()
         log.error("CAN bridge FAULT: %s", reason)
 
+    def _enter_estop(self, reason: str, now: float) -> None:
+        """Caller holds _lock. An E-STOP the joints acted on without this host (an E-STOP frame from another node,
+        a joint reporting Fb_Estop): ESTOP, streaming stops, DISABLE goes out. One place, so that both keep the
+        same books (last_fault_time_s, the supervisor's streaming flag)."""
+        self._state = BridgeState.ESTOP
+        self._last_fault = reason
+        self._last_fault_t = now
+        self._disable_pending = True
+        self.supervisor.stop()
+        self._cond.notify_all()
+        log.error("CAN bridge ESTOP: %s", reason)
+
     def _fault(self, reason: str) -> None:
         with self._lock:
             self._enter_fault(reason)
@@ -1006,14 +1023,8 @@ class CanBridge:
                 # Any frame on the E-STOP ID is an E-STOP (docs/can_protocol.md), remote frames too: the joints
                 # stop, and so does this bridge until clear_fault().
                 if self._state not in (BridgeState.CLOSED, BridgeState.ESTOP):
-                    self._state = BridgeState.ESTOP
-                    self._last_fault = ("E-STOP frame from another node on the bus"
-                                        + (" (remote frame)" if frame.remote else ""))
-                    self._last_fault_t = now
-                    self._disable_pending = True
-                    self.supervisor.stop()
-                    self._cond.notify_all()
-                    log.error("CAN bridge ESTOP: %s", self._last_fault)
+                    self._enter_estop("E-STOP frame from another node on the bus"
+                                      + (" (remote frame)" if frame.remote else ""), now)
                 return False
             self._foreign_host_t = now
             if self._state is BridgeState.ENABLED:
@@ -1033,10 +1044,7 @@ class CanBridge:
         self.supervisor.record(i, pos, vel, now)
         if self._state is BridgeState.ENABLED:
             if fb.estop:
-                self._state = BridgeState.ESTOP
-                self._last_fault = f"joint {fb.joint}: reports E-STOP"
-                self._disable_pending = True
-                log.error("CAN bridge ESTOP: %s", self._last_fault)
+                self._enter_estop(f"joint {fb.joint}: reports E-STOP", now)
             elif fb.fault or fb.watchdog or fb.limit or fb.error:
                 flags = [n for n, on in (("fault", fb.fault), ("watchdog", fb.watchdog), ("limit", fb.limit)) if on]
                 self._enter_fault(f"joint {fb.joint}: reports {'+'.join(flags) or 'error'} "
