@@ -378,7 +378,7 @@ def test_bad_limits_and_periods_are_refused_not_ignored():
         time_path(q, LIM, DT, time_s=t, lower_rad=q.max(axis=0))
     with pytest.raises(ValueError, match="finite"):
         time_path(q, LIM, DT, time_s=t, lower_rad=lo, upper_rad=np.where(np.arange(7) == 1, np.nan, hi))
-    with pytest.raises(ValueError, match=r"lower < upper, not for joint\(s\) \[3\]"):
+    with pytest.raises(ValueError, match=r"lower_rad < upper_rad; joint 3:"):
         time_path(q, LIM, DT, time_s=t, lower_rad=lo, upper_rad=np.where(np.arange(7) == 2, lo, hi))
     for dt in (math.inf, math.nan, 0.0, -DT):
         with pytest.raises(ValueError, match="dt_s must be finite and > 0"):

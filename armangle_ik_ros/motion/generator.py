@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .limits import N_JOINTS, JointLimits
+from .limits import N_JOINTS, JointLimits, position_limits
 from .path_timing import SampledPath, discrete_ratios
 
 #: A path's first sample counts as "here" within this distance of the reference (rad): no approach move.
@@ -61,14 +61,8 @@ class MotionGenerator:
         if not (self.dt_s > 0 and math.isfinite(self.dt_s)):
             raise ValueError(f"dt_s must be finite and > 0, got {dt_s}")
         self.limits = limits
-        self.lower_rad = np.asarray(lower_rad, dtype=float).reshape(N_JOINTS)
-        self.upper_rad = np.asarray(upper_rad, dtype=float).reshape(N_JOINTS)
-        # A NaN limit compares False both ways: every target would pass _check_inside.
-        bad = ~(np.isfinite(self.lower_rad) & np.isfinite(self.upper_rad) & (self.lower_rad < self.upper_rad))
-        if bad.any():
-            j = int(np.argmax(bad)) + 1
-            raise ValueError(f"joint limits must be finite with lower_rad < upper_rad; joint {j}: "
-                             f"[{float(self.lower_rad[j - 1])!r}, {float(self.upper_rad[j - 1])!r}] rad")
+        self.lower_rad, self.upper_rad = position_limits(np.asarray(lower_rad, dtype=float).reshape(N_JOINTS),
+                                                         np.asarray(upper_rad, dtype=float).reshape(N_JOINTS))
         self._otg = Ruckig(N_JOINTS, self.dt_s)           # calculate() once per target; sampled per cycle
         self._inp = InputParameter(N_JOINTS)
         self._inp.max_velocity = limits.velocity_rad_s.tolist()

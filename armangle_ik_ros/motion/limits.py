@@ -19,16 +19,15 @@ def _positive7(values, what: str) -> np.ndarray:
 
 
 def position_limits(lower_rad: ArrayLike, upper_rad: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """Joint position limits (7,) each, validated: finite, lower < upper for every joint (a NaN would turn
-    every comparison against it off)."""
+    """Joint position limits (7,) each, validated: finite, lower < upper for every joint (a NaN compares False
+    both ways: every check against it would pass)."""
     lo = np.array(np.broadcast_to(np.asarray(lower_rad, dtype=float), (N_JOINTS,)))
     hi = np.array(np.broadcast_to(np.asarray(upper_rad, dtype=float), (N_JOINTS,)))
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        raise ValueError(f"joint limits must be finite, got lower {lo.tolist()}, upper {hi.tolist()}")
-    if np.any(lo >= hi):
-        bad = [int(j) + 1 for j in np.flatnonzero(lo >= hi)]
-        raise ValueError(f"joint limits must have lower < upper, not for joint(s) {bad}: lower {lo.tolist()}, "
-                         f"upper {hi.tolist()}")
+    bad = ~(np.isfinite(lo) & np.isfinite(hi) & (lo < hi))
+    if bad.any():
+        j = int(np.argmax(bad))
+        raise ValueError(f"joint limits must be finite with lower_rad < upper_rad; joint {j + 1}: "
+                         f"[{float(lo[j])!r}, {float(hi[j])!r}] rad")
     return lo, hi
 
 
