@@ -60,14 +60,13 @@ def _pose(args) -> np.ndarray:
 def _unit_quat(q_xyzw) -> np.ndarray:
     """--quat as the node takes a target_pose quaternion (node/conversions.py, ik_node.py): a non-finite or zero
     one is refused, one whose norm is off 1 by more than quaternion_tolerance is normalized with a warning."""
+    from ..kinematics.rotations import quat_norms
     from ..node.parameters import PARAMETERS
 
     q = np.asarray(q_xyzw, dtype=float)
     if not np.all(np.isfinite(q)):
         raise ArgumentValueError(f"--quat is not finite: {q.tolist()}")
-    big = float(np.max(np.abs(q)))
-    # |q| through q / max|q|: (1e300, 1e300, 0, 0) squared overflows to inf, and q / inf is the zero quaternion
-    norm = big * float(np.linalg.norm(q / big)) if big > 0.0 else 0.0
+    norm = float(quat_norms(q)[0])
     if norm < 1e-9:
         raise ArgumentValueError("--quat is zero (x = y = z = w = 0)")
     if abs(norm - 1.0) > PARAMETERS["quaternion_tolerance"][0]:

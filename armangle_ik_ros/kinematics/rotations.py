@@ -32,6 +32,15 @@ def unit_quats_to_matrices(q_xyzw: np.ndarray) -> np.ndarray:
     return R
 
 
+def quat_norms(q_xyzw) -> np.ndarray:
+    """(N,) norms of (N, 4) finite quaternions, 0 for a zero one. Through q / max|q|: (1e300, 1e300, 0, 0)
+    squared overflows to inf, and q / inf is the zero quaternion."""
+    q = np.asarray(q_xyzw, dtype=float).reshape(-1, 4)
+    big = np.max(np.abs(q), axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(big > 0.0, big * np.linalg.norm(q / big[:, None], axis=1), 0.0)
+
+
 def normalize_quat(q_xyzw) -> np.ndarray:
     q = np.asarray(q_xyzw, dtype=float).reshape(4)
     if not np.all(np.isfinite(q)):

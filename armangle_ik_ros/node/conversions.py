@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..kinematics.rotations import pose_matrix, quat_to_matrix, unit_quats_to_matrices
+from ..kinematics.rotations import pose_matrix, quat_norms, quat_to_matrix, unit_quats_to_matrices
 
 if TYPE_CHECKING:   # message types for the annotations only: this module imports no ROS package itself
     from builtin_interfaces.msg import Duration, Time
@@ -40,9 +40,7 @@ def pose_to_matrix(pose: Pose) -> PoseInput:
         raise InputError(f"position is not finite: {p.tolist()}")
     if not np.all(np.isfinite(q)):
         raise InputError(f"orientation quaternion is not finite: {q.tolist()}")
-    big = float(np.max(np.abs(q)))
-    # |q| through q / max|q|: (1e300, 1e300, 0, 0) squared overflows to inf, and q / inf is the zero quaternion
-    norm = big * float(np.linalg.norm(q / big)) if big > 0.0 else 0.0
+    norm = float(quat_norms(q)[0])
     if norm < 1e-9:
         raise InputError("orientation quaternion is zero (x = y = z = w = 0)")
     return PoseInput(pose_matrix(p, quat_to_matrix(q / norm)), norm)
@@ -104,10 +102,7 @@ def path_to_arrays(path: Path, base_frame_id: str, rate_hz: float,
                 first_bad_frame = (i, exc)
                 break
     q = vals[:, 3:]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        big = np.max(np.abs(q), axis=1)
-        # |q| through q / max|q|, as pose_to_matrix: (1e300, 1e300, 0, 0) squared overflows
-        norm = np.where(big > 0.0, big * np.linalg.norm(q / big[:, None], axis=1), 0.0)
+    norm = quat_norms(q)
     bad = ~np.all(np.isfinite(vals), axis=1) | ~(norm >= 1e-9)
     first_bad_pose = int(np.argmax(bad)) if bad.any() else len(poses)
     if first_bad_frame[0] <= first_bad_pose and first_bad_frame[1] is not None:
