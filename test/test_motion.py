@@ -339,7 +339,8 @@ def test_a_joint_riding_its_limit_is_timed_within_it(seed, joint, upper, step_s)
     t = np.arange(n) * step_s
     assume(_c2_leaves(q, t))
     path = time_path(q, LIM, DT, time_s=t, lower_rad=ARM.lower_rad, upper_rad=ARM.upper_rad)
-    assert np.all(path.q_rad <= ARM.upper_rad + 1e-12) and np.all(path.q_rad >= ARM.lower_rad - 1e-12)
+    # Strictly within (the bridge's check has no tolerance: an ulp past a limit was refused there).
+    assert np.all(path.q_rad <= ARM.upper_rad) and np.all(path.q_rad >= ARM.lower_rad)
     assert_within(path.q_rad, jerk=False)
     # The points' range per joint holds every sample of the shape-preserving joint.
     assert path.q_rad[:, joint].max() <= q[:, joint].max() + 1e-12
@@ -351,6 +352,51 @@ def test_a_joint_riding_its_limit_is_timed_within_it(seed, joint, upper, step_s)
     else:
         k = np.round(path.point_time_s / DT).astype(int)
         assert np.max(np.abs(path.q_rad[k] - q)) < 0.02
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_retiming_a_limit_riding_path_is_not_a_crawl(seed):
+    """TOPP-RA on the shape-preserving geometry: with zero geometric slopes at the ends it crawled into the last
+    point (a 2 s path took 79 s, then 164 s stretched, and the duration depended on the stamps' scale). Now the
+    retimed duration is within a few times that of the C2 geometry (which leaves the limits: timed without
+    them) and about the same for stamps 0.01 and 0.025 s apart."""
+    q, _ = _riding_a_limit(40, seed, seed % 7, seed % 2 == 0)
+    durations = []
+    for step_s in (0.01, 0.025):
+        t = np.arange(40) * step_s
+        path = time_path(q, LIM, DT, time_s=t, lower_rad=ARM.lower_rad, upper_rad=ARM.upper_rad)
+        assert not path.stamps_kept
+        c2 = time_path(q, LIM, DT, time_s=t)
+        assert path.duration_s <= 4.0 * c2.duration_s, (path.duration_s, c2.duration_s)
+        durations.append(path.duration_s)
+    assert max(durations) <= 1.6 * min(durations), durations
+
+
+def test_a_path_on_a_limit_is_sampled_strictly_within_it():
+    """Points on a limit: the interpolant lands an ulp past it at some samples (seed 4: 4.4e-16 rad), and the
+    bridge, whose limit check has no tolerance, refused the path time_path had accepted. Rounding is put back
+    onto the limit."""
+    q, _ = _riding_a_limit(40, 4, 4, True)
+    path = time_path(q, LIM, DT, time_s=np.arange(40) * 0.15, lower_rad=ARM.lower_rad, upper_rad=ARM.upper_rad)
+    assert np.all(path.q_rad <= ARM.upper_rad) and np.all(path.q_rad >= ARM.lower_rad)
+    assert np.any(path.q_rad[:, 4] == ARM.upper_rad[4])                      # it does ride the limit
+
+
+def test_spline_range_is_exact_where_the_cubic_term_is_tiny():
+    """The stationary point of 1e-17 x^3 - x^2 + x on [0, 1] is at ~0.5 (maximum 0.25): the textbook root
+    (-b + sqrt(b^2 - 4ad)) / 2a cancels to nothing there (it gave 1e-17)."""
+    from scipy.interpolate import PPoly
+
+    from armangle_ik_ros.motion.path_timing import _spline_range
+
+    for c0, c1, c2 in ((1e-17, -1.0, 1.0), (1e-13, -10.0, 5.0)):
+        coef = np.zeros((4, 1, 7))
+        coef[:, 0, :] = np.array([c0, c1, c2, 0.0])[:, None]
+        pp = PPoly(coef, np.array([0.0, 1.0]))
+        lo, hi = _spline_range(pp)
+        x = np.linspace(0.0, 1.0, 1_000_001)
+        np.testing.assert_allclose(hi, pp(x).max(axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(lo, pp(x).min(axis=0), rtol=0, atol=1e-12)
 
 
 def test_spline_range_is_exact():

@@ -239,6 +239,23 @@ def test_a_path_far_too_fast_for_the_windows_is_path_too_fast(arm):
         w.stop()
 
 
+def test_a_path_too_long_to_sample_is_invalid_input_not_too_fast(arm):
+    """time_path's sample cap (too_long) is no question of speed: INVALID_INPUT, with its message."""
+    bridge = FakeBridge()
+    w, reports, commands = _worker(arm, bridge, path_timing="retime")
+    w.time_path = lambda q, t: {"ok": False, "message": "the path would take 2e+06 samples of 0.005 s (1e+04 s): "
+                                "more than 1,500,000; stream it in parts or at a longer period", "factor": None,
+                                "path": None, "leaves_limits": False, "too_long": True}
+    try:
+        w.submit_path(_path_poses(arm, 20), np.full(20, 0.05))
+        assert _wait(lambda: w.idle() and reports and reports[-1].kind == "path" and not reports[-1].ok, 30.0)
+        last = reports[-1]
+        assert last.status == "INVALID_INPUT" and "more than 1,500,000" in last.message, last.message
+        assert bridge.paths == [] and commands == []
+    finally:
+        w.stop()
+
+
 def test_windows_only_reads_the_binding_joints():
     from armangle_ik_ros.node.path_runner import _windows_only
 

@@ -413,8 +413,8 @@ class _Context:
         return _finish(PathResult(False, status, q, psi, cfg, k, msg, attempts=attempts), self)
 
     def _failure(self, attempts) -> PathResult:
-        # The configuration that got furthest (ties: proven ones first, then those where the point is within the
-        # limits, so that the message names what blocks the motion there, then the ranking order).
+        # The configuration that got furthest (ties: those not proven impossible first, then those where the point
+        # is within the limits, so that the message names what blocks the motion there, then the ranking order).
         best = max(attempts, key=lambda a: (a.failed_index, not a.proven, not a.domain_empty))
         q, best_psi = np.zeros((0, 7)), np.zeros(0)
         if best.prefix is not None:

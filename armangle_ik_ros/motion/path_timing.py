@@ -48,11 +48,14 @@ _STRETCHES = 8
 class PathTimingError(ValueError):
     """A path that cannot be timed as asked (stamps too fast with policy "reject", limits left, ...)."""
 
-    def __init__(self, message: str, factor: float | None = None, leaves_limits: bool = False):
+    def __init__(self, message: str, factor: float | None = None, leaves_limits: bool = False,
+                 too_long: bool = False):
         super().__init__(message)
         self.factor = factor
         #: the interpolation between the points leaves the joint limits (not a question of speed)
         self.leaves_limits = leaves_limits
+        #: more samples than one path may hold (_MAX_SAMPLES; not a question of speed either)
+        self.too_long = too_long
 
 
 @dataclass(frozen=True)
@@ -120,7 +123,7 @@ def _spline(t: np.ndarray, q: np.ndarray, bc_type: str, lower_rad, upper_rad):
         return spline
     from scipy.interpolate import PPoly
 
-    hull = _shape_preserving(t, q)
+    hull = _shape_preserving(t, q, at_rest=bc_type == "clamped")
     c = spline.c.copy()
     c[:, :, swings] = hull.c[:, :, swings]
     log.info("the C2 spline through the path's points would swing past the limits of joint(s) %s between points: "
@@ -129,15 +132,18 @@ def _spline(t: np.ndarray, q: np.ndarray, bc_type: str, lower_rad, upper_rad):
     return PPoly(c, t)
 
 
-def _shape_preserving(t: np.ndarray, q: np.ndarray):
-    """Cubic Hermite through the points with PCHIP's slopes (Fritsch-Carlson, scipy's PchipInterpolator), zero
-    at both ends (at rest). Within each interval it is monotone between its two points' values (PCHIP's slopes
-    satisfy the Fritsch-Carlson bounds and a zero end slope keeps them), so it never leaves the points' range."""
+def _shape_preserving(t: np.ndarray, q: np.ndarray, at_rest: bool):
+    """Cubic Hermite through the points with PCHIP's slopes (Fritsch-Carlson, scipy's PchipInterpolator), at_rest:
+    zero at both ends (the stamps' own timing). Within each interval it is monotone between its two points'
+    values (PCHIP's slopes satisfy the Fritsch-Carlson bounds, and a zero end slope keeps them), so it never
+    leaves the points' range. As TOPP-RA's geometry the ends keep PCHIP's slopes: TOPP-RA starts and ends at
+    rest itself, and a zero geometric slope at the end made it crawl there (sd ~1e-4: 79 s for a 2 s path)."""
     from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
     slopes = PchipInterpolator(t, q, axis=0).derivative()(t)
-    slopes[0] = 0.0
-    slopes[-1] = 0.0
+    if at_rest:
+        slopes[0] = 0.0
+        slopes[-1] = 0.0
     return CubicHermiteSpline(t, q, slopes, axis=0)
 
 
@@ -149,8 +155,10 @@ def _spline_range(spline) -> tuple[np.ndarray, np.ndarray]:
     a, b, d = 3.0 * c[0], 2.0 * c[1], c[2]         # derivative a x^2 + b x + d
     disc = b * b - 4.0 * a * d
     root = np.sqrt(np.maximum(disc, 0.0))
+    # Roots as qq / a and d / qq with qq = -(b + sign(b) root) / 2: (-b + root) / 2a cancels when |4ad| << b^2.
+    qq = -0.5 * (b + np.where(b >= 0.0, root, -root))
     with np.errstate(divide="ignore", invalid="ignore"):
-        quad = np.stack([(-b + root) / (2.0 * a), (-b - root) / (2.0 * a)])
+        quad = np.stack([qq / a, d / qq])
         lin = -d / b
     x = np.where(a != 0.0, quad, np.where(b != 0.0, lin, np.nan)[None])
     x = np.where((disc >= 0.0) & (x > 0.0) & (x < h), x, 0.0)     # outside the interval: its start instead
@@ -217,6 +225,9 @@ def time_path(q_rad: ArrayLike, limits: JointLimits, dt_s: float, time_s: ArrayL
             k, j = np.argwhere(out)[0]
             raise PathTimingError(f"the interpolated path leaves the limits of joint {j + 1} at "
                                   f"{path.q_rad[k, j]:.6f} rad ({k * dt_s:.3f} s into the path)", leaves_limits=True)
+        # Rounding (an interpolant through a point on a limit lands an ulp past it): onto the limit, so that
+        # the bridge's strict limit check takes every sample.
+        np.clip(path.q_rad, lo, hi, out=path.q_rad)
     return path
 
 
@@ -226,7 +237,7 @@ def _grid_times(t_end: float, dt_s: float) -> tuple[np.ndarray, float]:
     periods = t_end / dt_s
     if not periods <= _MAX_SAMPLES:
         raise PathTimingError(f"the path would take {periods:.4g} samples of {dt_s:g} s ({t_end:.6g} s): more than "
-                              f"{_MAX_SAMPLES:,}; stream it in parts or at a longer period")
+                              f"{_MAX_SAMPLES:,}; stream it in parts or at a longer period", too_long=True)
     m = max(1, int(math.ceil(periods - 1e-9)))
     return np.arange(m + 1) * dt_s, t_end / (m * dt_s)
 

@@ -292,7 +292,9 @@ class MotionWorker:
                 rep.status = ReportStatus.PATH_TOO_FAST
                 rep.message += (f"; only the velocity windows block it: between points {idx - 1} and {idx} a joint "
                                 f"would move faster than path_max_retime_factor ({self.path_max_retime_factor:g}) "
-                                "times v_max: stamp the path slower, or raise path_max_retime_factor")
+                                "times v_max over their stamps: stamp the path slower, or, where the joints jump "
+                                "there (the poses close, the joints far apart: a singularity, a domain split), "
+                                "add poses between them")
             self.stats["rejected"] += 1
             self.on_report(rep)
             return
@@ -303,7 +305,8 @@ class MotionWorker:
         rep.retime_factor = timed["factor"]
         if not timed["ok"]:
             rep.ok = False
-            rep.status = ReportStatus.JOINT_LIMITS if timed.get("leaves_limits") else ReportStatus.PATH_TOO_FAST
+            rep.status = (ReportStatus.JOINT_LIMITS if timed.get("leaves_limits") else
+                          ReportStatus.INVALID_INPUT if timed.get("too_long") else ReportStatus.PATH_TOO_FAST)
             rep.message = f"path of {points_text(n)} not streamed: {timed['message']}"
             self.stats["rejected"] += 1
             self.on_report(rep)

@@ -71,7 +71,7 @@ def time_path_job(q: np.ndarray, limits: tuple[np.ndarray, np.ndarray, np.ndarra
                          upper_rad=upper_rad)
     except PathTimingError as exc:
         return {"ok": False, "message": str(exc), "factor": exc.factor, "path": None,
-                "leaves_limits": exc.leaves_limits, "time_s": time.perf_counter() - t0}
+                "leaves_limits": exc.leaves_limits, "too_long": exc.too_long, "time_s": time.perf_counter() - t0}
     if path.stamps_kept:
         message = "stamps kept"
     else:
