@@ -382,6 +382,29 @@ def test_a_path_on_a_limit_is_sampled_strictly_within_it():
     assert np.any(path.q_rad[:, 4] == ARM.upper_rad[4])                      # it does ride the limit
 
 
+def test_toppra_imported_on_another_thread_meanwhile_is_no_error():
+    """The node's solver process imports toppra on a warm-up thread; a first path that needs TOPP-RA right then
+    imported toppra.algorithm directly and got ImportError ("partially initialized module": toppra's __init__
+    imports it too), an INTERNAL_ERROR for the demo's circle. A fresh interpreter, both at once."""
+    import subprocess
+    import sys
+
+    script = (
+        "import threading, numpy as np\n"
+        "from armangle_ik_ros.motion import JointLimits, time_path\n"
+        "from armangle_ik_ros.kinematics.arm import ArmModel\n"
+        "arm = ArmModel.preset('iiwa14')\n"
+        "q = arm.mid_rad + np.outer(np.linspace(0, 1, 10), np.full(7, 0.5))\n"
+        "th = threading.Thread(target=lambda: __import__('toppra'))\n"
+        "th.start()\n"
+        "p = time_path(q, JointLimits.from_arm(arm), 0.005, time_s=np.arange(10) * 0.001)\n"
+        "th.join()\n"
+        "print('timed by', p.timing)\n")
+    for _ in range(2):
+        out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0 and "timed by toppra" in out.stdout, out.stderr[-2000:]
+
+
 def test_spline_range_is_exact_where_the_cubic_term_is_tiny():
     """The stationary point of 1e-17 x^3 - x^2 + x on [0, 1] is at ~0.5 (maximum 0.25): the textbook root
     (-b + sqrt(b^2 - 4ad)) / 2a cancels to nothing there (it gave 1e-17)."""

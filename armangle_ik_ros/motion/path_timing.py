@@ -272,13 +272,21 @@ class _Motion:
         return path
 
 
+def _toppra():
+    """The toppra package, fully imported. Its __init__ imports toppra.algorithm itself: a submodule imported
+    directly while another thread runs that __init__ (the solver process imports toppra on a warm-up thread)
+    finds toppra.algorithm half-made (ImportError, "partially initialized module"); importing the package
+    first waits on its import lock."""
+    import toppra
+
+    return toppra
+
+
 class _PathSpeedCap:
     """TOPP-RA constraint ds/dt <= 1 on the stamps' own time s: the path never runs ahead of its stamps."""
 
     def __new__(cls, dof: int):
-        from toppra.constraint import LinearConstraint
-
-        class Cap(LinearConstraint):
+        class Cap(_toppra().constraint.LinearConstraint):
             def __init__(self):
                 super().__init__()
                 self.dof = dof
@@ -295,9 +303,7 @@ class _GeometricPath:
     """A piecewise polynomial (scipy PPoly over s) as a TOPP-RA geometric path."""
 
     def __new__(cls, spline, s_end: float):
-        from toppra.interpolator import AbstractGeometricPath
-
-        class Path(AbstractGeometricPath):
+        class Path(_toppra().interpolator.AbstractGeometricPath):
             def __init__(self):
                 self._orders = (spline, spline.derivative(1), spline.derivative(2))
 
@@ -316,8 +322,8 @@ class _GeometricPath:
 
 
 def _toppra_motion(t: np.ndarray, q: np.ndarray, limits: JointLimits, lower_rad, upper_rad) -> _Motion:
-    import toppra.algorithm as algo
-    import toppra.constraint as constraint
+    toppra = _toppra()
+    algo, constraint = toppra.algorithm, toppra.constraint
 
     # The geometry only (not-a-knot: no boundary condition bends it); TOPP-RA starts and ends it at rest.
     path = _GeometricPath(_spline(t, q, "not-a-knot", lower_rad, upper_rad), float(t[-1]))
