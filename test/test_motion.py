@@ -279,6 +279,16 @@ def test_non_finite_target_is_a_motion_error_nothing_changes(bad):
     assert gen.mode is Mode.HOLD and np.array_equal(gen.reference().position_rad, ARM.mid_rad)
 
 
+@pytest.mark.parametrize("shape", [(6,), (8,), (7, 1), (1, 7)])
+def test_a_target_of_the_wrong_shape_is_a_motion_error(shape):
+    """Six angles gave numpy's "cannot reshape array of size 6"; a (7, 1) column was flattened and planned."""
+    gen = generator()
+    gen.reset(ARM.mid_rad)
+    with pytest.raises(MotionError, match=r"7 joint angles \(rad\), got shape"):
+        gen.move_to(np.resize(ARM.mid_rad, shape))
+    assert gen.mode is Mode.HOLD
+
+
 def test_released_generator_refuses_to_plan():
     q, t = eased_path()
     path = time_path(q, LIM, DT, time_s=t)

@@ -118,10 +118,12 @@ class MotionGenerator:
     # Commands ---------------------------------------------------------------------------------------------
     def move_to(self, q_rad: ArrayLike) -> float:
         """Move to q_rad and stop there, from the current state (latest target wins). Returns the duration (s).
-        Raises MotionError (not finite, outside the limits, the move would swing outside them, or released);
-        nothing changes then."""
+        Raises MotionError (not 7 finite angles, outside the limits, the move would swing outside them, or
+        released); nothing changes then."""
         self._require_planner()
-        q = np.asarray(q_rad, dtype=float).reshape(N_JOINTS)
+        q = np.asarray(q_rad, dtype=float)
+        if q.shape != (N_JOINTS,):
+            raise MotionError(f"target must be {N_JOINTS} joint angles (rad), got shape {q.shape}")
         if not np.all(np.isfinite(q)):
             # NaN passes _check_inside (every comparison False); Ruckig would raise its own error type.
             raise MotionError(f"target must be finite, got {q.tolist()}")
