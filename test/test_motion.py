@@ -22,6 +22,9 @@ ARM = ArmModel.preset("iiwa14")
 LIM = JointLimits.from_arm(ARM)
 DT = 0.005
 TOL = 1e-9  # relative slack for float round-off in the finite differences
+# Jerk by third differences: ~1e-12 rad of rounding in Ruckig's sampled positions over dt^3 = 1.25e-7 s^3 is
+# ~1e-5 rad/s^3, ~1e-7 of j_max (hypothesis found 1.00000023 x j_max on a retarget: rounding, not jerk).
+JERK_TOL = 1e-6
 
 
 def generator():
@@ -48,7 +51,7 @@ def assert_within(q, jerk=True):
     assert np.all(a <= LIM.acceleration_rad_s2 * (1 + TOL) + 1e-9), (a / LIM.acceleration_rad_s2).max(axis=0)
     if jerk:
         j = np.abs(np.diff(q, 3, axis=0)) / DT**3
-        assert np.all(j <= LIM.jerk_rad_s3 * (1 + TOL) + 1e-6), (j / LIM.jerk_rad_s3).max(axis=0)
+        assert np.all(j <= LIM.jerk_rad_s3 * (1 + JERK_TOL)), (j / LIM.jerk_rad_s3).max(axis=0)
 
 
 def test_limits_from_arm_and_overrides():
