@@ -22,9 +22,10 @@ ARM = ArmModel.preset("iiwa14")
 LIM = JointLimits.from_arm(ARM)
 DT = 0.005
 TOL = 1e-9  # relative slack for float round-off in the finite differences
-# Jerk by third differences: ~1e-12 rad of rounding in Ruckig's sampled positions over dt^3 = 1.25e-7 s^3 is
-# ~1e-5 rad/s^3, ~1e-7 of j_max (hypothesis found 1.00000023 x j_max on a retarget: rounding, not jerk).
-JERK_TOL = 1e-6
+# Jerk by third differences: ~1e-12 rad of rounding in Ruckig's sampled positions, times up to 8 (the stencil's
+# weights 1, 3, 3, 1), over dt^3 = 1.25e-7 s^3 is up to ~6e-5 rad/s^3, ~6e-7 of j_max (hypothesis found
+# 1.00000023 x j_max on a retarget: rounding, not jerk). A real defect overshoots by far more than 1e-5.
+JERK_TOL = 1e-5
 
 
 def generator():
@@ -467,8 +468,9 @@ def test_bad_limits_and_periods_are_refused_not_ignored():
             time_path(q, LIM, dt, time_s=t)
     with pytest.raises(ValueError, match="default_dt_s"):
         time_path(q, LIM, DT, default_dt_s=math.inf)
-    with pytest.raises(PathTimingError, match="samples"):
+    with pytest.raises(PathTimingError, match="samples") as err:
         time_path(q, LIM, 1e-9, time_s=t)
+    assert err.value.too_long and not err.value.leaves_limits       # the node: INVALID_INPUT, not too fast
     path = time_path(q, LIM, DT, time_s=t, lower_rad=lo, upper_rad=hi)       # the same path, well asked
     assert path.stamps_kept
 

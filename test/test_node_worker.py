@@ -241,6 +241,12 @@ def test_a_path_far_too_fast_for_the_windows_is_path_too_fast(arm):
 
 def test_a_path_too_long_to_sample_is_invalid_input_not_too_fast(arm):
     """time_path's sample cap (too_long) is no question of speed: INVALID_INPUT, with its message."""
+    from armangle_ik_ros.node.solver_jobs import time_path_job
+
+    q = arm.mid_rad + np.outer(np.linspace(0.0, 0.1, 3), np.ones(7))
+    limits = (arm.velocity_limit_rad_s, arm.acceleration_limit_rad_s2, arm.jerk_limit_rad_s3)
+    job = time_path_job(q, limits, 1e-9, np.array([0.0, 1.0, 2.0]), "retime", arm.lower_rad, arm.upper_rad)
+    assert not job["ok"] and job["too_long"] and not job["leaves_limits"], job    # what the worker reads
     bridge = FakeBridge()
     w, reports, commands = _worker(arm, bridge, path_timing="retime")
     w.time_path = lambda q, t: {"ok": False, "message": "the path would take 2e+06 samples of 0.005 s (1e+04 s): "

@@ -11,8 +11,9 @@ acceleration:
 
 A joint whose spline would swing past its limits between two points (points on or next to a limit: a solved
 path riding the edge of its feasible domain) follows instead the shape-preserving cubic through its points
-(PCHIP slopes, zero at both ends: between two points it stays within their values), C1 rather than C2; the other
-joints keep the C2 spline. TOPP-RA times the same geometry (not-a-knot for the C2 joints).
+(PCHIP slopes: between two points it stays within their values; zero at both ends for the stamps' own timing,
+PCHIP's own end slopes as TOPP-RA's geometry), C1 rather than C2; the other joints keep the C2 spline (clamped,
+or not-a-knot as TOPP-RA's geometry). Samples that rounding puts an ulp past a limit are put back on it.
 
 The samples are checked again as the wire will see them (finite differences at the stream period): TOPP-RA
 enforces its constraints at grid points only, so a sampled path that exceeds a limit by a little is
