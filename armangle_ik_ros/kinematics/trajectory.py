@@ -378,8 +378,7 @@ class _Context:
             # A motion through every point up to a pose that no arm angle can serve.
             bad = self._bad_pose_result(self.n, res.attempts, (psi, q, cfg))
             return bad
-        points = f"{self.n} point" + ("s" if self.n != 1 else "")
-        res.message = (f"{points} solved in configuration {cfg} (largest step {100 * ratio:.1f} % of "
+        res.message = (f"{_points_text(self.n)} solved in configuration {cfg} (largest step {100 * ratio:.1f} % of "
                        f"v_max*dt, grid {2 * math.pi / M:.2g} rad)")
         return res
 
@@ -670,10 +669,7 @@ class _Search:
             extra = [self._domain_candidates(0)]
             if ctx.window_first:
                 extra.append(self._windows(0, ctx.q_start[None]))
-            # The grid's joints unmasked (the layer's are NaN outside the domain: every limit would look missed).
-            q = ctx.kern.layer_joints(self.K[0], self.t4[0], self.l2, self.l6,
-                                      np.concatenate([self.grid, *extra]))
-            q = q[~np.isnan(q).any(axis=1)]
+            q = self._unmasked_joints(0, np.concatenate([self.grid, *extra]))
             lim = (q >= ctx.lo - path_graph.TOL_RAD) & (q <= ctx.hi + path_graph.TOL_RAD)
             win = (np.abs(q - ctx.q_start) <= ctx.w[0] + path_graph.TOL_RAD if ctx.window_first
                    else np.ones_like(lim))
@@ -727,14 +723,18 @@ class _Search:
             out = self._always_exceeded(psi_p[reach], q_p[reach], psi, q, k)
         return out
 
+    def _unmasked_joints(self, k, psi):
+        """Joints of point k at arm angles psi, where they exist (rows out of reach dropped). A layer's grid
+        joints are NaN outside the point's domain: read as limits, every joint would look outside them."""
+        q = self.ctx.kern.layer_joints(self.K[k], self.t4[k], self.l2, self.l6, np.asarray(psi, dtype=float))
+        return q[~np.isnan(q).any(axis=1)]
+
     def _always_exceeded(self, psi_p, q_p, psi, q, k):
         """Where no single joint unblocks point k: the joints whose window every step exceeds (with the
         least excess), and the joints outside their limits at every candidate."""
         ctx = self.ctx
         inside = (q >= ctx.lo - path_graph.TOL_RAD) & (q <= ctx.hi + path_graph.TOL_RAD)
-        # The layer's grid joints are NaN outside the point's domain: a joint's own range needs them all.
-        q_all = np.concatenate([ctx.kern.layer_joints(self.K[k], self.t4[k], self.l2, self.l6, self.grid), q])
-        q_all = q_all[~np.isnan(q_all).any(axis=1)]
+        q_all = self._unmasked_joints(k, psi)
         inside_all = (q_all >= ctx.lo - path_graph.TOL_RAD) & (q_all <= ctx.hi + path_graph.TOL_RAD)
         out = [f"{_JOINT[j]} outside its limits at every arm angle" for j in range(7)
                if len(q_all) and not inside_all[:, j].any()]

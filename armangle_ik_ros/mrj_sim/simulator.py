@@ -279,11 +279,15 @@ class MrjSimulator:
         only from the feedback. CLEAR_FAULT releases it, as after an E-STOP frame."""
         with self._lock:
             self._integrate_if_idle(time.monotonic())
-            i = _index(joint)
-            self.stats["estops"] += 1
-            self._mode[i] = JointMode.ESTOP
-            self._error[i] = ErrorCode.ESTOP
-            self._last_fb_t[i] = -np.inf  # report at once
+            self._estop(_index(joint))
+
+    def _estop(self, joints) -> None:
+        """Caller holds _lock: the joints (an index or slice) stop in ESTOP and report it at once (an E-STOP
+        frame: all of them; a button wired to one joint: that one)."""
+        self.stats["estops"] += 1
+        self._mode[joints] = JointMode.ESTOP
+        self._error[joints] = ErrorCode.ESTOP
+        self._last_fb_t[joints] = -np.inf
 
     def slow_joint(self, joint: int, speed_factor: float) -> None:
         """Joint `joint` (1..7) moves at most speed_factor times its speed limit (0: stuck, e.g. a dragging brake
@@ -433,10 +437,7 @@ class MrjSimulator:
                 self._hb_t = now
                 self.stats["heartbeats"] += 1
             elif isinstance(frame, Estop):      # data or remote frame: any frame on the E-STOP ID
-                self.stats["estops"] += 1
-                self._mode[:] = JointMode.ESTOP
-                self._error[:] = ErrorCode.ESTOP
-                self._last_fb_t[:] = -np.inf
+                self._estop(slice(None))
             else:  # feedback / acks from another joint controller: not for us
                 self.stats["frames_foreign"] += 1
 
