@@ -239,6 +239,21 @@ def test_a_path_far_too_fast_for_the_windows_is_path_too_fast(arm):
         w.stop()
 
 
+def _path_refused_by_timing(arm, timed: dict):
+    """A solvable 20-pose path whose timing job answers `timed` (a refusal): the path's last report, after
+    checking that nothing reached the bridge."""
+    bridge = FakeBridge()
+    w, reports, commands = _worker(arm, bridge, path_timing="retime")
+    w.time_path = lambda q, t: timed
+    try:
+        w.submit_path(_path_poses(arm, 20), np.full(20, 0.05))
+        assert _wait(lambda: w.idle() and reports and reports[-1].kind == "path" and not reports[-1].ok, 30.0)
+        assert bridge.paths == [] and commands == []
+        return reports[-1]
+    finally:
+        w.stop()
+
+
 def test_a_path_too_long_to_sample_is_invalid_input_not_too_fast(arm):
     """time_path's sample cap (too_long) is no question of speed: INVALID_INPUT, with its message."""
     from armangle_ik_ros.node.solver_jobs import time_path_job
@@ -247,19 +262,10 @@ def test_a_path_too_long_to_sample_is_invalid_input_not_too_fast(arm):
     limits = (arm.velocity_limit_rad_s, arm.acceleration_limit_rad_s2, arm.jerk_limit_rad_s3)
     job = time_path_job(q, limits, 1e-9, np.array([0.0, 1.0, 2.0]), "retime", arm.lower_rad, arm.upper_rad)
     assert not job["ok"] and job["too_long"] and not job["leaves_limits"], job    # what the worker reads
-    bridge = FakeBridge()
-    w, reports, commands = _worker(arm, bridge, path_timing="retime")
-    w.time_path = lambda q, t: {"ok": False, "message": "the path would take 2e+06 samples of 0.005 s (1e+04 s): "
-                                "more than 1,500,000; stream it in parts or at a longer period", "factor": None,
-                                "path": None, "leaves_limits": False, "too_long": True}
-    try:
-        w.submit_path(_path_poses(arm, 20), np.full(20, 0.05))
-        assert _wait(lambda: w.idle() and reports and reports[-1].kind == "path" and not reports[-1].ok, 30.0)
-        last = reports[-1]
-        assert last.status == "INVALID_INPUT" and "more than 1,500,000" in last.message, last.message
-        assert bridge.paths == [] and commands == []
-    finally:
-        w.stop()
+    last = _path_refused_by_timing(arm, {"ok": False, "message": "the path would take 2e+06 samples of 0.005 s "
+                                         "(1e+04 s): more than 1,500,000; stream it in parts or at a longer period",
+                                         "factor": None, "path": None, "leaves_limits": False, "too_long": True})
+    assert last.status == "INVALID_INPUT" and "more than 1,500,000" in last.message, last.message
 
 
 def test_windows_only_reads_the_binding_joints():
@@ -275,19 +281,10 @@ def test_windows_only_reads_the_binding_joints():
 def test_a_path_whose_interpolation_leaves_the_limits_is_joint_limits_not_too_fast(arm):
     """The timing's refusal names its cause: the spline between the points leaving a limit is JOINT_LIMITS
     (a path that is not too fast was reported PATH_TOO_FAST)."""
-    bridge = FakeBridge()
-    w, reports, commands = _worker(arm, bridge, path_timing="retime")
-    w.time_path = lambda q, t: {"ok": False, "message": "the interpolated path leaves the limits of joint 7 at "
-                                "-3.054341 rad (1.000 s into the path)", "factor": 1.0, "path": None,
-                                "leaves_limits": True}
-    try:
-        w.submit_path(_path_poses(arm, 20), np.full(20, 0.05))
-        assert _wait(lambda: w.idle() and reports and reports[-1].kind == "path" and not reports[-1].ok, 30.0)
-        last = reports[-1]
-        assert last.status == "JOINT_LIMITS" and "leaves the limits of joint 7" in last.message, last.message
-        assert bridge.paths == [] and commands == []
-    finally:
-        w.stop()
+    last = _path_refused_by_timing(arm, {"ok": False, "message": "the interpolated path leaves the limits of joint 7 "
+                                         "at -3.054341 rad (1.000 s into the path)", "factor": 1.0, "path": None,
+                                         "leaves_limits": True})
+    assert last.status == "JOINT_LIMITS" and "leaves the limits of joint 7" in last.message, last.message
 
 
 def test_a_bridge_fault_ends_a_streaming_path_at_once(arm):
