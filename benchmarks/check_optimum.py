@@ -67,9 +67,10 @@ if _fast.AVAILABLE:
     from numba import njit, prange
 
     @njit(cache=True, parallel=True)
-    def _grid(Ts, geom, lo, hi, mid, half, qprev, has_prev, cfg_use, beta, gamma, n_grid, f_min, d_min):
+    def _grid(Ts, geom, lo, hi, mid, ihalf, qprev, has_prev, cfg_use, beta, gamma, n_grid, f_min, d_min):
         """Per pose: the objective's minimum over psi = -pi + 2 pi k / n_grid and every arc end, in the
-        configurations flagged in cfg_use (N, 8); and the smallest max|q(psi) - q_prev| on the grid."""
+        configurations flagged in cfg_use (N, 8); and the smallest max|q(psi) - q_prev| on the grid. ihalf: 1 / the
+        half ranges, as the kernel's objective takes them."""
         N = Ts.shape[0]
         configs = np.array([[1, 1, 1], [1, 1, -1], [1, -1, 1], [1, -1, -1], [-1, 1, 1], [-1, 1, -1],
                             [-1, -1, 1], [-1, -1, -1]])
@@ -96,7 +97,7 @@ if _fast.AVAILABLE:
                         psi = arcs_lo[a] if (k - n_grid) % 2 == 0 else arcs_hi[a]
                         psi = psi - 2.0 * math.pi * math.floor((psi + math.pi) / (2.0 * math.pi))
                     _fast.joints_one(K, t4, l2, l6, psi, True, q)
-                    f = _fast._objective(q, lo, hi, mid, half, beta, gamma, qprev[i], has_prev)
+                    f = _fast._objective(q, lo, hi, mid, ihalf, beta, gamma, qprev[i], has_prev)
                     if f < best:
                         best = f
                     if has_prev and f < np.inf:
@@ -114,7 +115,7 @@ def grid_minimum(arm, Ts, q_prev, cfg_use, beta, gamma, n_grid):
     d_min = np.full(N, np.inf)
     qp = np.zeros((N, 7)) if q_prev is None else np.ascontiguousarray(q_prev)
     _grid(np.ascontiguousarray(Ts), arm.geometry_m, arm.lower_rad.copy(), arm.upper_rad.copy(), arm.mid_rad,
-          arm.half_range_rad, qp, q_prev is not None, cfg_use, beta, gamma, n_grid, f_min, d_min)
+          1.0 / arm.half_range_rad, qp, q_prev is not None, cfg_use, beta, gamma, n_grid, f_min, d_min)
     return f_min, d_min
 
 

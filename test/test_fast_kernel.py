@@ -306,9 +306,9 @@ def test_config_bound_is_below_the_objective_at_every_arm_angle(name):
             x = (Q - arm.mid_rad) / arm.half_range_rad
             f = beta * np.linalg.norm(x, axis=-1)
             fp = f + gamma * np.linalg.norm((Q - q_prev) / arm.half_range_rad, axis=-1)
-            lb = _fast._config_bound(ic, configs, t4, arm.mid_rad, arm.half_range_rad, q_prev, False, beta, gamma, spec)
-            lbp = _fast._config_bound(ic, configs, t4, arm.mid_rad, arm.half_range_rad, q_prev, True, beta, gamma,
-                                      spec)
+            ihalf = 1.0 / arm.half_range_rad
+            lb = _fast._config_bound(ic, configs, t4, arm.mid_rad, ihalf, q_prev, False, beta, gamma, spec)
+            lbp = _fast._config_bound(ic, configs, t4, arm.mid_rad, ihalf, q_prev, True, beta, gamma, spec)
             assert lb <= f.min() + 1e-12, (i, cfg, lb, f.min())
             assert lbp <= fp.min() + 1e-12, (i, cfg, lbp, fp.min())
             n_pruning += lb > 0.5 * f.min()
@@ -349,7 +349,7 @@ def test_config_bound_where_a_joint_only_touches_the_atan2_cut(l2):
             Q = joints_from_coefficients(Ks[bb][None], t4[bb:bb + 1], cfg[:1].astype(float), cfg[2:].astype(float),
                                          psi[None], precise=False)[0]
             f = 0.5 * np.linalg.norm((Q - mid) / half, axis=-1)
-            lb = _fast._config_bound(ic, configs, t4, mid, half, mid, False, 0.5, 1.0, spec)
+            lb = _fast._config_bound(ic, configs, t4, mid, 1.0 / half, mid, False, 0.5, 1.0, spec)
             assert lb <= f.min() + 1e-12, (mid0, cfg, lb, f.min())
 
 
@@ -456,7 +456,7 @@ def test_fprime_at_a_touching_point_is_the_one_sided_slope(name):
                     for l6 in (1.0, -1.0):
                         for side in (1.0, -1.0):
                             _fast.joints_one(K, t4, l2, l6, psi0 + side * _fast.SIDE_RAD, False, q_end)
-                            got = _fast._fprime(K, t4, l2, l6, psi0, lo, hi, mid, half, 0.5, 1.0, np.zeros(7),
+                            got = _fast._fprime(K, t4, l2, l6, psi0, lo, hi, mid, 1.0 / half, 0.5, 1.0, np.zeros(7),
                                                 False, side, q, dq, q_end, True)
                             # slopes over [h, 2h] and [h/4, h/2] inside, extrapolated to 0 (their error is
                             # linear in the distance: f'' reaches ~600 beside a fast t1 / t3)

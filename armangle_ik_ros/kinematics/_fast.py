@@ -296,17 +296,17 @@ if AVAILABLE:
                         q[j] = alt
 
     @njit(cache=True, inline="always")
-    def _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev):
+    def _objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev):
         _resolve_cut(q, lo, hi, qprev, has_prev)
         acc = 0.0
         dacc = 0.0
         for j in range(7):
             if q[j] < lo[j] - LIMIT_TOL_RAD or q[j] > hi[j] + LIMIT_TOL_RAD:
                 return np.inf
-            x = (q[j] - mid[j]) / half[j]
+            x = (q[j] - mid[j]) * ihalf[j]
             acc += x * x
             if has_prev:
-                dx = (q[j] - qprev[j]) / half[j]
+                dx = (q[j] - qprev[j]) * ihalf[j]
                 dacc += dx * dx
         f = beta * math.sqrt(acc)
         if has_prev and gamma != 0.0:
@@ -736,7 +736,7 @@ if AVAILABLE:
         return 0.0
 
     @njit(cache=True, **NO_RC)
-    def bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev, beta, gamma):
+    def bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma):
         """Lower bound of the search objective on [a, b] given the joints qa, qb at its ends (same
         configuration): each joint's exact range there, from the ends and the interior critical points.
         Returns 0 (no pruning) where the range analysis does not hold: at the singular fallback."""
@@ -773,7 +773,7 @@ if AVAILABLE:
                             t = _wrap(t + PI)
                         tmin = min(tmin, t)
                         tmax = max(tmax, t)
-            ih = 1.0 / half[j]
+            ih = ihalf[j]
             acc += _gap2(tmin, tmax, mid[j], ih)
             if has_prev:
                 dacc += _gap2(tmin, tmax, qprev[j], ih)
@@ -797,7 +797,7 @@ if AVAILABLE:
                 q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
 
     @njit(cache=True, **NO_RC)
-    def _ends_bound(K, t4, l2, l6, spec, a, b, fa, fb, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb,
+    def _ends_bound(K, t4, l2, l6, spec, a, b, fa, fb, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, qa, qb,
                     qi):
         """_arc_bound from the ends' joints qa, qb already evaluated (fallback flags fa, fb): a singular end's
         one-sided joints, the +-pi sign the arc's inside continues, then bound_from_ends."""
@@ -807,27 +807,27 @@ if AVAILABLE:
             joints_one(K, t4, l2, l6, b - SIDE_RAD, False, qb)
         _side_fix(K, t4, l2, l6, a, 1.0, qa, qi)
         _side_fix(K, t4, l2, l6, b, -1.0, qb, qi)
-        return (bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, half, qprev, has_prev, beta, gamma),
+        return (bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma),
                 fa | (fb << 2))
 
     @njit(cache=True, **NO_RC)
-    def _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb, qi):
+    def _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, qa, qb, qi):
         """window_bound on a whole arc; also returns the singular-fallback flags at its ends (a's in bits 0-1,
         b's in bits 2-3), where qa / qb hold the one-sided joints, not the end's own; qi (7,): scratch."""
         fa = joints_one(K, t4, l2, l6, a, False, qa)
         fb = joints_one(K, t4, l2, l6, b, False, qb)
-        return _ends_bound(K, t4, l2, l6, spec, a, b, fa, fb, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa,
+        return _ends_bound(K, t4, l2, l6, spec, a, b, fa, fb, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, qa,
                            qb, qi)
 
     @njit(cache=True, **NO_RC)
-    def window_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb, qi):
+    def window_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, qa, qb, qi):
         """Lower bound of the objective on [a, b]; qa, qb receive the joints the arc continues at its ends
         (one-sided, SIDE_RAD inside, where an end is a singular point: t2 or t6 = 0); qi (7,): scratch."""
-        return _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, half, qprev, has_prev, beta, gamma, qa, qb,
+        return _arc_bound(K, t4, l2, l6, spec, a, b, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, qa, qb,
                           qi)[0]
 
     @njit(cache=True)
-    def search_arc(K, t4, l2, l6, a0, b0, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q,
+    def search_arc(K, t4, l2, l6, a0, b0, lo, hi, mid, ihalf, qprev, has_prev, Td, d, alpha, opts, q,
                    bound_total, spec):
         """Algorithm 1 on one arc (see search.interval_search) and the FK/limit check of its optimum.
         Writes the joints into q; returns (total objective, psi, fallback flags), total = inf if nothing
@@ -837,7 +837,7 @@ if AVAILABLE:
         lower bound on its remaining window exceeds it, the rest of the search cannot change the answer
         and is skipped (returns inf)."""
         if b0 <= a0:  # an isolated feasible arm angle: nothing to sample, only its best split to check
-            return _finalize(K, t4, l2, l6, a0, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q)
+            return _finalize(K, t4, l2, l6, a0, lo, hi, mid, ihalf, qprev, has_prev, Td, d, alpha, opts, q)
         beta, gamma = opts[1], opts[2]
         n = int(opts[3])
         eps = opts[4]
@@ -860,7 +860,7 @@ if AVAILABLE:
                 psi = a + h * mm
                 joints_sc(K, t4, l2, l6, sa, ca, False, q)
                 sa, ca = sa * ch + ca * sh, ca * ch - sa * sh
-                f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                f = _objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
                 if f < f_opt:
                     f_opt = f
                     psi_opt = psi
@@ -873,7 +873,7 @@ if AVAILABLE:
                 qa = np.empty(7)
                 qb = np.empty(7)
                 qi = np.empty(7)
-                if window_bound(K, t4, l2, l6, spec, w_lo, w_hi, lo, hi, mid, half, qprev, has_prev, beta,
+                if window_bound(K, t4, l2, l6, spec, w_lo, w_hi, lo, hi, mid, ihalf, qprev, has_prev, beta,
                                 gamma, qa, qb, qi) > bound_total:
                     return np.inf, np.nan, 0
             if full:  # a full circle has no ends: the window may cross +-pi
@@ -890,25 +890,25 @@ if AVAILABLE:
                 b = min(b, b0)
         if not f_opt < np.inf:
             return np.inf, np.nan, 0
-        return _finalize(K, t4, l2, l6, psi_opt, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q)
+        return _finalize(K, t4, l2, l6, psi_opt, lo, hi, mid, ihalf, qprev, has_prev, Td, d, alpha, opts, q)
 
     @njit(cache=True, **NO_RC)
-    def _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev):
+    def _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev):
         for j in range(7):
             if q[j] < lo[j] - LIMIT_TOL_RAD or q[j] > hi[j] + LIMIT_TOL_RAD:
                 return np.inf
-        return _norm_objective(q, mid, half, beta, gamma, qprev, has_prev)
+        return _norm_objective(q, mid, ihalf, beta, gamma, qprev, has_prev)
 
     @njit(cache=True, inline="always")
-    def _norm_objective(q, mid, half, beta, gamma, qprev, has_prev):
+    def _norm_objective(q, mid, ihalf, beta, gamma, qprev, has_prev):
         """The objective without the limits (resplit_singular's splits keep their own pair within them)."""
         acc = 0.0
         dacc = 0.0
         for j in range(7):
-            x = (q[j] - mid[j]) / half[j]
+            x = (q[j] - mid[j]) * ihalf[j]
             acc += x * x
             if has_prev:
-                dx = (q[j] - qprev[j]) / half[j]
+                dx = (q[j] - qprev[j]) * ihalf[j]
                 dacc += dx * dx
         f = beta * math.sqrt(acc)
         if has_prev and gamma != 0.0:
@@ -916,7 +916,7 @@ if AVAILABLE:
         return f
 
     @njit(cache=True, **NO_RC)
-    def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev):
+    def resplit_singular(q, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev):
         """See search.split_objective_min: where only t1 + t3 (t5 + t7) is defined, the split of the sum with
         the lowest objective within the limits (golden section between the limits' middle's and q_prev's
         projections on each line t_a + t_b = S + 2 pi k); the fallback's split if nothing beats it.
@@ -931,9 +931,9 @@ if AVAILABLE:
             ia = 0 if pair == 0 else 4
             ib = 2 if pair == 0 else 6
             best_a, best_b = q[ia], q[ib]
-            f_best = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+            f_best = _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
             total_w = _wrap(q[ia] + q[ib])
-            wa = half[ia] * half[ia] / (half[ia] * half[ia] + half[ib] * half[ib])
+            wa = ihalf[ib] * ihalf[ib] / (ihalf[ia] * ihalf[ia] + ihalf[ib] * ihalf[ib])
             for k in range(-1, 2):
                 total = total_w + TWO_PI * k
                 s_lo = max(lo[ia], total - hi[ib])
@@ -949,24 +949,24 @@ if AVAILABLE:
                 x1 = b - g * (b - a)
                 x2 = a + g * (b - a)
                 c[ia], c[ib] = x1, total - x1
-                f1 = _norm_objective(c, mid, half, beta, gamma, qprev, has_prev)
+                f1 = _norm_objective(c, mid, ihalf, beta, gamma, qprev, has_prev)
                 c[ia], c[ib] = x2, total - x2
-                f2 = _norm_objective(c, mid, half, beta, gamma, qprev, has_prev)
+                f2 = _norm_objective(c, mid, ihalf, beta, gamma, qprev, has_prev)
                 for _ in range(60 if b > a else 0):
                     if f1 <= f2:
                         b, x2, f2 = x2, x1, f1
                         x1 = b - g * (b - a)
                         c[ia], c[ib] = x1, total - x1
-                        f1 = _norm_objective(c, mid, half, beta, gamma, qprev, has_prev)
+                        f1 = _norm_objective(c, mid, ihalf, beta, gamma, qprev, has_prev)
                     else:
                         a, x1, f1 = x1, x2, f2
                         x2 = a + g * (b - a)
                         c[ia], c[ib] = x2, total - x2
-                        f2 = _norm_objective(c, mid, half, beta, gamma, qprev, has_prev)
+                        f2 = _norm_objective(c, mid, ihalf, beta, gamma, qprev, has_prev)
                 for r in range(3):
                     s_a = s_mid if r == 0 else (s_prev if r == 1 else (x1 if f1 <= f2 else x2))
                     c[ia], c[ib] = s_a, total - s_a
-                    f = _norm_objective(c, mid, half, beta, gamma, qprev, has_prev)
+                    f = _norm_objective(c, mid, ihalf, beta, gamma, qprev, has_prev)
                     if f < f_best:
                         f_best = f
                         best_a, best_b = c[ia], c[ib]
@@ -974,7 +974,7 @@ if AVAILABLE:
             q[ib] = best_b
 
     @njit(cache=True, **NO_RC)
-    def _finalize(K, t4, l2, l6, psi, lo, hi, mid, half, qprev, has_prev, Td, d, alpha, opts, q):
+    def _finalize(K, t4, l2, l6, psi, lo, hi, mid, ihalf, qprev, has_prev, Td, d, alpha, opts, q):
         """The joints at psi in their well-conditioned form (the plain one if rounding put that a hair
         outside a limit), the singular split, then the FK and limit check. Writes q; returns (total objective,
         psi wrapped, fallback flags), total = inf if the candidate does not verify."""
@@ -993,7 +993,7 @@ if AVAILABLE:
             flags = joints_one(K, t4, l2, l6, psi, False, q)
             _resolve_cut(q, lo, hi, qprev, has_prev)
         if flags != 0:
-            resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+            resplit_singular(q, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
         for j in range(7):
             if not (lo[j] - LIMIT_TOL_RAD <= q[j] <= hi[j] + LIMIT_TOL_RAD):
                 return np.inf, psi_w, flags
@@ -1002,7 +1002,7 @@ if AVAILABLE:
         pos, ang, fro = _fk_error(d, alpha, q, Td)
         if pos > pos_tol or ang > rot_tol:
             return np.inf, psi_w, flags
-        f = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+        f = _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
         return f + aw * fro, psi_w, flags
 
     @njit(cache=True, **NO_RC)
@@ -1156,12 +1156,12 @@ if AVAILABLE:
         return n_cand + 1
 
     @njit(cache=True, inline="always")
-    def _eval_f(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, qc):
+    def _eval_f(K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q, qc):
         """The objective at psi; q receives the joints as the closed form gives them (the objective itself
         sees them with the +-pi cut resolved towards q_prev, see _resolve_cut)."""
         joints_sc(K, t4, l2, l6, math.sin(psi), math.cos(psi), False, q)
         _put(qc, q)
-        return _objective(qc, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+        return _objective(qc, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
 
     # f' at a piece end takes the one-sided limits (_singular_rates) where |sin t2| (|sin t6|) is below
     # SING_END_SIN and the end within ~SING_END_RAD of the point where it is 0 (|sin t| over its rate): the
@@ -1192,7 +1192,7 @@ if AVAILABLE:
                 dq[COSINE_ROWS[e, 0]] = rate if g > 0.0 else -rate
 
     @njit(cache=True, **NO_RC)
-    def _fprime(K, t4, l2, l6, psi, lo, hi, mid, half, beta, gamma, qprev, has_prev, side, q, dq, q_end,
+    def _fprime(K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, side, q, dq, q_end,
                 at_end):
         """d f / d psi at psi (one-sided, side +1 / -1, where ||q - q_prev|| = 0), from the closed-form joint
         rates: eq. 35's numerator over f_n^2 + f_d^2 for the tangent joints, -lambda g' / |sin t| for the
@@ -1245,13 +1245,13 @@ if AVAILABLE:
         gdx = 0.0
         vv = 0.0
         for j in range(7):
-            v = dq[j] / half[j]
-            x = (q[j] - mid[j]) / half[j]
+            v = dq[j] * ihalf[j]
+            x = (q[j] - mid[j]) * ihalf[j]
             acc += x * x
             gx += x * v
             vv += v * v
             if has_prev:
-                dx = (q[j] - qprev[j]) / half[j]
+                dx = (q[j] - qprev[j]) * ihalf[j]
                 dacc += dx * dx
                 gdx += dx * v
         nx = math.sqrt(acc)
@@ -1262,11 +1262,11 @@ if AVAILABLE:
         return fp
 
     @njit(cache=True, inline="always")
-    def _box_diag(qa, qb, half, beta, gamma):
+    def _box_diag(qa, qb, ihalf, beta, gamma):
         """The diagonal of a piece's joint box in objective units (what decides bisect or search locally)."""
         diag = 0.0
         for j in range(7):
-            w = (qb[j] - qa[j]) / half[j]
+            w = (qb[j] - qa[j]) * ihalf[j]
             diag += w * w
         return (beta + gamma) * math.sqrt(diag)
 
@@ -1274,7 +1274,7 @@ if AVAILABLE:
     def _box_bound(qa, qb, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub):
         """Lower bound of the objective on a piece where every joint is monotone: each joint within the range
         of its two end values (at a singular end, the one-sided limits: see _global_configs). ihalf: 1 / the
-        half ranges (the bounds multiply by them; computed once per solve instead of 21 divisions a call).
+        half ranges (from _carve: one division per joint and solve).
         With q_prev (gamma > 0) the two norms' box minima are taken apart, and the tangent bounds at the
         ends can raise that; they are skipped where the box alone already prunes the piece (ub: the best
         value found, which only falls). Without, the box bound is already the exact minimum of the one norm
@@ -1327,7 +1327,7 @@ if AVAILABLE:
         return _safe_bound(lb)
 
     @njit(cache=True, **NO_RC)
-    def _refine(K, t4, l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, dq):
+    def _refine(K, t4, l2, l6, a, b, da, db, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q, dq):
         """The zero of f' on [a, b] where f'(a) < 0 < f'(b): Illinois regula falsi (bisection-safeguarded).
         Returns (arm angle, derivative evaluations)."""
         side = 0
@@ -1338,7 +1338,7 @@ if AVAILABLE:
             x = (a * db - b * da) / (db - da)
             if not (a < x < b):
                 x = 0.5 * (a + b)
-            fx = _fprime(K, t4, l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, q, dq, q,
+            fx = _fprime(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, 1.0, q, dq, q,
                          False)
             if fx == 0.0:
                 break
@@ -1478,7 +1478,7 @@ if AVAILABLE:
                     branch_spec(K[bb], spec[bb], roots)
 
     @njit(cache=True, **NO_RC)
-    def _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma, arc_lo, arc_hi,
+    def _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, arc_lo, arc_hi,
                      arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks, n_pieces, spec, qi, ok,
                      seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q, end_f, n_end):
         """The feasible arcs of configuration ic, each with its lower bound and its ends' joints, appended to the
@@ -1500,7 +1500,7 @@ if AVAILABLE:
             fa, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, a, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qa)
             fb, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, b, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qb)
             arc_lb[n_all], arc_fl[n_all] = _ends_bound(K[bb], t4[bb], l2, l6, spec[bb], a, b, fa, fb, lo, hi, mid,
-                                                       half, qprev, has_prev, beta, gamma, qa, qb, qi)
+                                                       ihalf, qprev, has_prev, beta, gamma, qa, qb, qi)
             n_all += 1
         return n_all
 
@@ -1514,7 +1514,7 @@ if AVAILABLE:
         return 0.0
 
     @njit(cache=True, **NO_RC)
-    def _config_bound(ic, configs, t4, mid, half, qprev, has_prev, beta, gamma, spec):
+    def _config_bound(ic, configs, t4, mid, ihalf, qprev, has_prev, beta, gamma, spec):
         """Lower bound of the objective over every arm angle of configuration ic, feasible or not, from each
         joint's range over the whole circle (branch_spec): a cosine joint between its sinusoid's extremes; a
         tangent joint between its two stationary values (eq. 35), or outside them through +-pi where its value
@@ -1531,7 +1531,7 @@ if AVAILABLE:
         dacc = 0.0
         for j in range(7):
             lam = l2 if j < 3 else l6
-            ih = 1.0 / half[j]
+            ih = ihalf[j]
             if j == 3:
                 tmin = t4[bb]
                 tmax = t4[bb]
@@ -1576,7 +1576,7 @@ if AVAILABLE:
         return _safe_bound(_norm_bound(acc, dacc, has_prev, beta, gamma))
 
     @njit(cache=True, **NO_RC)
-    def _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4, done,
+    def _arcs_stage(T, geom, lo, hi, mid, ihalf, qprev, has_prev, configs, use_stage, beta, gamma, K, t4, done,
                     arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds, masks, n_pieces,
                     spec, qi, buf, roots, tags, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q, end_f,
                     n_end):
@@ -1588,7 +1588,7 @@ if AVAILABLE:
         n_all = 0
         for ic in range(configs.shape[0]):
             if use_stage[ic]:
-                n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma,
+                n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma,
                                      arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
                                      masks, n_pieces, spec, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
                                      end_f, n_end)
@@ -1598,12 +1598,12 @@ if AVAILABLE:
     # keep between solves: ~55 small allocations and frees were ~3 us of a ~40 us solve (an empty solve_configs
     # took 3.2 us here). Sizes for up to 8 configurations; _global_configs' part follows solve_configs' own,
     # then the per-configuration rerun's q (7), out_info (N_OUT) and configuration flags (8).
-    _POOL_F = 3 * 7 + 2 * N_CAND + 32 + 2 + 5 * POOL + 14 * POOL + 20 + 4 * 7
+    _POOL_F = 3 * 7 + 2 * N_CAND + 32 + 2 + 5 * POOL + 14 * POOL + 20 + 3 * 7
     _POOL_I = N_CAND + 2 + 2 * POOL
     _POOL_B = 2
     N_OUT = 10  # out_info's length (solver.N_INFO): the per-configuration rerun's own copy
     WORK_F = 84 + 2 + 8 * ARC_CAP * 17 + 2 * ARC_CAP + 2 * ARC_CAP + 2 * N_SPEC + 7 + 126 + 2 * MAX_ROOTS \
-        + N_CUTS + 4 * N_CUTS + 2 * ARC_CAP + 14 * ARC_CAP + _POOL_F + 7 + N_OUT
+        + N_CUTS + 4 * N_CUTS + 2 * ARC_CAP + 14 * ARC_CAP + _POOL_F + 7 + N_OUT + 7
     WORK_I = 8 * ARC_CAP * 2 + 2 * ARC_CAP + 2 + 2 * MAX_ROOTS + 2 * N_CUTS + 2 + 2 * ARC_CAP + 2 + _POOL_I
     WORK_B = 2 + ARC_CAP + _POOL_B + 8
 
@@ -1622,9 +1622,10 @@ if AVAILABLE:
                          out_info, wf, wi, wb)
 
     @njit(cache=True, inline="always")
-    def _carve(wf, wi, wb, C):
-        """solve_configs_ws' work arrays as views of the buffers, its branch flags and counts reset (inlined:
-        the views take the caller's reference-counting mode)."""
+    def _carve(wf, wi, wb, C, half):
+        """solve_configs_ws' work arrays as views of the buffers, its branch flags and counts reset, and ihalf
+        = 1 / half (the objective, its derivative and the bounds multiply by it: a division per joint and
+        evaluation was ~3 % of a solve) (inlined: the views take the caller's reference-counting mode)."""
         cap = C * ARC_CAP
         of = 0
         K = wf[of:of + 84].reshape((2, 14, 3))
@@ -1693,6 +1694,9 @@ if AVAILABLE:
         of += _POOL_F
         q1 = wf[of:of + 7]
         info1 = wf[of + 7:of + 7 + N_OUT]
+        ihalf = wf[of + 7 + N_OUT:of + 14 + N_OUT]
+        for j in range(7):
+            ihalf[j] = 1.0 / half[j]
         one = wb[ob + _POOL_B:ob + _POOL_B + 8]
         done[:] = False  # the counters and flags a solve reads before it writes them
         n_pieces[:] = 0
@@ -1700,7 +1704,7 @@ if AVAILABLE:
         n_end[:] = 0
         return (K, t4, arc_lo, arc_hi, arc_lb, arc_qa, arc_qb, tmp_lo, tmp_hi, bounds, spec, qi, buf, roots, seams,
                 cut_x, cut_fd, end_x, end_q, arc_cfg, arc_fl, masks, n_pieces, tags, cut_j, n_cut, end_f, n_end, done,
-                ok, pool_f, pool_i, pool_b, q1, info1, one)
+                ok, pool_f, pool_i, pool_b, q1, info1, one, ihalf)
 
     @njit(cache=True, nogil=True)
     def solve_configs_ws(T, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts, use_stage,
@@ -1736,15 +1740,15 @@ if AVAILABLE:
         C = configs.shape[0]
         (K, t4, arc_lo, arc_hi, arc_lb, arc_qa, arc_qb, tmp_lo, tmp_hi, bounds, spec, qi, buf, roots, seams, cut_x,
          cut_fd, end_x, end_q, arc_cfg, arc_fl, masks, n_pieces, tags, cut_j, n_cut, end_f, n_end, done, ok, pool_f,
-         pool_i, pool_b, q1, info1, one) = _carve(wf, wi, wb, C)
+         pool_i, pool_b, q1, info1, one, ihalf) = _carve(wf, wi, wb, C, half)
         out_info[7] = 0
         beta, gamma = opts[1], opts[2]
-        n_all = _arcs_stage(T, geom, lo, hi, mid, half, qprev, has_prev, configs, use_stage, beta, gamma, K, t4,
+        n_all = _arcs_stage(T, geom, lo, hi, mid, ihalf, qprev, has_prev, configs, use_stage, beta, gamma, K, t4,
                             done, arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
                             masks, n_pieces, spec, qi, buf, roots, tags, ok, seams, cut_x, cut_fd, cut_j, n_cut,
                             end_x, end_q, end_f, n_end)
         out_info[6] = n_all
-        _interval_configs(T, K, t4, spec, configs, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+        _interval_configs(T, K, t4, spec, configs, lo, hi, mid, ihalf, qprev, has_prev, d, alpha, opts,
                           arc_lo, arc_hi, arc_cfg, arc_lb, n_all, q_out, out_info)
 
     @njit(cache=True, **NO_RC)
@@ -1756,13 +1760,13 @@ if AVAILABLE:
         C = configs.shape[0]
         (K, t4, arc_lo, arc_hi, arc_lb, arc_qa, arc_qb, tmp_lo, tmp_hi, bounds, spec, qi, buf, roots, seams, cut_x,
          cut_fd, end_x, end_q, arc_cfg, arc_fl, masks, n_pieces, tags, cut_j, n_cut, end_f, n_end, done, ok, pool_f,
-         pool_i, pool_b, q1, info1, one) = _carve(wf, wi, wb, C)
+         pool_i, pool_b, q1, info1, one, ihalf) = _carve(wf, wi, wb, C, half)
         out_info[7] = 0
         _branch_stage(T, geom, lo, hi, configs, use_stage, K, t4, done, bounds, masks, n_pieces, spec, qi, buf,
                       roots, tags, cut_x, cut_fd, cut_j, n_cut)
         dom = (tmp_lo, tmp_hi, bounds, masks, n_pieces, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
                end_f, n_end)
-        _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+        _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, ihalf, qprev, has_prev, d, alpha, opts,
                         arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info, pool_f,
                         pool_i, pool_b)
         n_used = 0
@@ -1780,7 +1784,7 @@ if AVAILABLE:
                 use_one[:] = False
                 use_one[ic] = True
                 info1[:] = 0.0
-                _global_configs(T, K, t4, spec, configs, use_one, lo, hi, mid, half, qprev, has_prev, d, alpha,
+                _global_configs(T, K, t4, spec, configs, use_one, lo, hi, mid, ihalf, qprev, has_prev, d, alpha,
                                 opts, arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q1, info1,
                                 pool_f, pool_i, pool_b)
                 out_info[7] += info1[7]
@@ -1793,7 +1797,7 @@ if AVAILABLE:
                     out_info[5] = info1[5]
 
     @njit(cache=True)
-    def _interval_configs(T, K, t4, spec, configs, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+    def _interval_configs(T, K, t4, spec, configs, lo, hi, mid, ihalf, qprev, has_prev, d, alpha, opts,
                           arc_lo, arc_hi, arc_cfg, arc_lb, n_all, q_out, out_info):
         """Algorithm 1 on every arc, best bound first; an arc whose bound exceeds the best total found is
         skipped, since Algorithm 1 cannot return a lower value there."""
@@ -1821,12 +1825,12 @@ if AVAILABLE:
                 for sub in range(4):
                     s_hi = arc_lo[i] + (sub + 1) * w
                     joints_one(K[bb], t4[bb], l2, l6, s_hi, False, qm)
-                    lb = min(lb, bound_from_ends(spec[bb], qa, qm, s_hi - w, s_hi, l2, l6, lo, hi, mid, half,
+                    lb = min(lb, bound_from_ends(spec[bb], qa, qm, s_hi - w, s_hi, l2, l6, lo, hi, mid, ihalf,
                                                  qprev, has_prev, beta, gamma))
                     _put(qa, qm)
                 if lb > best_total:
                     continue
-            total, psi, flags = search_arc(K[bb], t4[bb], l2, l6, arc_lo[i], arc_hi[i], lo, hi, mid, half, qprev,
+            total, psi, flags = search_arc(K[bb], t4[bb], l2, l6, arc_lo[i], arc_hi[i], lo, hi, mid, ihalf, qprev,
                                            has_prev, T, d, alpha, opts, q, best_total, spec[bb])
             if total == np.inf and psi == psi:
                 out_info[7] += 1
@@ -1842,7 +1846,7 @@ if AVAILABLE:
         out_info[5] = best_flags
 
     @njit(cache=True, **NO_RC)
-    def _admit_arc(i, K, t4, spec, configs, lo, hi, mid, half, qprev, has_prev, beta, gamma, arc_lo, arc_hi, arc_cfg,
+    def _admit_arc(i, K, t4, spec, configs, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, arc_lo, arc_hi, arc_cfg,
                    arc_lb, arc_qa, arc_qb, arc_fl, q, qc, cand_f, cand_psi, cand_ic, n_cand, ub, crit, n_crit,
                    psi_prev, seen, P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, n_pool, n_eval):
         """Arc i enters the branch and bound: its ends (and q_prev's arm angle on it) are candidates, and it
@@ -1864,10 +1868,10 @@ if AVAILABLE:
                 joints_sc(K[bb], t4[bb], l2, l6, math.sin(x), math.cos(x), False, q)
             if flags != 0:
                 _resolve_cut(q, lo, hi, qprev, has_prev)
-                resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev)
-                f = _pair_objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                resplit_singular(q, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
+                f = _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
             else:
-                f = _objective(q, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                f = _objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
             if f == np.inf and flags == 0:
                 # An end whose binding joint the plain closed form puts beyond its limit (ill-conditioned
                 # next to t2 = 0 / t6 = 0, ~1e-9 rad at a +-pi seam) while the arc's inside is feasible:
@@ -1878,7 +1882,7 @@ if AVAILABLE:
                 step = _first_inside_step(x)
                 while step <= STEP_IN_MAX_RAD and step < 0.5 * width:
                     n_eval += 1
-                    f = _eval_f(K[bb], t4[bb], l2, l6, x + dirn * step, lo, hi, mid, half, beta, gamma, qprev,
+                    f = _eval_f(K[bb], t4[bb], l2, l6, x + dirn * step, lo, hi, mid, ihalf, beta, gamma, qprev,
                                 has_prev, q, qc)
                     if f < np.inf:
                         x = x + dirn * step
@@ -1891,7 +1895,7 @@ if AVAILABLE:
             x = arc_lo[i] + _wrap(psi_prev[bb] - arc_lo[i] - PI) + PI
             if x <= arc_hi[i]:
                 n_eval += 1
-                f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, qc)
+                f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q, qc)
                 if f < ub:
                     ub = f
                     n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
@@ -1907,7 +1911,7 @@ if AVAILABLE:
         return ub, n_cand, n_pool, n_eval
 
     @njit(cache=True, **NO_RC)
-    def _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+    def _global_configs(T, K, t4, spec, configs, use_stage, lo, hi, mid, ihalf, qprev, has_prev, d, alpha, opts,
                         arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info, wf, wi, wb):
         """Branch and bound over all configurations (see _global_core); its work arrays are carved from wf, wi,
         wb (_POOL_F, _POOL_I, _POOL_B long)."""
@@ -1942,7 +1946,6 @@ if AVAILABLE:
         qs = wf[of:of + 7]
         dq = wf[of + 7:of + 14]
         q_end = wf[of + 14:of + 21]
-        ihalf = wf[of + 21:of + 28]
         cand_ic = wi[0:N_CAND]
         n_crit = wi[N_CAND:N_CAND + 2]
         P_ic = wi[N_CAND + 2:N_CAND + 2 + POOL]
@@ -1952,18 +1955,16 @@ if AVAILABLE:
         psi_prev[:] = 0.0
         seen[:] = False
         P_kind[:] = -1
-        for j in range(7):
-            ihalf[j] = 1.0 / half[j]
-        _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+        _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, ihalf, qprev, has_prev, d, alpha, opts,
                      arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info,
                      q, qm, qc, cand_f, cand_psi, cand_ic, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb, P_ic, P_kind,
-                     P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end, ihalf)
+                     P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end)
 
     @njit(cache=True, **NO_RC)
-    def _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, half, qprev, has_prev, d, alpha, opts,
+    def _global_core(T, K, t4, spec, configs, use_stage, lo, hi, mid, ihalf, qprev, has_prev, d, alpha, opts,
                      arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, dom, q_out, out_info,
                      q, qm, qc, cand_f, cand_psi, cand_ic, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb, P_ic, P_kind,
-                     P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end, ihalf):
+                     P_qa, P_qb, P_da, P_db, cuts, qs, dq, q_end):
         """Branch and bound over the arcs of all configurations at once, with every joint's exact range as
         the bound: an arc is split at the critical points of its joints (eq. 35 stationary points, cos t2 /
         cos t6 extremes, q_prev's arm angle) into monotone pieces; a piece whose bound cannot beat the best
@@ -1996,7 +1997,7 @@ if AVAILABLE:
                 if inside:
                     pos, ang, fro = _fk_error(d, alpha, qprev, T)
                     if pos <= 0.1 * opts[5] and ang <= 0.1 * opts[6]:
-                        ub = _pair_objective(qprev, lo, hi, mid, half, beta, gamma, qprev, True)
+                        ub = _pair_objective(qprev, lo, hi, mid, ihalf, beta, gamma, qprev, True)
                         cand_f[0] = ub
                         cand_psi[0] = np.nan
                         cand_ic[0] = prev_ic
@@ -2015,7 +2016,7 @@ if AVAILABLE:
             if use_stage[ic] and n_pieces[bb] > 0:
                 P_a[n_pool] = np.nan  # matches no piece's ends (the searches for a popped piece after _compact)
                 P_b[n_pool] = np.nan
-                P_lb[n_pool] = _config_bound(ic, configs, t4, mid, half, qprev, has_prev, beta, gamma, spec)
+                P_lb[n_pool] = _config_bound(ic, configs, t4, mid, ihalf, qprev, has_prev, beta, gamma, spec)
                 P_ic[n_pool] = ic
                 P_kind[n_pool] = 3
                 n_pool += 1
@@ -2039,7 +2040,7 @@ if AVAILABLE:
                 P_lb[k] = np.inf
                 built |= 1 << ic
                 i0 = n_all
-                n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma,
+                n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma,
                                      arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
                                      masks, n_pieces, spec, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
                                      end_f, n_end)
@@ -2047,7 +2048,7 @@ if AVAILABLE:
                     n_pool = _compact(P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da, P_db, n_pool, ub)
                 for i in range(i0, n_all):
                     n_eval += 2
-                    ub, n_cand, n_pool, n_eval = _admit_arc(i, K, t4, spec, configs, lo, hi, mid, half, qprev,
+                    ub, n_cand, n_pool, n_eval = _admit_arc(i, K, t4, spec, configs, lo, hi, mid, ihalf, qprev,
                                                             has_prev, beta, gamma, arc_lo, arc_hi, arc_cfg, arc_lb,
                                                             arc_qa, arc_qb, arc_fl, q, qc, cand_f, cand_psi, cand_ic,
                                                             n_cand, ub, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb,
@@ -2086,8 +2087,8 @@ if AVAILABLE:
                             # the singular point itself, split the best way (the bottom of a dip narrower
                             # than the fallback band), and one-sided limits for the pieces' bounds
                             _put(qs, q)
-                            resplit_singular(qs, flags, lo, hi, mid, half, beta, gamma, qprev, has_prev)
-                            f = _pair_objective(qs, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                            resplit_singular(qs, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
+                            f = _pair_objective(qs, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
                             if f < ub:
                                 ub = f
                                 n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
@@ -2095,7 +2096,7 @@ if AVAILABLE:
                             joints_one(K[bb], t4[bb], l2, l6, x + SIDE_RAD, False, q)
                         else:
                             _put(qs, q)
-                            f = _objective(qs, lo, hi, mid, half, beta, gamma, qprev, has_prev)
+                            f = _objective(qs, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
                             if f < ub:
                                 ub = f
                                 n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
@@ -2121,7 +2122,7 @@ if AVAILABLE:
                     _put(qm, q)
                     prev_x = x
                 continue
-            diag = _box_diag(P_qa[k], P_qb[k], half, beta, gamma)
+            diag = _box_diag(P_qa[k], P_qb[k], ihalf, beta, gamma)
             if P_kind[k] == 2:
                 diag = np.inf  # an arc left whole for want of room: not monotone, bisect it
             if n_pool >= POOL:
@@ -2133,7 +2134,7 @@ if AVAILABLE:
             if diag > D_LEAF and b - a > W_MIN_RAD and n_pool < POOL:
                 n_eval += 1
                 m = 0.5 * (a + b)
-                f = _eval_f(K[bb], t4[bb], l2, l6, m, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, qc)
+                f = _eval_f(K[bb], t4[bb], l2, l6, m, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q, qc)
                 if f < ub:
                     ub = f
                     n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, m, ic)
@@ -2166,11 +2167,11 @@ if AVAILABLE:
             db = P_db[k]
             if da != da and not db <= 0.0:
                 n_deriv += 1
-                da = _fprime(K[bb], t4[bb], l2, l6, a, lo, hi, mid, half, beta, gamma, qprev, has_prev, 1.0, qm, dq,
+                da = _fprime(K[bb], t4[bb], l2, l6, a, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, 1.0, qm, dq,
                              P_qa[k], True)
             if db != db and da < 0.0:
                 n_deriv += 1
-                db = _fprime(K[bb], t4[bb], l2, l6, b, lo, hi, mid, half, beta, gamma, qprev, has_prev, -1.0, qm,
+                db = _fprime(K[bb], t4[bb], l2, l6, b, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, -1.0, qm,
                              dq, P_qb[k], True)
             # neighbours share ends: hand the derivatives on where they also share the end's joints (not at a
             # singular cut or a seam, where each side continues other joints and has its own one-sided f')
@@ -2181,11 +2182,11 @@ if AVAILABLE:
                     elif P_b[i] == a and da == da and _same7(P_qb[i], P_qa[k]):
                         P_db[i] = da
             if da < 0.0 and db > 0.0:
-                x, n_it = _refine(K[bb], t4[bb], l2, l6, a, b, da, db, lo, hi, mid, half, beta, gamma, qprev,
+                x, n_it = _refine(K[bb], t4[bb], l2, l6, a, b, da, db, lo, hi, mid, ihalf, beta, gamma, qprev,
                                   has_prev, qm, dq)
                 n_deriv += n_it
                 n_eval += 1
-                f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, half, beta, gamma, qprev, has_prev, q, qc)
+                f = _eval_f(K[bb], t4[bb], l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q, qc)
                 if f < ub:
                     ub = f
                     n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
@@ -2209,11 +2210,11 @@ if AVAILABLE:
                 return
             bb = 0 if configs[ic, 1] > 0 else 1
             l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
-            total, psi_w, flags = _finalize(K[bb], t4[bb], l2, l6, cand_psi[r], lo, hi, mid, half, qprev, has_prev,
+            total, psi_w, flags = _finalize(K[bb], t4[bb], l2, l6, cand_psi[r], lo, hi, mid, ihalf, qprev, has_prev,
                                             T, d, alpha, opts, q)
             if total == np.inf:
                 total, psi_w, flags = _end_inside(K[bb], t4[bb], l2, l6, cand_psi[r], ic, arc_lo, arc_hi, arc_cfg,
-                                                  n_all, lo, hi, mid, half, qprev, has_prev, T, d, alpha, opts, q)
+                                                  n_all, lo, hi, mid, ihalf, qprev, has_prev, T, d, alpha, opts, q)
             if total < np.inf:
                 _put(q_out, q)
                 out_info[0] = ic
@@ -2225,14 +2226,14 @@ if AVAILABLE:
         # nothing verified: the failure message counts the arcs of the configurations never built, too
         for ic in range(C):
             if use_stage[ic] and (built >> ic) & 1 == 0:
-                n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, half, qprev, has_prev, beta, gamma,
+                n_all = _config_arcs(ic, n_all, configs, K, t4, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma,
                                      arc_lo, arc_hi, arc_cfg, arc_lb, arc_qa, arc_qb, arc_fl, tmp_lo, tmp_hi, bounds,
                                      masks, n_pieces, spec, qi, ok, seams, cut_x, cut_fd, cut_j, n_cut, end_x, end_q,
                                      end_f, n_end)
         out_info[6] = n_all
 
     @njit(cache=True, **NO_RC)
-    def _end_inside(K, t4, l2, l6, psi, ic, arc_lo, arc_hi, arc_cfg, n_all, lo, hi, mid, half, qprev, has_prev, Td,
+    def _end_inside(K, t4, l2, l6, psi, ic, arc_lo, arc_hi, arc_cfg, n_all, lo, hi, mid, ihalf, qprev, has_prev, Td,
                     d, alpha, opts, q):
         """An arc end (a joint exactly on a limit) that _finalize rejects because rounding put that joint a hair
         beyond the limit: the nearest arm angle inside the arc that verifies, stepping in from 4 ulp by
@@ -2246,7 +2247,7 @@ if AVAILABLE:
                 width = arc_hi[i] - arc_lo[i]
         step = _first_inside_step(psi)
         while dirn != 0.0 and step <= STEP_IN_MAX_RAD and step < 0.5 * width:
-            total, psi_w, flags = _finalize(K, t4, l2, l6, psi + dirn * step, lo, hi, mid, half, qprev, has_prev, Td,
+            total, psi_w, flags = _finalize(K, t4, l2, l6, psi + dirn * step, lo, hi, mid, ihalf, qprev, has_prev, Td,
                                             d, alpha, opts, q)
             if total < np.inf:
                 return total, psi_w, flags
