@@ -1597,7 +1597,8 @@ if AVAILABLE:
     # The work arrays of one solve, carved from three flat buffers (float64, int64, bool) that a caller can
     # keep between solves: ~55 small allocations and frees were ~3 us of a ~40 us solve (an empty solve_configs
     # took 3.2 us here). Sizes for up to 8 configurations; _global_configs' part follows solve_configs' own,
-    # then the per-configuration rerun's q (7), out_info (N_OUT) and configuration flags (8).
+    # then the per-configuration rerun's q (7) and out_info (N_OUT), and 1 / the half ranges (7); in the bool
+    # buffer the rerun's configuration flags (8) come last.
     _POOL_F = 3 * 7 + 2 * N_CAND + 32 + 2 + 5 * POOL + 14 * POOL + 20 + 3 * 7
     _POOL_I = N_CAND + 2 + 2 * POOL
     _POOL_B = 2
