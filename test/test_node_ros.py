@@ -240,6 +240,22 @@ def test_services(system, capfd):
     assert bridge_diag and values(bridge_diag[-1])["bridge_state"] == "DISABLED"
 
 
+class RecordingLogger:
+    """A stand-in for a node's ROS logger: what RosLogHandler hands it, as (severity, message)."""
+
+    def __init__(self):
+        self.seen = []
+
+    def error(self, msg):
+        self.seen.append(("error", msg))
+
+    def warning(self, msg):
+        self.seen.append(("warning", msg))
+
+    def info(self, msg):
+        self.seen.append(("info", msg))
+
+
 def test_ros_log_handler_forwards_the_package_log_at_its_severity():
     """The pure rooms log with Python's logging; the node forwards their records to its ROS logger (one call
     site per severity, as rclpy requires), and stops when the node is destroyed."""
@@ -247,20 +263,7 @@ def test_ros_log_handler_forwards_the_package_log_at_its_severity():
 
     from armangle_ik_ros.node.ik_node import RosLogHandler
 
-    class Fake:
-        def __init__(self):
-            self.seen = []
-
-        def error(self, msg):
-            self.seen.append(("error", msg))
-
-        def warning(self, msg):
-            self.seen.append(("warning", msg))
-
-        def info(self, msg):
-            self.seen.append(("info", msg))
-
-    fake = Fake()
+    fake = RecordingLogger()
     handler = RosLogHandler(fake).attach()
     bridge_log = logging.getLogger("armangle_ik_ros.can_bridge.bridge")
     try:
@@ -285,3 +288,72 @@ def test_ros_log_handler_forwards_the_package_log_at_its_severity():
     finally:
         real.detach()
     assert failed == []
+
+
+def test_ros_log_handler_routes_each_bridges_records_to_its_own_node():
+    """Several nodes in one process (both arms of a humanoid): a record that a bridge logs reaches only the node
+    that claimed that bridge; one of no bridge, or of a bridge nobody claims, reaches every node; one of a bridge
+    being built, logged by the building thread, reaches its builder alone."""
+    import logging
+    import threading
+
+    from armangle_ik_ros.can_bridge.bridge import LOG_OWNER_ATTR
+    from armangle_ik_ros.node.ik_node import RosLogHandler
+
+    base = logging.getLogger("armangle_ik_ros.can_bridge.bridge")
+    left_bridge, right_bridge, new_bridge = object(), object(), object()
+
+    def of(owner):
+        return logging.LoggerAdapter(base, {LOG_OWNER_ATTR: owner})
+
+    left, right = RecordingLogger(), RecordingLogger()
+    h_left = RosLogHandler(left).attach()
+    h_right = RosLogHandler(right).attach()
+    try:
+        h_left.claim(left_bridge)
+        h_right.claim(right_bridge)
+        of(left_bridge).error("left FAULT")
+        of(right_bridge).warning("right refused")
+        base.warning("no bridge")
+        of(new_bridge).info("nobody's")
+        with h_right.claiming_thread():
+            of(new_bridge).warning("built by right")
+            other = threading.Thread(target=lambda: of(new_bridge).warning("another thread"))
+            other.start()
+            other.join()
+    finally:
+        h_left.detach()
+        h_right.detach()
+    assert left.seen == [("error", "left FAULT"), ("warning", "no bridge"), ("info", "nobody's"),
+                         ("warning", "another thread")]
+    assert right.seen == [("warning", "right refused"), ("warning", "no bridge"), ("info", "nobody's"),
+                          ("warning", "built by right"), ("warning", "another thread")]
+
+
+def test_two_nodes_in_one_process_log_only_their_own_bridge(system):
+    """A second node (namespace /right, its own bus) beside the module's: the INFO record of its bridge's
+    set_zero is in its own ROS log and not in the first node's (before, every node logged every bridge)."""
+    from armangle_ik_ros.can_bridge import BridgeError
+
+    node_a, _ = system
+    right = RunningNode({"can.channel": "test_node_ros_right", "can.watchdog_ms": 500,
+                         "can.feedback_timeout_cycles": 40}, args=["--ros-args", "-r", "__ns:=/right"])
+    rec_a, rec_b = RecordingLogger(), RecordingLogger()
+    node_b = right.node
+    saved = node_a._log_handler._ros, node_b._log_handler._ros
+    node_a._log_handler._ros, node_b._log_handler._ros = rec_a, rec_b
+    try:
+        deadline = time.monotonic() + 10.0
+        while True:           # set_zero needs a confirmed standstill of the just-started simulator's joints
+            try:
+                node_b.bridge.set_zero()
+                break
+            except BridgeError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
+    finally:
+        node_a._log_handler._ros, node_b._log_handler._ros = saved
+        right.stop()
+    assert any("zeroed" in m for _, m in rec_b.seen), rec_b.seen
+    assert not any("zeroed" in m for _, m in rec_a.seen), rec_a.seen

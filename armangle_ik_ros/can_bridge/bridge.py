@@ -62,6 +62,9 @@ from .reflex import WireStepReflex
 from .supervision import SupervisionConfig, Supervisor
 
 log = logging.getLogger(__name__)
+#: Every record a bridge logs carries its log_owner token as this attribute (LogRecord extra): a handler that
+#: serves several bridges in one process (two arms' nodes) routes each record to its own bridge's node.
+LOG_OWNER_ATTR = "armangle_owner"
 
 
 class BridgeError(RuntimeError):
@@ -173,6 +176,9 @@ class CanBridge:
     """
 
     def __init__(self, bus: can.BusABC, arm, config: BridgeConfig | None = None):
+        #: What this bridge's log records carry as LOG_OWNER_ATTR: a token of its own, not the bridge (no cycle).
+        self.log_owner = object()
+        self._log = logging.LoggerAdapter(log, {LOG_OWNER_ATTR: self.log_owner})
         self.bus = bus
         self.arm = arm
         self.config = cfg = config if config is not None else BridgeConfig()
@@ -210,8 +216,8 @@ class CanBridge:
                              f"({2000.0 * slowest_s:.1f} ms); the joints would trip while the host is fine")
         load = stream_bus_load(cfg.rate_hz, cfg.heartbeat_hz, cfg.bitrate)
         if load > 0.8:
-            log.warning("stream at %.0f Hz needs %.0f%% of a %d bit/s bus: feedback will be late on a real bus",
-                        cfg.rate_hz, 100 * load, cfg.bitrate)
+            self._log.warning("stream at %.0f Hz needs %.0f%% of a %d bit/s bus: feedback will be late on a real bus",
+                              cfg.rate_hz, 100 * load, cfg.bitrate)
         self.codec = MrjCodec(cfg.dbc_path)
         self._n_stale = int(cfg.feedback_timeout_cycles)
         sup = cfg.supervision
@@ -542,7 +548,7 @@ class CanBridge:
                                 f"({attempts} attempts, {self._last_tx_error or 'TX lock held'}); retrying every "
                                 "cycle")
             reason = self._last_fault
-        log.error("CAN bridge: %s", reason)
+        self._log.error("CAN bridge: %s", reason)
         raise EstopSendError(reason)
 
     def enable(self, timeout_s: float = 1.0, recovery: bool = False) -> None:
@@ -661,10 +667,10 @@ class CanBridge:
             self._last_fault_t = None
             self._cond.notify_all()
         if self._recovery:
-            log.warning("CAN bridge ENABLED in recovery mode: %.0f %% of the limits, range widened to %s deg",
-                        100 * self.config.supervision.recovery_speed_fraction,
-                        [f"[{a:.2f}, {b:.2f}]" for a, b in zip(np.degrees(self._stream_map.lower_rad),
-                                                              np.degrees(self._stream_map.upper_rad), strict=True)])
+            lo_deg, hi_deg = np.degrees(self._stream_map.lower_rad), np.degrees(self._stream_map.upper_rad)
+            self._log.warning("CAN bridge ENABLED in recovery mode: %.0f %% of the limits, range widened to %s deg",
+                              100 * self.config.supervision.recovery_speed_fraction,
+                              [f"[{a:.2f}, {b:.2f}]" for a, b in zip(lo_deg, hi_deg, strict=True)])
 
     def _select_stream(self, recovery: bool, q_rad: np.ndarray) -> None:
         """Caller holds _lock. The map, motion generator, reflex and speed field of this stream: the normal ones,
@@ -729,9 +735,9 @@ class CanBridge:
         with self._lock:
             if not self._cond.wait_for(stopped, timeout_s):
                 self._stats["stop_timeouts"] += 1
-                log.warning("CAN bridge: controlled stop not at standstill after %.2f s (reference %s, joint "
-                            "velocities %s rad/s); disabling anyway", timeout_s, self.motion.mode.name,
-                            np.round(self._fb_vel, 4).tolist())
+                self._log.warning("CAN bridge: controlled stop not at standstill after %.2f s (reference %s, joint "
+                                  "velocities %s rad/s); disabling anyway", timeout_s, self.motion.mode.name,
+                                  np.round(self._fb_vel, 4).tolist())
 
     def clear_fault(self, timeout_s: float = 1.0) -> None:
         """FAULT/ESTOP -> DISABLED: send CLEAR_FAULT (and DISABLE) to every joint and wait for the
@@ -807,8 +813,8 @@ class CanBridge:
                     raise BridgeError(self._zero_unconfirmed)
                 self._zero_unconfirmed = None
                 zero_now = self.map.zero_offset_rad.tolist()
-            log.info("CAN bridge: joints %s zeroed; zero_offset_rad is now %s (set can.zero_offset_rad to keep it)",
-                     took, [round(z, 9) for z in zero_now])
+            self._log.info("CAN bridge: joints %s zeroed; zero_offset_rad is now %s (set can.zero_offset_rad to keep "
+                           "it)", took, [round(z, 9) for z in zero_now])
             rejected = [j for j in joints if j not in took]
             if rejected:
                 j = rejected[0]
@@ -938,7 +944,7 @@ class CanBridge:
             self.supervisor.stop()
         self._disable_pending = True
         self._cond.notify_all()
-        log.error("CAN bridge FAULT: %s", reason)
+        self._log.error("CAN bridge FAULT: %s", reason)
 
     def _enter_estop(self, reason: str, now: float) -> None:
         """Caller holds _lock. An E-STOP the joints acted on without this host (an E-STOP frame from another node,
@@ -950,7 +956,7 @@ class CanBridge:
         self._disable_pending = True
         self.supervisor.stop()
         self._cond.notify_all()
-        log.error("CAN bridge ESTOP: %s", reason)
+        self._log.error("CAN bridge ESTOP: %s", reason)
 
     def _fault(self, reason: str) -> None:
         with self._lock:
@@ -1082,8 +1088,8 @@ class CanBridge:
                 continue
             try:
                 self.handle_frame(msg)
-            except Exception as exc:
-                log.exception("CAN bridge: frame handler failed")
+            except Exception as exc:  # noqa: BLE001 - logged with its traceback, and the bridge faults
+                self._log.exception("CAN bridge: frame handler failed")
                 self._fault(f"internal error handling 0x{msg.arbitration_id:X}: {exc}")
 
     # Streaming loop ----------------------------------------------------------------------------
@@ -1126,12 +1132,12 @@ class CanBridge:
                     if sent and self._estop_unsent:
                         with self._lock:
                             self._estop_unsent = False
-                        log.warning("CAN bridge: E-STOP frame sent by the stream loop after estop() could not")
+                        self._log.warning("CAN bridge: E-STOP frame sent by the stream loop after estop() could not")
                 if now >= next_poll:
                     next_poll = now + 1.0 / cfg.bus_state_poll_hz
                     self._poll_bus_state()
-            except Exception as exc:
-                log.exception("CAN bridge: stream cycle failed")
+            except Exception as exc:  # noqa: BLE001 - logged with its traceback, and the bridge faults
+                self._log.exception("CAN bridge: stream cycle failed")
                 self._fault(f"internal error in stream loop: {exc}")
             next_t += period
             delay = next_t - time.monotonic()
@@ -1161,7 +1167,7 @@ class CanBridge:
                 self._enter_fault(text)
                 return True
             if self._state is not BridgeState.CLOSED:
-                log.warning("CAN bridge (%s): %s", self._state.name, text)
+                self._log.warning("CAN bridge (%s): %s", self._state.name, text)
             return False
 
     def _monitor(self) -> None:
@@ -1262,7 +1268,7 @@ class CanBridge:
         except ValueError as exc:                      # MotionError: braking would leave the limits
             self._stats["targets_refused"] += 1
             self._last_refusal = str(exc)
-            log.warning("CAN bridge: target refused: %s", exc)
+            self._log.warning("CAN bridge: target refused: %s", exc)
 
     def _poll_bus_state(self) -> None:
         try:

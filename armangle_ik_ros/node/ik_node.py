@@ -9,6 +9,7 @@ target, diagnostics.py formats /diagnostics, self_test.py is `--self-test`.
 """
 from __future__ import annotations
 
+import contextlib
 import gc
 import logging
 import os
@@ -118,13 +119,54 @@ class RosLogHandler(logging.Handler):
     """Python logging of the package's pure rooms (the CAN bridge's faults, zeroing, refusals; path timing) into
     the node's ROS log, each record at its severity. Without it such a record went to Python's last-resort
     handler: a bare stderr line for a warning or worse (a FAULT without severity, time or node name), nothing
-    for INFO (the new zero offsets of set_zero)."""
+    for INFO (the new zero offsets of set_zero).
+
+    Several nodes in one process (both arms of a humanoid, tests) each attach one: a record that names its
+    bridge (the bridge's log_owner, as LOG_OWNER_ATTR) goes only to the node that claimed that bridge, so that
+    one arm's FAULT is never logged by the other arm's node. A record of a bridge no attached handler claims (one
+    being built: the node builds it inside claiming_thread(), see there), or of no bridge, goes to every node."""
 
     LOGGER = "armangle_ik_ros"
+    _attached: list[RosLogHandler] = []    # every attached handler, to tell a claimed owner from an unclaimed one
+    _attached_lock = threading.Lock()
 
     def __init__(self, ros_logger) -> None:
+        from ..can_bridge.bridge import LOG_OWNER_ATTR  # (python-can is imported where the node needs it)
+
         super().__init__(logging.INFO)
         self._ros = ros_logger
+        self._owner_attr = LOG_OWNER_ATTR
+        self._owners: list[object] = []
+        self._claiming_thread: int | None = None
+
+    def claim(self, owner) -> None:
+        """Route the records that carry owner (a CanBridge's log_owner) here alone."""
+        self._owners.append(owner)
+
+    @contextlib.contextmanager
+    def claiming_thread(self):
+        """While a node builds its bridge: the records of a bridge nobody has claimed yet, logged by this
+        thread (the bridge's own constructor), are this handler's alone."""
+        self._claiming_thread = threading.get_ident()
+        try:
+            yield self
+        finally:
+            self._claiming_thread = None
+
+    def _owns(self, owner) -> bool:
+        return any(owner is o for o in self._owners)
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        owner = getattr(record, self._owner_attr, None)
+        if owner is not None and not self._owns(owner):
+            with self._attached_lock:
+                others = [h for h in self._attached if h is not self]
+            if any(h._owns(owner) for h in others):
+                return False               # another node's bridge
+            me = threading.get_ident()
+            if self._claiming_thread != me and any(h._claiming_thread == me for h in others):
+                return False               # a bridge that another node is building, in this thread
+        return super().filter(record)
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
@@ -143,11 +185,17 @@ class RosLogHandler(logging.Handler):
         pkg = logging.getLogger(self.LOGGER)
         if pkg.level == logging.NOTSET:
             pkg.setLevel(logging.INFO)
+        with self._attached_lock:
+            self._attached.append(self)
         pkg.addHandler(self)
         return self
 
     def detach(self) -> None:
         logging.getLogger(self.LOGGER).removeHandler(self)
+        with self._attached_lock:
+            if self in self._attached:
+                self._attached.remove(self)
+        self._owners.clear()
 
 
 class ArmAngleIkNode(Node):
@@ -166,7 +214,9 @@ class ArmAngleIkNode(Node):
             gc.collect()
             gc.freeze()
             self._log_handler = RosLogHandler(self.get_logger()).attach()
-            self.bridge, self.simulator, self._buses = open_hardware(self.params)
+            with self._log_handler.claiming_thread():
+                self.bridge, self.simulator, self._buses = open_hardware(self.params)
+            self._log_handler.claim(self.bridge.log_owner)
         except Exception:
             if getattr(self, "_log_handler", None) is not None:
                 self._log_handler.detach()
