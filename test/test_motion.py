@@ -293,6 +293,17 @@ def test_a_target_of_the_wrong_shape_is_a_motion_error(shape):
     assert gen.mode is Mode.HOLD
 
 
+@pytest.mark.parametrize("bad", [(6,), (8,), (7, 1), "nan"])
+def test_a_reset_position_of_the_wrong_shape_or_not_finite_is_a_motion_error(bad):
+    """Six angles gave numpy's "cannot reshape array of size 6 into shape (7,)"; a (7, 1) column was flattened."""
+    gen = generator()
+    gen.reset(ARM.mid_rad)
+    q = np.full(7, math.nan) if bad == "nan" else np.resize(ARM.lower_rad + 0.1, bad)
+    with pytest.raises(MotionError, match="finite" if bad == "nan" else r"7 joint angles \(rad\), got shape"):
+        gen.reset(q)
+    assert gen.mode is Mode.HOLD and np.array_equal(gen.reference().position_rad, ARM.mid_rad)
+
+
 def test_released_generator_refuses_to_plan():
     q, t = eased_path()
     path = time_path(q, LIM, DT, time_s=t)

@@ -108,10 +108,14 @@ class MotionGenerator:
         self._mode = Mode.HOLD  # step() holds the last reference, plans nothing
 
     def reset(self, q_rad: ArrayLike) -> None:
-        """Hold at rest at q_rad (e.g. the measured position at ENABLE); forgets any move or path."""
-        q = np.asarray(q_rad, dtype=float).reshape(N_JOINTS)
+        """Hold at rest at q_rad (e.g. the measured position at ENABLE); forgets any move or path. Raises
+        MotionError (not 7 finite angles); nothing changes then. Not checked against the limits: the bridge's
+        recovery mode enables where the arm stands, outside them."""
+        q = np.asarray(q_rad, dtype=float)
+        if q.shape != (N_JOINTS,):
+            raise MotionError(f"reset position must be {N_JOINTS} joint angles (rad), got shape {q.shape}")
         if not np.all(np.isfinite(q)):
-            raise ValueError(f"reset position must be finite, got {q.tolist()}")
+            raise MotionError(f"reset position must be finite, got {q.tolist()}")
         self._p, self._v, self._a = q.copy(), np.zeros(N_JOINTS), np.zeros(N_JOINTS)
         self._traj, self._path, self._mode, self._cycle = None, None, Mode.HOLD, 0
 
