@@ -87,7 +87,7 @@ def open_hardware(params: NodeParams) -> tuple[CanBridge, MrjSimulator | None, l
                            j_max_rad_s3=None if c.j_max_rad_s3 is None else tuple(float(v) for v in c.j_max_rad_s3),
                            stop_timeout_s=c.stop_timeout_s, send_timeout_s=c.send_timeout_s,
                            feedback_timeout_cycles=c.feedback_timeout_cycles, heartbeat_hz=c.heartbeat_hz,
-                           watchdog_ms=c.watchdog_ms)
+                           watchdog_ms=c.watchdog_ms, bitrate=c.bitrate)
         try:
             bridge = CanBridge(bus, params.arm, cfg)
         except ValueError as exc:     # e.g. v_max above the arm's limits, watchdog shorter than the cycle
