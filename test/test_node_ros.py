@@ -290,18 +290,17 @@ def test_ros_log_handler_forwards_the_package_log_at_its_severity():
     assert failed == []
 
 
-def test_ros_log_handler_routes_each_bridges_records_to_its_own_node():
-    """Several nodes in one process (both arms of a humanoid): a record that a bridge logs reaches only the node
-    that claimed that bridge; one of no bridge, or of a bridge nobody claims, reaches every node; one of a bridge
-    being built, logged by the building thread, reaches its builder alone."""
+def test_ros_log_handler_routes_each_bridges_records_to_its_own_node(capsys):
+    """Several nodes in one process (both arms of a humanoid): a record that carries a bridge's token reaches only
+    the node that claimed it; one of no bridge, or of a token nobody claimed, reaches every node; one of a node
+    already detached reaches no node, only Python's last-resort stderr line."""
     import logging
-    import threading
 
     from armangle_ik_ros.can_bridge.bridge import LOG_OWNER_ATTR
     from armangle_ik_ros.node.ik_node import RosLogHandler
 
     base = logging.getLogger("armangle_ik_ros.can_bridge.bridge")
-    left_bridge, right_bridge, new_bridge = object(), object(), object()
+    left_bridge, right_bridge, nobodys = object(), object(), object()
 
     def of(owner):
         return logging.LoggerAdapter(base, {LOG_OWNER_ATTR: owner})
@@ -315,34 +314,36 @@ def test_ros_log_handler_routes_each_bridges_records_to_its_own_node():
         of(left_bridge).error("left FAULT")
         of(right_bridge).warning("right refused")
         base.warning("no bridge")
-        of(new_bridge).info("nobody's")
-        with h_right.claiming_thread():
-            of(new_bridge).warning("built by right")
-            other = threading.Thread(target=lambda: of(new_bridge).warning("another thread"))
-            other.start()
-            other.join()
+        of(nobodys).info("nobody's")
+        h_left.detach()
+        capsys.readouterr()
+        of(left_bridge).error("left after its node is gone")
+        assert "left after its node is gone" in capsys.readouterr().err
+        of(right_bridge).info("right still")
     finally:
         h_left.detach()
         h_right.detach()
-    assert left.seen == [("error", "left FAULT"), ("warning", "no bridge"), ("info", "nobody's"),
-                         ("warning", "another thread")]
+    assert left.seen == [("error", "left FAULT"), ("warning", "no bridge"), ("info", "nobody's")]
     assert right.seen == [("warning", "right refused"), ("warning", "no bridge"), ("info", "nobody's"),
-                          ("warning", "built by right"), ("warning", "another thread")]
+                          ("info", "right still")]
 
 
-def test_two_nodes_in_one_process_log_only_their_own_bridge(system):
-    """A second node (namespace /right, its own bus) beside the module's: the INFO record of its bridge's
-    set_zero is in its own ROS log and not in the first node's (before, every node logged every bridge)."""
+def test_two_nodes_in_one_process_log_only_their_own_bridge(system, capfd):
+    """A second node (namespace /right, its own bus) beside the module's: its bridge's records are in its own ROS
+    log and not in the first node's (before, every node logged every bridge) -- from the first one, the bus-load
+    warning of the bridge's constructor (a 125 kbit/s bus here), to set_zero's INFO record."""
     from armangle_ik_ros.can_bridge import BridgeError
 
     node_a, _ = system
-    right = RunningNode({"can.channel": "test_node_ros_right", "can.watchdog_ms": 500,
+    capfd.readouterr()
+    right = RunningNode({"can.channel": "test_node_ros_right", "can.watchdog_ms": 500, "can.bitrate": 125_000,
                          "can.feedback_timeout_cycles": 40}, args=["--ros-args", "-r", "__ns:=/right"])
     rec_a, rec_b = RecordingLogger(), RecordingLogger()
     node_b = right.node
     saved = node_a._log_handler._ros, node_b._log_handler._ros
     node_a._log_handler._ros, node_b._log_handler._ros = rec_a, rec_b
     try:
+        started = capfd.readouterr().err
         deadline = time.monotonic() + 10.0
         while True:           # set_zero needs a confirmed standstill of the just-started simulator's joints
             try:
@@ -355,5 +356,7 @@ def test_two_nodes_in_one_process_log_only_their_own_bridge(system):
     finally:
         node_a._log_handler._ros, node_b._log_handler._ros = saved
         right.stop()
+    load = [line for line in started.splitlines() if "of a 125000 bit/s bus" in line]
+    assert len(load) == 1 and "[right.armangle_ik]" in load[0], started[-3000:]
     assert any("zeroed" in m for _, m in rec_b.seen), rec_b.seen
     assert not any("zeroed" in m for _, m in rec_a.seen), rec_a.seen

@@ -175,9 +175,10 @@ class CanBridge:
     ``disable()`` stops in a controlled way first; ``estop()`` does not wait; ``close()`` disables.
     """
 
-    def __init__(self, bus: can.BusABC, arm, config: BridgeConfig | None = None):
-        #: What this bridge's log records carry as LOG_OWNER_ATTR: a token of its own, not the bridge (no cycle).
-        self.log_owner = object()
+    def __init__(self, bus: can.BusABC, arm, config: BridgeConfig | None = None, log_owner: object | None = None):
+        #: What every record this bridge logs carries as LOG_OWNER_ATTR: log_owner (the caller's token, so that
+        #: it can route the records from the first one on), else a token of its own; never the bridge (no cycle).
+        self.log_owner = log_owner if log_owner is not None else object()
         self._log = logging.LoggerAdapter(log, {LOG_OWNER_ATTR: self.log_owner})
         self.bus = bus
         self.arm = arm

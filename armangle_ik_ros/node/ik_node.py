@@ -9,7 +9,7 @@ target, diagnostics.py formats /diagnostics, self_test.py is `--self-test`.
 """
 from __future__ import annotations
 
-import contextlib
+import collections
 import gc
 import logging
 import os
@@ -62,8 +62,10 @@ NODE_NAME = "armangle_ik"
 GIL_SWITCH_INTERVAL_S = 0.0005
 
 
-def open_hardware(params: NodeParams) -> tuple[CanBridge, MrjSimulator | None, list[can.BusABC]]:
-    """Bus, bridge and (optionally) the simulated controller. Returns (bridge, simulator | None, buses)."""
+def open_hardware(params: NodeParams, log_owner: object | None = None) -> tuple[CanBridge, MrjSimulator | None,
+                                                                               list[can.BusABC]]:
+    """Bus, bridge and (optionally) the simulated controller. Returns (bridge, simulator | None, buses).
+    log_owner: the token the bridge's log records carry (CanBridge's log_owner; RosLogHandler.claim)."""
     from ..can_bridge import BridgeConfig, CanBridge, open_bus
 
     c = params.can
@@ -89,7 +91,7 @@ def open_hardware(params: NodeParams) -> tuple[CanBridge, MrjSimulator | None, l
                            feedback_timeout_cycles=c.feedback_timeout_cycles, heartbeat_hz=c.heartbeat_hz,
                            watchdog_ms=c.watchdog_ms, bitrate=c.bitrate)
         try:
-            bridge = CanBridge(bus, params.arm, cfg)
+            bridge = CanBridge(bus, params.arm, cfg, log_owner=log_owner)
         except ValueError as exc:     # e.g. v_max above the arm's limits, watchdog shorter than the cycle
             raise ParameterError(f"can.* parameters rejected by the bridge: {exc}") from exc
         bridge.start()
@@ -121,14 +123,19 @@ class RosLogHandler(logging.Handler):
     handler: a bare stderr line for a warning or worse (a FAULT without severity, time or node name), nothing
     for INFO (the new zero offsets of set_zero).
 
-    Several nodes in one process (both arms of a humanoid, tests) each attach one: a record that names its
-    bridge (the bridge's log_owner, as LOG_OWNER_ATTR) goes only to the node that claimed that bridge, so that
-    one arm's FAULT is never logged by the other arm's node. A record of a bridge no attached handler claims (one
-    being built: the node builds it inside claiming_thread(), see there), or of no bridge, goes to every node."""
+    Several nodes in one process (both arms of a humanoid, tests) each attach one. A record that carries a
+    bridge's token (its log_owner, as LOG_OWNER_ATTR) goes only to the node that claimed the token (the node
+    claims it before it builds its bridge), so that one arm's bridge FAULT is not logged by the other arm's
+    node; the record of a node already detached goes to none of them (Python's last-resort stderr line for a
+    warning or worse). A record of no bridge, or of a token nobody claimed, goes to every node: path timing's,
+    when the solver runs in the node's process (solver.separate_process false)."""
 
     LOGGER = "armangle_ik_ros"
-    _attached: list[RosLogHandler] = []    # every attached handler, to tell a claimed owner from an unclaimed one
-    _attached_lock = threading.Lock()
+    # Every attached handler, and the tokens of detached ones (bounded: a late record of a closed bridge), to
+    # tell a record another node claimed from one nobody did.
+    _attached: list[RosLogHandler] = []
+    _retired: collections.deque = collections.deque(maxlen=64)
+    _registry_lock = threading.Lock()
 
     def __init__(self, ros_logger) -> None:
         from ..can_bridge.bridge import LOG_OWNER_ATTR  # (python-can is imported where the node needs it)
@@ -137,21 +144,11 @@ class RosLogHandler(logging.Handler):
         self._ros = ros_logger
         self._owner_attr = LOG_OWNER_ATTR
         self._owners: list[object] = []
-        self._claiming_thread: int | None = None
 
     def claim(self, owner) -> None:
-        """Route the records that carry owner (a CanBridge's log_owner) here alone."""
-        self._owners.append(owner)
-
-    @contextlib.contextmanager
-    def claiming_thread(self):
-        """While a node builds its bridge: the records of a bridge nobody has claimed yet, logged by this
-        thread (the bridge's own constructor), are this handler's alone."""
-        self._claiming_thread = threading.get_ident()
-        try:
-            yield self
-        finally:
-            self._claiming_thread = None
+        """Route the records that carry owner (the log_owner token given to a CanBridge) here alone."""
+        with self._registry_lock:
+            self._owners.append(owner)
 
     def _owns(self, owner) -> bool:
         return any(owner is o for o in self._owners)
@@ -159,13 +156,15 @@ class RosLogHandler(logging.Handler):
     def filter(self, record: logging.LogRecord) -> bool:
         owner = getattr(record, self._owner_attr, None)
         if owner is not None and not self._owns(owner):
-            with self._attached_lock:
-                others = [h for h in self._attached if h is not self]
-            if any(h._owns(owner) for h in others):
-                return False               # another node's bridge
-            me = threading.get_ident()
-            if self._claiming_thread != me and any(h._claiming_thread == me for h in others):
-                return False               # a bridge that another node is building, in this thread
+            with self._registry_lock:
+                if any(h._owns(owner) for h in self._attached):
+                    return False           # another node's bridge
+                retired = any(owner is o for o in self._retired)
+                first = self._attached[0] is self if self._attached else True   # (or self, detaching)
+            if retired:                    # a detached node's bridge: to stderr once, as with no handler at all
+                if first and logging.lastResort is not None and record.levelno >= logging.lastResort.level:
+                    logging.lastResort.handle(record)
+                return False
         return super().filter(record)
 
     def emit(self, record: logging.LogRecord) -> None:
@@ -185,17 +184,19 @@ class RosLogHandler(logging.Handler):
         pkg = logging.getLogger(self.LOGGER)
         if pkg.level == logging.NOTSET:
             pkg.setLevel(logging.INFO)
-        with self._attached_lock:
+        with self._registry_lock:
             self._attached.append(self)
         pkg.addHandler(self)
         return self
 
     def detach(self) -> None:
-        logging.getLogger(self.LOGGER).removeHandler(self)
-        with self._attached_lock:
+        # Retired before removed: a record in between goes to stderr (filter), not to another node or nowhere.
+        with self._registry_lock:
             if self in self._attached:
                 self._attached.remove(self)
-        self._owners.clear()
+            self._retired.extend(self._owners)
+            self._owners = []
+        logging.getLogger(self.LOGGER).removeHandler(self)
 
 
 class ArmAngleIkNode(Node):
@@ -214,9 +215,9 @@ class ArmAngleIkNode(Node):
             gc.collect()
             gc.freeze()
             self._log_handler = RosLogHandler(self.get_logger()).attach()
-            with self._log_handler.claiming_thread():
-                self.bridge, self.simulator, self._buses = open_hardware(self.params)
-            self._log_handler.claim(self.bridge.log_owner)
+            # claimed before the bridge exists: its constructor's and its threads' first records are this node's
+            self._log_handler.claim(bridge_log_owner := object())
+            self.bridge, self.simulator, self._buses = open_hardware(self.params, log_owner=bridge_log_owner)
         except Exception:
             if getattr(self, "_log_handler", None) is not None:
                 self._log_handler.detach()
