@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import random
 import sys
 import time
 from dataclasses import dataclass, field
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .kinematics import ArmModel, config_of, feasible_arm_angles, forward_kinematics, pose_error, solve_path
+from .node.dds import isolate_dds
 from .paper_targets import eq54_circle
 
 DEFAULT_OUT = Path("out/demo")
@@ -485,18 +485,6 @@ def write_figures(arm, Ts, q_planned, psi_rad, limit_domains, out_dir, t_planned
 
 
 # Main ---------------------------------------------------------------------------------------------------
-def isolate_dds() -> None:
-    """NETWORK RULE: DDS stays on loopback, in a domain of its own; called by main() before rclpy starts (not at
-    import: tests import this module and keep their session's domain). ARMANGLE_TEST_DOMAIN_ID, if set, is the
-    domain (a developer's or CI's runs share one); else one is drawn, never the user's ROS_DOMAIN_ID: a real
-    ik_node listening there would take the demo's enable and circle. The demo's first line prints it."""
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.pop("ROS_STATIC_PEERS", None)
-    users = os.environ.get("ROS_DOMAIN_ID", "")
-    drawn = random.SystemRandom().choice([d for d in range(1, 102) if str(d) != users.strip()])
-    os.environ["ROS_DOMAIN_ID"] = os.environ.get("ARMANGLE_TEST_DOMAIN_ID") or str(drawn)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m armangle_ik_ros.demo", description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=1000, help="points of the eq. 54 circle (default 1000)")

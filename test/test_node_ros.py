@@ -360,3 +360,24 @@ def test_two_nodes_in_one_process_log_only_their_own_bridge(system, capfd):
     assert len(load) == 1 and "[right.armangle_ik]" in load[0], started[-3000:]
     assert any("zeroed" in m for _, m in rec_b.seen), rec_b.seen
     assert not any("zeroed" in m for _, m in rec_a.seen), rec_a.seen
+
+
+def test_self_test_does_not_touch_another_node_on_its_domain(system):
+    """`ik_node --self-test` draws a domain of its own; where it shares one with a running node anyway (here:
+    ARMANGLE_TEST_DOMAIN_ID, the session's, which it honours) it stops before its enable and target_pose, naming
+    the node. Before, it enabled and moved any armangle_ik node on the user's domain."""
+    import os
+    import subprocess
+    import sys
+
+    node, client = system
+    n_targets = client.n_targets()
+    env = dict(os.environ)
+    env["ARMANGLE_IK_NO_NUMBA"] = "1"     # (the check comes before any solve)
+    proc = subprocess.run([sys.executable, "-m", "armangle_ik_ros.node.ik_node", "--self-test"], env=env,
+                          capture_output=True, text=True, timeout=120)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 1, out[-3000:]
+    assert "not started: other node(s) ['/armangle_ik']" in out, out[-3000:]
+    time.sleep(0.5)
+    assert client.n_targets() == n_targets

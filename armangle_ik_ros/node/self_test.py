@@ -1,9 +1,12 @@
 """`ik_node --self-test`: the node on the simulated controller, one target_pose through DDS, FK of joint_states.
 
-Never touches a real bus: it forces the simulator on the virtual interface, whatever the parameters say.
+Never touches a real bus: it forces the simulator on the virtual interface, whatever the parameters say. Never
+touches another node: ik_node's main() puts it in a DDS domain of its own (node.dds.isolate_dds), and it stops
+before its enable if any other armangle_ik node is on that domain (its enable and target would reach it).
 """
 from __future__ import annotations
 
+import os
 import pathlib
 import sys
 import time
@@ -44,6 +47,11 @@ def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
         if not enable.wait_for_service(timeout_sec=5.0):
             print("self-test FAILED: enable service not available", file=sys.stderr)
             return 1
+        others = _other_nodes_on_the_domain(helper, node)
+        if others:
+            print(f"self-test FAILED: not started: other node(s) {others} on ROS_DOMAIN_ID "
+                  f"{os.environ.get('ROS_DOMAIN_ID', '0')} would take its enable and target_pose", file=sys.stderr)
+            return 1
         future = enable.call_async(Trigger.Request())
         rclpy.spin_until_future_complete(helper, future, timeout_sec=5.0)
         if not future.done() or not future.result().success:
@@ -73,7 +81,9 @@ def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
                 if settled and err <= tol_m:
                     print(f"self-test OK: arm {arm.name}, joint_states FK position error {err:.3g} m "
                           f"(tolerance {tol_m:.3g} m), bridge {node.bridge.state.name}")
-                    print(f"self-test: package {pathlib.Path(__file__).resolve().parent.parent}; config {config_dir()}")
+                    package = pathlib.Path(__file__).resolve().parent.parent
+                    print(f"self-test: package {package}; config {config_dir()}; "
+                          f"ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}")
                     return 0
         print(f"self-test FAILED: FK position error {err:.3g} m after {timeout_s} s "
               f"(bridge {node.bridge.state.name}, last fault {node.bridge.last_fault})", file=sys.stderr)
@@ -81,3 +91,32 @@ def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
     finally:
         helper.destroy_node()
         running.stop()
+
+
+def _other_nodes_on_the_domain(helper, node, settle_s: float = 1.0) -> list[str]:
+    """Any node besides the self-test's two that serves the enable service or takes the target_pose topic the
+    self-test would call (the same resolved names), or bears the name of one of them (an ik_node left running
+    on this domain is /armangle_ik too), after settle_s of discovery."""
+    ours = [(node.get_name(), node.get_namespace()), (helper.get_name(), helper.get_namespace())]
+    enable = helper.resolve_service_name("enable")
+    target = helper.resolve_topic_name("target_pose")
+    deadline = time.monotonic() + settle_s
+    found: list[str] = []
+    while time.monotonic() < deadline:
+        rclpy.spin_once(helper, timeout_sec=0.05)
+        found = []
+        names = helper.get_node_names_and_namespaces()
+        for name, ns in sorted(set(names)):
+            fqn = f"{ns.rstrip('/')}/{name}"
+            if names.count((name, ns)) > ours.count((name, ns)):
+                if (name, ns) in ours:     # a namesake of ours: its services are indistinguishable from ours
+                    found.append(fqn)
+                    continue
+                try:
+                    services = {s for s, _ in helper.get_service_names_and_types_by_node(name, ns)}
+                    subs = {t for t, _ in helper.get_subscriber_names_and_types_by_node(name, ns)}
+                except Exception:  # noqa: BLE001 - the node left the graph meanwhile (NodeNameNonExistentError)
+                    continue
+                if enable in services or target in subs:
+                    found.append(fqn)
+    return found
