@@ -315,3 +315,58 @@ def test_refused_command_is_reported_and_not_published(arm):
         assert reports[0].status == "BRIDGE_REFUSED" and not reports[0].ok and commands == []
     finally:
         w.stop()
+
+
+@pytest.mark.parametrize("kind", ["pose", "path"])
+def test_a_target_that_arrived_while_disabled_is_not_sent_after_an_enable(arm, kind):
+    """A target that waits in the slot (behind the solver's warm-up, or another target) while the bridge is
+    DISABLED, and an enable comes meanwhile, is refused, not moved to minutes later: with a warm solver it would
+    have been refused at once."""
+    gate = threading.Event()
+    bridge = FakeBridge(gate)
+    bridge.state = SimpleNamespace(name="ENABLED")
+    w, reports, commands = _worker(arm, bridge)
+    try:
+        w.submit_pose(_pose(arm, 0))
+        assert bridge.inside.wait(20.0)              # the worker is busy with the first target (blocked)
+        bridge.state.name = "DISABLED"
+        if kind == "pose":
+            w.submit_pose(_pose(arm, 2))
+        else:
+            w.submit_path(_path_poses(arm, 5), np.full(5, 0.2))
+        bridge.state.name = "ENABLED"                # enabled before the worker reaches the waiting target
+        gate.set()
+        assert _wait(lambda: w.idle() and len(reports) == 2)
+        assert reports[0].ok and len(bridge.targets) == 1 and not bridge.paths
+        assert not reports[1].ok and reports[1].status == "BRIDGE_REFUSED", reports[1].message
+        assert "arrived while the bridge was DISABLED" in reports[1].message
+    finally:
+        w.stop()
+
+
+def test_a_path_stopped_by_a_disable_is_cancelled_not_streamed(arm):
+    """disable() cancels the worker and then stops the motion while the bridge still reads ENABLED (it waits
+    for standstill): a stopped path (path_progress None) after the cancel is CANCELLED. The race, made certain
+    here: the cancel lands between the worker's wait and its progress check. Before, 2 of 7 disables in a probe
+    reported such a path 'streamed' and published every remaining point."""
+    bridge = FakeBridge()
+    w, reports, commands = _worker(arm, bridge)
+    real_progress = bridge.path_progress
+    calls = {"n": 0}
+
+    def progress(path_id):
+        calls["n"] += 1
+        if calls["n"] == 3:                          # a disable arrives: cancel, then the bridge stops the path
+            w.cancel()
+            bridge.stop_motion()
+        return real_progress(path_id)
+
+    bridge.path_progress = progress
+    try:
+        w.submit_path(_path_poses(arm, 5), np.full(5, 0.5))
+        assert _wait(lambda: w.idle() and any(not r.ok for r in reports))
+        final = reports[-1]
+        assert final.status == "CANCELLED", [r.message for r in reports]
+        assert len(commands) < 5 and not any("streamed" in r.message for r in reports)
+    finally:
+        w.stop()

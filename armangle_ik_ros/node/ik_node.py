@@ -288,7 +288,8 @@ class ArmAngleIkNode(Node):
             f"{sorted(p.frames)}, TF {'on' if self.frames.lookup else 'off (no tf2_ros)'}, "
             f"CAN {p.can.interface}:{p.can.channel}"
             f"{' with the simulated controller' if self.simulator is not None else ''}; "
-            f"bridge {_state_name(self.bridge)}")
+            f"bridge {_state_name(self.bridge)}; solver "
+            f"{'ready' if self.worker.ready.is_set() else 'warming up (targets wait for it: solver ready)'}")
         if self.trajectories.server is not None:
             self.get_logger().info(self.trajectories.status_line)
         else:

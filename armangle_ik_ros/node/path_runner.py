@@ -57,6 +57,7 @@ class _Job:
     start_at_s: float | None = None
     on_start: Callable[[int], None] | None = None     # called with the bridge's path id once it follows
     on_done: Callable[[Report], None] | None = None   # called once, however the job ends
+    bridge_state: str = "ENABLED"                     # the bridge's state when the target arrived
 
 
 @dataclass
@@ -132,11 +133,13 @@ class MotionWorker:
             self._solver = None
 
     def submit_pose(self, T: np.ndarray, received_s: float | None = None) -> None:
-        self._submit(_Job("pose", self.clock() if received_s is None else received_s, T=np.asarray(T, float)))
+        self._submit(_Job("pose", self.clock() if received_s is None else received_s, T=np.asarray(T, float),
+                          bridge_state=_state_name(self.bridge)))
 
     def submit_path(self, Ts: np.ndarray, step_s: np.ndarray, received_s: float | None = None) -> None:
         self._submit(_Job("path", self.clock() if received_s is None else received_s,
-                          Ts=np.asarray(Ts, float), step_s=np.asarray(step_s, float)))
+                          Ts=np.asarray(Ts, float), step_s=np.asarray(step_s, float),
+                          bridge_state=_state_name(self.bridge)))
 
     def submit_joint_trajectory(self, q_rad: np.ndarray, sampled: SampledPath, on_done: Callable[[Report], None],
                                 on_start: Callable[[int], None] | None = None, start_at_s: float | None = None,
@@ -241,6 +244,16 @@ class MotionWorker:
                     return q
         return None
 
+    def _stale(self, job: _Job) -> str | None:
+        """A target that arrived while the bridge was not ENABLED is not sent when it is now (it waited through
+        the solver's warm-up, or the solve, and an enable came meanwhile): the refusal it would have had at once
+        with a warm solver, not a move to an old target. None: send it (or let the bridge refuse it itself)."""
+        if job.bridge_state != "ENABLED" and _state_name(self.bridge) == "ENABLED":
+            age_s = self.clock() - job.received_s
+            return (f"not sent: it arrived while the bridge was {job.bridge_state} ({age_s:.3f} s ago, before an "
+                    "enable); send it again")
+        return None
+
     def _command(self, q: np.ndarray) -> str | None:
         """Send one target to the bridge; returns an error message instead of raising."""
         try:
@@ -260,7 +273,7 @@ class MotionWorker:
                      domain_rad=res["domain"], config=res["config"] if res["ok"] else None,
                      solve_time_s=res["solve_time_s"])
         if res["ok"]:
-            err = self._command(res["q"])
+            err = self._stale(job) or self._command(res["q"])
             if err is not None:
                 rep.ok, rep.status, rep.message = False, ReportStatus.BRIDGE_REFUSED, err
             else:
@@ -295,6 +308,13 @@ class MotionWorker:
                                 "times v_max over their stamps: stamp the path slower, or, where the joints jump "
                                 "there (the poses close, the joints far apart: a singularity, a domain split), "
                                 "add poses between them")
+            self.stats["rejected"] += 1
+            self.on_report(rep)
+            return
+        stale = self._stale(job)
+        if stale:
+            rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
+            rep.message = f"path of {points_text(n)} not streamed: {stale}"
             self.stats["rejected"] += 1
             self.on_report(rep)
             return
@@ -360,7 +380,7 @@ class MotionWorker:
             if _state_name(self.bridge) != "ENABLED":
                 break
             k = self.bridge.path_progress(path_id)
-            if k is None:                            # finished
+            if k is None:                            # finished, or stopped (by disable, estop, a newer target)
                 break
             cycle = self.bridge.reference()
             if cycle is not None and cycle.reference.path_id == path_id:
@@ -368,6 +388,11 @@ class MotionWorker:
             while published < n and point_sample[published] <= k:
                 self._published(q[published])
                 published += 1
+        if self._cancel.is_set():
+            # cancel() (disable, estop) or a newer target came after the last wait: the bridge stopped the
+            # path (path_progress None) while it still reads ENABLED (a disable waits for standstill first)
+            self._cancelled(rep, published, n)
+            return False
         state = _state_name(self.bridge)
         if state != "ENABLED":
             rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, published
