@@ -49,6 +49,12 @@ BAD_VALUES = [
     (["solve", *POSE, "--quat", "nan", "0", "0", "1"], ["error: --quat is not finite", "nan"]),
     (["domain", *POSE, "--quat", "0", "inf", "0", "1"], ["error: --quat is not finite", "inf"]),
     (["domain", *POSE, "--plot", "a_folder"], ["error: --plot 'a_folder' is a directory"]),
+    (["solve", *POSE, "--config", "2", "1", "1"], ["error: --config must be three values, each +1 or -1", "[2, 1, 1]"]),
+    (["domain", *POSE, "--config", "1", "1", "3"], ["error: --config must be", "[1, 1, 3]"]),
+    (["solve", "--xyz", "nan", "0.2", "0.6"], ["error: --xyz is not finite", "nan"]),
+    (["domain", *POSE, "--rpy", "0", "inf", "0"], ["error: --rpy is not finite", "inf"]),
+    (["send-path", "--circle", "eq54", "--rate-hz", "nan"], ["send-path: --rate-hz must be finite and >= 0", "nan"]),
+    (["send-pose", "0.4", "nan", "0.6"], ["send-pose: the pose is not finite", "nan"]),
     (["reproduce", "--out", "a_file", "--n", "1", "--skip-peers"], ["reproduce: --out 'a_file'", "is a file"]),
     (["reproduce", "--seed", "-1", "--n", "1", "--skip-peers"], ["reproduce: --seed must be >= 0", "-1"]),
 ]
@@ -100,6 +106,7 @@ def test_a_unit_quaternion_gets_no_warning(scratch):
 
 
 def test_a_failed_solve_still_prints_its_status_and_exits_1(scratch):
-    proc = _cli(["solve", "--xyz", "nan", "0.2", "0.6"], scratch)
-    assert proc.returncode == 1 and "status   INVALID_INPUT" in proc.stdout, proc.stdout + proc.stderr
+    """A pose out of reach is a result (its status), not a bad flag value (a NaN --xyz is one, exit 2 above)."""
+    proc = _cli(["solve", "--xyz", "3.0", "0.2", "0.6"], scratch)
+    assert proc.returncode == 1 and "status   UNREACHABLE" in proc.stdout, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr

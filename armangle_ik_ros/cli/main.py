@@ -48,8 +48,17 @@ def _pose_args(p) -> None:
 
 
 def _pose(args) -> np.ndarray:
+    """The pose of --xyz and --rpy / --quat; also checks --config (each +1 or -1). ArgumentValueError (exit 2)
+    for a value no pose or configuration has: a non-finite --xyz or --rpy, a --config entry other than +-1."""
     from ..kinematics.rotations import pose_matrix, quat_to_matrix, rpy_to_matrix
 
+    for flag in ("xyz", "rpy"):
+        values = getattr(args, flag)
+        if values is not None and not all(map(math.isfinite, values)):
+            raise ArgumentValueError(f"--{flag} is not finite: {list(values)}")
+    if args.config is not None and any(c not in (-1, 1) for c in args.config):
+        raise ArgumentValueError(f"--config must be three values, each +1 or -1 (lambda2 lambda4 lambda6), got "
+                                 f"{list(args.config)}")
     if args.quat is not None:
         R = quat_to_matrix(_unit_quat(args.quat))
     else:
@@ -84,7 +93,8 @@ def cmd_solve(args) -> int:
     from ..kinematics import solve
 
     arm = _load_arm(args.arm)
-    res = solve(arm, _pose(args), config=args.config)
+    T = _pose(args)
+    res = solve(arm, T, config=args.config)
     if args.json:
         out = {"ok": res.ok, "status": res.status.name, "message": res.message,
                "q_rad": None if res.q is None else res.q.tolist(),

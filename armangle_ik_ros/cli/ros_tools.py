@@ -6,6 +6,7 @@ runs, so the rest of the CLI works without ROS.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -85,6 +86,8 @@ def pose_from_args(args) -> tuple[np.ndarray, np.ndarray]:
         quat = matrix_to_quat(rpy_to_matrix(*np.deg2rad(args.rpy)))
     else:
         quat = np.array([0.0, 0.0, 0.0, 1.0])
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+        raise ValueError(f"the pose is not finite: position {pos.tolist()} m, quaternion {quat.tolist()}")
     return pos, quat
 
 
@@ -163,7 +166,11 @@ def _send(msg_type, args, node_name: str, build) -> int:
 def cmd_send_pose(args) -> int:
     from geometry_msgs.msg import PoseStamped
 
-    pos, quat = pose_from_args(args)
+    try:
+        pos, quat = pose_from_args(args)
+    except ValueError as exc:
+        print(f"send-pose: {exc}", file=sys.stderr)
+        return 2
 
     def build(stamp):
         msg = PoseStamped()
@@ -184,8 +191,8 @@ def cmd_send_path(args) -> int:
 
     try:
         Ts = circle_poses(args.circle, args.points, args.radius_m, args.centre_m)
-        if args.rate_hz < 0:
-            raise ValueError(f"--rate-hz must be >= 0, got {args.rate_hz}")
+        if not (math.isfinite(args.rate_hz) and args.rate_hz >= 0):      # (NaN fails both)
+            raise ValueError(f"--rate-hz must be finite and >= 0, got {args.rate_hz}")
     except ValueError as exc:
         print(f"send-path: {exc}", file=sys.stderr)
         return 2
