@@ -111,6 +111,10 @@ ARM_DEPENDENT = ("joint_names", "can.v_max_rad_s", "can.a_max_rad_s2", "can.j_ma
                  "simulator.initial_position_rad")
 PATH_TIMINGS = ("retime", "reject")
 MIN_JOINT_STATE_RATE_HZ = 50.0
+# Ranges beyond which a value is a mistake, not a choice (refused, not clamped):
+DIAGNOSTICS_RATE_RANGE_HZ = (0.2, 100.0, "diagnostic aggregators mark a status stale after ~5 s of silence")
+TF_TIMEOUT_RANGE_S = (1e-3, 1.0, "a target waits this long for its transform on an executor thread")
+CAN_RATE_RANGE_HZ = (1.0, 1000.0, "the stream loop is Python: above 1 kHz it cannot keep its period")
 # Static frames: `frames.<name>: [x, y, z, roll, pitch, yaw]` (m, rad) is the pose of frame <name> in base_frame_id.
 FRAMES_PREFIX = "frames."
 # What may change while the node runs (ros2 param set): solver weights and options, rates, timeouts. Everything
@@ -251,7 +255,8 @@ class NodeParams:
 
 
 # Validation helpers: each names the parameter in its message -----------------------------------------
-def _number(values, name, *, positive=False, non_negative=False, integer=False):
+def _number(values, name, *, positive=False, non_negative=False, integer=False, within=None):
+    """values[name] as a checked number; within=(lo, hi, why): also lo <= v <= hi, else an error saying why."""
     v = values[name]
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ParameterError(f"parameter '{name}' must be a number, got {v!r}")
@@ -264,6 +269,8 @@ def _number(values, name, *, positive=False, non_negative=False, integer=False):
         raise ParameterError(f"parameter '{name}' must be > 0, got {v!r}")
     if non_negative and v < 0:
         raise ParameterError(f"parameter '{name}' must be >= 0, got {v!r}")
+    if within is not None and not within[0] <= v <= within[1]:
+        raise ParameterError(f"parameter '{name}' must be in [{within[0]:g}, {within[1]:g}] ({within[2]}), got {v!r}")
     return v
 
 
@@ -399,7 +406,7 @@ def params_from_values(values: dict[str, Any], arm: ArmModel | None = None) -> N
         interface=_string(merged, "can.interface"),
         channel=_string(merged, "can.channel"),
         bitrate=_number(merged, "can.bitrate", positive=True, integer=True),
-        rate_hz=_number(merged, "can.rate_hz", positive=True),
+        rate_hz=_number(merged, "can.rate_hz", positive=True, within=CAN_RATE_RANGE_HZ),
         zero_offset_rad=tuple(float(x) for x in _vector7(merged, "can.zero_offset_rad")),
         direction=tuple(int(d) for d in direction),
         v_max_rad_s=v_max,
@@ -447,7 +454,7 @@ def params_from_values(values: dict[str, Any], arm: ArmModel | None = None) -> N
         tool_rpy_rad=tool_rpy,
         mounting=Mounting.from_xyz_rpy(base_xyz, base_rpy, tool_xyz, tool_rpy),
         frames=_frames(merged, base_frame_id, tool_frame_id),
-        tf_timeout_s=_number(merged, "tf_timeout_s", positive=True),
+        tf_timeout_s=_number(merged, "tf_timeout_s", positive=True, within=TF_TIMEOUT_RANGE_S),
         solver=solver,
         can=can_opts,
         start_simulator=start_sim,
@@ -458,7 +465,7 @@ def params_from_values(values: dict[str, Any], arm: ArmModel | None = None) -> N
         joint_state_rate_hz=js_rate,
         joint_command_rate_hz=_number(merged, "joint_command_rate_hz", positive=True),
         path_rate_hz=_number(merged, "path_rate_hz", positive=True),
-        diagnostics_rate_hz=_number(merged, "diagnostics_rate_hz", positive=True),
+        diagnostics_rate_hz=_number(merged, "diagnostics_rate_hz", positive=True, within=DIAGNOSTICS_RATE_RANGE_HZ),
         quaternion_tolerance=_number(merged, "quaternion_tolerance", positive=True),
         run_duration_s=_number(merged, "run_duration_s", non_negative=True),
         path_timing=timing,
