@@ -234,6 +234,7 @@ def test_a_path_far_too_fast_for_the_windows_is_path_too_fast(arm):
         last = reports[-1]
         assert not last.ok and last.status == "PATH_TOO_FAST", (last.status, last.message)
         assert "only the velocity windows block it" in last.message and "path_max_retime_factor (10)" in last.message
+        assert last.message.startswith("path stopped at point 1 of 5: too fast for the joints"), last.message
         assert "window" in last.message.split("binding: ")[1] and bridge.paths == [] and commands == []
     finally:
         w.stop()

@@ -445,9 +445,12 @@ class ArmAngleIkNode(Node):
                 response.message = f"{name} refused: {exc}"
             if self.bridge.last_fault:
                 response.message += f"; last fault: {self.bridge.last_fault}"
-            # Separate call sites: rclpy refuses one call site logging at two severities.
-            if response.success:
+            # Separate call sites: rclpy refuses one call site logging at two severities. An E-STOP is a
+            # warning in any log, even when it went as asked.
+            if response.success and name != "estop":
                 self.get_logger().info(response.message)
+            elif response.success:
+                self.get_logger().warning(response.message)
             else:
                 self.get_logger().warn(response.message)
             self._publish_diagnostics()

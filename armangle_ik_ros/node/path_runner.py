@@ -301,13 +301,15 @@ class MotionWorker:
             rep.failed_index = idx
             rep.message = f"path stopped at point {idx} of {n} ({path['status']}): {path['message']}"
             if _windows_only(path.get("binding")):
-                # No limit blocks it, only the continuity windows: the stamps are too fast for the joints.
+                # No limit blocks it, only the continuity windows: the stamps are too fast for the joints. Said
+                # first; the solver's own account (JOINT_LIMITS: no motion within the windows) after it.
                 rep.status = ReportStatus.PATH_TOO_FAST
-                rep.message += (f"; only the velocity windows block it: between points {idx - 1} and {idx} a joint "
-                                f"would move faster than path_max_retime_factor ({self.path_max_retime_factor:g}) "
-                                "times v_max over their stamps: stamp the path slower, or, where the joints jump "
-                                "there (the poses close, the joints far apart: a singularity, a domain split), "
-                                "add poses between them")
+                rep.message = (f"path stopped at point {idx} of {n}: too fast for the joints: only the velocity "
+                               f"windows block it: between points {idx - 1} and {idx} a joint would move faster "
+                               f"than path_max_retime_factor ({self.path_max_retime_factor:g}) times v_max over "
+                               "their stamps: stamp the path slower, or, where the joints jump there (the poses "
+                               "close, the joints far apart: a singularity, a domain split), add poses between "
+                               f"them (the path solver: {path['status']}: {path['message']})")
             self.stats["rejected"] += 1
             self.on_report(rep)
             return

@@ -93,7 +93,7 @@ def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
         running.stop()
 
 
-def _other_nodes_on_the_domain(helper, node, settle_s: float = 1.0) -> list[str]:
+def _other_nodes_on_the_domain(helper, node, settle_s: float = 2.0) -> list[str]:
     """Any node besides the self-test's two that serves the enable service or takes the target_pose topic the
     self-test would call (the same resolved names), or bears the name of one of them (an ik_node left running
     on this domain is /armangle_ik too), after settle_s of discovery."""
