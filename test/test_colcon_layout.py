@@ -164,6 +164,7 @@ def test_sourced_ik_node_self_test_runs_from_the_install(installed, tmp_path):
     env = dict(os.environ)
     env.pop("PYTHONPATH", None)
     env.pop("ARMANGLE_IK_CONFIG", None)
+    env.pop("ARMANGLE_TEST_DOMAIN_ID", None)   # the self-test draws a domain of its own, as for a user
     # The solver's optional numba kernels would compile from scratch in this fresh install (~10-20 s on a
     # busy 2-core machine); this test is about the install layout, so it uses the numpy path.
     env["ARMANGLE_IK_NO_NUMBA"] = "1"

@@ -378,6 +378,6 @@ def test_self_test_does_not_touch_another_node_on_its_domain(system):
                           capture_output=True, text=True, timeout=120)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 1, out[-3000:]
-    assert "not started: other node(s) ['/armangle_ik']" in out, out[-3000:]
+    assert "self-test FAILED: not started: other node(s) [" in out and "'/armangle_ik'" in out, out[-3000:]
     time.sleep(0.5)
     assert client.n_targets() == n_targets

@@ -32,6 +32,8 @@ class FakeBridge:
         self.state, self.last_fault = self.State(), None
         self.paths, self.stops = [], 0
         self._path = None
+        self.finished_id = None                 # the last path played to its end (path_finished)
+        self.enable_count = 1
         self.slowdown, self.late_cycles = 1.0, 0
 
     @property
@@ -62,9 +64,13 @@ class FakeBridge:
             return None
         k = self._k()
         if k >= len(self._path[1].q_rad) - 1:
+            self.finished_id = path_id
             self._path = None
             return None
         return k
+
+    def path_finished(self, path_id):
+        return self.finished_id == path_id
 
     def stop_motion(self):
         self.stops += 1
@@ -369,5 +375,48 @@ def test_a_path_stopped_by_a_disable_is_cancelled_not_streamed(arm):
         final = reports[-1]
         assert final.status == "CANCELLED", [r.message for r in reports]
         assert len(commands) < 5 and not any("streamed" in r.message for r in reports)
+    finally:
+        w.stop()
+
+
+def test_a_target_from_before_a_disable_and_enable_is_not_sent(arm):
+    """A target that arrived while ENABLED but waited (here: behind another) through a disable (or a fault) and an
+    enable is refused too: the bridge reads ENABLED at both ends, its enable_count tells them apart."""
+    gate = threading.Event()
+    bridge = FakeBridge(gate)
+    w, reports, commands = _worker(arm, bridge)
+    try:
+        w.submit_pose(_pose(arm, 0))
+        assert bridge.inside.wait(20.0)
+        w.submit_pose(_pose(arm, 2))                 # arrives ENABLED
+        bridge.enable_count += 1                     # disable ... enable, while it waits
+        gate.set()
+        assert _wait(lambda: w.idle() and len(reports) == 2)
+        assert len(bridge.targets) == 1 and not reports[1].ok and reports[1].status == "BRIDGE_REFUSED"
+        assert "before the bridge was disabled (or faulted) and enabled again" in reports[1].message
+    finally:
+        w.stop()
+
+
+def test_a_path_that_ended_just_before_a_newer_target_is_streamed_not_cancelled(arm):
+    """The newer target lands between the path's last sample and the worker's look at it: the path was streamed to
+    its end (path_finished), so it is reported streamed with every point published, then the pose runs."""
+    bridge = FakeBridge()
+    w, reports, commands = _worker(arm, bridge)
+    real_progress = bridge.path_progress
+
+    def progress(path_id):
+        k = real_progress(path_id)
+        if k is None and bridge.finished_id == path_id and not bridge.targets:
+            w.submit_pose(_pose(arm, 2))             # the newer target, right at the end
+        return k
+
+    bridge.path_progress = progress
+    try:
+        w.submit_path(_path_poses(arm, 5), np.full(5, 0.1))
+        assert _wait(lambda: w.idle() and len(bridge.targets) == 1)
+        path_reports = [r for r in reports if r.kind == "path"]
+        assert path_reports[-1].ok and "streamed" in path_reports[-1].message, [r.message for r in reports]
+        assert not any(r.status == "CANCELLED" for r in reports) and len(commands) == 5 + 1
     finally:
         w.stop()

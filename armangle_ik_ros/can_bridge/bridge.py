@@ -180,6 +180,7 @@ class CanBridge:
         #: it can route the records from the first one on), else a token of its own; never the bridge (no cycle).
         self.log_owner = log_owner if log_owner is not None else object()
         self._log = logging.LoggerAdapter(log, {LOG_OWNER_ATTR: self.log_owner})
+        self._enable_count = 0
         self.bus = bus
         self.arm = arm
         self.config = cfg = config if config is not None else BridgeConfig()
@@ -372,6 +373,18 @@ class CanBridge:
         with self._lock:
             self._cond.wait_for(lambda: self._state is not BridgeState.ENABLED or finished(), timeout_s)
             return self._state is BridgeState.ENABLED and finished()
+
+    @property
+    def enable_count(self) -> int:
+        """How many times the bridge has entered ENABLED: a caller holding work from before can tell that a
+        disable, fault or E-STOP (and an enable) came in between, even where the state reads ENABLED again."""
+        with self._lock:
+            return self._enable_count
+
+    def path_finished(self, path_id: int) -> bool:
+        """Path `path_id` was streamed to its last sample (not stopped, replaced or cut short)."""
+        with self._lock:
+            return self.motion.last_finished_path_id == path_id
 
     def path_progress(self, path_id: int) -> int | None:
         """Index of the sample of path `path_id` streamed last; -1 while it approaches its start; None when
@@ -664,6 +677,7 @@ class CanBridge:
             self._first_pending = True
             self._cycle_sends.clear()
             self._state = BridgeState.ENABLED
+            self._enable_count += 1
             self._last_fault = None
             self._last_fault_t = None
             self._cond.notify_all()

@@ -77,6 +77,8 @@ class MotionGenerator:
         self._path: SampledPath | None = None
         self._path_k = 0
         self._path_id = 0
+        #: The id of the last path streamed to its last sample (a stop or a newer target does not set it).
+        self.last_finished_path_id: int | None = None
         self._cycle = 0
         self._mode = Mode.HOLD
         self._p = np.zeros(N_JOINTS)
@@ -214,6 +216,7 @@ class MotionGenerator:
                 self._a[:] = 0.0
                 self._mode = Mode.HOLD
                 self._path = None
+                self.last_finished_path_id = self._path_id   # streamed to its last sample (not stopped)
         return self.reference()
 
     # Internals --------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ def isolate_dds() -> None:
     self-test's enable and targets. Both print the domain they use."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.pop("ROS_STATIC_PEERS", None)
+    os.environ.pop("ROS_DISCOVERY_SERVER", None)   # a discovery server may be another machine
     users = os.environ.get("ROS_DOMAIN_ID", "")
     drawn = random.SystemRandom().choice([d for d in range(1, 102) if str(d) != users.strip()])
     os.environ["ROS_DOMAIN_ID"] = os.environ.get("ARMANGLE_TEST_DOMAIN_ID") or str(drawn)

@@ -668,13 +668,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--self-test", action="store_true", help="run a short end-to-end check on the simulator")
     parser.add_argument("--duration-s", type=float, default=None, help="stop after this many seconds")
     ours = parser.parse_args(remove_ros_args(argv)[1:])
-    if ours.self_test:
-        # A domain of its own: in the user's, another ik_node (a real arm) would take its enable and its target.
-        from .dds import isolate_dds
-
-        isolate_dds()
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)  # signals: see run_node
     try:
+        if ours.self_test:
+            # A domain of its own: in the user's, another ik_node (a real arm) would take its enable and target.
+            from .dds import isolate_dds
+
+            isolate_dds()
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)  # signals: see run_node
         # --ros-args (params file, remaps) were applied globally by rclpy.init.
         if ours.self_test:
             from .self_test import self_test

@@ -57,7 +57,8 @@ class _Job:
     start_at_s: float | None = None
     on_start: Callable[[int], None] | None = None     # called with the bridge's path id once it follows
     on_done: Callable[[Report], None] | None = None   # called once, however the job ends
-    bridge_state: str = "ENABLED"                     # the bridge's state when the target arrived
+    # (state name, enable_count) of the bridge when the target arrived; None: not checked
+    bridge_epoch: tuple[str, int | None] | None = None
 
 
 @dataclass
@@ -134,22 +135,25 @@ class MotionWorker:
 
     def submit_pose(self, T: np.ndarray, received_s: float | None = None) -> None:
         self._submit(_Job("pose", self.clock() if received_s is None else received_s, T=np.asarray(T, float),
-                          bridge_state=_state_name(self.bridge)))
+                          bridge_epoch=self.bridge_epoch()))
 
     def submit_path(self, Ts: np.ndarray, step_s: np.ndarray, received_s: float | None = None) -> None:
         self._submit(_Job("path", self.clock() if received_s is None else received_s,
                           Ts=np.asarray(Ts, float), step_s=np.asarray(step_s, float),
-                          bridge_state=_state_name(self.bridge)))
+                          bridge_epoch=self.bridge_epoch()))
 
     def submit_joint_trajectory(self, q_rad: np.ndarray, sampled: SampledPath, on_done: Callable[[Report], None],
                                 on_start: Callable[[int], None] | None = None, start_at_s: float | None = None,
-                                first_point: int = 0) -> object:
+                                first_point: int = 0, bridge_epoch: tuple | None = None) -> object:
         """Follow a timed joint trajectory: its points q_rad (N, 7) and their samples (time_path), not before
         start_at_s (self.clock). It takes the slot like any target (latest wins). on_start(path_id) is called when
         the bridge follows it, on_done(report) once when it ends (streamed to its end, cancelled, refused). Points
-        before first_point (where the arm was) are not published on joint_target. Returns a token for stop_job()."""
+        before first_point (where the arm was) are not published on joint_target. bridge_epoch: bridge_epoch() when
+        the goal arrived (before its timing, which can wait for the solver): refused if the bridge was disabled or
+        re-enabled since. Returns a token for stop_job()."""
         job = _Job("joint_trajectory", self.clock(), q=np.array(q_rad, dtype=float), sampled=sampled,
-                   first_point=int(first_point), start_at_s=start_at_s, on_start=on_start, on_done=on_done)
+                   first_point=int(first_point), start_at_s=start_at_s, on_start=on_start, on_done=on_done,
+                   bridge_epoch=bridge_epoch)
         self._submit(job)
         return job
 
@@ -244,14 +248,28 @@ class MotionWorker:
                     return q
         return None
 
+    def bridge_epoch(self) -> tuple[str, int | None]:
+        """The bridge's state and enable_count now: what a target carries from its arrival (see _stale)."""
+        return _state_name(self.bridge), getattr(self.bridge, "enable_count", None)
+
     def _stale(self, job: _Job) -> str | None:
-        """A target that arrived while the bridge was not ENABLED is not sent when it is now (it waited through
-        the solver's warm-up, or the solve, and an enable came meanwhile): the refusal it would have had at once
-        with a warm solver, not a move to an old target. None: send it (or let the bridge refuse it itself)."""
-        if job.bridge_state != "ENABLED" and _state_name(self.bridge) == "ENABLED":
-            age_s = self.clock() - job.received_s
-            return (f"not sent: it arrived while the bridge was {job.bridge_state} ({age_s:.3f} s ago, before an "
+        """A target that arrived while the bridge was not ENABLED, or before a disable, fault or E-STOP (and an
+        enable) that came while it waited (the solver's warm-up, its solve, its timing), is not sent to the
+        ENABLED bridge of now: with a warm solver it would have been refused at once, or cancelled. None: send it
+        (or let the bridge refuse it itself)."""
+        if job.bridge_epoch is None:
+            return None
+        state_then, count_then = job.bridge_epoch
+        state_now, count_now = self.bridge_epoch()
+        if state_now != "ENABLED":
+            return None
+        age_s = self.clock() - job.received_s
+        if state_then != "ENABLED":
+            return (f"not sent: it arrived while the bridge was {state_then} ({age_s:.3f} s ago, before an "
                     "enable); send it again")
+        if count_then != count_now:
+            return (f"not sent: it arrived {age_s:.3f} s ago, before the bridge was disabled (or faulted) and "
+                    "enabled again; send it again")
         return None
 
     def _command(self, q: np.ndarray) -> str | None:
@@ -373,8 +391,11 @@ class MotionWorker:
         n, published = len(q), 0
         period = float(self.bridge.period_s)
         pace = StreamPace(period, self._late_cycles())
+        finished = getattr(self.bridge, "path_finished", None)
         while True:
             if self._cancel.wait(period):
+                if finished is not None and finished(path_id):
+                    break                            # it ended just before the newer target came: streamed
                 self._cancelled(rep, published, n)
                 return False
             # A bridge that stops streaming (FAULT, ESTOP) no longer steps its reference: path_progress would keep
@@ -390,9 +411,11 @@ class MotionWorker:
             while published < n and point_sample[published] <= k:
                 self._published(q[published])
                 published += 1
-        if self._cancel.is_set():
-            # cancel() (disable, estop) or a newer target came after the last wait: the bridge stopped the
-            # path (path_progress None) while it still reads ENABLED (a disable waits for standstill first)
+        # Stopped, not finished (path_progress is None for both): cancel() (disable, estop) or a newer target came
+        # after the last wait, and the bridge stopped the path while it still reads ENABLED (a disable waits for
+        # standstill first). A bridge that says which (path_finished) decides; else the cancel flag does.
+        stopped = not finished(path_id) if finished is not None else self._cancel.is_set()
+        if stopped and _state_name(self.bridge) == "ENABLED":
             self._cancelled(rep, published, n)
             return False
         state = _state_name(self.bridge)
@@ -444,6 +467,13 @@ class MotionWorker:
         n = len(q)
         rep = Report("joint_trajectory", True, ReportStatus.OK, "", n_points=n, retime_factor=sampled.retime_factor)
         try:
+            stale = self._stale(job)
+            if stale:
+                rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
+                rep.message = f"joint trajectory of {points_text(n)} not streamed: {stale}"
+                self.stats["rejected"] += 1
+                self.on_report(rep)
+                return
             delay = 0.0 if job.start_at_s is None else job.start_at_s - self.clock()
             if delay > 0 and self._cancel.wait(delay) or self._cancel.is_set():
                 self._cancelled(rep, 0, n)

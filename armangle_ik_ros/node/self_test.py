@@ -62,6 +62,11 @@ def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
         if not node.worker.ready.wait(240.0):
             print("self-test FAILED: solver not ready after 240 s", file=sys.stderr)
             return 1
+        others = _other_nodes_on_the_domain(helper, node, settle_s=0.5)   # again: discovery had minutes since
+        if others:
+            print(f"self-test FAILED: stopped before its target_pose: other node(s) {others} on ROS_DOMAIN_ID "
+                  f"{os.environ.get('ROS_DOMAIN_ID', '0')} would take it", file=sys.stderr)
+            return 1
         msg = PoseStamped()
         msg.header.frame_id = node.params.base_frame_id
         conv.matrix_to_pose(T_goal, msg.pose)
@@ -101,22 +106,22 @@ def _other_nodes_on_the_domain(helper, node, settle_s: float = 2.0) -> list[str]
     enable = helper.resolve_service_name("enable")
     target = helper.resolve_topic_name("target_pose")
     deadline = time.monotonic() + settle_s
-    found: list[str] = []
+    found: list[str] = []            # every node seen in any look (one that flickers out is not forgotten)
     while time.monotonic() < deadline:
         rclpy.spin_once(helper, timeout_sec=0.05)
-        found = []
         names = helper.get_node_names_and_namespaces()
         for name, ns in sorted(set(names)):
             fqn = f"{ns.rstrip('/')}/{name}"
             if names.count((name, ns)) > ours.count((name, ns)):
                 if (name, ns) in ours:     # a namesake of ours: its services are indistinguishable from ours
-                    found.append(fqn)
+                    if fqn not in found:
+                        found.append(fqn)
                     continue
                 try:
                     services = {s for s, _ in helper.get_service_names_and_types_by_node(name, ns)}
                     subs = {t for t, _ in helper.get_subscriber_names_and_types_by_node(name, ns)}
                 except Exception:  # noqa: BLE001 - the node left the graph meanwhile (NodeNameNonExistentError)
                     continue
-                if enable in services or target in subs:
+                if (enable in services or target in subs) and fqn not in found:
                     found.append(fqn)
     return found
