@@ -862,3 +862,25 @@ def test_wire_step_limit_reflex_trips_on_a_bad_reference(rig):
                 if COMMAND_BASE_ID < m.arbitration_id <= COMMAND_BASE_ID + 7 and m.data[0] == CommandCode.DISABLE}
     assert disabled == set(range(1, 8))
     assert wait_until(lambda: sim.modes() == (JointMode.DISABLED,) * 7, 0.5)
+
+
+def test_enable_count_and_path_finished_tell_a_finished_path_from_a_stopped_one(rig):
+    """What the node's worker reads (path_runner): enable_count grows with each enable, and path_finished is True
+    only for a path streamed to its last sample: not for one stopped part-way (stop_motion, as a disable or a
+    newer target does), nor for a later path until it ends."""
+    b = rig.bridge
+    assert b.enable_count == 0
+    q, path = eq54_timed_path(b, 200)
+    b.enable()
+    assert b.enable_count == 1
+    pid = b.follow(path)
+    assert not b.path_finished(pid)
+    assert b.wait_motion_done(pid, timeout_s=15.0) and b.path_finished(pid)
+    pid2 = b.follow(path)                            # again (an approach back to its start): stopped
+    assert wait_until(lambda: (b.path_progress(pid2) or -1) > 5, 10.0)
+    b.stop_motion()
+    assert b.wait_motion_done(timeout_s=5.0)
+    assert b.path_progress(pid2) is None and not b.path_finished(pid2) and b.path_finished(pid)
+    b.disable()
+    b.enable()
+    assert b.enable_count == 2

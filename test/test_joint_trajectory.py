@@ -371,6 +371,25 @@ def test_worker_follows_a_joint_trajectory_and_publishes_its_points():
         w.stop()
 
 
+def test_a_joint_trajectory_timed_before_a_disable_and_enable_is_not_streamed():
+    """The goal's bridge state is taken before its timing (which can wait minutes for the solver's warm-up): a
+    disable (or fault) and an enable in between, the bridge ENABLED at both ends, and it is refused, not streamed."""
+    bridge = RecordingBridge(_q(0.0))
+    bridge.enable_count = 1
+    w, executor, out = _worker(bridge)
+    try:
+        timed = executor.time(_read(_msg([(0.3, _q(0.05)), (0.6, _q(0.1))])), OPTIONS.start_tolerance_rad, NAMES)
+        assert timed.bridge_epoch == ("ENABLED", 1)
+        bridge.enable_count = 2                       # disable ... enable, meanwhile
+        execution = executor.start(timed)
+        assert execution.done.wait(10.0) and not execution.report.ok
+        assert execution.report.status == "BRIDGE_REFUSED", execution.report.message
+        assert "before the bridge was disabled (or faulted) and enabled again" in execution.report.message
+        assert bridge.paths == [] and out.targets == []
+    finally:
+        w.stop()
+
+
 def test_stop_and_newer_targets_end_a_joint_trajectory_with_a_controlled_stop():
     from armangle_ik_ros.kinematics import forward_kinematics
 

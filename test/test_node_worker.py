@@ -70,6 +70,9 @@ class FakeBridge:
         return k
 
     def path_finished(self, path_id):
+        path = self._path
+        if path is not None and path[0] == path_id and self._k() >= len(path[1].q_rad) - 1:
+            return True                              # played to its end (path_progress has not looked yet)
         return self.finished_id == path_id
 
     def stop_motion(self):
@@ -415,6 +418,39 @@ def test_a_path_that_ended_just_before_a_newer_target_is_streamed_not_cancelled(
     try:
         w.submit_path(_path_poses(arm, 5), np.full(5, 0.1))
         assert _wait(lambda: w.idle() and len(bridge.targets) == 1)
+        path_reports = [r for r in reports if r.kind == "path"]
+        assert path_reports[-1].ok and "streamed" in path_reports[-1].message, [r.message for r in reports]
+        assert not any(r.status == "CANCELLED" for r in reports) and len(commands) == 5 + 1
+    finally:
+        w.stop()
+
+
+def test_a_path_that_ended_while_the_worker_slept_and_then_a_newer_target_came_is_streamed(arm):
+    """The common case of the race above: the worker sleeps in its cancel wait when the path ends and a newer target
+    wakes it. The bridge says the path finished: streamed, every point published."""
+    bridge = FakeBridge()
+    w, reports, commands = _worker(arm, bridge)
+    worker = w
+
+    class Hook(threading.Event):
+        armed = True
+
+        def wait(self, timeout=None):
+            path = bridge._path
+            if Hook.armed and path is not None and timeout is not None:
+                end_s = path[2] + (len(path[1].q_rad) - 1) * bridge.period_s * bridge.slowdown
+                if end_s - time.monotonic() <= timeout:    # the path ends during this wait
+                    time.sleep(max(0.0, end_s - time.monotonic()) + 0.002)
+                    Hook.armed = False
+                    worker.submit_pose(_pose(arm, 2))  # the newer target lands while it sleeps, after the end
+                    return super().wait(0.0)
+            return super().wait(timeout)
+
+    w._cancel = Hook()
+    try:
+        w.submit_path(_path_poses(arm, 5), np.full(5, 0.1))
+        assert _wait(lambda: w.idle() and len(bridge.targets) == 1)
+        assert not Hook.armed
         path_reports = [r for r in reports if r.kind == "path"]
         assert path_reports[-1].ok and "streamed" in path_reports[-1].message, [r.message for r in reports]
         assert not any(r.status == "CANCELLED" for r in reports) and len(commands) == 5 + 1

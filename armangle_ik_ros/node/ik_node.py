@@ -299,7 +299,7 @@ class ArmAngleIkNode(Node):
     # A target is the tool point in base_frame_id (after the frame's transform); the solver gets the flange in
     # the arm's own base frame (base mount and tool offset taken out).
     def _on_pose(self, msg: PoseStamped) -> None:
-        received_s = self.worker.clock()
+        received_s, epoch = self.worker.clock(), self.worker.bridge_epoch()   # before the TF lookup's wait
         p = self.params
         try:
             pin = conv.pose_to_matrix(msg.pose)
@@ -309,10 +309,10 @@ class ArmAngleIkNode(Node):
             return
         if abs(pin.quat_norm - 1.0) > p.quaternion_tolerance:
             self.get_logger().warn(f"target_pose quaternion has norm {pin.quat_norm:.9g}; normalized")
-        self.worker.submit_pose(p.mounting.flange_target(T_tool), received_s)
+        self.worker.submit_pose(p.mounting.flange_target(T_tool), received_s, bridge_epoch=epoch)
 
     def _on_path(self, msg: Path) -> None:
-        received_s = self.worker.clock()
+        received_s, epoch = self.worker.clock(), self.worker.bridge_epoch()
         p = self.params
         try:
             # One transform per frame, the latest (stamps along a path are its timing, often in the future).
@@ -323,7 +323,7 @@ class ArmAngleIkNode(Node):
         if pin.max_quat_norm_error > p.quaternion_tolerance:
             self.get_logger().warn(f"target_path has non-unit quaternions (|norm - 1| up to "
                                    f"{pin.max_quat_norm_error:.3g}); normalized")
-        self.worker.submit_path(p.mounting.flange_target(pin.Ts), pin.step_s, received_s)
+        self.worker.submit_path(p.mounting.flange_target(pin.Ts), pin.step_s, received_s, bridge_epoch=epoch)
 
     def _tf_lookup(self) -> tuple:
         """(lookup, name) for FrameResolver: TF where tf2_ros imports (a ROS machine), else (None, "TF")."""

@@ -133,25 +133,31 @@ class MotionWorker:
             self._solver.close()
             self._solver = None
 
-    def submit_pose(self, T: np.ndarray, received_s: float | None = None) -> None:
+    def submit_pose(self, T: np.ndarray, received_s: float | None = None, bridge_epoch: tuple | None = None) -> None:
+        """A pose target (latest wins). received_s, bridge_epoch: self.clock() and bridge_epoch() when it arrived
+        (before any TF wait; now, if not given)."""
         self._submit(_Job("pose", self.clock() if received_s is None else received_s, T=np.asarray(T, float),
-                          bridge_epoch=self.bridge_epoch()))
+                          bridge_epoch=self.bridge_epoch() if bridge_epoch is None else bridge_epoch))
 
-    def submit_path(self, Ts: np.ndarray, step_s: np.ndarray, received_s: float | None = None) -> None:
+    def submit_path(self, Ts: np.ndarray, step_s: np.ndarray, received_s: float | None = None,
+                    bridge_epoch: tuple | None = None) -> None:
+        """A path target (latest wins); received_s, bridge_epoch as for submit_pose."""
         self._submit(_Job("path", self.clock() if received_s is None else received_s,
                           Ts=np.asarray(Ts, float), step_s=np.asarray(step_s, float),
-                          bridge_epoch=self.bridge_epoch()))
+                          bridge_epoch=self.bridge_epoch() if bridge_epoch is None else bridge_epoch))
 
     def submit_joint_trajectory(self, q_rad: np.ndarray, sampled: SampledPath, on_done: Callable[[Report], None],
                                 on_start: Callable[[int], None] | None = None, start_at_s: float | None = None,
-                                first_point: int = 0, bridge_epoch: tuple | None = None) -> object:
+                                first_point: int = 0, bridge_epoch: tuple | None = None,
+                                received_s: float | None = None) -> object:
         """Follow a timed joint trajectory: its points q_rad (N, 7) and their samples (time_path), not before
         start_at_s (self.clock). It takes the slot like any target (latest wins). on_start(path_id) is called when
         the bridge follows it, on_done(report) once when it ends (streamed to its end, cancelled, refused). Points
-        before first_point (where the arm was) are not published on joint_target. bridge_epoch: bridge_epoch() when
-        the goal arrived (before its timing, which can wait for the solver): refused if the bridge was disabled or
-        re-enabled since. Returns a token for stop_job()."""
-        job = _Job("joint_trajectory", self.clock(), q=np.array(q_rad, dtype=float), sampled=sampled,
+        before first_point (where the arm was) are not published on joint_target. bridge_epoch, received_s:
+        bridge_epoch() and self.clock() when the goal arrived (before its timing, which can wait for the solver):
+        refused if the bridge was not ENABLED then or has been re-enabled since. Returns a token for stop_job()."""
+        job = _Job("joint_trajectory", self.clock() if received_s is None else received_s,
+                   q=np.array(q_rad, dtype=float), sampled=sampled,
                    first_point=int(first_point), start_at_s=start_at_s, on_start=on_start, on_done=on_done,
                    bridge_epoch=bridge_epoch)
         self._submit(job)
@@ -339,7 +345,7 @@ class MotionWorker:
             self.on_report(rep)
             return
         if n == 1:                                   # nothing to time: a move to the one point
-            self._stream_one_point(rep, q[0])
+            self._stream_one_point(rep, q[0], job)
             return
         timed = self.time_path(q, np.cumsum(steps))
         rep.retime_factor = timed["factor"]
@@ -360,7 +366,7 @@ class MotionWorker:
         if self._cancel.is_set():
             self._cancelled(rep, 0, n)
             return
-        path_id = self._follow(rep, sampled, n)
+        path_id = self._follow(rep, sampled, n, job)
         if path_id is None:
             return
         rep.message = (f"path of {points_text(n)} solved and timed ({timed['message']}); streaming for "
@@ -372,8 +378,16 @@ class MotionWorker:
                            f"{rep.stream_stretch}")
             self.on_report(rep)
 
-    def _follow(self, rep: Report, sampled: SampledPath, n: int) -> int | None:
-        """bridge.follow(sampled): the path id, or None (reported) if the bridge refused it."""
+    def _follow(self, rep: Report, sampled: SampledPath, n: int, job: _Job) -> int | None:
+        """bridge.follow(sampled): the path id, or None (reported) if the job is stale (_stale: checked here, the
+        last moment, after its timing and any wait for its start stamp) or the bridge refused it."""
+        stale = self._stale(job)
+        if stale:
+            rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
+            rep.message = f"{_what(rep)} of {points_text(n)} not streamed: {stale}"
+            self.stats["rejected"] += 1
+            self.on_report(rep)
+            return None
         try:
             return self.bridge.follow(sampled)
         except Exception as exc:  # noqa: BLE001 - LimitError, ValueError, or a bridge state refusal
@@ -394,8 +408,8 @@ class MotionWorker:
         finished = getattr(self.bridge, "path_finished", None)
         while True:
             if self._cancel.wait(period):
-                if finished is not None and finished(path_id):
-                    break                            # it ended just before the newer target came: streamed
+                if (finished is not None and finished(path_id)) or _state_name(self.bridge) != "ENABLED":
+                    break                            # it ended just before the newer target came; or a fault: below
                 self._cancelled(rep, published, n)
                 return False
             # A bridge that stops streaming (FAULT, ESTOP) no longer steps its reference: path_progress would keep
@@ -414,12 +428,13 @@ class MotionWorker:
         # Stopped, not finished (path_progress is None for both): cancel() (disable, estop) or a newer target came
         # after the last wait, and the bridge stopped the path while it still reads ENABLED (a disable waits for
         # standstill first). A bridge that says which (path_finished) decides; else the cancel flag does.
-        stopped = not finished(path_id) if finished is not None else self._cancel.is_set()
+        done = finished is not None and finished(path_id)   # streamed to its end, whatever came after
+        stopped = not done if finished is not None else self._cancel.is_set()
         if stopped and _state_name(self.bridge) == "ENABLED":
             self._cancelled(rep, published, n)
             return False
         state = _state_name(self.bridge)
-        if state != "ENABLED":
+        if state != "ENABLED" and not done:
             rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, published
             rep.message = (f"{_what(rep)} stopped at point {published} of {n}: bridge {state}"
                            + (f" ({self.bridge.last_fault})" if getattr(self.bridge, "last_fault", None) else ""))
@@ -451,8 +466,8 @@ class MotionWorker:
                        "shutdown); a controlled stop")
         self.on_report(rep)
 
-    def _stream_one_point(self, rep: Report, q: np.ndarray) -> None:
-        err = self._command(q)
+    def _stream_one_point(self, rep: Report, q: np.ndarray, job: _Job) -> None:
+        err = self._stale(job) or self._command(q)
         if err is not None:
             rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
             rep.message = f"path stopped at point 0 of 1: {err}"
@@ -479,7 +494,7 @@ class MotionWorker:
                 self._cancelled(rep, 0, n)
                 return
             self.on_trajectory(job.q, sampled.point_time_s)
-            path_id = self._follow(rep, sampled, n)
+            path_id = self._follow(rep, sampled, n, job)
             if path_id is None:
                 return
             if job.on_start is not None:

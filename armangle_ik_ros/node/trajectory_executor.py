@@ -36,6 +36,7 @@ class TimedTrajectory:
     sampled: SampledPath
     timing: str                     # "stamps kept", or how it was retimed
     bridge_epoch: tuple | None = None   # the worker's bridge_epoch() when the timing began (see MotionWorker._stale)
+    received_s: float | None = None     # and its clock then
 
     @property
     def duration_s(self) -> float:
@@ -113,7 +114,8 @@ class MotionExecutor:
         """The points from where the arm is (jt.points_to_time), timed by the motion layer. Raises
         TrajectoryRejected (INVALID_GOAL: start too far, too fast with path_timing 'reject', a sample outside the
         joint limits)."""
-        epoch = self.worker.bridge_epoch()   # before the timing, which can wait minutes for the solver's warm-up
+        # before the timing, which can wait minutes for the solver's warm-up
+        received_s, epoch = self.worker.clock(), self.worker.bridge_epoch()
         measured = self.measured()
         ref = self.reference()
         points = jt.points_to_time(traj, None if measured is None else measured[0],
@@ -122,17 +124,17 @@ class MotionExecutor:
             q = np.repeat(points.q_rad, 2, axis=0)
             zero = np.zeros_like(q)
             held = SampledPath(self.period_s, q, zero, zero.copy(), np.zeros(1), 0.0, stamps_kept=True, timing="stamps")
-            return TimedTrajectory(points, held, "one point, where the arm is", epoch)
+            return TimedTrajectory(points, held, "one point, where the arm is", epoch, received_s)
         res = self.worker.time_path(points.q_rad, points.time_s)
         if not res["ok"]:
             raise jt.TrajectoryRejected(jt.INVALID_GOAL, f"cannot time the trajectory: {res['message']}")
-        return TimedTrajectory(points, res["path"], res["message"], epoch)
+        return TimedTrajectory(points, res["path"], res["message"], epoch, received_s)
 
     def start(self, timed: TimedTrajectory, start_at_s: float | None = None) -> Execution:
         execution = Execution(self.clock)
         token = self.worker.submit_joint_trajectory(timed.points.q_rad, timed.sampled, on_done=execution._on_done,
                                                     on_start=execution._on_start, start_at_s=start_at_s,
                                                     first_point=1 if timed.points.prepended_start else 0,
-                                                    bridge_epoch=timed.bridge_epoch)
+                                                    bridge_epoch=timed.bridge_epoch, received_s=timed.received_s)
         execution._stop = lambda: self.worker.stop_job(token)
         return execution
