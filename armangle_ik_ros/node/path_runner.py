@@ -337,12 +337,7 @@ class MotionWorker:
             self.stats["rejected"] += 1
             self.on_report(rep)
             return
-        stale = self._stale(job)
-        if stale:
-            rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
-            rep.message = f"path of {points_text(n)} not streamed: {stale}"
-            self.stats["rejected"] += 1
-            self.on_report(rep)
+        if self._refused_if_stale(rep, n, job):      # early (the timing can wait); _follow looks again
             return
         if n == 1:                                   # nothing to time: a move to the one point
             self._stream_one_point(rep, q[0], job)
@@ -378,15 +373,20 @@ class MotionWorker:
                            f"{rep.stream_stretch}")
             self.on_report(rep)
 
-    def _follow(self, rep: Report, sampled: SampledPath, n: int, job: _Job) -> int | None:
-        """bridge.follow(sampled): the path id, or None (reported) if the job is stale (_stale: checked here, the
-        last moment, after its timing and any wait for its start stamp) or the bridge refused it."""
+    def _refused_if_stale(self, rep: Report, n: int, job: _Job) -> bool:
+        """Report a path or joint trajectory of n points that _stale() refuses (BRIDGE_REFUSED); True if it did."""
         stale = self._stale(job)
         if stale:
             rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
             rep.message = f"{_what(rep)} of {points_text(n)} not streamed: {stale}"
             self.stats["rejected"] += 1
             self.on_report(rep)
+        return bool(stale)
+
+    def _follow(self, rep: Report, sampled: SampledPath, n: int, job: _Job) -> int | None:
+        """bridge.follow(sampled): the path id, or None (reported) if the job is stale (_stale: checked here, the
+        last moment, after its timing and any wait for its start stamp) or the bridge refused it."""
+        if self._refused_if_stale(rep, n, job):
             return None
         try:
             return self.bridge.follow(sampled)
@@ -482,12 +482,7 @@ class MotionWorker:
         n = len(q)
         rep = Report("joint_trajectory", True, ReportStatus.OK, "", n_points=n, retime_factor=sampled.retime_factor)
         try:
-            stale = self._stale(job)
-            if stale:
-                rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
-                rep.message = f"joint trajectory of {points_text(n)} not streamed: {stale}"
-                self.stats["rejected"] += 1
-                self.on_report(rep)
+            if self._refused_if_stale(rep, n, job):  # early (before its start stamp); _follow looks again
                 return
             delay = 0.0 if job.start_at_s is None else job.start_at_s - self.clock()
             if delay > 0 and self._cancel.wait(delay) or self._cancel.is_set():
