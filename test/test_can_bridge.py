@@ -67,12 +67,17 @@ class Rig:
     def __init__(self, cfg=None, sim_kwargs=None, bridge_bus=None, start_bridge=True):
         self.channel = f"test-{uuid.uuid4().hex}"
         self.buses = []
-        self.sim = MrjSimulator(self.bus(), ARM, **(sim_kwargs or {})).start()
-        self.listener = self.bus()
-        self.cfg = cfg or FUNCTIONAL_CFG
+        # The bridge's bus first: python-can's virtual bus hands a frame to each receiver in turn, in the order
+        # they opened, and a receiver that reacts at once (the simulator) can answer before a later one has it. A
+        # real bus delivers to all at once; with the bridge first, a frame the listener sends "from another
+        # node" (an E-STOP) reaches the bridge before the joints' answers to it do (a CI run saw the joints'
+        # "reports E-STOP" win the race).
         bbus = bridge_bus(self.channel) if bridge_bus else self.bus()
         if bridge_bus:
             self.buses.append(bbus)
+        self.sim = MrjSimulator(self.bus(), ARM, **(sim_kwargs or {})).start()
+        self.listener = self.bus()
+        self.cfg = cfg or FUNCTIONAL_CFG
         self.bridge = CanBridge(bbus, ARM, self.cfg)
         if start_bridge:
             self.bridge.start()
