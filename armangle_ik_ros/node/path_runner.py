@@ -337,10 +337,10 @@ class MotionWorker:
             self.stats["rejected"] += 1
             self.on_report(rep)
             return
-        if self._refused_if_stale(rep, n, job):      # early (the timing can wait); _follow looks again
+        if self._refused_if_stale(rep, n, job):      # before the timing (it can wait); _follow looks again
             return
-        if n == 1:                                   # nothing to time: a move to the one point
-            self._stream_one_point(rep, q[0], job)
+        if n == 1:                                   # nothing to time: a move to the one point, checked just above
+            self._stream_one_point(rep, q[0])
             return
         timed = self.time_path(q, np.cumsum(steps))
         rep.retime_factor = timed["factor"]
@@ -466,8 +466,8 @@ class MotionWorker:
                        "shutdown); a controlled stop")
         self.on_report(rep)
 
-    def _stream_one_point(self, rep: Report, q: np.ndarray, job: _Job) -> None:
-        err = self._stale(job) or self._command(q)
+    def _stream_one_point(self, rep: Report, q: np.ndarray) -> None:
+        err = self._command(q)
         if err is not None:
             rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
             rep.message = f"path stopped at point 0 of 1: {err}"
