@@ -364,8 +364,9 @@ def test_two_nodes_in_one_process_log_only_their_own_bridge(system, capfd):
 
 def test_self_test_does_not_touch_another_node_on_its_domain(system):
     """`ik_node --self-test` draws a domain of its own; where it shares one with a running node anyway (here:
-    ARMANGLE_TEST_DOMAIN_ID, the session's, which it honours) it stops before its enable and target_pose, naming
-    the node. Before, it enabled and moved any armangle_ik node on the user's domain."""
+    ARMANGLE_TEST_DOMAIN_ID, the session's, which it honours), its enable, target_pose and the joints it reads are
+    names of its own run: it passes, and the other node gets no target. Before, it enabled and moved any
+    armangle_ik node on the user's domain (and read whichever joint_states came)."""
     import os
     import subprocess
     import sys
@@ -373,11 +374,11 @@ def test_self_test_does_not_touch_another_node_on_its_domain(system):
     node, client = system
     n_targets = client.n_targets()
     env = dict(os.environ)
-    env["ARMANGLE_IK_NO_NUMBA"] = "1"     # (the check comes before any solve)
+    env["ARMANGLE_IK_NO_NUMBA"] = "1"
     proc = subprocess.run([sys.executable, "-m", "armangle_ik_ros.node.ik_node", "--self-test"], env=env,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=180)
     out = proc.stdout + proc.stderr
-    assert proc.returncode == 1, out[-3000:]
-    assert "self-test FAILED: not started: other node(s) [" in out and "'/armangle_ik'" in out, out[-3000:]
+    assert proc.returncode == 0 and "self-test OK" in out, out[-3000:]
+    assert f"ROS_DOMAIN_ID {os.environ['ROS_DOMAIN_ID']}" in out, out[-3000:]     # the shared domain, indeed
     time.sleep(0.5)
     assert client.n_targets() == n_targets

@@ -1,8 +1,10 @@
 """`ik_node --self-test`: the node on the simulated controller, one target_pose through DDS, FK of joint_states.
 
 Never touches a real bus: it forces the simulator on the virtual interface, whatever the parameters say. Never
-touches another node: ik_node's main() puts it in a DDS domain of its own (node.dds.isolate_dds), and it stops
-before its enable if any other armangle_ik node is on that domain (its enable and target would reach it).
+touches another node: ik_node's main() puts it in a DDS domain of its own (node.dds.isolate_dds), and the names
+it talks through (enable, target_pose, joint_states, joint_target) are remapped for its node to names of its own
+run, so that even on a shared domain its enable and target reach no other node and it reads no other arm's
+joints (the node keeps its name, so the user's params file still applies).
 """
 from __future__ import annotations
 
@@ -24,6 +26,9 @@ from ..kinematics.error_bounds import fk_position_bound_m
 from . import conversions as conv
 from .ik_node import RunningNode
 
+# What the self-test talks to its node through, each remapped to a name of this run only.
+SELF_TEST_NAMES = ("enable", "target_pose", "joint_states", "joint_target")
+
 
 def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
     """Start the node on the simulated controller, enable it, send one target_pose through DDS and check that
@@ -31,7 +36,10 @@ def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
     Never touches a real bus (forces the simulator on the virtual interface)."""
     overrides = {"simulator.enabled": True, "can.interface": "virtual", "can.channel": "armangle_self_test",
                  "run_duration_s": 0.0}
-    running = RunningNode(overrides, args)
+    private = f"/armangle_self_test_{os.getpid()}"
+    names = {name: f"{private}/{name}" for name in SELF_TEST_NAMES}
+    remaps = [a for name, to in names.items() for a in ("-r", f"{name}:={to}")]
+    running = RunningNode(overrides, ["--ros-args", *remaps, *(args or [])])
     helper = rclpy.create_node("armangle_ik_self_test")
     try:
         node = running.node
@@ -40,17 +48,14 @@ def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
         T_goal = forward_kinematics(arm, q_goal)
         tol_m = fk_position_bound_m(arm, q_goal, 0.5 * RAD_PER_MDEG) + 1e-9
         latest = {}
-        helper.create_subscription(JointState, "joint_states", lambda m: latest.update(q=np.array(m.position)), 10)
-        helper.create_subscription(JointState, "joint_target", lambda m: latest.update(cmd=np.array(m.position)), 10)
-        pub = helper.create_publisher(PoseStamped, "target_pose", 10)
-        enable = helper.create_client(Trigger, "enable")
+        helper.create_subscription(JointState, names["joint_states"], lambda m: latest.update(q=np.array(m.position)),
+                                   10)
+        helper.create_subscription(JointState, names["joint_target"], lambda m: latest.update(cmd=np.array(m.position)),
+                                   10)
+        pub = helper.create_publisher(PoseStamped, names["target_pose"], 10)
+        enable = helper.create_client(Trigger, names["enable"])
         if not enable.wait_for_service(timeout_sec=5.0):
             print("self-test FAILED: enable service not available", file=sys.stderr)
-            return 1
-        others = _other_nodes_on_the_domain(helper, node)
-        if others:
-            print(f"self-test FAILED: not started: other node(s) {others} on ROS_DOMAIN_ID "
-                  f"{os.environ.get('ROS_DOMAIN_ID', '0')} would take its enable and target_pose", file=sys.stderr)
             return 1
         future = enable.call_async(Trigger.Request())
         rclpy.spin_until_future_complete(helper, future, timeout_sec=5.0)
@@ -61,11 +66,6 @@ def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
         # The solver may be compiling its kernels on a fresh install; the motion timeout starts after that.
         if not node.worker.ready.wait(240.0):
             print("self-test FAILED: solver not ready after 240 s", file=sys.stderr)
-            return 1
-        others = _other_nodes_on_the_domain(helper, node, settle_s=0.5)   # again: discovery had minutes since
-        if others:
-            print(f"self-test FAILED: stopped before its target_pose: other node(s) {others} on ROS_DOMAIN_ID "
-                  f"{os.environ.get('ROS_DOMAIN_ID', '0')} would take it", file=sys.stderr)
             return 1
         msg = PoseStamped()
         msg.header.frame_id = node.params.base_frame_id
@@ -97,31 +97,3 @@ def self_test(args: list[str] | None = None, timeout_s: float = 20.0) -> int:
         helper.destroy_node()
         running.stop()
 
-
-def _other_nodes_on_the_domain(helper, node, settle_s: float = 2.0) -> list[str]:
-    """Any node besides the self-test's two that serves the enable service or takes the target_pose topic the
-    self-test would call (the same resolved names), or bears the name of one of them (an ik_node left running
-    on this domain is /armangle_ik too), after settle_s of discovery."""
-    ours = [(node.get_name(), node.get_namespace()), (helper.get_name(), helper.get_namespace())]
-    enable = helper.resolve_service_name("enable")
-    target = helper.resolve_topic_name("target_pose")
-    deadline = time.monotonic() + settle_s
-    found: list[str] = []            # every node seen in any look (one that flickers out is not forgotten)
-    while time.monotonic() < deadline:
-        rclpy.spin_once(helper, timeout_sec=0.05)
-        names = helper.get_node_names_and_namespaces()
-        for name, ns in sorted(set(names)):
-            fqn = f"{ns.rstrip('/')}/{name}"
-            if names.count((name, ns)) > ours.count((name, ns)):
-                if (name, ns) in ours:     # a namesake of ours: its services are indistinguishable from ours
-                    if fqn not in found:
-                        found.append(fqn)
-                    continue
-                try:
-                    services = {s for s, _ in helper.get_service_names_and_types_by_node(name, ns)}
-                    subs = {t for t, _ in helper.get_subscriber_names_and_types_by_node(name, ns)}
-                except Exception:  # noqa: BLE001 - the node left the graph meanwhile (NodeNameNonExistentError)
-                    continue
-                if (enable in services or target in subs) and fqn not in found:
-                    found.append(fqn)
-    return found
