@@ -446,6 +446,15 @@ def test_a_path_that_ended_while_the_worker_slept_and_then_a_newer_target_came_i
                     return super().wait(0.0)
             return super().wait(timeout)
 
+    real_progress = bridge.path_progress
+
+    def progress(path_id):                           # the end is seen only by the hook's wait, never here first
+        path = bridge._path
+        if Hook.armed and path is not None and path[0] == path_id:
+            return min(bridge._k(), len(path[1].q_rad) - 2)
+        return real_progress(path_id)
+
+    bridge.path_progress = progress
     w._cancel = Hook()
     try:
         w.submit_path(_path_poses(arm, 5), np.full(5, 0.1))
