@@ -213,12 +213,18 @@ def test_a_path_that_streamed_slower_than_timed_says_so(arm, slowdown):
         w.stop()
 
 
+PACED = " (its poses have no stamps: spaced at path_rate_hz, 200 Hz)"
+
+
+@pytest.mark.parametrize("paced_hz", [None, 200.0])
 @pytest.mark.parametrize("policy", ["retime", "reject"])
-def test_too_fast_path_is_retimed_or_rejected(arm, policy):
+def test_too_fast_path_is_retimed_or_rejected(arm, policy, paced_hz):
+    """Retimed or rejected by the policy; a path whose poses had no stamps (paced_hz: the node spaced them at
+    path_rate_hz) says so, rather than speaking of stamps it never had."""
     bridge = FakeBridge()
     w, reports, commands = _worker(arm, bridge, path_timing=policy)
     try:
-        w.submit_path(_path_poses(arm, 20), np.full(20, 0.005))     # 0.1 s for the whole arc: far too fast
+        w.submit_path(_path_poses(arm, 20), np.full(20, 0.005), paced_hz=paced_hz)   # 0.1 s: far too fast
         assert _wait(lambda: w.idle() and reports and reports[-1].kind == "path"
                      and ("streamed" in reports[-1].message or not reports[-1].ok), 30.0)
         last = reports[-1]
@@ -228,23 +234,28 @@ def test_too_fast_path_is_retimed_or_rejected(arm, policy):
         else:
             assert last.ok and last.retime_factor > 1.5 and f"retimed {last.retime_factor:.3f}x" in last.message
             assert bridge.paths[0].retime_factor == last.retime_factor and len(commands) == 20
+        assert (PACED in last.message) == (paced_hz is not None), last.message
     finally:
         w.stop()
 
 
-def test_a_path_far_too_fast_for_the_windows_is_path_too_fast(arm):
+@pytest.mark.parametrize("paced_hz", [None, 200.0])
+def test_a_path_far_too_fast_for_the_windows_is_path_too_fast(arm, paced_hz):
     """Stamps more than path_max_retime_factor too fast: the solver's velocity windows alone block the path
-    (no joint limit does). It is PATH_TOO_FAST, saying so and what to change (it was JOINT_LIMITS)."""
+    (no joint limit does). It is PATH_TOO_FAST, saying so and what to change (it was JOINT_LIMITS): for a path
+    without stamps, path_rate_hz."""
     bridge = FakeBridge()
     w, reports, commands = _worker(arm, bridge)
     try:
-        w.submit_path(_path_poses(arm, 5), np.full(5, 1e-4))        # the whole arc in 0.5 ms
+        w.submit_path(_path_poses(arm, 5), np.full(5, 1e-4), paced_hz=paced_hz)    # the whole arc in 0.5 ms
         assert _wait(lambda: w.idle() and reports and reports[-1].kind == "path", 60.0)
         last = reports[-1]
         assert not last.ok and last.status == "PATH_TOO_FAST", (last.status, last.message)
         assert "only the velocity windows block it" in last.message and "path_max_retime_factor (10)" in last.message
         assert last.message.startswith("path stopped at point 1 of 5: too fast for the joints"), last.message
         assert "window" in last.message.split("binding: ")[1] and bridge.paths == [] and commands == []
+        fix = "stamp the path slower" if paced_hz is None else "lower path_rate_hz or stamp the path"
+        assert fix in last.message and (PACED in last.message) == (paced_hz is not None), last.message
     finally:
         w.stop()
 

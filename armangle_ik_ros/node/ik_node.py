@@ -323,7 +323,8 @@ class ArmAngleIkNode(Node):
         if pin.max_quat_norm_error > p.quaternion_tolerance:
             self.get_logger().warn(f"target_path has non-unit quaternions (|norm - 1| up to "
                                    f"{pin.max_quat_norm_error:.3g}); normalized")
-        self.worker.submit_path(p.mounting.flange_target(pin.Ts), pin.step_s, received_s, bridge_epoch=epoch)
+        self.worker.submit_path(p.mounting.flange_target(pin.Ts), pin.step_s, received_s, bridge_epoch=epoch,
+                                paced_hz=None if pin.uses_stamps else p.path_rate_hz)
 
     def _tf_lookup(self) -> tuple:
         """(lookup, name) for FrameResolver: TF where tf2_ros imports (a ROS machine), else (None, "TF")."""

@@ -50,6 +50,7 @@ class _Job:
     T: np.ndarray | None = None
     Ts: np.ndarray | None = None
     step_s: np.ndarray | None = None
+    paced_hz: float | None = None                     # a path without stamps: its points spaced at this rate
     # kind "joint_trajectory" (submit_joint_trajectory): timed already, no solving
     q: np.ndarray | None = None                       # its points (N, 7)
     sampled: SampledPath | None = None
@@ -140,10 +141,11 @@ class MotionWorker:
                           bridge_epoch=self.bridge_epoch() if bridge_epoch is None else bridge_epoch))
 
     def submit_path(self, Ts: np.ndarray, step_s: np.ndarray, received_s: float | None = None,
-                    bridge_epoch: tuple | None = None) -> None:
-        """A path target (latest wins); received_s, bridge_epoch as for submit_pose."""
+                    bridge_epoch: tuple | None = None, paced_hz: float | None = None) -> None:
+        """A path target (latest wins); received_s, bridge_epoch as for submit_pose. paced_hz: the rate its
+        step_s came from where its poses had no stamps (path_rate_hz), for the reports; None: its stamps."""
         self._submit(_Job("path", self.clock() if received_s is None else received_s,
-                          Ts=np.asarray(Ts, float), step_s=np.asarray(step_s, float),
+                          Ts=np.asarray(Ts, float), step_s=np.asarray(step_s, float), paced_hz=paced_hz,
                           bridge_epoch=self.bridge_epoch() if bridge_epoch is None else bridge_epoch))
 
     def submit_joint_trajectory(self, q_rad: np.ndarray, sampled: SampledPath, on_done: Callable[[Report], None],
@@ -331,9 +333,9 @@ class MotionWorker:
                 rep.message = (f"path stopped at point {idx} of {n}: too fast for the joints: only the velocity "
                                f"windows block it: between points {idx - 1} and {idx} a joint would move faster "
                                f"than path_max_retime_factor ({self.path_max_retime_factor:g}) times v_max over "
-                               "their stamps: stamp the path slower, or, where the joints jump there (the poses "
-                               "close, the joints far apart: a singularity, a domain split), add poses between "
-                               f"them (the path solver: {path['status']}: {path['message']})")
+                               f"their stamps{_paced(job)}: {_slower(job)}, or, where the joints jump there (the "
+                               "poses close, the joints far apart: a singularity, a domain split), add poses "
+                               f"between them (the path solver: {path['status']}: {path['message']})")
             self.stats["rejected"] += 1
             self.on_report(rep)
             return
@@ -348,7 +350,7 @@ class MotionWorker:
             rep.ok = False
             rep.status = (ReportStatus.JOINT_LIMITS if timed.get("leaves_limits") else
                           ReportStatus.INVALID_INPUT if timed.get("too_long") else ReportStatus.PATH_TOO_FAST)
-            rep.message = f"path of {points_text(n)} not streamed: {timed['message']}"
+            rep.message = f"path of {points_text(n)} not streamed: {timed['message']}{_paced(job)}"
             self.stats["rejected"] += 1
             self.on_report(rep)
             return
@@ -364,11 +366,11 @@ class MotionWorker:
         path_id = self._follow(rep, sampled, n, job)
         if path_id is None:
             return
-        rep.message = (f"path of {points_text(n)} solved and timed ({timed['message']}); streaming for "
+        rep.message = (f"path of {points_text(n)} solved and timed ({timed['message']}{_paced(job)}); streaming for "
                        f"{sampled.duration_s:.3f} s after the move to its first point")
         self.on_report(rep)
         if self._watch_path(rep, path_id, q, sampled.point_sample()):
-            rep.message = (f"path of {points_text(n)} streamed ({_kept(rep)}); largest joint step "
+            rep.message = (f"path of {points_text(n)} streamed ({_kept(rep)}{_paced(job)}); largest joint step "
                            f"{rep.max_joint_step_rad:.6g} rad; {rep.config_changes} configuration changes"
                            f"{rep.stream_stretch}")
             self.on_report(rep)
@@ -515,6 +517,17 @@ def _state_name(bridge: object) -> str:
 
 def _what(rep: Report) -> str:
     return rep.kind.replace("_", " ")
+
+
+def _paced(job: _Job) -> str:
+    """What a path's 'stamps' were where its poses had none (the node spaced them at path_rate_hz)."""
+    if job.paced_hz is None:
+        return ""
+    return f" (its poses have no stamps: spaced at path_rate_hz, {job.paced_hz:g} Hz)"
+
+
+def _slower(job: _Job) -> str:
+    return "stamp the path slower" if job.paced_hz is None else "lower path_rate_hz or stamp the path"
 
 
 def _kept(rep: Report) -> str:
