@@ -211,6 +211,22 @@ def test_config_validation():
         CanBridge(None, ARM, BridgeConfig(send_timeout_s=0.1))
 
 
+@pytest.mark.parametrize("change, what", [
+    ({"standstill_rad_s": math.nan}, "standstill_rad_s must be in"),     # NaN: enable() took a drifting joint
+    ({"standstill_rad_s": 0.5}, "standstill_rad_s must be in"),
+    ({"enable_feedback_max_age_s": math.nan}, "enable_feedback_max_age_s must be in"),
+    ({"supervision": SupervisionConfig(following_error_timeout_s=1e9)}, "following_error_timeout_s must be <="),
+    ({"supervision": SupervisionConfig(following_error_window_rad=100.0)}, "following_error_window_rad must be in"),
+    ({"supervision": SupervisionConfig(jump_speed_factor=math.inf)}, "jump_speed_factor must be in"),
+])
+def test_thresholds_that_would_switch_a_check_off_are_refused(change, what):
+    """A NaN threshold compares False (its check passes whatever the joints do) and a huge one checks nothing:
+    an adversarial probe enabled on a drifting joint (standstill NaN) and kept a stuck joint unreported
+    (timeout 1e9 s). Each is refused, naming its range."""
+    with pytest.raises(ValueError, match=what):
+        CanBridge(None, ARM, dataclasses.replace(BridgeConfig(), **change))
+
+
 def test_follow_refuses_what_is_not_a_sampled_path(idle_bridge):
     b = idle_bridge                               # checked before the state
     for bad in (None, np.zeros((10, 7)), {"q_rad": np.zeros((10, 7))}):
@@ -664,6 +680,58 @@ def test_fuzz_wire_also_within_acceleration(rig):
     d1, d2 = assert_wire_within(c, b, jerk_stride=8)
     assert np.all(d2 >= 0.5 * b.limits.acceleration_rad_s2 * b.period_s**2 / MDEG_RAD)  # used the limits
     assert b.stats.get("reflex_trips", 0) == 0
+
+
+@pytest.mark.parametrize("how", ["stop_motion", "disable"])
+def test_a_late_stop_of_a_move_onto_a_limit_does_not_fault(rig, how):
+    """stop_motion() or disable() in the last ~0.3 s of a move onto a joint limit: the brake carried the joint
+    past the limit, the wire clipped it there and the step reflex faulted the arm (an adversarial probe: 57 of
+    the last 66 cycles). It stops within the limit now, as any other stop."""
+    b = rig.bridge
+    b.enable()
+    target = np.zeros(7)
+    target[3] = ARM.upper_rad[3]
+    b.command(target)
+    # decelerating onto the limit, ~30 cycles before the end of the move
+    assert wait_until(lambda: (r := b.reference()) is not None and r.reference.position_rad[3] > target[3] - 0.05,
+                      timeout_s=5.0, step_s=0.001)
+    getattr(b, how)()
+    if how == "stop_motion":
+        assert b.wait_motion_done(timeout_s=5.0)
+    assert b.state is (BridgeState.ENABLED if how == "stop_motion" else BridgeState.DISABLED), b.last_fault
+    assert b.stats.get("reflex_trips", 0) == 0
+
+
+@pytest.mark.parametrize("cfg, allowed", [(BridgeConfig(a_max_rad_s2=0.5), "119 Hz"),
+                                           (BridgeConfig(rate_hz=1000.0), "387 Hz")])
+def test_an_a_max_too_low_for_the_rounding_margin_is_refused(cfg, allowed):
+    """The motion plans within a_max less one count per dt^2 of rounding (0.70 rad/s^2 at 200 Hz). Where that
+    takes more than half of a_max, the margin was silently capped at half, and rounding then tripped the wire
+    step reflex on an ordinary move (a probe: a_max 0.5 rad/s^2). Refused, naming the rate that would do."""
+    with pytest.raises(ValueError, match=f"too low for the wire's rounding at .*lower rate_hz to {allowed} or less"):
+        CanBridge(None, ARM, cfg)
+    ok = CanBridge(None, ARM, BridgeConfig(rate_hz=380.0))      # below the rate it names for the arm's a_max
+    ok.motion.release()
+
+
+def test_a_disable_whose_stop_cannot_be_planned_faults_at_once(rig, monkeypatch):
+    """If the controlled stop cannot be planned (MotionError: Ruckig refusing the state), disable() raised and
+    left the bridge 'stopping for disable', still ENABLED and streaming. It faults instead: DISABLE goes out."""
+    from armangle_ik_ros.motion import Mode, MotionError
+
+    b = rig.bridge
+    b.enable()
+    target = np.zeros(7)
+    target[0] = 0.5
+    b.command(target)
+    assert wait_until(lambda: b.motion_mode() is Mode.MOVE)
+
+    def refuse():
+        raise MotionError("Ruckig could not plan the move: test")
+    monkeypatch.setattr(b.motion, "stop", refuse)
+    b.disable()
+    assert b.state is BridgeState.FAULT and "controlled stop could not be planned" in b.last_fault, b.last_fault
+    assert wait_until(lambda: all(m is not JointMode.ENABLED for m in rig.sim.modes()), 2.0), rig.sim.modes()
 
 
 def _moving_span(c):

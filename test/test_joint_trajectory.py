@@ -524,7 +524,7 @@ def test_fault_on_the_wire_ends_the_trajectory(wire):
 def test_simulator_slowed_and_stuck_joint():
     can = pytest.importorskip("can")
     from armangle_ik_ros.can_bridge import BridgeConfig, CanBridge
-    from armangle_ik_ros.can_bridge.supervision import SupervisionConfig
+    from armangle_ik_ros.can_bridge.supervision import FOLLOWING_ERROR_WINDOW_MAX_RAD, SupervisionConfig
     from armangle_ik_ros.mrj_sim import MrjSimulator
 
     sim_bus = can.Bus(interface="virtual", channel="slow_joint_test")
@@ -532,8 +532,9 @@ def test_simulator_slowed_and_stuck_joint():
     sim = MrjSimulator(sim_bus, ARM).start()
     try:
         # The joint itself reports nothing; the bridge's following-error reflex would (it has its own tests in
-        # test_can_supervision.py), so its window is opened here to watch the simulated joints alone.
-        quiet = SupervisionConfig(following_error_window_rad=10.0)
+        # test_can_supervision.py), so its window is opened as far as it goes (30 deg; the stuck joint lags 0.2
+        # rad at most) to watch the simulated joints alone.
+        quiet = SupervisionConfig(following_error_window_rad=FOLLOWING_ERROR_WINDOW_MAX_RAD)
         with CanBridge(bus, ARM, BridgeConfig(feedback_timeout_cycles=40, watchdog_ms=500,
                                               supervision=quiet)) as bridge:
             bridge.enable(timeout_s=5.0)

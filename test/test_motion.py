@@ -63,6 +63,9 @@ def test_limits_from_arm_and_overrides():
         JointLimits.from_arm(ARM, jerk_rad_s3=1e6)
     with pytest.raises(ValueError):
         JointLimits(1.0, 0.0, 1.0)
+    assert np.allclose(LIM.reduced(0.0, 1.0).acceleration_rad_s2, LIM.acceleration_rad_s2 - 1.0)
+    with pytest.raises(ValueError, match="acceleration limit of joint 1 .* below half of it"):
+        LIM.reduced(0.0, 3.0)                   # more than half of 5.9 rad/s^2: not capped, refused
 
 
 def test_step_target_from_rest_is_synchronized_and_within_limits():
@@ -146,6 +149,100 @@ def test_controlled_stop_from_full_speed():
     assert stop_duration["s"] < 1.0                                    # stopped, not went on to the target
     assert np.all(q[-1] < ARM.upper_rad - 0.5)
 
+
+def _move_onto_limit():
+    """A generator moving joint 4 from 0 onto its upper limit; the move's cycle count."""
+    gen = generator()
+    gen.reset(np.zeros(7))
+    target = np.zeros(7)
+    target[3] = ARM.upper_rad[3]
+    return gen, target, round(gen.move_to(target) / DT)
+
+
+def assert_inside(q):
+    assert np.all(q >= ARM.lower_rad - 1e-12) and np.all(q <= ARM.upper_rad + 1e-12), \
+        np.degrees(q.max(axis=0) - ARM.upper_rad)
+
+
+def test_a_late_stop_of_a_move_onto_a_limit_stays_within_it():
+    """The joints' synchronized brake, its duration rounded up to whole cycles, brakes softer than the move
+    itself: stopped in the move's last ~0.3 s it carried joint 4 up to 0.1 deg past the limit it was moving
+    onto, and the wire (clipped at the limit) faulted the arm (57 of the last 66 cycles). The stop now finds a
+    brake within the limit, within a_max and j_max."""
+    _, target, n = _move_onto_limit()
+    for k in range(n - 80, n, 2):
+        gen, _, _ = _move_onto_limit()
+        q = run(gen, at={k: lambda g: g.stop()})
+        assert_inside(q)
+        assert_within(q)
+        assert gen.at_rest and q[-1][3] <= ARM.upper_rad[3]
+
+
+def _fast_path():
+    q = np.zeros((3, 7))
+    q[:, 4] = [0.0, -1.4, -2.8]                    # joint 5, stamped far too fast: TOPP-RA at its limits
+    return time_path(q, LIM, DT, time_s=[0.0, 0.2, 0.4], lower_rad=ARM.lower_rad, upper_rad=ARM.upper_rad)
+
+
+def test_stopping_a_path_that_accelerates_near_v_max_stays_below_v_max(caplog):
+    """A timed path is not jerk-limited: stopped where it still accelerates hard near v_max, a brake within
+    j_max first takes the acceleration away and passes v_max meanwhile (+0.18 rad/s: the wire step reflex
+    faulted the arm, 2 of 308 samples). The stop raises its jerk as far as it must instead."""
+    with caplog.at_level(logging.WARNING):
+        path = _fast_path()
+    for k in range(1, len(path.q_rad) - 1):
+        gen = generator()
+        gen.reset(np.zeros(7))
+        gen.follow(path)
+        q = run(gen, at={k: lambda g: g.stop()})
+        assert_inside(q)
+        assert_within(q, jerk=False)
+        assert gen.at_rest
+
+
+def test_a_stop_that_fits_no_brake_lets_the_motion_end_at_rest(monkeypatch):
+    """No brake within the limits (here: the escalation turned off): the move in progress goes on to its target
+    on the limit, retrying the stop each cycle; an approach ends at the path's first point and holds there, it
+    does not stream the path."""
+    import armangle_ik_ros.motion.generator as generator_module
+
+    monkeypatch.setattr(generator_module, "STOP_JERK_SCALES", ())
+    gen, target, n = _move_onto_limit()
+    stopped = {}
+    q = run(gen, at={n - 20: lambda g: stopped.setdefault("s", g.stop())})
+    assert_inside(q)
+    assert_within(q)
+    assert stopped["s"] == pytest.approx(20 * DT, abs=1.5 * DT)     # the move's remaining time: it goes on
+    assert gen.at_rest and np.allclose(q[-1], target, atol=1e-3)    # at its end, or where a retried brake fit
+    # an approach onto the limit, stopped late: holds at the path's first point
+    start = np.zeros(7)
+    start[3] = ARM.upper_rad[3]
+    path = time_path(np.vstack([start, start - 0.1]), LIM, DT, time_s=[0.0, 1.0], lower_rad=ARM.lower_rad,
+                     upper_rad=ARM.upper_rad)
+    gen = generator()
+    gen.reset(np.zeros(7))
+    gen.follow(path)
+    q = run(gen, at={n - 20: lambda g: g.stop()})
+    assert_inside(q)
+    assert gen.at_rest and np.allclose(q[-1], start, atol=1e-3)      # the path (down 0.1 rad) never streamed
+
+
+
+@pytest.mark.parametrize("field, value", [("v_rad_s", np.nan), ("a_rad_s2", np.inf), ("v_rad_s", "short")])
+def test_follow_refuses_a_path_whose_velocities_or_accelerations_are_not_finite(field, value):
+    """follow() checked a path's positions only: NaN velocities streamed, and the next stop (disable) or retarget
+    raised RuckigError from the stream's own state (disable() failed, the path kept streaming)."""
+    import dataclasses
+
+    q, t = eased_path(n=5, duration_s=1.0)
+    path = time_path(q, LIM, DT, time_s=t)
+    x = np.array(getattr(path, field))
+    x = x[:-1] if value == "short" else np.where(np.arange(len(x))[:, None] == len(x) // 2, value, x)
+    gen = generator()
+    gen.reset(q[0])
+    with pytest.raises(MotionError, match=f"path {field} must be finite"):
+        gen.follow(dataclasses.replace(path, **{field: x}))
+    assert gen.mode is Mode.HOLD
 
 # Path timing ------------------------------------------------------------------------------------------
 def eased_path(n=201, duration_s=4.0, amplitude_deg=(30, 20, -20, 10, 40, -30, 20)):

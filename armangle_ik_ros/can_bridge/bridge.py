@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from ..motion import JointLimits, Mode, MotionGenerator, Reference, SampledPath
+from ..motion import JointLimits, Mode, MotionError, MotionGenerator, Reference, SampledPath
 from .bus import BusClock, monotonic_stamp
 from .joint_map import JointMap, LimitError
 from .protocol import (
@@ -113,6 +113,11 @@ class JointStatus:
         return error_name(self.error)
 
 
+#: Upper bounds of BridgeConfig's enable checks (beyond them a check would pass whatever the joints do).
+STANDSTILL_MAX_RAD_S = 0.1
+ENABLE_FEEDBACK_MAX_AGE_MAX_S = 5.0
+
+
 @dataclass(frozen=True)
 class BridgeConfig:
     rate_hz: float = 200.0
@@ -189,12 +194,26 @@ class CanBridge:
         if not math.isfinite(rate_hz) or rate_hz <= 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
         self.period_s = 1.0 / rate_hz
+        # Thresholds of the enable checks: a NaN compares False (the check passes), a huge one checks nothing.
+        for name, top in (("standstill_rad_s", STANDSTILL_MAX_RAD_S),
+                          ("enable_feedback_max_age_s", ENABLE_FEEDBACK_MAX_AGE_MAX_S)):
+            value = float(getattr(cfg, name))
+            if not 0.0 < value <= top:
+                raise ValueError(f"{name} must be in (0, {top:g}], got {value!r}")
         #: The limits of the motion on the wire (what the reflex holds the set-points to).
         self.limits = JointLimits.from_arm(arm, cfg.v_max_rad_s, cfg.a_max_rad_s2, cfg.j_max_rad_s3)
         if np.any(self.limits.velocity_rad_s * self.period_s * MDEG_PER_RAD < 1.0):
             raise ValueError(f"v_max*dt is below one count (0.001 deg) at {rate_hz} Hz; lower the rate")
         self.reflex = WireStepReflex(self.limits.velocity_rad_s, self.limits.acceleration_rad_s2, self.period_s)
         dv, da = self.reflex.planning_margin()
+        low = self.limits.acceleration_rad_s2 < 2.0 * da
+        if low.any():                # the rounding margin would take more than half of a_max: refused, not capped
+            j = int(np.argmax(low))
+            max_rate_hz = rate_hz * math.sqrt(float(self.limits.acceleration_rad_s2.min()) / (2.0 * da))
+            raise ValueError(f"a_max of joint {j + 1} ({float(self.limits.acceleration_rad_s2[j]):.4g} rad/s^2) is too "
+                             f"low for the wire's rounding at {rate_hz:g} Hz: the motion plans within a_max less one "
+                             f"count per dt^2 ({da:.4g} rad/s^2), which needs a_max >= {2.0 * da:.4g} rad/s^2; raise "
+                             f"a_max or lower rate_hz to {math.floor(max_rate_hz):g} Hz or less")
         #: What the motion generator plans within: the limits less the wire's rounding.
         self.planning_limits = self.limits.reduced(dv, da)
         self.motion = MotionGenerator(self.planning_limits, self.period_s, self.map.lower_rad, self.map.upper_rad)
@@ -723,7 +742,11 @@ class CanBridge:
                 if stop:
                     self._stopping = True
                     self._pending_target = None
-                    self.motion.stop()
+                    try:
+                        self.motion.stop()
+                    except MotionError as exc:         # no stop could be planned: the arm is disabled at once
+                        self._enter_fault(f"controlled stop could not be planned ({exc}); disabling at once")
+                        stop = False
                     self._cond.notify_all()
             if stop:
                 self._wait_standstill(self.config.stop_timeout_s)

@@ -127,11 +127,22 @@ REFLEXES = (
 )
 
 
+#: Upper bounds of thresholds beyond which a reflex would no longer be one (a 100 rad window, a 1e9 s timeout and an
+#: infinite jump factor were accepted and switched their checks off).
+FOLLOWING_ERROR_WINDOW_MAX_RAD = math.radians(30.0)
+FOLLOWING_ERROR_TIMEOUT_MAX_S = 1.0
+JUMP_SPEED_FACTOR_MAX = 10.0
+
+
 def validate_config(cfg: SupervisionConfig) -> None:
     """Raise ValueError for a threshold that cannot work."""
     window = np.broadcast_to(np.asarray(cfg.following_error_window_rad, dtype=float), (N_JOINTS,))
-    if not np.all(np.isfinite(window) & (window > 0)):
-        raise ValueError(f"following_error_window_rad must be > 0, got {cfg.following_error_window_rad!r}")
+    if not np.all(np.isfinite(window) & (window > 0) & (window <= FOLLOWING_ERROR_WINDOW_MAX_RAD)):
+        raise ValueError(f"following_error_window_rad must be in (0, {FOLLOWING_ERROR_WINDOW_MAX_RAD:.4g}] rad (30 "
+                         f"deg), got {cfg.following_error_window_rad!r}")
+    if not cfg.following_error_timeout_s <= FOLLOWING_ERROR_TIMEOUT_MAX_S:
+        raise ValueError(f"following_error_timeout_s must be <= {FOLLOWING_ERROR_TIMEOUT_MAX_S:g} s, got "
+                         f"{cfg.following_error_timeout_s!r}")
     positive = ("following_error_timeout_s", "servo_bandwidth_hz", "servo_damping", "servo_accel_limit_rad_s2",
                 "position_margin_rad",
                 "jump_margin_rad", "velocity_mismatch_rad_s", "velocity_window_s", "standstill_agreement_rad",
@@ -146,8 +157,9 @@ def validate_config(cfg: SupervisionConfig) -> None:
         raise ValueError(f"sample_delay_max_s must be >= 0, got {cfg.sample_delay_max_s}")
     if not (math.isfinite(cfg.servo_lag_s) and cfg.servo_lag_s >= 0):
         raise ValueError(f"servo_lag_s must be >= 0, got {cfg.servo_lag_s}")
-    if not cfg.jump_speed_factor >= 1.0:
-        raise ValueError(f"jump_speed_factor must be >= 1 (the joints may reach v_max), got {cfg.jump_speed_factor}")
+    if not 1.0 <= cfg.jump_speed_factor <= JUMP_SPEED_FACTOR_MAX:
+        raise ValueError(f"jump_speed_factor must be in [1, {JUMP_SPEED_FACTOR_MAX:g}] (the joints may reach v_max; "
+                         f"more checks nothing), got {cfg.jump_speed_factor}")
     if int(cfg.standstill_samples) < 2:
         raise ValueError("standstill_samples must be >= 2 (one sample cannot confirm a standstill)")
     if cfg.loop_stall_periods is not None and int(cfg.loop_stall_periods) < 2:

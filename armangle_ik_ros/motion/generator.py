@@ -23,6 +23,9 @@ from .path_timing import SampledPath, discrete_ratios
 
 #: A path's first sample counts as "here" within this distance of the reference (rad): no approach move.
 AT_PATH_START_RAD = 1e-9
+#: A controlled stop's jerk, as multiples of j_max, tried in turn until the stop stays within the position and
+#: velocity limits (see MotionGenerator.stop).
+STOP_JERK_SCALES = (1.0, 4.0, 16.0)
 
 
 class MotionError(ValueError):
@@ -55,7 +58,7 @@ class MotionGenerator:
     """Per-cycle references for 7 joints within `limits`, inside [lower_rad, upper_rad], every dt_s."""
 
     def __init__(self, limits: JointLimits, dt_s: float, lower_rad: ArrayLike, upper_rad: ArrayLike) -> None:
-        from ruckig import DurationDiscretization, InputParameter, Ruckig, Synchronization, Trajectory
+        from ruckig import DurationDiscretization, InputParameter, Ruckig, RuckigError, Synchronization, Trajectory
 
         self.dt_s = float(dt_s)
         if not (self.dt_s > 0 and math.isfinite(self.dt_s)):
@@ -71,6 +74,7 @@ class MotionGenerator:
         self._inp.synchronization = Synchronization.Time
         self._inp.duration_discretization = DurationDiscretization.Discrete
         self._new_trajectory = lambda: Trajectory(N_JOINTS)
+        self._ruckig_error = RuckigError
         self._traj = None
         self._goal: np.ndarray | None = None
         self._t_s = 0.0
@@ -84,6 +88,7 @@ class MotionGenerator:
         self._p = np.zeros(N_JOINTS)
         self._v = np.zeros(N_JOINTS)
         self._a = np.zeros(N_JOINTS)
+        self._stop_pending = False             # stop() found no brake that fits: tried again every cycle
 
     # State -----------------------------------------------------------------------------------------------
     @property
@@ -120,6 +125,7 @@ class MotionGenerator:
             raise MotionError(f"reset position must be finite, got {q.tolist()}")
         self._p, self._v, self._a = q.copy(), np.zeros(N_JOINTS), np.zeros(N_JOINTS)
         self._traj, self._path, self._mode, self._cycle = None, None, Mode.HOLD, 0
+        self._stop_pending = False
 
     # Commands ---------------------------------------------------------------------------------------------
     def move_to(self, q_rad: ArrayLike) -> float:
@@ -151,6 +157,13 @@ class MotionGenerator:
         q = np.asarray(path.q_rad, dtype=float)
         if q.ndim != 2 or q.shape[1] != N_JOINTS or len(q) < 2 or not np.all(np.isfinite(q)):
             raise MotionError(f"path samples must be (M >= 2, {N_JOINTS}) finite, got {q.shape}")
+        # The velocities and accelerations are the state a stop or a newer target starts from (a NaN there made
+        # Ruckig raise at disable(), with the path still streaming).
+        for name in ("v_rad_s", "a_rad_s2"):
+            x = np.asarray(getattr(path, name), dtype=float)
+            if x.shape != q.shape or not np.all(np.isfinite(x)):
+                raise MotionError(f"path {name} must be finite, of the samples' shape {q.shape}, got shape {x.shape}"
+                                  + ("" if x.shape != q.shape else " with non-finite values"))
         self._check_inside(q, "path")
         # The stream holds still before the first sample (after the approach, or holding there) and after the
         # last: a path that starts or ends moving steps onto / off it far beyond a_max, and the wire step reflex
@@ -171,18 +184,25 @@ class MotionGenerator:
         return self._path_id
 
     def stop(self) -> float:
-        """Controlled stop from the current state: velocity and acceleration to zero within a_max and j_max,
-        wherever that ends. Returns its duration (s); 0 when already at rest."""
+        """Controlled stop from the current state: velocity and acceleration to zero within a_max, wherever
+        that ends, never past a position limit or v_max. Returns its duration (s); 0 when already at rest.
+
+        First the joints brake together within j_max (time-synchronized, a whole number of cycles). Where that
+        would carry a joint past a limit or v_max -- a move ending on a limit, braked late with the duration
+        rounded up to whole cycles; a timed path (not jerk-limited) accelerating hard near v_max, where a
+        jerk-limited brake first has to take the acceleration away -- each joint brakes on its own as fast as it
+        can, with j_max, then STOP_JERK_SCALES times it. If none fits, the motion in progress goes on (a move
+        or an approach ends at rest within the limits; a path's samples stay within them) and the stop is tried
+        again every cycle until one fits; the duration returned is then the motion's own remaining time."""
         if self._mode is Mode.HOLD:
             return 0.0
-        from ruckig import ControlInterface
-
-        inp = self._inp
-        inp.control_interface = ControlInterface.Velocity
-        try:
-            traj = self._calculate()
-        finally:
-            inp.control_interface = ControlInterface.Position
+        self._require_planner()
+        traj = self._brake()
+        if traj is None:
+            self._stop_pending = True
+            if self._mode is Mode.PATH:
+                return (len(self._path.q_rad) - 1 - self._path_k) * self.dt_s
+            return max(float(self._traj.duration) - self._t_s, 0.0)
         self._start(traj, Mode.STOP, None)
         self._path = None
         return float(traj.duration)
@@ -191,6 +211,11 @@ class MotionGenerator:
     def step(self) -> Reference:
         """Advance one cycle and return its reference."""
         self._cycle += 1
+        if self._stop_pending and self._mode is not Mode.HOLD and self._otg is not None:
+            traj = self._brake()
+            if traj is not None:
+                self._start(traj, Mode.STOP, None)
+                self._path = None
         if self._mode in (Mode.MOVE, Mode.APPROACH, Mode.STOP):
             self._t_s += self.dt_s
             done = self._t_s >= self._traj.duration - 1e-9
@@ -202,8 +227,11 @@ class MotionGenerator:
                 self._traj = None
                 if self._goal is not None:
                     self._p = self._goal.copy()
-                self._mode = Mode.PATH if self._mode is Mode.APPROACH else Mode.HOLD
+                # an approach ends in its path, unless a stop waits for a brake that fits: it stays there then
+                self._mode = Mode.PATH if self._mode is Mode.APPROACH and not self._stop_pending else Mode.HOLD
                 self._path_k = 0
+                if self._mode is Mode.HOLD:
+                    self._path = None
         elif self._mode is Mode.PATH:
             path = self._path
             self._path_k += 1
@@ -217,6 +245,8 @@ class MotionGenerator:
                 self._mode = Mode.HOLD
                 self._path = None
                 self.last_finished_path_id = self._path_id   # streamed to its last sample (not stopped)
+        if self._mode is Mode.HOLD:
+            self._stop_pending = False
         return self.reference()
 
     # Internals --------------------------------------------------------------------------------------------
@@ -236,10 +266,56 @@ class MotionGenerator:
         inp.current_velocity = self._v.tolist()
         inp.current_acceleration = self._a.tolist()
         traj = self._new_trajectory()
-        result = self._otg.calculate(inp, traj)
+        try:
+            result = self._otg.calculate(inp, traj)
+        except self._ruckig_error as exc:         # an input Ruckig refuses (e.g. a NaN state)
+            raise MotionError(f"Ruckig could not plan the move: {exc}") from exc
         if int(result) < 0:
             raise MotionError(f"Ruckig could not plan the move: {result}")
         return traj
+
+    def _brake(self):
+        """The first stop from the current state that stays within the position limits and v_max (see stop()),
+        or None."""
+        from ruckig import ControlInterface, DurationDiscretization, Synchronization
+
+        inp = self._inp
+        inp.control_interface = ControlInterface.Velocity
+        inp.target_velocity = [0.0] * N_JOINTS
+        inp.target_acceleration = [0.0] * N_JOINTS
+        try:
+            traj = self._calculate()
+            if self._stop_fits(traj):
+                return traj
+            inp.synchronization = Synchronization.No
+            inp.duration_discretization = DurationDiscretization.Continuous
+            for scale in STOP_JERK_SCALES:
+                inp.max_jerk = (self.limits.jerk_rad_s3 * scale).tolist()
+                traj = self._calculate()
+                if self._stop_fits(traj):
+                    return traj
+            return None
+        finally:
+            inp.control_interface = ControlInterface.Position
+            inp.synchronization = Synchronization.Time
+            inp.duration_discretization = DurationDiscretization.Discrete
+            inp.max_jerk = self.limits.jerk_rad_s3.tolist()
+
+    def _stop_fits(self, traj) -> bool:
+        """traj, sampled as step() streams it, stays within the position limits, and its steps (the one from the
+        current reference too) within v_max."""
+        lo = np.array([e.min for e in traj.position_extrema])
+        hi = np.array([e.max for e in traj.position_extrema])
+        if np.any(lo < self.lower_rad - 1e-12) or np.any(hi > self.upper_rad + 1e-12):
+            return False
+        duration = float(traj.duration)
+        n = max(int(math.ceil(duration / self.dt_s - 1e-9)), 1)
+        q = np.empty((n + 1, N_JOINTS))
+        q[0] = self._p
+        for i in range(n):
+            q[i + 1] = traj.at_time(min((i + 1) * self.dt_s, duration))[0]
+        v_max = self.limits.velocity_rad_s * self.dt_s * (1.0 + 1e-9)
+        return bool(np.all(np.abs(np.diff(q, axis=0)) <= v_max))
 
     def _plan(self, q_target: np.ndarray):
         inp = self._inp
@@ -261,6 +337,7 @@ class MotionGenerator:
 
     def _start(self, traj, mode: Mode, goal: np.ndarray | None) -> None:
         self._traj, self._t_s, self._mode = traj, 0.0, mode
+        self._stop_pending = False
         self._goal = None if goal is None else np.array(goal, dtype=float)
         if traj.duration <= 0.0:                       # already there, at rest
             self._traj, self._mode = None, Mode.HOLD if mode is not Mode.APPROACH else Mode.PATH

@@ -71,7 +71,15 @@ class JointLimits:
         return cls(*out)
 
     def reduced(self, velocity_rad_s: ArrayLike = 0.0, acceleration_rad_s2: ArrayLike = 0.0) -> JointLimits:
-        """These limits less a margin (e.g. the wire's rounding), never below half of them."""
-        v = np.maximum(self.velocity_rad_s - velocity_rad_s, 0.5 * self.velocity_rad_s)
-        a = np.maximum(self.acceleration_rad_s2 - acceleration_rad_s2, 0.5 * self.acceleration_rad_s2)
+        """These limits less a margin (e.g. the wire's rounding). Raises ValueError where that leaves less than
+        half of a limit: the margin would not be kept (it was silently capped at half, and rounding could then
+        break the limit it was taken for)."""
+        v = self.velocity_rad_s - velocity_rad_s
+        a = self.acceleration_rad_s2 - acceleration_rad_s2
+        for name, left, full in (("velocity", v, self.velocity_rad_s), ("acceleration", a, self.acceleration_rad_s2)):
+            low = left < 0.5 * full
+            if low.any():
+                j = int(np.argmax(low))
+                raise ValueError(f"the {name} limit of joint {j + 1} ({float(full[j]):.4g}) less its margin "
+                                 f"({float(full[j] - left[j]):.4g}) is below half of it")
         return JointLimits(v, a, self.jerk_rad_s3)
