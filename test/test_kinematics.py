@@ -551,3 +551,22 @@ def test_a_candidate_that_fails_the_fk_check_does_not_prune_other_configurations
         assert res.objective <= best + 1e-12, (q.tolist(), res.objective, best)
         n_checked += 1
     assert n_checked >= 30
+
+
+@pytest.mark.parametrize("change, what", [
+    ({"d_se_m": True}, "d_se_m must be a length"),                          # True was 1 m
+    ({"d_bs_m": 0.36 + 0j}, "d_bs_m must be a length"),
+    ({"lower_rad": np.full(7, -1.0 + 0.5j)}, "lower_rad must be real numbers"),   # imaginary part dropped
+    ({"upper_rad": np.ones(7, dtype=bool)}, "upper_rad must be real numbers"),
+    ({"joint_names": "abcdefg"}, "joint_names must be 7 names, got the string"),  # seven one-letter names
+])
+def test_arm_model_refuses_what_is_not_a_real_value(change, what):
+    """A bool length, complex or bool limits and a string of joint names were converted silently."""
+    import dataclasses
+
+    base = arm_of("iiwa14")
+    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
+    with pytest.raises(ValueError, match=what):
+        ArmModel(**{**fields, **change})
+    with pytest.raises(ValueError, match="real numbers"):
+        base.with_limits(np.full(7, -1.0 + 0.1j), base.upper_rad)

@@ -16,7 +16,10 @@ DEFAULT_JERK_TIME_S = 0.05
 
 
 def _vec7(values, what: str) -> np.ndarray:
-    arr = np.asarray(values, dtype=float).reshape(-1)
+    raw = np.asarray(values)
+    if raw.dtype.kind not in "iuf":      # complex (its imaginary part dropped with a warning), bool, strings
+        raise ValueError(f"{what} must be real numbers, got {raw.dtype} values")
+    arr = raw.astype(float).reshape(-1)
     if arr.shape != (N_JOINTS,):
         raise ValueError(f"{what} must have {N_JOINTS} entries, got {arr.size}")
     if not np.all(np.isfinite(arr)):
@@ -49,7 +52,10 @@ class ArmModel:
 
     def __post_init__(self):
         for key in ("d_bs_m", "d_se_m", "d_ew_m", "d_wt_m"):
-            value = float(getattr(self, key))
+            raw = getattr(self, key)
+            if isinstance(raw, (bool, np.bool_, complex, np.complexfloating, str)):
+                raise ValueError(f"{key} must be a length in m, got {raw!r}")
+            value = float(raw)
             if not np.isfinite(value) or value < 0.0:
                 raise ValueError(f"{key} must be a finite length >= 0 m, got {value}")
             object.__setattr__(self, key, value)
@@ -67,6 +73,8 @@ class ArmModel:
         upper.setflags(write=False)
         object.__setattr__(self, "lower_rad", np.clip(lower, -np.pi, np.pi))
         object.__setattr__(self, "upper_rad", np.clip(upper, -np.pi, np.pi))
+        if isinstance(self.joint_names, str):      # "abcdefg" would become seven one-letter names
+            raise ValueError(f"joint_names must be {N_JOINTS} names, got the string {self.joint_names!r}")
         names = tuple(str(n) for n in self.joint_names)
         if len(names) != N_JOINTS or len(set(names)) != N_JOINTS:
             raise ValueError(f"joint_names must be {N_JOINTS} distinct names, got {names}")
