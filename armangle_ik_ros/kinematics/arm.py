@@ -64,7 +64,7 @@ class ArmModel:
         lower = _vec7(self.lower_rad, "lower_rad")
         upper = _vec7(self.upper_rad, "upper_rad")
         if np.any(lower > upper):
-            bad = [i + 1 for i in np.nonzero(lower > upper)[0]]
+            bad = [int(i) + 1 for i in np.nonzero(lower > upper)[0]]
             raise ValueError(f"lower limit above upper limit for joint(s) {bad}")
         tol = 1e-12
         if np.any(lower < -np.pi - tol) or np.any(upper > np.pi + tol):

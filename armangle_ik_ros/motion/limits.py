@@ -66,7 +66,7 @@ class JointLimits:
             above = value > limit * (1 + 1e-12)
             if above.any():
                 raise ValueError(f"{name} exceeds the arm's {name} for joint(s) "
-                                 f"{[j + 1 for j in np.nonzero(above)[0]]}: {value.tolist()} > {limit.tolist()}")
+                                 f"{[int(j) + 1 for j in np.nonzero(above)[0]]}: {value.tolist()} > {limit.tolist()}")
             out.append(value)
         return cls(*out)
 
