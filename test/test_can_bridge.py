@@ -734,6 +734,69 @@ def test_a_disable_whose_stop_cannot_be_planned_faults_at_once(rig, monkeypatch)
     assert wait_until(lambda: all(m is not JointMode.ENABLED for m in rig.sim.modes()), 2.0), rig.sim.modes()
 
 
+def _reflex_trips(q, limits, dt_s):
+    """The wire step reflex over references q (K, 7), rounded to counts as the stream sends them."""
+    from armangle_ik_ros.can_bridge.protocol import MDEG_PER_RAD
+    from armangle_ik_ros.can_bridge.reflex import WireStepReflex
+
+    counts = np.rint(np.asarray(q) * MDEG_PER_RAD).astype(np.int64)
+    reflex = WireStepReflex(limits.velocity_rad_s, limits.acceleration_rad_s2, dt_s)
+    reflex.reset(counts[0])
+    trips = []
+    for k in range(1, len(counts)):
+        why = reflex.check(counts[k])
+        if why:
+            trips.append((k, why))
+        reflex.accept(counts[k])
+    return trips
+
+
+@pytest.mark.parametrize("what", ["stop", "retarget"])
+def test_a_stop_or_retarget_from_a_path_sample_keeps_the_wire_step_limit(what):
+    """A timed path's stored acceleration at a sample can exceed a_max (1.38x here) while its second
+    differences stay within it; a jerk-limited brake or move starting from that acceleration made the first
+    step's change break the wire step reflex (a review: 5 of 160 stops at such samples at 100 Hz faulted the
+    arm). A stop that would is put off to the next sample; so is a retarget (retry_next_cycle, planned again by
+    the bridge's next cycle)."""
+    from armangle_ik_ros.motion import MotionError, MotionGenerator, time_path
+
+    dt = 0.01
+    bridge = CanBridge(None, ARM, BridgeConfig(rate_hz=1.0 / dt))
+    limits, planning = bridge.limits, bridge.planning_limits
+    bridge.motion.release()
+    rng = np.random.default_rng(2)
+    lo, hi = ARM.lower_rad, ARM.upper_rad
+    for _ in range(6):
+        n = rng.integers(3, 7)
+        pts = rng.uniform(lo * 0.9, hi * 0.9, size=(n, 7))
+        path = time_path(pts, planning, dt, time_s=np.cumsum(np.r_[0, rng.uniform(0.05, 0.3, n - 1)]), lower_rad=lo,
+                         upper_rad=hi)
+        peak = np.max(np.abs(path.a_rad_s2) / planning.acceleration_rad_s2, axis=1)
+        for k in np.argsort(-peak)[:4]:
+            if not 1 <= k < len(path.q_rad) - 1:
+                continue
+            gen = MotionGenerator(planning, dt, lo, hi)
+            gen.reset(pts[0])
+            gen.follow(path)
+            q = [gen.reference().position_rad]
+            pending = False
+            for cycle in range(1, 20000):
+                if cycle == k + 1 or pending:
+                    pending = False
+                    if what == "stop":
+                        gen.stop()
+                    else:
+                        try:
+                            gen.move_to(path.q_rad[min(k + 30, len(path.q_rad) - 1)])
+                        except MotionError as exc:
+                            assert exc.retry_next_cycle, exc
+                            pending = True
+                q.append(gen.step().position_rad)
+                if gen.at_rest and cycle > k + 1 and not pending:
+                    break
+            assert _reflex_trips(q, limits, dt) == [], (k, peak[k])
+
+
 def _moving_span(c):
     moving = np.any(np.diff(c, axis=0) != 0, axis=1)
     idx = np.nonzero(moving)[0]

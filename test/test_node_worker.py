@@ -213,7 +213,7 @@ def test_a_path_that_streamed_slower_than_timed_says_so(arm, slowdown):
         w.stop()
 
 
-PACED = " (its poses have no stamps: spaced at path_rate_hz, 200 Hz)"
+PACED = "its poses have no stamps: spaced at path_rate_hz, 200 Hz"
 
 
 @pytest.mark.parametrize("paced_hz", [None, 200.0])

@@ -208,7 +208,7 @@ class CanBridge:
         dv, da = self.reflex.planning_margin()
         low = self.limits.acceleration_rad_s2 < 2.0 * da
         if low.any():                # the rounding margin would take more than half of a_max: refused, not capped
-            j = int(np.argmax(low))
+            j = int(np.argmin(self.limits.acceleration_rad_s2))      # the joint that sets the rate allowed
             max_rate_hz = rate_hz * math.sqrt(float(self.limits.acceleration_rad_s2.min()) / (2.0 * da))
             raise ValueError(f"a_max of joint {j + 1} ({float(self.limits.acceleration_rad_s2[j]):.4g} rad/s^2) is too "
                              f"low for the wire's rounding at {rate_hz:g} Hz: the motion plans within a_max less one "
@@ -525,7 +525,8 @@ class CanBridge:
             return path_id
 
     def stop_motion(self) -> float:
-        """Controlled stop (within a_max and j_max) of whatever moves; stays ENABLED, holding where it stops.
+        """Controlled stop (within a_max, never past a joint limit or v_max; see MotionGenerator.stop) of whatever
+        moves; stays ENABLED, holding where it stops.
         Returns the stop's duration (s). For a cancelled path or target."""
         with self._lock:
             self._require_streaming("stop")
@@ -1303,7 +1304,10 @@ class CanBridge:
         q, self._pending_target = self._pending_target, None
         try:
             self.motion.move_to(q)
-        except ValueError as exc:                      # MotionError: braking would leave the limits
+        except MotionError as exc:                     # braking would leave the limits, ...
+            if exc.retry_next_cycle:                   # ... or not from this path sample: planned again next cycle
+                self._pending_target = q
+                return
             self._stats["targets_refused"] += 1
             self._last_refusal = str(exc)
             self._log.warning("CAN bridge: target refused: %s", exc)

@@ -30,7 +30,12 @@ STOP_JERK_SCALES = (1.0, 4.0, 16.0)
 
 class MotionError(ValueError):
     """A target or path the generator refuses (outside the limits, not finite, wrong period, not at rest at its
-    ends, the generator released, ...). Nothing changed."""
+    ends, the generator released, ...). Nothing changed. retry_next_cycle: refused only from the current state
+    (see move_to); the same target may fit a cycle later."""
+
+    def __init__(self, message: str, retry_next_cycle: bool = False) -> None:
+        super().__init__(message)
+        self.retry_next_cycle = retry_next_cycle
 
 
 class Mode(enum.Enum):
@@ -38,7 +43,7 @@ class Mode(enum.Enum):
     MOVE = "MOVE"          # point-to-point move to a target at rest
     APPROACH = "APPROACH"  # move to the first point of a path, which then streams
     PATH = "PATH"          # streaming a timed path
-    STOP = "STOP"          # controlled stop: velocity and acceleration to zero within a_max and j_max
+    STOP = "STOP"          # controlled stop: velocity and acceleration to zero within a_max (see stop())
 
 
 @dataclass(frozen=True)
@@ -86,6 +91,7 @@ class MotionGenerator:
         self._cycle = 0
         self._mode = Mode.HOLD
         self._p = np.zeros(N_JOINTS)
+        self._p_last = self._p                 # the reference of the cycle before (a move's first step changes it)
         self._v = np.zeros(N_JOINTS)
         self._a = np.zeros(N_JOINTS)
         self._stop_pending = False             # stop() found no brake that fits: tried again every cycle
@@ -124,6 +130,7 @@ class MotionGenerator:
         if not np.all(np.isfinite(q)):
             raise MotionError(f"reset position must be finite, got {q.tolist()}")
         self._p, self._v, self._a = q.copy(), np.zeros(N_JOINTS), np.zeros(N_JOINTS)
+        self._p_last = self._p
         self._traj, self._path, self._mode, self._cycle = None, None, Mode.HOLD, 0
         self._stop_pending = False
 
@@ -131,7 +138,10 @@ class MotionGenerator:
     def move_to(self, q_rad: ArrayLike) -> float:
         """Move to q_rad and stop there, from the current state (latest target wins). Returns the duration (s).
         Raises MotionError (not 7 finite angles, outside the limits, the move would swing outside them, or
-        released); nothing changes then."""
+        released); nothing changes then. From a timed path's sample (not jerk-limited: its acceleration there
+        can exceed a_max, and a jerk-limited move first has to take it away), a move whose first step would
+        break a_max from the last one, or whose velocity would pass v_max, is refused with retry_next_cycle
+        (the path goes on; the same target fits a sample or two later)."""
         self._require_planner()
         q = np.asarray(q_rad, dtype=float)
         if q.shape != (N_JOINTS,):
@@ -216,6 +226,7 @@ class MotionGenerator:
             if traj is not None:
                 self._start(traj, Mode.STOP, None)
                 self._path = None
+        self._p_last = self._p
         if self._mode in (Mode.MOVE, Mode.APPROACH, Mode.STOP):
             self._t_s += self.dt_s
             done = self._t_s >= self._traj.duration - 1e-9
@@ -302,20 +313,35 @@ class MotionGenerator:
             inp.max_jerk = self.limits.jerk_rad_s3.tolist()
 
     def _stop_fits(self, traj) -> bool:
-        """traj, sampled as step() streams it, stays within the position limits, and its steps (the one from the
-        current reference too) within v_max."""
+        """traj, sampled as step() streams it, stays within the position limits, and _steps_fit."""
         lo = np.array([e.min for e in traj.position_extrema])
         hi = np.array([e.max for e in traj.position_extrema])
         if np.any(lo < self.lower_rad - 1e-12) or np.any(hi > self.upper_rad + 1e-12):
             return False
+        return self._steps_fit(traj)
+
+    def _steps_fit(self, traj) -> bool:
+        """traj's steps as step() streams it within v_max, and its first step's change from the last step within
+        a_max (the junction with what came before: from a timed path's sample, whose acceleration a jerk-limited
+        trajectory cannot drop at once, it can break the wire step reflex). Sampled until every joint
+        decelerates (v a <= 0: from there each |v| only falls, and so do the steps)."""
         duration = float(traj.duration)
         n = max(int(math.ceil(duration / self.dt_s - 1e-9)), 1)
-        q = np.empty((n + 1, N_JOINTS))
-        q[0] = self._p
-        for i in range(n):
-            q[i + 1] = traj.at_time(min((i + 1) * self.dt_s, duration))[0]
-        v_max = self.limits.velocity_rad_s * self.dt_s * (1.0 + 1e-9)
-        return bool(np.all(np.abs(np.diff(q, axis=0)) <= v_max))
+        v_step = self.limits.velocity_rad_s * self.dt_s * (1.0 + 1e-9)
+        prev = self._p
+        for i in range(1, n + 1):
+            p, v, a = (np.asarray(x) for x in traj.at_time(min(i * self.dt_s, duration)))
+            step = p - prev
+            if np.any(np.abs(step) > v_step):
+                return False
+            if i == 1:
+                change = step - (self._p - self._p_last)
+                if np.any(np.abs(change) > self.limits.acceleration_rad_s2 * self.dt_s ** 2 * (1.0 + 1e-6) + 1e-15):
+                    return False
+            if np.all(v * a <= 0.0):
+                return True
+            prev = p
+        return True
 
     def _plan(self, q_target: np.ndarray):
         inp = self._inp
@@ -333,6 +359,10 @@ class MotionGenerator:
             raise MotionError(f"the move to this target would leave the limits of joint {j} while braking "
                               f"from the current motion ({np.degrees(lo[j - 1]):.3f}..{np.degrees(hi[j - 1]):.3f} "
                               f"deg); the motion in progress goes on")
+        if self._mode is Mode.PATH and not self._steps_fit(traj):
+            raise MotionError("the move from this path sample would break v_max or a_max (the path's acceleration "
+                              "here is more than a jerk-limited move can take away in one cycle); the path goes on",
+                              retry_next_cycle=True)
         return traj
 
     def _start(self, traj, mode: Mode, goal: np.ndarray | None) -> None:

@@ -366,11 +366,11 @@ class MotionWorker:
         path_id = self._follow(rep, sampled, n, job)
         if path_id is None:
             return
-        rep.message = (f"path of {points_text(n)} solved and timed ({timed['message']}{_paced(job)}); streaming for "
-                       f"{sampled.duration_s:.3f} s after the move to its first point")
+        rep.message = (f"path of {points_text(n)} solved and timed ({timed['message']}{_paced(job, True)}); "
+                       f"streaming for {sampled.duration_s:.3f} s after the move to its first point")
         self.on_report(rep)
         if self._watch_path(rep, path_id, q, sampled.point_sample()):
-            rep.message = (f"path of {points_text(n)} streamed ({_kept(rep)}{_paced(job)}); largest joint step "
+            rep.message = (f"path of {points_text(n)} streamed ({_kept(rep)}{_paced(job, True)}); largest joint step "
                            f"{rep.max_joint_step_rad:.6g} rad; {rep.config_changes} configuration changes"
                            f"{rep.stream_stretch}")
             self.on_report(rep)
@@ -519,11 +519,13 @@ def _what(rep: Report) -> str:
     return rep.kind.replace("_", " ")
 
 
-def _paced(job: _Job) -> str:
-    """What a path's 'stamps' were where its poses had none (the node spaced them at path_rate_hz)."""
+def _paced(job: _Job, nested: bool = False) -> str:
+    """What a path's 'stamps' were where its poses had none (the node spaced them at path_rate_hz); nested: for
+    the inside of a parenthesis."""
     if job.paced_hz is None:
         return ""
-    return f" (its poses have no stamps: spaced at path_rate_hz, {job.paced_hz:g} Hz)"
+    what = f"its poses have no stamps: spaced at path_rate_hz, {job.paced_hz:g} Hz"
+    return f"; {what}" if nested else f" ({what})"
 
 
 def _slower(job: _Job) -> str:
