@@ -9,7 +9,10 @@ guarded: without it (it is not on PyPI) the topic works and the node says at sta
 Goals: every goal is accepted and checked (and timed) at once, so that a refused one gets its result code
 (INVALID_JOINTS, INVALID_GOAL, OLD_HEADER_TIMESTAMP) and an error_string, and never disturbs the goal being
 executed. A valid goal preempts the one being executed (aborted, "preempted"), as does a joint_trajectory
-message, a target_pose or target_path, disable or estop. While it runs, feedback goes out at
+message, a target_pose or target_path, disable or estop. Goals and joint_trajectory messages take the arm in the
+order they were accepted, not the order their timing finished: one whose timing ends after a later one's has
+taken the arm is not started (a goal: aborted, "preempted by a newer goal, accepted after this one ..."); a goal
+preempted before its execute callback runs never starts. While it runs, feedback goes out at
 trajectory.feedback_rate_hz: desired = the motion layer's reference of the latest stream cycle (the set-point
 it sent), actual = the measured joints, error = desired - actual; the path tolerances are checked against the
 same at that rate. Once the stream has passed the last sample, the goal tolerances (final point, standstill)
@@ -58,6 +61,7 @@ class _Goal:
     rejected: jt.TrajectoryRejected | None = None
     preempted_by: str | None = None
     execution: Execution | None = None
+    seq: int = 0                    # acceptance order (JointTrajectoryInterface._seq)
 
 
 class JointTrajectoryInterface:
@@ -76,6 +80,11 @@ class JointTrajectoryInterface:
         self._lock = threading.Lock()
         self._active: _Goal | None = None
         self._goals: dict[bytes, _Goal] = {}
+        # Acceptance order of goals and joint_trajectory messages, counted when their callback begins (before the
+        # timing, which takes longer for a longer trajectory): the latest accepted wins, whichever finished its
+        # timing last. _newest: the number of the latest that took the arm.
+        self._seq = 0
+        self._newest = 0
         self._closing = False
         self.group = ReentrantCallbackGroup()     # execute callbacks block for a trajectory's duration
         node.create_subscription(JointTrajectory, "joint_trajectory", self._on_topic, 10, callback_group=self.group)
@@ -161,25 +170,47 @@ class JointTrajectoryInterface:
                                         f"stamp, {ahead_s:.3f} s from now")
         return self.executor.clock() + ahead_s if ahead_s > 0 else None
 
+    def _next_seq(self) -> int:
+        with self._lock:
+            self._seq += 1
+            return self._seq
+
+    def _take_over(self, seq: int, by: str, goal: _Goal | None = None) -> bool:
+        """Caller holds _lock. The goal or message accepted as number `seq` takes the arm: the active goal is
+        preempted (`by`), `goal` becomes the active one. False (nothing changes) when one accepted after it has
+        taken the arm already (its timing finished first)."""
+        if seq < self._newest:
+            return False
+        self._newest = seq
+        old, self._active = self._active, goal
+        if old is not None:
+            old.preempted_by = by
+        return True
+
     def _preempt_active(self, by: str) -> None:
         with self._lock:
             old, self._active = self._active, None
-        if old is not None:
-            old.preempted_by = by
+            if old is not None:
+                old.preempted_by = by
 
     # Topic ----------------------------------------------------------------------------------------------
     def _on_topic(self, msg: JointTrajectory) -> None:
+        seq = self._next_seq()
         try:
             plan = self._plan(msg)
         except jt.TrajectoryRejected as exc:
             self.on_report(Report("input", False, ReportStatus.INVALID_INPUT, f"joint_trajectory rejected: {exc}"))
             return
-        self._preempt_active("a joint_trajectory message")
-        self.executor.start(plan, self._start_at_s(plan))
+        with self._lock:   # the takeover and the start together: the worker gets them in acceptance order
+            if self._take_over(seq, "a joint_trajectory message"):
+                self.executor.start(plan, self._start_at_s(plan))
+                return
+        self.on_report(Report("joint_trajectory", False, ReportStatus.CANCELLED, "joint_trajectory not started: a "
+                              "newer goal or joint_trajectory message was accepted while it was being timed"))
 
     # Action ---------------------------------------------------------------------------------------------
     def _accepted(self, handle) -> None:
-        goal = _Goal(handle)
+        goal = _Goal(handle, seq=self._next_seq())
         request = handle.request
         try:
             if len(request.multi_dof_trajectory.joint_names) or len(request.multi_dof_trajectory.points):
@@ -195,10 +226,8 @@ class JointTrajectoryInterface:
             goal.rejected = exc
         with self._lock:
             self._goals[bytes(handle.goal_id.uuid)] = goal
-        if goal.rejected is None:
-            self._preempt_active("a newer goal")
-            with self._lock:
-                self._active = goal
+            if goal.rejected is None and not self._take_over(goal.seq, "a newer goal", goal):
+                goal.preempted_by = "a newer goal, accepted after this one while this one was being timed"
         handle.execute()
 
     def _result(self, code: str, text: str):
@@ -247,7 +276,10 @@ class JointTrajectoryInterface:
         if tol.acceleration_ignored:
             log.warning(f"follow_joint_trajectory: acceleration tolerances of {list(tol.acceleration_ignored)} are "
                         "not checked (the controller reports no acceleration)")
-        execution = goal.execution = self.executor.start(plan, self._start_at_s(plan))
+        with self._lock:  # against a takeover: a goal preempted before it started never starts
+            if goal.preempted_by is not None:
+                return jt.INVALID_GOAL, f"preempted by {goal.preempted_by} (not started)", "abort"
+            execution = goal.execution = self.executor.start(plan, self._start_at_s(plan))
         period_s = 1.0 / self.options.feedback_rate_hz
         dt_s = self.executor.period_s
         final_q = plan.final_q_rad
