@@ -508,6 +508,37 @@ def test_stop_on_the_wire_is_a_controlled_stop(wire):
     assert np.all(np.abs(q_stop - q0) > 0.01) and np.all(np.abs(q_end - q_stop) > 0.05)
 
 
+@pytest.mark.parametrize("held_s", [None, 0.3], ids=["at once", "held for its start"])
+def test_a_trajectory_that_preempts_a_moving_arm_never_goes_back_first(wire, held_s):
+    """A trajectory whose first point is later than t = 0, timed while the arm moves (its point at t = 0: where the
+    reference was then) and started at once or held for a start time: it starts from where the arm holds when it
+    starts (the preempted motion's controlled stop, ahead of where it was timed), not from where it was timed: no
+    joint's set-point ever turns back (the probe's arm went back 0.03 rad first, then forward)."""
+    from test_can_bridge import MDEG_RAD, assert_wire_within, wire_cycles
+
+    b = wire.bridge
+    q0 = b.measured().position_rad.copy()
+    d = np.array([0.3, -0.2, 0.4, 0.3, -0.3, 0.25, 0.45])
+    first = wire.executor.start(wire.executor.time(_read(_msg([(2.0, q0 + d)])), OPTIONS.start_tolerance_rad, NAMES))
+    assert _wait(lambda: b.reference() is not None and np.max(np.abs(b.reference().reference.velocity_rad_s)) > 0.2)
+    second = wire.executor.time(_read(_msg([(2.0, q0 + 1.5 * d)])), OPTIONS.start_tolerance_rad, NAMES)
+    assert second.points.prepended_start
+    execution = wire.executor.start(second, None if held_s is None else wire.executor.clock() + held_s)
+    assert first.done.wait(5.0) and first.report.status == "CANCELLED", first.report
+    assert execution.done.wait(15.0) and execution.report.ok, execution.report
+    assert b.wait_motion_done(timeout_s=2.0) and b.state.name == "ENABLED", b.last_fault
+    c = wire_cycles(wire.rig.drain())
+    assert_wire_within(c, b)
+    steps = np.diff(c, axis=0)                          # counts (0.001 deg) per cycle; +-1 is rounding
+    for j in range(7):
+        assert np.all(steps[:, j] >= -1) or np.all(steps[:, j] <= 1), (
+            f"wire joint {j + 1} turns back: steps from {steps[:, j].min()} to {steps[:, j].max()} counts")
+    # It ran from where the arm held: point 0 of what ran is there, ahead of where it was timed.
+    ran = execution.timed
+    assert ran is not second and np.all((ran.points.q_rad[0] - second.points.q_rad[0]) * np.sign(d) > 1e-3)
+    np.testing.assert_allclose(b.commanded(), q0 + 1.5 * d, atol=MDEG_RAD)  # the wire's resolution
+
+
 def test_fault_on_the_wire_ends_the_trajectory(wire):
     b = wire.bridge
     q_end = b.measured().position_rad + 0.3

@@ -9,8 +9,10 @@ Timing and interpolation are the motion layer's (motion.time_path, as for a targ
 the points (a joint it would swing past a limit: the shape-preserving cubic), from rest to rest, its stamps kept
 when the joints' velocity and acceleration limits allow them.
 As joint_trajectory_controller does, a first point later than t = 0 is reached from where the arm is (that
-position becomes the point at t = 0), and a first point at t = 0 must be where the arm is (within
-start_tolerance_rad). Velocities in the message are checked against the limits; the spline sets its own.
+position becomes the point at t = 0: the reference when it arrives, for its check and timing; where the arm holds
+when it starts, for its execution, trajectory_executor.MotionExecutor.start), and a first point at t = 0 must be
+where the arm is (within start_tolerance_rad). Velocities in the message are checked against the limits; the
+spline sets its own.
 """
 from __future__ import annotations
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..kinematics.arm import ArmModel
 from ..motion import SampledPath
+from ..motion.generator import AT_PATH_START_RAD
 from .joint_trajectory import StreamPace
 from .parameters import SolverOptions
 from .report import Report, ReportStatus, points_text
@@ -60,6 +61,9 @@ class _Job:
     on_done: Callable[[Report], None] | None = None   # called once, however the job ends
     # (state name, enable_count) of the bridge when the target arrived; None: not checked
     bridge_epoch: tuple[str, int | None] | None = None
+    # first_point 1 (its point at t = 0 is where the arm was when it arrived): times the points again with that
+    # one replaced by where the arm holds when the trajectory starts (q (N, 7) -> SampledPath; ValueError)
+    retime: Callable[[np.ndarray], SampledPath] | None = None
 
 
 @dataclass
@@ -151,17 +155,22 @@ class MotionWorker:
     def submit_joint_trajectory(self, q_rad: np.ndarray, sampled: SampledPath, on_done: Callable[[Report], None],
                                 on_start: Callable[[int], None] | None = None, start_at_s: float | None = None,
                                 first_point: int = 0, bridge_epoch: tuple | None = None,
-                                received_s: float | None = None) -> object:
+                                received_s: float | None = None,
+                                retime: Callable[[np.ndarray], SampledPath] | None = None) -> object:
         """Follow a timed joint trajectory: its points q_rad (N, 7) and their samples (time_path), not before
         start_at_s (self.clock). It takes the slot like any target (latest wins). on_start(path_id) is called when
         the bridge follows it, on_done(report) once when it ends (streamed to its end, cancelled, refused). Points
         before first_point (where the arm was) are not published on joint_target. bridge_epoch, received_s:
         bridge_epoch() and self.clock() when the goal arrived (before its timing, which can wait for the solver):
-        refused if the bridge was not ENABLED then or has been re-enabled since. Returns a token for stop_job()."""
+        refused if the bridge was not ENABLED then or has been re-enabled since. retime (with first_point 1: point 0
+        is where the arm was when it arrived): at the start, whatever moves comes to a controlled stop and, where the
+        arm then holds elsewhere than point 0 (it moved since, or was stopped), the points are timed again from
+        there (retime(q) with q[0] replaced), so that the trajectory never first goes back to where the arm was.
+        Returns a token for stop_job()."""
         job = _Job("joint_trajectory", self.clock() if received_s is None else received_s,
                    q=np.array(q_rad, dtype=float), sampled=sampled,
                    first_point=int(first_point), start_at_s=start_at_s, on_start=on_start, on_done=on_done,
-                   bridge_epoch=bridge_epoch)
+                   bridge_epoch=bridge_epoch, retime=retime)
         self._submit(job)
         return job
 
@@ -490,6 +499,27 @@ class MotionWorker:
             if delay > 0 and self._cancel.wait(delay) or self._cancel.is_set():
                 self._cancelled(rep, 0, n)
                 return
+            if job.retime is not None and job.first_point == 1:
+                here = self._held_reference()
+                if here is None or self._cancel.is_set():
+                    self._cancelled(rep, 0, n)
+                    return
+                if here is not False and np.max(np.abs(here - job.q[0])) > AT_PATH_START_RAD:
+                    q_all = job.q.copy()
+                    q_all[0] = here
+                    try:
+                        sampled = job.retime(q_all)
+                    except ValueError as exc:
+                        rep.ok, rep.status, rep.failed_index = False, ReportStatus.INVALID_INPUT, 0
+                        rep.message = (f"joint trajectory of {points_text(n)} not streamed: timed again from where "
+                                       f"the arm holds at its start, {exc}")
+                        self.stats["rejected"] += 1
+                        self.on_report(rep)
+                        return
+                    job.q, rep.retime_factor = q_all, sampled.retime_factor
+                    if self._cancel.is_set():
+                        self._cancelled(rep, 0, n)
+                        return
             self.on_trajectory(job.q, sampled.point_time_s)
             path_id = self._follow(rep, sampled, n, job)
             if path_id is None:
@@ -508,6 +538,29 @@ class MotionWorker:
         finally:
             if job.on_done is not None:
                 job.on_done(rep)
+
+
+    def _held_reference(self) -> np.ndarray | None | bool:
+        """Bring whatever moves to a controlled stop (a preempted trajectory's stop, a pose move) and return the
+        reference position where it holds; None if a newer target or a stop came meanwhile; False where the bridge
+        cannot say (not streaming, or one without wait_motion_done: follow() decides then)."""
+        stop, at_rest = getattr(self.bridge, "stop_motion", None), getattr(self.bridge, "wait_motion_done", None)
+        if stop is None or at_rest is None:
+            return False
+        try:
+            stop()
+        except Exception:  # noqa: BLE001 - not streaming: _follow refuses and reports it
+            return False
+        period = float(self.bridge.period_s)
+        while not at_rest(timeout_s=period):
+            if self._cancel.is_set():
+                return None
+            if _state_name(self.bridge) != "ENABLED":
+                return False
+        cycle = self.bridge.reference()
+        if cycle is None:
+            return False
+        return np.asarray(cycle.reference.position_rad, dtype=float)
 
 
 def _state_name(bridge: object) -> str:

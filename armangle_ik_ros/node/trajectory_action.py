@@ -294,11 +294,12 @@ class JointTrajectoryInterface:
             if execution.end_s is not None and measured is not None:
                 # Streamed to its end: the reference holds the final point; the goal tolerances must hold.
                 late_s = clock() - execution.end_s
-                self._publish_feedback(goal.handle, plan.duration_s + late_s, at_rest, measured)
+                ran = getattr(execution, "timed", None) or plan    # timed again from where the arm held at start
+                self._publish_feedback(goal.handle, ran.duration_s + late_s, at_rest, measured)
                 bad = jt.goal_violation(tol, names, final_q, measured[0], measured[1])
                 stretch = execution.report.stream_stretch          # set before end_s (Execution._on_done)
                 if bad is None:
-                    return "SUCCESSFUL", (f"trajectory of {plan.duration_s:.3f} s done ({plan.timing}), every "
+                    return "SUCCESSFUL", (f"trajectory of {ran.duration_s:.3f} s done ({ran.timing}), every "
                                           f"joint within its goal tolerance {late_s:.3f} s after its end"
                                           f"{stretch}"), "succeed"
                 if late_s > tol.goal_time_s:

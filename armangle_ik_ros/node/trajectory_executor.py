@@ -17,6 +17,7 @@ controlled stop.
 """
 from __future__ import annotations
 
+import dataclasses
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -62,6 +63,8 @@ class Execution:
         self.done = threading.Event()
         self.report: Report | None = None         # how it ended (ok: streamed to its last sample)
         self.end_s: float | None = None           # clock time the stream was seen past its last sample
+        #: what runs: the TimedTrajectory started, or it timed again from where the arm held at its start
+        self.timed: TimedTrajectory | None = None
         self._stop: Callable[[], None] = lambda: None
 
     def stop(self) -> None:
@@ -131,10 +134,24 @@ class MotionExecutor:
         return TimedTrajectory(points, res["path"], res["message"], epoch, received_s)
 
     def start(self, timed: TimedTrajectory, start_at_s: float | None = None) -> Execution:
+        """Follow `timed` (not before start_at_s). Its point at t = 0 where the arm was when it arrived (a first
+        point later than t = 0) becomes where the arm holds when it starts: the worker stops whatever moves and, if
+        that is elsewhere, it is timed again from there (execution.timed then says so)."""
         execution = Execution(self.clock)
+        execution.timed = timed
+
+        def retime(q_rad: np.ndarray) -> SampledPath:
+            res = self.worker.time_path(q_rad, timed.points.time_s)
+            if not res["ok"]:
+                raise ValueError(f"cannot time the trajectory: {res['message']}")
+            execution.timed = dataclasses.replace(timed, points=dataclasses.replace(timed.points, q_rad=q_rad),
+                                                  sampled=res["path"], timing=res["message"])
+            return res["path"]
+
         token = self.worker.submit_joint_trajectory(timed.points.q_rad, timed.sampled, on_done=execution._on_done,
                                                     on_start=execution._on_start, start_at_s=start_at_s,
                                                     first_point=1 if timed.points.prepended_start else 0,
-                                                    bridge_epoch=timed.bridge_epoch, received_s=timed.received_s)
+                                                    bridge_epoch=timed.bridge_epoch, received_s=timed.received_s,
+                                                    retime=retime if timed.points.prepended_start else None)
         execution._stop = lambda: self.worker.stop_job(token)
         return execution
