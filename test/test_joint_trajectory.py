@@ -423,6 +423,24 @@ def test_stop_and_newer_targets_end_a_joint_trajectory_with_a_controlled_stop():
         w.stop()
 
 
+@pytest.mark.parametrize("why", ["disable", "estop"])
+def test_a_joint_trajectory_cancelled_by_a_disable_or_estop_says_which(why):
+    """The report (and the goal's result, "execution ended early (CANCELLED): ...") names what cancelled it, not
+    the list of everything that could have, and how many of its points the stream had passed."""
+    bridge = RecordingBridge(_q(0.0))
+    w, executor, out = _worker(bridge)
+    try:
+        execution = executor.start(executor.time(_read(_msg([(2.0, _q(0.1)), (4.0, _q(0.2))])),
+                                                 OPTIONS.start_tolerance_rad, NAMES))
+        assert execution.started.wait(10.0)
+        assert _wait(lambda: out.targets)               # its first point passed
+        w.cancel(why)
+        assert execution.done.wait(5.0) and execution.report.status == "CANCELLED"
+        assert f"cancelled by {why} after 1 of its 2 points" in execution.report.message, execution.report.message
+    finally:
+        w.stop()
+
+
 def test_a_bridge_fault_ends_a_joint_trajectory_at_once():
     """The bridge's reference stays where it was when it faults (nothing steps it): the worker must not wait for
     the trajectory's end, nor report it streamed (paths: test_node_worker.py)."""

@@ -159,7 +159,7 @@ def test_path_yields_to_a_newer_pose(arm):
         w.submit_pose(_pose(arm, 2))
         assert _wait(lambda: len(bridge.targets) == 1 and w.idle())
         assert bridge.stops == 1                                   # a controlled stop, then the new move
-        assert any(r.status == "CANCELLED" and "of 5" in r.message for r in reports)
+        assert any(r.status == "CANCELLED" and "of its 5 points" in r.message for r in reports)
         assert np.linalg.norm(forward_kinematics(arm, bridge.targets[-1])[:3, 3] - _pose(arm, 2)[:3, 3]) <= 1e-9
     finally:
         w.stop()

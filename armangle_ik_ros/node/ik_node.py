@@ -462,7 +462,7 @@ class ArmAngleIkNode(Node):
         return self.bridge.enable(timeout_s=self.params.enable_timeout_s)
 
     def _disable(self):
-        self.worker.cancel()
+        self.worker.cancel("disable")
         self.bridge.disable()
         state = _state_name(self.bridge)
         if state in ("FAULT", "ESTOP"):
@@ -472,7 +472,7 @@ class ArmAngleIkNode(Node):
     def _estop(self):
         from ..can_bridge import EstopSendError
 
-        self.worker.cancel()
+        self.worker.cancel("estop")
         try:
             return self.bridge.estop()
         except EstopSendError as exc:

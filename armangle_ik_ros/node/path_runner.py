@@ -90,6 +90,7 @@ class MotionWorker:
         self._wake = threading.Condition(self._lock)
         self._pending: _Job | None = None
         self._cancel = threading.Event()     # set when a newer job arrives or on stop
+        self._cancel_why: str | None = None  # what set it, for the report (the first reason since the job began)
         self._stopping = False
         self._thread = threading.Thread(target=self._run, name="armangle_ik_motion", daemon=True)
         self._busy = False
@@ -129,7 +130,7 @@ class MotionWorker:
         with self._lock:
             self._stopping = True
             dropped, self._pending = self._pending, None
-            self._cancel.set()
+            self._cancelled_by("shutdown")
             self._wake.notify_all()
         _drop(dropped, "the node is shutting down")
         if self._thread.is_alive():
@@ -184,16 +185,22 @@ class MotionWorker:
             else:
                 done = None
                 if self._current is token:
-                    self._cancel.set()
+                    self._cancelled_by("a stop")
         _drop(done, "stopped before it started")
 
-    def cancel(self) -> None:
-        """Drop a pending target and stop a path being streamed (disable / estop)."""
+    def cancel(self, why: str = "disable or estop") -> None:
+        """Drop a pending target and stop a path being streamed (disable / estop: `why`, for the reports)."""
         with self._lock:
             dropped, self._pending = self._pending, None
             self._last_target = None
-            self._cancel.set()
-        _drop(dropped, "cancelled before it started (disable or estop)")
+            self._cancelled_by(why)
+        _drop(dropped, f"cancelled before it started ({why})")
+
+    def _cancelled_by(self, why: str) -> None:
+        """Caller holds _lock: set the cancel flag, keeping the first reason since the running job began."""
+        if not self._cancel.is_set() or self._cancel_why is None:
+            self._cancel_why = why
+        self._cancel.set()
 
     def idle(self) -> bool:
         with self._lock:
@@ -205,7 +212,7 @@ class MotionWorker:
             if dropped is not None:
                 self.stats["conflated"] += 1
             self._pending = job
-            self._cancel.set()          # a path being streamed yields to the newer target
+            self._cancelled_by("a newer target")   # a path being streamed yields to it
             self._wake.notify()
         _drop(dropped, "replaced by a newer target before it started")
 
@@ -229,6 +236,7 @@ class MotionWorker:
                     return
                 job, self._pending = self._pending, None
                 self._cancel.clear()
+                self._cancel_why = None
                 self._busy = True
                 self._current = job
             try:
@@ -473,8 +481,11 @@ class MotionWorker:
             pass
         self.stats["paths_cancelled" if rep.kind == "path" else "joint_trajectories_cancelled"] += 1
         rep.ok, rep.status = False, ReportStatus.CANCELLED
-        rep.message = (f"{_what(rep)} cancelled at point {at} of {n} (newer target, stop, disable, estop or "
-                       "shutdown); a controlled stop")
+        with self._lock:
+            why = self._cancel_why
+        by = (f"by {why}" if why is not None else "(newer target, stop, disable, estop or shutdown)")
+        rep.message = f"{_what(rep)} cancelled {by} after {at} of its {points_text(n)}; a controlled stop"
+
         self.on_report(rep)
 
     def _stream_one_point(self, rep: Report, q: np.ndarray) -> None:
