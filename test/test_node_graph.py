@@ -160,8 +160,9 @@ def test_parameters_at_run_time(system):
 
 def test_joint_states_stop_with_the_feedback_and_carry_its_stamps(system):
     """Last: stops the simulated controller. joint_states and end_pose fall silent (no message for a second,
-    well within 10 s). The node publishes the last feedback until it is FEEDBACK_MAX_AGE_S old, so the last
-    message arrives about that long after its stamp: the stamp is the feedback's, not the publish time."""
+    well within 10 s). Each feedback sample goes out once (it was republished every tick until FEEDBACK_MAX_AGE_S
+    old, under one stamp), stamped with its reception time: the last message arrives a tick or so after its stamp,
+    never before it, and not FEEDBACK_MAX_AGE_S later."""
     node, client = system
     node.simulator.stop()
 
@@ -177,7 +178,10 @@ def test_joint_states_stop_with_the_feedback_and_carry_its_stamps(system):
         last_end = client.end_poses[-1]
     arrived_ns = node.get_clock().now().nanoseconds - (time.monotonic() - arrived_mono_s) * 1e9
     stamp_ns = last.header.stamp.sec * 10**9 + last.header.stamp.nanosec
-    assert arrived_ns - stamp_ns >= 0.9 * FEEDBACK_MAX_AGE_S * 1e9, (arrived_ns - stamp_ns) * 1e-9
+    assert 0 <= arrived_ns - stamp_ns < 0.5 * FEEDBACK_MAX_AGE_S * 1e9, (arrived_ns - stamp_ns) * 1e-9
+    with client.lock:
+        stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in client.joint_states]
+    assert stamps.count(stamp_ns) == 1
     assert last_end.header.stamp == last.header.stamp
 
 

@@ -86,6 +86,13 @@ def test_pose_converges_with_names_and_rate(system):
     with client.lock:
         recent = [t for t, _ in client.joint_states if now - t <= 1.5]
     assert len(recent) >= 0.9 * 50 * 1.5, f"only {len(recent)} joint_states in 1.5 s"
+    # Stamps strictly increase and no feedback sample goes out twice (a probe under load: 25 of 628 stamp steps
+    # <= 0 and 18 of 303 messages repeats; robot_state_publisher's TF warns TF_REPEATED_DATA on each).
+    with client.lock:
+        msgs = [m for _, m in client.joint_states]
+    stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in msgs]
+    steps = np.diff(stamps)
+    assert len(steps) > 50 and np.all(steps > 0), f"{int(np.sum(steps <= 0))} stamp steps <= 0, min {steps.min()} ns"
 
 
 def test_non_unit_quaternion_is_normalized_and_used(system):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import collections
 import gc
 import logging
+import math
 import os
 import signal
 import sys
@@ -23,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
@@ -232,6 +234,8 @@ class ArmAngleIkNode(Node):
 
         self._last_setpoints_sent = -1
         self._end_pose_cache: tuple | None = None     # (params, q, Pose) of the last end_pose computed
+        self._js_newest_s = math.nan                    # reception time of the feedback last on joint_states ...
+        self._js_stamp_ns = 0                           # ... and the stamp it went out with
         self.frames = FrameResolver(p.base_frame_id, p.frames, *self._tf_lookup())
 
         self.pub_joint_states = self.create_publisher(JointState, "joint_states", 10)
@@ -396,7 +400,10 @@ class ArmAngleIkNode(Node):
 
     def _publish_joint_states(self) -> None:
         """joint_states and end_pose from controller feedback: nothing until every joint has reported, nothing
-        once the feedback is older than FEEDBACK_MAX_AGE_S; stamped with the newest feedback's reception time."""
+        once the feedback is older than FEEDBACK_MAX_AGE_S, each feedback sample once (a tick with no newer
+        feedback publishes nothing: a repeated stamp makes robot_state_publisher's TF warn TF_REPEATED_DATA);
+        stamped with the newest feedback's reception time, strictly increasing (mapping the monotonic reception
+        time onto this node's clock on every tick jitters by microseconds: stamps went back up to 20 us)."""
         m = self.bridge.measured()
         if not (np.all(np.isfinite(m.position_rad)) and np.all(np.isfinite(m.stamp_s))):
             return
@@ -404,7 +411,12 @@ class ArmAngleIkNode(Node):
         if now_mono - float(np.min(m.stamp_s)) > FEEDBACK_MAX_AGE_S:
             return
         newest_s = float(np.max(m.stamp_s))       # time.monotonic() at reception -> this node's clock
-        stamp = (now - RclpyDuration(nanoseconds=int(round((now_mono - newest_s) * 1e9)))).to_msg()
+        if newest_s == self._js_newest_s:
+            return                                # published already
+        stamp_ns = (now - RclpyDuration(nanoseconds=int(round((now_mono - newest_s) * 1e9)))).nanoseconds
+        stamp_ns = max(stamp_ns, self._js_stamp_ns + 1)
+        self._js_newest_s, self._js_stamp_ns = newest_s, stamp_ns
+        stamp = TimeMsg(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
         p = self.params
         velocity = m.velocity_rad_s if np.all(np.isfinite(m.velocity_rad_s)) else None
         self.pub_joint_states.publish(conv.fill_joint_state(JointState(), p.joint_names, stamp, m.position_rad,
