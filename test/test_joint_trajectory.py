@@ -557,6 +557,35 @@ def test_a_trajectory_that_preempts_a_moving_arm_never_goes_back_first(wire, hel
     np.testing.assert_allclose(b.commanded(), q0 + 1.5 * d, atol=MDEG_RAD)  # the wire's resolution
 
 
+def test_a_trajectory_starting_at_t0_on_a_moving_arm_is_refused_not_driven_back(wire):
+    """A first point given at t = 0, where the arm was measured when the trajectory arrived, started while the arm
+    moves on (a preempted motion): the approach to that point from the moving state drove every joint back at
+    speed (a review: 7-21 counts per cycle), and a held one came back 0.45 rad. Now the worker stops whatever
+    moves first; the arm then holds beyond the start tolerance of that point, so the trajectory is refused, and
+    no joint ever turned back."""
+    from test_can_bridge import assert_wire_within, wire_cycles
+
+    b = wire.bridge
+    q0 = b.measured().position_rad.copy()
+    d = np.array([0.3, -0.2, 0.4, 0.3, -0.3, 0.25, 0.45])
+    first = wire.executor.start(wire.executor.time(_read(_msg([(2.0, q0 + d)])), OPTIONS.start_tolerance_rad, NAMES))
+    assert _wait(lambda: b.reference() is not None and np.max(np.abs(b.reference().reference.velocity_rad_s)) > 0.2)
+    here = b.measured().position_rad.copy()
+    second = wire.executor.time(_read(_msg([(0.0, here), (2.0, q0 + 1.5 * d)])), OPTIONS.start_tolerance_rad, NAMES)
+    assert not second.points.prepended_start
+    execution = wire.executor.start(second)
+    assert first.done.wait(5.0) and first.report.status == "CANCELLED", first.report
+    assert execution.done.wait(15.0) and not execution.report.ok, execution.report
+    assert execution.report.status == "INVALID_INPUT" and "beyond the start tolerance" in execution.report.message
+    assert b.wait_motion_done(timeout_s=2.0) and b.state.name == "ENABLED", b.last_fault
+    c = wire_cycles(wire.rig.drain())
+    assert_wire_within(c, b)
+    steps = np.diff(c, axis=0)
+    for j in range(7):
+        assert np.all(steps[:, j] >= -1) or np.all(steps[:, j] <= 1), (
+            f"wire joint {j + 1} turns back: steps from {steps[:, j].min()} to {steps[:, j].max()} counts")
+
+
 def test_fault_on_the_wire_ends_the_trajectory(wire):
     b = wire.bridge
     q_end = b.measured().position_rad + 0.3

@@ -108,6 +108,7 @@ def _interface(plan):
     ti._lock = threading.Lock()
     ti._active, ti._goals, ti._closing = None, {}, False
     ti._seq = ti._newest = 0
+    ti._newest_by = ""
     ti.action_type = ACTION
     ti._plan = plan
     ti._start_at_s = lambda p: None
@@ -185,3 +186,45 @@ def test_a_message_accepted_before_a_goal_that_finished_timing_first_is_not_star
     assert hy.outcome == "succeed"
     assert [r.status for r in ti.reports] == ["CANCELLED"]
 
+
+
+def test_a_target_pose_accepted_during_a_goals_timing_wins():
+    """A target_pose (or target_path) claims the arm in the same order: a goal accepted before it and still being
+    timed is not started (it overrode the pose when its timing ended), and its result names what took the arm."""
+    plan, inside, release = _gated_plan("X")
+    ti = _interface(plan)
+    hx = _Handle("X")
+    submitted = []
+    t = threading.Thread(target=ti._accepted, args=(hx,))
+    t.start()
+    assert inside.wait(10.0)
+    ti.claim("a target_pose", lambda: submitted.append("pose"))
+    release.set()
+    t.join(10.0)
+    result = ti._execute(hx)
+    assert submitted == ["pose"] and ti.executor.started == []
+    assert hx.outcome == "abort"
+    assert "preempted by a target_pose, accepted after this one" in result.error_string, result.error_string
+
+
+def test_a_target_pose_preempts_the_active_goal_naming_itself():
+    ti = _interface(lambda trajectory: _plan_of(trajectory))
+    hx = _Handle("X")
+    ti._accepted(hx)
+    ti.claim("a target_pose", lambda: None)
+    result = ti._execute(hx)
+    assert ti.executor.started == [] and hx.outcome == "abort"
+    assert result.error_string == "preempted by a target_pose (not started)", result.error_string
+
+
+def test_a_goal_cancelled_or_the_node_closing_during_its_timing_never_starts():
+    ti = _interface(lambda trajectory: _plan_of(trajectory))
+    hx, hy = _Handle("X"), _Handle("Y")
+    ti._accepted(hx)
+    hx.is_cancel_requested = True     # the client cancelled while it was being timed
+    ti._execute(hx)
+    ti._accepted(hy)
+    ti._closing = True
+    ti._execute(hy)
+    assert ti.executor.started == []
+    assert (hx.outcome, hy.outcome) == ("canceled", "abort")

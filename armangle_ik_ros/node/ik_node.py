@@ -313,7 +313,9 @@ class ArmAngleIkNode(Node):
             return
         if abs(pin.quat_norm - 1.0) > p.quaternion_tolerance:
             self.get_logger().warn(f"target_pose quaternion has norm {pin.quat_norm:.9g}; normalized")
-        self.worker.submit_pose(p.mounting.flange_target(T_tool), received_s, bridge_epoch=epoch)
+        T_flange = p.mounting.flange_target(T_tool)
+        self.trajectories.claim("a target_pose",
+                                lambda: self.worker.submit_pose(T_flange, received_s, bridge_epoch=epoch))
 
     def _on_path(self, msg: Path) -> None:
         received_s, epoch = self.worker.clock(), self.worker.bridge_epoch()
@@ -327,8 +329,9 @@ class ArmAngleIkNode(Node):
         if pin.max_quat_norm_error > p.quaternion_tolerance:
             self.get_logger().warn(f"target_path has non-unit quaternions (|norm - 1| up to "
                                    f"{pin.max_quat_norm_error:.3g}); normalized")
-        self.worker.submit_path(p.mounting.flange_target(pin.Ts), pin.step_s, received_s, bridge_epoch=epoch,
-                                paced_hz=None if pin.uses_stamps else p.path_rate_hz)
+        Ts = p.mounting.flange_target(pin.Ts)
+        self.trajectories.claim("a target_path", lambda: self.worker.submit_path(
+            Ts, pin.step_s, received_s, bridge_epoch=epoch, paced_hz=None if pin.uses_stamps else p.path_rate_hz))
 
     def _tf_lookup(self) -> tuple:
         """(lookup, name) for FrameResolver: TF where tf2_ros imports (a ROS machine), else (None, "TF")."""

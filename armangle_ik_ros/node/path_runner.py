@@ -64,6 +64,8 @@ class _Job:
     # first_point 1 (its point at t = 0 is where the arm was when it arrived): times the points again with that
     # one replaced by where the arm holds when the trajectory starts (q (N, 7) -> SampledPath; ValueError)
     retime: Callable[[np.ndarray], SampledPath] | None = None
+    # first_point 0 (a first point given at t = 0): how far from it the arm may hold when the trajectory starts
+    start_tolerance_rad: float | None = None
 
 
 @dataclass
@@ -157,7 +159,8 @@ class MotionWorker:
                                 on_start: Callable[[int], None] | None = None, start_at_s: float | None = None,
                                 first_point: int = 0, bridge_epoch: tuple | None = None,
                                 received_s: float | None = None,
-                                retime: Callable[[np.ndarray], SampledPath] | None = None) -> object:
+                                retime: Callable[[np.ndarray], SampledPath] | None = None,
+                                start_tolerance_rad: float | None = None) -> object:
         """Follow a timed joint trajectory: its points q_rad (N, 7) and their samples (time_path), not before
         start_at_s (self.clock). It takes the slot like any target (latest wins). on_start(path_id) is called when
         the bridge follows it, on_done(report) once when it ends (streamed to its end, cancelled, refused). Points
@@ -167,11 +170,14 @@ class MotionWorker:
         is where the arm was when it arrived): at the start, whatever moves comes to a controlled stop and, where the
         arm then holds elsewhere than point 0 (it moved since, or was stopped), the points are timed again from
         there (retime(q) with q[0] replaced), so that the trajectory never first goes back to where the arm was.
-        Returns a token for stop_job()."""
+        start_tolerance_rad (with first_point 0: a first point given at t = 0): at the start, whatever moves comes to
+        a controlled stop, and the trajectory is refused if the arm then holds farther than this from its first
+        point (it moved since the goal arrived); within it, the approach moves there from rest (never turning a
+        moving arm back). Returns a token for stop_job()."""
         job = _Job("joint_trajectory", self.clock() if received_s is None else received_s,
                    q=np.array(q_rad, dtype=float), sampled=sampled,
                    first_point=int(first_point), start_at_s=start_at_s, on_start=on_start, on_done=on_done,
-                   bridge_epoch=bridge_epoch, retime=retime)
+                   bridge_epoch=bridge_epoch, retime=retime, start_tolerance_rad=start_tolerance_rad)
         self._submit(job)
         return job
 
@@ -510,6 +516,22 @@ class MotionWorker:
             if delay > 0 and self._cancel.wait(delay) or self._cancel.is_set():
                 self._cancelled(rep, 0, n)
                 return
+            if job.start_tolerance_rad is not None and job.first_point == 0:
+                here = self._held_reference()
+                if here is None or self._cancel.is_set():
+                    self._cancelled(rep, 0, n)
+                    return
+                off = np.abs(here - job.q[0]) if here is not False else np.zeros(1)
+                if np.max(off) > job.start_tolerance_rad:
+                    j = int(np.argmax(off))
+                    rep.ok, rep.status, rep.failed_index = False, ReportStatus.INVALID_INPUT, 0
+                    rep.message = (f"joint trajectory of {points_text(n)} not streamed: when it started the arm "
+                                   f"held joint {j + 1} {off[j]:.6g} rad from its first point (t = 0), beyond the "
+                                   f"start tolerance ({job.start_tolerance_rad:g} rad): the arm moved since it "
+                                   "arrived; start it later than t = 0 to be joined from where the arm is")
+                    self.stats["rejected"] += 1
+                    self.on_report(rep)
+                    return
             if job.retime is not None and job.first_point == 1:
                 here = self._held_reference()
                 if here is None or self._cancel.is_set():

@@ -85,6 +85,7 @@ class JointTrajectoryInterface:
         # timing last. _newest: the number of the latest that took the arm.
         self._seq = 0
         self._newest = 0
+        self._newest_by = ""          # what took the arm last ("a newer goal", "a target_pose", ...)
         self._closing = False
         self.group = ReentrantCallbackGroup()     # execute callbacks block for a trajectory's duration
         node.create_subscription(JointTrajectory, "joint_trajectory", self._on_topic, 10, callback_group=self.group)
@@ -181,17 +182,20 @@ class JointTrajectoryInterface:
         taken the arm already (its timing finished first)."""
         if seq < self._newest:
             return False
-        self._newest = seq
+        self._newest, self._newest_by = seq, by
         old, self._active = self._active, goal
         if old is not None:
             old.preempted_by = by
         return True
 
-    def _preempt_active(self, by: str) -> None:
+    def claim(self, by: str, submit: Callable[[], None]) -> None:
+        """A target_pose or target_path (`by`) takes the arm, in the same acceptance order as goals and messages:
+        the active goal is preempted, one accepted before it and still being timed never starts; submit() (to the
+        worker) runs under the same lock, so the worker gets it in that order."""
         with self._lock:
-            old, self._active = self._active, None
-            if old is not None:
-                old.preempted_by = by
+            self._seq += 1
+            self._take_over(self._seq, by)
+            submit()
 
     # Topic ----------------------------------------------------------------------------------------------
     def _on_topic(self, msg: JointTrajectory) -> None:
@@ -227,7 +231,7 @@ class JointTrajectoryInterface:
         with self._lock:
             self._goals[bytes(handle.goal_id.uuid)] = goal
             if goal.rejected is None and not self._take_over(goal.seq, "a newer goal", goal):
-                goal.preempted_by = "a newer goal, accepted after this one while this one was being timed"
+                goal.preempted_by = f"{self._newest_by}, accepted after this one while this one was being timed"
         handle.execute()
 
     def _result(self, code: str, text: str):
@@ -279,6 +283,10 @@ class JointTrajectoryInterface:
         with self._lock:  # against a takeover: a goal preempted before it started never starts
             if goal.preempted_by is not None:
                 return jt.INVALID_GOAL, f"preempted by {goal.preempted_by} (not started)", "abort"
+            if goal.handle.is_cancel_requested:             # during its timing: nothing moved for it
+                return "SUCCESSFUL", "cancelled by the client before it started; nothing moved for it", "canceled"
+            if self._closing:
+                return jt.INVALID_GOAL, "the node is shutting down (not started)", "abort"
             execution = goal.execution = self.executor.start(plan, self._start_at_s(plan))
         period_s = 1.0 / self.options.feedback_rate_hz
         dt_s = self.executor.period_s

@@ -38,6 +38,7 @@ class TimedTrajectory:
     timing: str                     # "stamps kept", or how it was retimed
     bridge_epoch: tuple | None = None   # the worker's bridge_epoch() when the timing began (see MotionWorker._stale)
     received_s: float | None = None     # and its clock then
+    start_tolerance_rad: float | None = None    # a first point at t = 0: how far from it the arm may start
 
     @property
     def duration_s(self) -> float:
@@ -127,16 +128,18 @@ class MotionExecutor:
             q = np.repeat(points.q_rad, 2, axis=0)
             zero = np.zeros_like(q)
             held = SampledPath(self.period_s, q, zero, zero.copy(), np.zeros(1), 0.0, stamps_kept=True, timing="stamps")
-            return TimedTrajectory(points, held, "one point, where the arm is", epoch, received_s)
+            return TimedTrajectory(points, held, "one point, where the arm is", epoch, received_s, start_tolerance_rad)
         res = self.worker.time_path(points.q_rad, points.time_s)
         if not res["ok"]:
             raise jt.TrajectoryRejected(jt.INVALID_GOAL, f"cannot time the trajectory: {res['message']}")
-        return TimedTrajectory(points, res["path"], res["message"], epoch, received_s)
+        return TimedTrajectory(points, res["path"], res["message"], epoch, received_s, start_tolerance_rad)
 
     def start(self, timed: TimedTrajectory, start_at_s: float | None = None) -> Execution:
-        """Follow `timed` (not before start_at_s). Its point at t = 0 where the arm was when it arrived (a first
-        point later than t = 0) becomes where the arm holds when it starts: the worker stops whatever moves and, if
-        that is elsewhere, it is timed again from there (execution.timed then says so)."""
+        """Follow `timed` (not before start_at_s). The worker first stops whatever moves. Its point at t = 0 where
+        the arm was when it arrived (a first point later than t = 0) becomes where the arm then holds: if that is
+        elsewhere, it is timed again from there (execution.timed then says so). A first point given at t = 0 must
+        still be within the start tolerance of where the arm holds (it may have moved since the goal arrived), or
+        the trajectory is refused; within it, the approach from rest moves there."""
         execution = Execution(self.clock)
         execution.timed = timed
 
@@ -152,6 +155,8 @@ class MotionExecutor:
                                                     on_start=execution._on_start, start_at_s=start_at_s,
                                                     first_point=1 if timed.points.prepended_start else 0,
                                                     bridge_epoch=timed.bridge_epoch, received_s=timed.received_s,
-                                                    retime=retime if timed.points.prepended_start else None)
+                                                    retime=retime if timed.points.prepended_start else None,
+                                                    start_tolerance_rad=None if timed.points.prepended_start
+                                                    else timed.start_tolerance_rad)
         execution._stop = lambda: self.worker.stop_job(token)
         return execution
