@@ -516,28 +516,25 @@ class MotionWorker:
             if delay > 0 and self._cancel.wait(delay) or self._cancel.is_set():
                 self._cancelled(rep, 0, n)
                 return
-            if job.start_tolerance_rad is not None and job.first_point == 0:
+            if job.start_tolerance_rad is not None or job.retime is not None:
+                # whatever moves stops first: the trajectory starts from where the arm then holds
                 here = self._held_reference()
                 if here is None or self._cancel.is_set():
                     self._cancelled(rep, 0, n)
                     return
-                off = np.abs(here - job.q[0]) if here is not False else np.zeros(1)
-                if np.max(off) > job.start_tolerance_rad:
+                off = np.abs(here - job.q[0]) if here is not False else np.zeros(7)
+                tolerance = job.start_tolerance_rad
+                if job.first_point == 0 and tolerance is not None and np.max(off) > tolerance:
                     j = int(np.argmax(off))
                     rep.ok, rep.status, rep.failed_index = False, ReportStatus.INVALID_INPUT, 0
                     rep.message = (f"joint trajectory of {points_text(n)} not streamed: when it started the arm "
                                    f"held joint {j + 1} {off[j]:.6g} rad from its first point (t = 0), beyond the "
-                                   f"start tolerance ({job.start_tolerance_rad:g} rad): the arm moved since it "
+                                   f"start tolerance ({tolerance:g} rad): the arm moved since it "
                                    "arrived; start it later than t = 0 to be joined from where the arm is")
                     self.stats["rejected"] += 1
                     self.on_report(rep)
                     return
-            if job.retime is not None and job.first_point == 1:
-                here = self._held_reference()
-                if here is None or self._cancel.is_set():
-                    self._cancelled(rep, 0, n)
-                    return
-                if here is not False and np.max(np.abs(here - job.q[0])) > AT_PATH_START_RAD:
+                if job.first_point == 1 and job.retime is not None and np.max(off) > AT_PATH_START_RAD:
                     q_all = job.q.copy()
                     q_all[0] = here
                     try:
