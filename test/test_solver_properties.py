@@ -482,3 +482,79 @@ def test_small_move_next_to_theta2_0_with_theta1_at_the_seam(backend):
     assert_solution(arm, T, res.q)
     assert float(objective(arm, res.q, q)) <= best + 1e-9
     assert np.max(np.abs(res.q - q)) <= max(10.0 * np.max(np.abs(delta)), nearest)
+
+
+@pytest.mark.parametrize("name, q, delta", [
+    # t6 ~ 1e-7 (a touching point to TOUCH_TOL, but sin t6 never 0): the kernel took the one-sided limits of a
+    # true zero at a piece end 1.4e-8 rad beside it, saw f' > 0 where f falls, and answered 6.27 rad away
+    ("humanoid_sec7_3", [2.8310979466974757, -2.1974496169818232, 1.2264160544784826, 1.7122207736949822,
+                         -0.17368405455601632, 9.6985997461077522e-08, 3.1272967542994090],
+     [6.2990663005590477e-08, 9.5088226369840297e-08, -6.2236444819583175e-08, 5.8724288889247140e-09,
+      2.5082968461716684e-08, 2.2301289375917469e-08, 8.5507646165771058e-09]),
+    # t2 = 0 and t6 = 0 exactly, every joint moved by 1e-8 (0.034 and 3.1e-5 rad away: psi refined to 1e-12
+    # only, while joints 1, 3 turn at ~1e8 rad per rad of psi)
+    ("iiwa14", [0.3, 0.0, -0.2, -1.1, 0.4, 0.6, 0.2], [1e-8] * 7),
+    ("iiwa14", [0.3, 0.7, -0.2, -1.1, 0.4, 0.0, 0.2], [1e-8] * 7),
+    # t6 = 1e-6: the dip lies 9e-9 rad beside q_prev's arm angle on a piece with f' > 0 at both ends
+    ("paper_sec7_1", [1.3073551608016998, -0.22844458440031956, -0.3489411922624206, 0.8702061555256894,
+                      1.5411529726061644, 1e-06, 1.3595528395087046],
+     [1.4880494952721834e-07, 1.0408146955624376e-07, 8.651318064081832e-09, -1.4311144778045713e-07,
+      -1.1852473533527117e-07, 9.213440058695748e-08, -1.3621851450763865e-07]),
+    # t2 = -1e-7: f' jumps by 4e5 across the optimum (joints 1, 3 cross q_prev's values at ~1e7 rad/rad), where
+    # regula falsi crawled and stopped after 60 steps 5e-13 rad off
+    ("humanoid_sec7_3", [-2.75232659320415, -1e-07, -1.4669517161875674, -1.0532166406511896, -1.6521931919892194,
+                         -0.26596732190082895, -0.5051759003750198],
+     [-3.3416105374351846e-09, -7.815402376607403e-09, -2.1184748239959375e-09, 1.1354690127444271e-08,
+      -1.1445378748932098e-08, -1.3041413675927e-08, 1.1461707687810162e-08]),
+])
+def test_tiny_move_next_to_theta2_or_theta6_0_stays_near_q_prev(name, q, delta, backend):
+    """A move of 1e-8..1e-7 rad with q_prev = q, t2 or t6 within 1e-6 of 0 (0 included), in q's own
+    configuration: the answer is within 10 |delta| of q_prev, solves the pose and keeps the limits."""
+    arm = ARMS[name]
+    q = np.array(q)
+    target = q + np.array(delta)
+    assert arm.within_limits(target) and config_of(target) == config_of(q)
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    d = float(np.max(np.abs(target - q)))
+    assert np.max(np.abs(res.q - q)) <= 10.0 * d, (res.q - q).tolist()
+
+
+@st.composite
+def near_singular_move(draw):
+    """(name, q, target): t2 or t6 within 1e-6 of 0 or exactly 0 (one of them; both at once is left out), a
+    move of 1e-8..1e-5 rad that keeps q's configuration (across t2 = 0 the continuous answer is in the
+    neighbouring one)."""
+    name = draw(st.sampled_from(PRESETS))
+    arm = ARMS[name]
+    q = np.array([draw(st.floats(float(lo) + 1e-3, float(hi) - 1e-3)) for lo, hi in zip(arm.lower_rad, arm.upper_rad,
+                                                                                      strict=True)])
+    j = draw(st.sampled_from([1, 5]))
+    other = 6 - j
+    if abs(q[other]) < 1e-2:  # the other one well away from its singularity
+        q[other] = 0.5
+    q[j] = draw(st.sampled_from([0.0, 1.0, -1.0])) * 10.0 ** draw(st.floats(-12, -6))
+    mag = 10.0 ** draw(st.floats(-8, -5))
+    delta = np.array([draw(st.floats(-1.0, 1.0)) for _ in range(7)]) * mag
+    return name, q, q + delta
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(case=near_singular_move())
+def test_small_moves_next_to_theta2_or_theta6_0_stay_near_q_prev(case, backend):
+    """Property: next to t2 = 0 / t6 = 0 a move of 1e-8..1e-5 rad in q's configuration is answered within
+    10 |delta| of q_prev (the target's own joints are such a solution), verified by FK and the limits."""
+    name, q, target = case
+    arm = ARMS[name]
+    assume(arm.within_limits(target) and config_of(target) == config_of(q))
+    d = float(np.max(np.abs(target - q)))
+    assume(d > 0.0)
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    assert np.max(np.abs(res.q - q)) <= 10.0 * d, (name, q.tolist(), target.tolist(), (res.q - q).tolist())
+

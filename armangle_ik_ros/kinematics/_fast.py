@@ -1165,9 +1165,39 @@ if AVAILABLE:
 
     # f' at a piece end takes the one-sided limits (_singular_rates) where |sin t2| (|sin t6|) is below
     # SING_END_SIN and the end within ~SING_END_RAD of the point where it is 0 (|sin t| over its rate): the
-    # closed-form rates lose ~1e-16 / sin^2 t there, the limits are first order in the distance.
+    # closed-form rates lose ~1e-16 / sin^2 t there, the limits are first order in the distance. Only where
+    # sin t really reaches 0 there (_passes_zero): where it stays a little above 0 (t6 ~ 1e-7 at the cos t6
+    # extreme, still a touching point to TOUCH_TOL) the joints sweep by ~pi across a dip ~|sin t| wide, at
+    # rates ~1 / |sin t| that the closed form gives to ~1e-16 / |sin t| and the limits miss entirely (they
+    # once turned f' < 0 into f' > 0 beside such a dip and pruned the optimum 2e-9 rad from q_prev's psi).
     SING_END_SIN = 1e-6
     SING_END_RAD = 1e-6
+    SING_MISS = 1e-11    # |sin t| at the extreme at or below this: a true zero (the coefficients' rounding gave up to
+    #                      3e-14 at an exact t2 = 0 beside a stretched elbow)
+
+    @njit(cache=True, **NO_RC)
+    def _passes_zero(K, e, psi):
+        """Whether |sin t2| (e = 0) or |sin t6| (e = 1) reaches 0 at the cos extreme nearest psi, to the
+        precision the one-sided limits need at psi: the least |sin t| (hypot of eq. 18's / 26's terms at the
+        extreme, exact to rounding) at most SING_MISS, or small against the curvature term of the rates at
+        this distance (then the sweep past the origin is < 1e-3 of the rate)."""
+        row = COSINE_ROWS[e, 1]
+        rn, rd = TANGENT_ROWS[2 * e, 1], TANGENT_ROWS[2 * e, 2]
+        pe = math.atan2(K[row, 0], K[row, 1])
+        dlt = _wrap(psi - pe)
+        if abs(dlt) > HALF_PI:
+            pe += PI
+            dlt = _wrap(psi - pe)
+        s, c = math.sin(pe), math.cos(pe)
+        fn = _row(K, rn, s, c)
+        fd = _row(K, rd, s, c)
+        h0 = math.sqrt(fn * fn + fd * fd)
+        if h0 <= SING_MISS:
+            return True
+        dn = K[rn, 0] * c - K[rn, 1] * s
+        dd = K[rd, 0] * c - K[rd, 1] * s
+        curv = abs(dn * (K[rd, 2] - fd) - dd * (K[rn, 2] - fn))
+        return h0 * math.sqrt(dn * dn + dd * dd) <= 1e-3 * 0.5 * dlt * dlt * curv
 
     @njit(cache=True, **NO_RC)
     def _singular_rates(K, e, lam, s, c, side, g, q, dq):
@@ -1231,7 +1261,7 @@ if AVAILABLE:
                 rn, rd = TANGENT_ROWS[2 * e, 1], TANGENT_ROWS[2 * e, 2]
                 dn = K[rn, 0] * c - K[rn, 1] * s
                 dd = K[rd, 0] * c - K[rd, 1] * s
-                if den <= SING_END_RAD * SING_END_RAD * (dn * dn + dd * dd):
+                if den <= SING_END_RAD * SING_END_RAD * (dn * dn + dd * dd) and _passes_zero(K, e, psi):
                     _singular_rates(K, e, lam, s, c, side, _row(K, row, s, c), q, dq)
         if at_end:
             for e in range(4):
@@ -1260,6 +1290,15 @@ if AVAILABLE:
             ndx = math.sqrt(dacc)
             fp += gamma * (gdx / ndx if ndx > 1e-300 else side * math.sqrt(vv))
         return fp
+
+    SING_LEAF_SIN = 1e-3  # a piece with |sin t2| or |sin t6| below this at an end: f may not be unimodal on it
+
+    @njit(cache=True, inline="always")
+    def _near_singular(qa, qb):
+        """Whether t2 or t6 comes within SING_LEAF_SIN of 0 or +-pi on a piece (each is monotone on it: its
+        least |sin| is at an end)."""
+        return min(min(abs(math.sin(qa[1])), abs(math.sin(qb[1]))),
+                   min(abs(math.sin(qa[5])), abs(math.sin(qb[5])))) < SING_LEAF_SIN
 
     @njit(cache=True, inline="always")
     def _box_diag(qa, qb, ihalf, beta, gamma):
@@ -1328,15 +1367,21 @@ if AVAILABLE:
 
     @njit(cache=True, **NO_RC)
     def _refine(K, t4, l2, l6, a, b, da, db, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q, dq):
-        """The zero of f' on [a, b] where f'(a) < 0 < f'(b): Illinois regula falsi (bisection-safeguarded).
+        """The zero of f' on [a, b] where f'(a) < 0 < f'(b): Illinois regula falsi (bisection-safeguarded),
+        to 1e-12 rad of the fastest joint (next to t2 = 0 / t6 = 0 joints turn at up to ~1 / |sin t| rad per
+        rad of arm angle: 1e-12 rad of psi was 1e-4 rad of joint 1 at t2 = 1e-8) or to a few ulp of psi.
         Returns (arm angle, derivative evaluations)."""
         side = 0
         x = 0.5 * (a + b)
         n_it = 0
-        for _ in range(60):
+        w_ref = b - a
+        stall = 0
+        for _ in range(100):
             n_it += 1
             x = (a * db - b * da) / (db - da)
-            if not (a < x < b):
+            if not (a < x < b) or stall >= 3:
+                # (a bracket not halved in 3 steps: f' is step-like there -- a joint at ~1e7 rad/rad crossing
+                # q_prev's value next to t2 = 0 -- and regula falsi crawls; bisect)
                 x = 0.5 * (a + b)
             fx = _fprime(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, 1.0, q, dq, q,
                          False)
@@ -1354,7 +1399,15 @@ if AVAILABLE:
                 if side == 1:
                     da *= 0.5
                 side = 1
-            if b - a <= 1e-12 * (1.0 + abs(x)):
+            if b - a <= 0.5 * w_ref:
+                w_ref = b - a
+                stall = 0
+            else:
+                stall += 1
+            rate = 1.0
+            for j in range(7):
+                rate = max(rate, abs(dq[j]))
+            if (b - a) * rate <= 1e-12 * (1.0 + abs(x)) or b - a <= 8.9e-16 * max(1.0, abs(x)):
                 break
         return x, n_it
 
@@ -2182,6 +2235,36 @@ if AVAILABLE:
                         P_da[i] = db
                     elif P_b[i] == a and da == da and _same7(P_qb[i], P_qa[k]):
                         P_db[i] = da
+            if not (da < 0.0 and db > 0.0) and b - a > W_MIN_RAD and n_pool < POOL and \
+                    _near_singular(P_qa[k], P_qb[k]):
+                # Next to t2 = 0 / t6 = 0 two joints sweep (by up to pi, over ~|sin t| of arm angle) and f need
+                # not be unimodal on a piece where every joint is monotone: a dip can hide between two ends
+                # with f' > 0 (a piece beside q_prev's arm angle at t6 = 1e-6 did). No sign change proves
+                # nothing there: bisect on until the bound prunes the halves.
+                n_eval += 1
+                m = 0.5 * (a + b)
+                f = _eval_f(K[bb], t4[bb], l2, l6, m, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q, qc)
+                if f < ub:
+                    ub = f
+                    n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, m, ic)
+                r = n_pool
+                n_pool += 1
+                P_a[r] = m
+                P_b[r] = b
+                P_ic[r] = ic
+                P_kind[r] = 1
+                _put(P_qa[r], q)
+                _put(P_qb[r], P_qb[k])
+                P_da[r] = np.nan
+                P_db[r] = db
+                P_lb[r] = _box_bound(q, P_qb[r], lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
+                P_kind[k] = 1
+                P_b[k] = m
+                _put(P_qb[k], q)
+                P_da[k] = da
+                P_db[k] = np.nan
+                P_lb[k] = _box_bound(P_qa[k], q, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
+                continue
             if da < 0.0 and db > 0.0:
                 x, n_it = _refine(K[bb], t4[bb], l2, l6, a, b, da, db, lo, hi, mid, ihalf, beta, gamma, qprev,
                                   has_prev, qm, dq)
