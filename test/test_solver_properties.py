@@ -558,3 +558,20 @@ def test_small_moves_next_to_theta2_or_theta6_0_stay_near_q_prev(case, backend):
     assert_solution(arm, T, res.q)
     assert np.max(np.abs(res.q - q)) <= 10.0 * d, (name, q.tolist(), target.tolist(), (res.q - q).tolist())
 
+
+@pytest.mark.parametrize("shape", [(7, 1), (1, 7)])
+def test_limits_shaped_7_by_1_are_used_as_checked(shape, backend):
+    """lower_rad / upper_rad of shape (7, 1) or (1, 7) pass the check as q_prev does (7 values): they are
+    then used as the checked (7,) windows (they passed the check and crashed in the kernel / a broadcast)."""
+    arm = ARMS["iiwa14"]
+    q = np.array([0.3, 0.5, -0.2, -1.1, 0.4, 0.6, 0.2])
+    T = forward_kinematics(arm, q)
+    lo, hi = q - 0.2, q + 0.2
+    want = solve(arm, T, lower_rad=lo, upper_rad=hi, backend=backend)
+    res = solve(arm, T, lower_rad=lo.reshape(shape), upper_rad=hi.reshape(shape), backend=backend)
+    assert want.ok and res.ok, res
+    assert_solution(arm, T, res.q)
+    assert np.all(res.q >= lo) and np.all(res.q <= hi)
+    assert np.array_equal(res.q, want.q)
+    dom = feasible_arm_angles(arm, T, res.config, lower_rad=lo.reshape(shape), upper_rad=hi.reshape(shape))
+    assert not dom.empty

@@ -375,16 +375,21 @@ def _real_array(value, what, shape=None):
 
 
 def _check_limits(lower_rad, upper_rad):
-    """(message or None) for caller-supplied joint windows."""
+    """(message or None, lower, upper) for caller-supplied joint windows: the windows as the checked float
+    arrays of shape (7,) (a (7, 1) or (1, 7) window is accepted as q_prev is, and must then be used in that
+    shape: the raw one passed the check and then failed deep in the kernel or a broadcast)."""
+    out = []
     for what, value in (("lower_rad", lower_rad), ("upper_rad", upper_rad)):
         if value is None:
+            out.append(None)
             continue
         arr, why = _real_array(value, what, (7,))
         if why:
-            return why
+            return why, None, None
         if np.any(np.isnan(arr)):
-            return f"{what} must not contain NaN, got {arr.tolist()}"
-    return None
+            return f"{what} must not contain NaN, got {arr.tolist()}", None, None
+        out.append(arr)
+    return None, out[0], out[1]
 
 
 _SINGULAR_NOTES = {
@@ -480,7 +485,7 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
         if why or not all(map(math.isfinite, qp.tolist())):
             return _fail(IKStatus.INVALID_INPUT, why or "q_prev must be 7 finite joint angles", backend, search)
     if lower_rad is not None or upper_rad is not None:
-        why = _check_limits(lower_rad, upper_rad)
+        why, lower_rad, upper_rad = _check_limits(lower_rad, upper_rad)
         if why:
             return _fail(IKStatus.INVALID_INPUT, why, backend, search)
     status, message, T, notes, singular = _precheck(arm, T, backend)
@@ -642,7 +647,7 @@ def feasible_arm_angles(arm: ArmModel, T, config, lower_rad=None, upper_rad=None
     T = np.asarray(T, dtype=float)
     if T.shape != (4, 4):
         raise ValueError(f"INVALID_INPUT: pose must be 4x4, got shape {T.shape}")
-    why = _check_limits(lower_rad, upper_rad)
+    why, lower_rad, upper_rad = _check_limits(lower_rad, upper_rad)
     if why:
         raise ValueError(f"INVALID_INPUT: {why}")
     status, message, T, _, _ = _precheck(arm, T, "numpy")
