@@ -1300,6 +1300,38 @@ if AVAILABLE:
         return min(min(abs(math.sin(qa[1])), abs(math.sin(qb[1]))),
                    min(abs(math.sin(qa[5])), abs(math.sin(qb[5])))) < SING_LEAF_SIN
 
+    @njit(cache=True, **NO_RC)
+    def _bisect_piece(k, kind, da_left, db_right, K, t4, l2, l6, ic, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev,
+                      q, qc, ub, n_cand, cand_f, cand_psi, cand_ic, n_pool, P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb,
+                      P_da, P_db):
+        """Split pool piece k at its middle (its f there a candidate): the right half into a new slot, the left in
+        place, both of `kind`, keeping f' da_left at the left end and db_right at the right one. Returns
+        (ub, n_cand, n_pool)."""
+        a, b = P_a[k], P_b[k]
+        m = 0.5 * (a + b)
+        f = _eval_f(K, t4, l2, l6, m, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q, qc)
+        if f < ub:
+            ub = f
+            n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, m, ic)
+        r = n_pool
+        n_pool += 1
+        P_a[r] = m
+        P_b[r] = b
+        P_ic[r] = ic
+        P_kind[r] = kind
+        _put(P_qa[r], q)
+        _put(P_qb[r], P_qb[k])
+        P_da[r] = np.nan
+        P_db[r] = db_right
+        P_lb[r] = _box_bound(q, P_qb[r], lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
+        P_kind[k] = kind
+        P_b[k] = m
+        _put(P_qb[k], q)
+        P_da[k] = da_left
+        P_db[k] = np.nan
+        P_lb[k] = _box_bound(P_qa[k], q, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
+        return ub, n_cand, n_pool
+
     @njit(cache=True, inline="always")
     def _box_diag(qa, qb, ihalf, beta, gamma):
         """The diagonal of a piece's joint box in objective units (what decides bisect or search locally)."""
@@ -2187,30 +2219,13 @@ if AVAILABLE:
                         k = i
             if diag > D_LEAF and b - a > W_MIN_RAD and n_pool < POOL:
                 n_eval += 1
-                m = 0.5 * (a + b)
-                f = _eval_f(K[bb], t4[bb], l2, l6, m, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q, qc)
-                if f < ub:
-                    ub = f
-                    n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, m, ic)
-                # right half into a new slot, left half in place
-                r = n_pool
-                n_pool += 1
-                P_a[r] = m
-                P_b[r] = b
-                P_ic[r] = ic
-                P_kind[r] = P_kind[k]
-                _put(P_qa[r], q)
-                _put(P_qb[r], P_qb[k])
-                P_da[r] = np.nan
-                P_db[r] = P_db[k]
-                P_lb[r] = _box_bound(q, P_qb[r], lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
-                P_b[k] = m
-                _put(P_qb[k], q)
-                P_db[k] = np.nan
-                P_lb[k] = _box_bound(P_qa[k], q, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
+                ub, n_cand, n_pool = _bisect_piece(k, P_kind[k], P_da[k], P_db[k], K[bb], t4[bb], l2, l6, ic, lo, hi,
+                                                   mid, ihalf, beta, gamma, qprev, has_prev, q, qc, ub, n_cand,
+                                                   cand_f, cand_psi, cand_ic, n_pool, P_a, P_b, P_lb, P_ic, P_kind,
+                                                   P_qa, P_qb, P_da, P_db)
                 if P_kind[k] == 2:  # not monotone: the children keep the parent's (valid) bound
                     P_lb[k] = lbk
-                    P_lb[r] = lbk
+                    P_lb[n_pool - 1] = lbk
                 continue
             # a leaf: a local minimum inside where f' goes from - to +
             P_kind[k] = -1
@@ -2242,28 +2257,10 @@ if AVAILABLE:
                 # with f' > 0 (a piece beside q_prev's arm angle at t6 = 1e-6 did). No sign change proves
                 # nothing there: bisect on until the bound prunes the halves.
                 n_eval += 1
-                m = 0.5 * (a + b)
-                f = _eval_f(K[bb], t4[bb], l2, l6, m, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q, qc)
-                if f < ub:
-                    ub = f
-                    n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, m, ic)
-                r = n_pool
-                n_pool += 1
-                P_a[r] = m
-                P_b[r] = b
-                P_ic[r] = ic
-                P_kind[r] = 1
-                _put(P_qa[r], q)
-                _put(P_qb[r], P_qb[k])
-                P_da[r] = np.nan
-                P_db[r] = db
-                P_lb[r] = _box_bound(q, P_qb[r], lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
-                P_kind[k] = 1
-                P_b[k] = m
-                _put(P_qb[k], q)
-                P_da[k] = da
-                P_db[k] = np.nan
-                P_lb[k] = _box_bound(P_qa[k], q, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, ub)
+                ub, n_cand, n_pool = _bisect_piece(k, 1, da, db, K[bb], t4[bb], l2, l6, ic, lo, hi, mid, ihalf, beta,
+                                                   gamma, qprev, has_prev, q, qc, ub, n_cand, cand_f, cand_psi,
+                                                   cand_ic, n_pool, P_a, P_b, P_lb, P_ic, P_kind, P_qa, P_qb, P_da,
+                                                   P_db)
                 continue
             if da < 0.0 and db > 0.0:
                 x, n_it = _refine(K[bb], t4[bb], l2, l6, a, b, da, db, lo, hi, mid, ihalf, beta, gamma, qprev,
