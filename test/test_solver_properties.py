@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, assume, given, settings
+from hypothesis import HealthCheck, Phase, assume, example, given, settings
 from hypothesis import strategies as st
 
 from armangle_ik_ros.kinematics import (
@@ -522,6 +522,16 @@ def test_tiny_move_next_to_theta2_or_theta6_0_stays_near_q_prev(name, q, delta, 
     assert np.max(np.abs(res.q - q)) <= 10.0 * d, (res.q - q).tolist()
 
 
+def psi_resolution_rad(arm, T, res):
+    """How far the joints move for 4 ulp of the answer's arm angle: next to t2 = 0 / t6 = 0 two joints turn at
+    ~1 / |sin t| rad per rad of psi, so no arm angle in floating point lands closer to a target than this (at
+    t6 = 5e-9: ~3e-7 rad, more than 10 |delta| for |delta| ~ 1e-8)."""
+    h = 1e-9
+    q_lo, q_hi = (joints_at(arm, T, res.psi + s * h, res.config) for s in (-1.0, 1.0))
+    rate = float(np.max(np.abs(np.angle(np.exp(1j * (q_hi - q_lo)))))) / (2 * h)
+    return 4.0 * float(np.spacing(abs(res.psi))) * rate
+
+
 @st.composite
 def near_singular_move(draw):
     """(name, q, target): t2 or t6 within 1e-6 of 0 or exactly 0 (one of them; both at once is left out), a
@@ -556,7 +566,50 @@ def test_small_moves_next_to_theta2_or_theta6_0_stay_near_q_prev(case, backend):
     res = solve(arm, T, q_prev=q, backend=backend)
     assert res.ok, res
     assert_solution(arm, T, res.q)
-    assert np.max(np.abs(res.q - q)) <= 10.0 * d, (name, q.tolist(), target.tolist(), (res.q - q).tolist())
+    bound = 10.0 * d + psi_resolution_rad(arm, T, res)
+    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist())
+
+
+@st.composite
+def crossing_move(draw):
+    """(name, q, target): t2 or t6 within 1e-4 of 0 (one of them), a move of up to 1e-3 rad that takes it across
+    0 (so the continuous answer is in the neighbouring lambda2 / lambda6 configuration)."""
+    name = draw(st.sampled_from(PRESETS))
+    arm = ARMS[name]
+    q = np.array([draw(st.floats(float(lo) + 2e-3, float(hi) - 2e-3)) for lo, hi in zip(arm.lower_rad, arm.upper_rad,
+                                                                                      strict=True)])
+    j = draw(st.sampled_from([1, 5]))
+    for k in (6 - j, 3):      # the other one, and the elbow (straight at t4 = 0), well away from their singularities
+        if abs(q[k]) < 1e-2:
+            q[k] = 0.5 if arm.lower_rad[k] < 0.5 < arm.upper_rad[k] else 0.5 * (arm.lower_rad[k] + arm.upper_rad[k])
+    q[j] = draw(st.sampled_from([1.0, -1.0])) * 10.0 ** draw(st.floats(-10, -4))
+    mag = 10.0 ** draw(st.floats(-7, -3.2))
+    delta = np.array([draw(st.floats(-1.0, 1.0)) for _ in range(7)]) * mag
+    delta[j] = -np.sign(q[j]) * (abs(q[j]) + mag * draw(st.floats(0.01, 1.0)))
+    return name, q, q + delta
+
+
+@settings(max_examples=15, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(case=crossing_move())
+@example(case=("iiwa14", np.array([-2.8489, 1e-08, -2.3771, -0.2070, -0.0683, -0.001, 0.0245]),
+               np.array([-2.8489 + 3e-7, -9e-7, -2.3771 - 2e-7, -0.2070, -0.0683 + 5e-7, -0.001, 0.0245])))
+def test_small_moves_across_theta2_or_theta6_0_stay_near_q_prev(case, backend):
+    """Property: a move of up to 1e-3 rad that takes t2 (t6) across 0 is answered within 10 |delta| of q_prev: the
+    neighbouring configuration, where the motion continues, is searched with q_prev's own (a probe: answers ~pi
+    away, 2.24 rad in the example, as only q_prev's configuration was searched first). solve_batch agrees."""
+    name, q, target = case
+    arm = ARMS[name]
+    assume(arm.within_limits(target) and config_of(target) != config_of(q))
+    d = float(np.max(np.abs(target - q)))
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    bound = 10.0 * d + psi_resolution_rad(arm, T, res)
+    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist())
+    Q, ok = solve_batch(arm, T[None], q_prev=q[None], backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
 
 
 @pytest.mark.parametrize("shape", [(7, 1), (1, 7)])

@@ -51,5 +51,11 @@ TOUCH_TOL = 1e-12
 # feasibility.isolated_points) this near an arc is that arc's end (the limit roots there agree to ~1e-13).
 ISOLATED_GAP_RAD = 1e-9
 
+# q_prev within this of t2 = 0 (t6 = 0): its configuration's neighbour across that singularity (lambda2 (lambda6)
+# flipped, where the same motion continues once t2 passes 0) is searched with it in the first stage, so that a
+# small move across 0 stays continuous (the moves are <= 1e-3 rad). Not near +-pi: flipping lambda2 there
+# would pass the +-pi seam.
+CROSSING_RAD = 1e-3
+
 # Search codes (SolveOptions.search), as the kernel reads them from the packed options.
 SEARCH_CODES = {"global": 0, "interval": 1}

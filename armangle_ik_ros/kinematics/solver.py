@@ -25,6 +25,7 @@ from .arm_angle import (
 )
 from .constants import (
     AXIS_TOL_M,
+    CROSSING_RAD,
     ELBOW_STRAIGHT_TOL,
     LAST_ROW_TOL,
     LIMIT_TOL_RAD,
@@ -450,8 +451,9 @@ def _fail(status, message, backend, search):
 def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=None, **options) -> IKResult:
     """Inverse kinematics of one pose T (4, 4) -> IKResult.
 
-    config=None searches all 8 configurations (with q_prev: q_prev's own first, the others only if it has
-    no solution). lower_rad/upper_rad narrow the arm's limits for this call (e.g. velocity windows).
+    config=None searches all 8 configurations (with q_prev: q_prev's own first, with its neighbours across
+    t2 = 0 / t6 = 0 where q_prev is within CROSSING_RAD of them (a move across 0 continues there), the others
+    only if those have no solution). lower_rad/upper_rad narrow the arm's limits for this call (e.g. velocity windows).
     options: see SolveOptions (weights, search="global"|"interval", backend="auto"|"numba"|"numpy").
     Malformed input (pose, config, limits, q_prev) gives INVALID_INPUT with a message; malformed options
     raise TypeError / ValueError.
@@ -501,7 +503,7 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     if config is not None:
         stages = [cfg_arr]
     elif qp is not None:
-        stages = _STAGES_FROM_OWN[_config_index(qp)]
+        stages = _first_stages(qp)
     else:
         stages = [_ALL_CONFIGS_I64]
     ctx = (notes, singular, projected, backend, search)
@@ -558,13 +560,30 @@ def _domains_of(arm, T, configs, lo, hi) -> dict:
             for i in range(P)}
 
 
-# Stages of the configuration search, built once: all 8, or q_prev's own first and then the other 7.
+# Stages of the configuration search, built once: all 8, or q_prev's own first (with its neighbours across t2 = 0
+# and / or t6 = 0 where q_prev is within CROSSING_RAD of them) and then the others, each in ALL_CONFIGS' order.
 _ALL_CONFIGS_I64 = np.ascontiguousarray(ALL_CONFIGS, dtype=np.int64)
-_STAGES_FROM_OWN = [[_ALL_CONFIGS_I64[i:i + 1], np.delete(_ALL_CONFIGS_I64, i, axis=0)] for i in range(8)]
-_USE_ALL = {n: np.ones(n, dtype=bool) for n in (1, 7, 8)}
+
+
+def _first_stage_rows(i: int, near2: bool, near6: bool) -> np.ndarray:
+    own = _ALL_CONFIGS_I64[i]
+    return np.array([(near2 or c[0] == own[0]) and c[1] == own[1] and (near6 or c[2] == own[2])
+                     for c in _ALL_CONFIGS_I64])
+
+
+_STAGES_FROM_OWN = {(i, n2, n6): [np.ascontiguousarray(_ALL_CONFIGS_I64[m]), np.ascontiguousarray(_ALL_CONFIGS_I64[~m])]
+                    for i in range(8) for n2 in (False, True) for n6 in (False, True)
+                    for m in [_first_stage_rows(i, n2, n6)]}
+_USE_ALL = {n: np.ones(n, dtype=bool) for n in range(1, 9)}
 # the rows of those stage arrays as config tuples (a tuple of numpy ints costs ~2 us per answer)
-_ROW_TUPLES = {id(a): [tuple(r) for r in a.tolist()] for a in [_ALL_CONFIGS_I64] + [a for st in _STAGES_FROM_OWN
-                                                                                    for a in st]}
+_ROW_TUPLES = {id(a): [tuple(r) for r in a.tolist()]
+               for a in [_ALL_CONFIGS_I64] + [a for st in _STAGES_FROM_OWN.values() for a in st]}
+
+
+def _first_stages(qp) -> list:
+    """The configuration stages for q_prev: its own (and its neighbours across a singularity it is next to), then
+    the rest (see CROSSING_RAD)."""
+    return _STAGES_FROM_OWN[(_config_index(qp), abs(qp[1]) < CROSSING_RAD, abs(qp[5]) < CROSSING_RAD)]
 
 
 def _row_tuples(configs) -> list:
@@ -670,7 +689,8 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
 
     Same objective and search as solve(); the compiled kernel runs the poses in parallel (numba prange),
     the numpy path all poses and configurations together. config: one (l2, l4, l6) for all rows, else all 8
-    (with q_prev (N, 7) or (7,): each row's own configuration first, the others for the rows that fail).
+    (with q_prev (N, 7) or (7,): each row's own configuration first, with its neighbours across a singularity as
+    in solve(), the others for the rows that fail).
     return_status=True also returns an (N,) array of IKStatus (OK, SINGULAR, UNREACHABLE, JOINT_LIMITS,
     INVALID_INPUT per row). Malformed call-level arguments (Ts not (N, 4, 4) real, config, q_prev) raise
     IKInputError (a ValueError whose status is INVALID_INPUT) with a message.
@@ -746,15 +766,15 @@ def _solve_batch_numpy(arm, Tsafe, valid, qp, config, configs, opts, Q, ok, flag
         stage_cfgs = ["own", ALL_CONFIGS]
     else:
         stage_cfgs = [ALL_CONFIGS]
-    from .arm_angle import config_of
-
     for stage in stage_cfgs:
         rows = rows[~ok[rows]]
         if len(rows) == 0:
             break
         if isinstance(stage, str):
-            pose_idx = rows
-            cfgs = config_of(qp[rows])
+            # q_prev's configuration (and its neighbours across t2 = 0 / t6 = 0 where it is next to them)
+            firsts = [_first_stages(qp[r])[0] for r in rows]
+            pose_idx = np.repeat(rows, [len(f) for f in firsts])
+            cfgs = np.concatenate(firsts)
         else:
             pose_idx = np.repeat(rows, len(stage))
             cfgs = np.tile(stage, (len(rows), 1))
