@@ -594,9 +594,17 @@ def test_bad_input_is_refused(iiwa):
         solve_path(iiwa, Ts, dt_s=0.01, v_max_rad_s=np.ones(6))
     with pytest.raises(ValueError, match=r"dt_s\[0\] >= 0"):
         solve_path(iiwa, Ts, dt_s=np.array([-0.01, 0.01, 0.01, 0.01, 0.01]))
-    for bad in ((1, 0, 1), (1.9, 1, 1), (1, 1)):
-        with pytest.raises(ValueError):
+    for bad in ((1, 0, 1), (1.9, 1, 1), (1, 1), (True, 1, 1)):        # True was taken as +1 (solve() refuses it)
+        with pytest.raises(ValueError, match="config must be"):
             solve_path(iiwa, Ts, dt_s=0.01, config=bad)
+    # Not real numbers: True was 1 s, a complex q_start lost its imaginary part with only a warning, a 6-value one
+    # was numpy's reshape error.
+    for kwargs, what in (({"dt_s": True}, "dt_s must be real"), ({"dt_s": 0.01 + 1j}, "dt_s must be real"),
+                         ({"v_max_rad_s": 1.0 + 1j}, "v_max_rad_s must be real"),
+                         ({"q_start_rad": iiwa.mid_rad + 0j}, "q_start_rad must be real"),
+                         ({"q_start_rad": np.zeros(6)}, r"7 finite joint angles, got shape \(6,\)")):
+        with pytest.raises(ValueError, match=what):
+            solve_path(iiwa, Ts, **{"dt_s": 0.01, **kwargs})
     with pytest.raises(ValueError):
         solve_path(iiwa, Ts, dt_s=0.01, backend="fortran")
     with pytest.raises(TypeError):

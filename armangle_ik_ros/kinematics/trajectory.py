@@ -143,8 +143,17 @@ class _WindowedDomains(Sequence):
         return self._cache[k]
 
 
+def _real(values, name: str) -> np.ndarray:
+    """values as a float array; ValueError naming `name` for what is not real numbers (complex: its imaginary part
+    was dropped with only a warning; bool: True taken as 1)."""
+    raw = np.asarray(values)
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be real numbers, got {raw.dtype} values")
+    return raw.astype(float)
+
+
 def _durations(dt_s, n_points: int) -> np.ndarray:
-    arr = np.asarray(dt_s, dtype=float)
+    arr = _real(dt_s, "dt_s")
     if arr.ndim > 1 or (arr.ndim == 1 and arr.shape != (n_points,)):
         raise ValueError(f"dt_s must be one duration or {n_points} (one per point), got shape {arr.shape}")
     dt = np.broadcast_to(arr, (n_points,)).copy()
@@ -204,25 +213,28 @@ def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None,
     if v_max_rad_s is None:
         v_max = arm.velocity_limit_rad_s
     else:
-        v_arr = np.asarray(v_max_rad_s, dtype=float)
+        v_arr = _real(v_max_rad_s, "v_max_rad_s")
         if v_arr.ndim > 1 or (v_arr.ndim == 1 and v_arr.shape != (7,)):
             raise ValueError(f"v_max_rad_s must be one value or 7 (one per joint), got shape {v_arr.shape}")
         v_max = np.broadcast_to(v_arr, (7,))
     if not np.all(np.isfinite(v_max)) or np.any(v_max <= 0.0):
         raise ValueError("v_max_rad_s must be finite and > 0 for every joint")
-    q_start = None if q_start_rad is None else np.asarray(q_start_rad, dtype=float).reshape(7)
-    if q_start is not None and not np.all(np.isfinite(q_start)):
-        raise ValueError("q_start_rad must be 7 finite joint angles")
+    q_start = None if q_start_rad is None else _real(q_start_rad, "q_start_rad")
+    if q_start is not None and (q_start.shape != (7,) or not np.all(np.isfinite(q_start))):
+        raise ValueError(f"q_start_rad must be 7 finite joint angles, got shape {q_start.shape}")
     if window_first and q_start is None:
         window_first = False
     if window_first and not (np.isfinite(dt[0]) and dt[0] > 0.0):
         raise ValueError("dt_s[0] must be finite and > 0 with window_first")
     cfgs = [tuple(int(c) for c in r) for r in ALL_CONFIGS]
     if config is not None:
-        values = np.asarray(config, dtype=float).reshape(-1)
-        if values.shape != (3,) or not np.all(np.isin(values, (-1.0, 1.0))):
-            raise ValueError(f"config must be three values (lambda2, lambda4, lambda6), each +1 or -1, got {config!r}")
-        cfgs = [tuple(int(c) for c in values)]
+        from .arm_angle import _check_config  # solve()'s own check (bool, 1.9, NaN: refused)
+
+        try:
+            cfgs = [_check_config(config)]
+        except ValueError as exc:
+            raise ValueError(f"config must be three values (lambda2, lambda4, lambda6), each +1 or -1, got "
+                             f"{config!r}") from exc
 
     w = v_max[None, :] * dt[:, None]                   # (N, 7) the full windows
     ctx = _Context(arm, Ts, w, q_start, window_first, opts, kern, solve_options)
