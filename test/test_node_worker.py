@@ -239,6 +239,26 @@ def test_too_fast_path_is_retimed_or_rejected(arm, policy, paced_hz):
         w.stop()
 
 
+def test_a_path_is_solved_within_its_own_stamps_windows_first(arm):
+    """The path solver's velocity windows were always path_max_retime_factor (10) times the stamps' own: wide
+    windows let the path objective swing the null space (a probe: 0.89 rad steps on a path whose own steps are
+    0.016 rad). Now the stamps' own windows come first (the wider ones only where those alone block the path)."""
+    qa = np.array([1.05, 1.66, 2.08, 1.15, 1.32, -0.35, 0.69])
+    qb = np.array([0.73, 1.92, 2.34, 1.37, 1.26, -0.47, 0.61])
+    Q = qa + np.linspace(0.0, 1.0, 21)[:, None] * (qb - qa)          # steps of 0.016 rad, 0.02 s apart
+    bridge = FakeBridge()
+    w, reports, commands = _worker(arm, bridge)
+    try:
+        w.submit_path(forward_kinematics(arm, Q), np.full(21, 0.02))
+        assert _wait(lambda: w.idle() and reports and reports[-1].kind == "path"
+                     and ("streamed" in reports[-1].message or not reports[-1].ok), 60.0)
+        last = reports[-1]
+        assert last.ok, last.message
+        assert last.max_joint_step_rad <= 0.03, last.max_joint_step_rad       # 0.128 with the 10x windows
+    finally:
+        w.stop()
+
+
 @pytest.mark.parametrize("paced_hz", [None, 200.0])
 def test_a_path_far_too_fast_for_the_windows_is_path_too_fast(arm, paced_hz):
     """Stamps more than path_max_retime_factor too fast: the solver's velocity windows alone block the path

@@ -39,6 +39,11 @@ from .solver_process import SolverProcess
 _WINDOW_BINDING = re.compile(r"^joint [1-7] window\b")
 
 
+#: A path is solved first with velocity windows this many times its stamps' own (room for the search, not for
+#: null-space swings), then, where those alone block it, path_max_retime_factor times.
+FIRST_WINDOW_SLACK = 2.0
+
+
 def _windows_only(binding) -> bool:
     """Whether a path solve's binding constraints (PathResult.binding) are velocity windows and nothing else."""
     return bool(binding) and all(_WINDOW_BINDING.match(b) for b in binding)
@@ -335,10 +340,17 @@ class MotionWorker:
         Ts, n = job.Ts, len(job.Ts)
         q_now = self._current_q()
         steps = np.array(job.step_s, dtype=float)
-        # The solver's per-step velocity windows keep the path continuous; they allow stamps up to
-        # path_max_retime_factor too fast, since the timing below decides (retime, or reject with the factor).
-        path = self._solve("path", self.arm, Ts, q_now, steps * self.path_max_retime_factor, self.v_max_rad_s,
+        # The solver's per-step velocity windows keep the path continuous. First at FIRST_WINDOW_SLACK times the
+        # stamps' own: windows far wider than the steps let the path objective swing the null space (a probe: 0.89
+        # rad steps, a 2.5 rad elbow swing between poses 4 cm apart, with the windows 10x wide). Only where those
+        # windows alone block it (stamps too fast), again path_max_retime_factor wide, since the timing below
+        # decides (retime, or reject with the factor).
+        slack = min(FIRST_WINDOW_SLACK, self.path_max_retime_factor)
+        path = self._solve("path", self.arm, Ts, q_now, steps * slack, self.v_max_rad_s,
                            self.solver.preferred_config, self.solver.kwargs())
+        if not path["ok"] and _windows_only(path.get("binding")) and self.path_max_retime_factor > slack:
+            path = self._solve("path", self.arm, Ts, q_now, steps * self.path_max_retime_factor, self.v_max_rad_s,
+                               self.solver.preferred_config, self.solver.kwargs())
         q = path["q"]
         rep = Report("path", path["ok"], path["status"], path["message"], psi_rad=path["psi_last"],
                      domain_rad=path["domain_last"], config=path["config"], solve_time_s=path["solve_time_s"],
