@@ -605,3 +605,32 @@ def test_bad_input_is_refused(iiwa):
     nan[2, 0, 3] = np.nan
     res = solve_path(iiwa, nan, dt_s=0.01)
     assert not res.ok and res.status == IKStatus.INVALID_INPUT and res.failed_index == 2
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("window_first", [False, True])
+def test_a_motion_through_the_exact_shoulder_singularity_is_found(backend, window_first):
+    """theta2 touches exactly 0 at one sample of a feasible motion (80 % of v_max dt): there only t1 + t3 is
+    defined, and the path must take the split continuous with its neighbours (the fallback's t3 = 0 is
+    ~0.4 rad away). It had come back JOINT_LIMITS at that sample, 'joint 1 window exceeded by every step'."""
+    arm = ArmModel.preset("paper_sec7_1")
+    qa = np.array([0.21, -0.11, -1.09, 0.05, -0.36, 0.18, 0.06])
+    qb = np.array([0.69, 0.38, -0.57, 0.41, -0.39, 0.21, -0.06])
+    t = np.linspace(-1.0, 1.0, 41)
+    Q = qa + (t[:, None] + 1.0) / 2.0 * (qb - qa)
+    Q[:, 1] = 0.15 * t**2
+    Ts = forward_kinematics(arm, Q)
+    dt = 0.0116382
+    w = arm.velocity_limit_rad_s * dt
+    assert np.all(np.abs(np.diff(Q, axis=0)) <= w) and Q[20, 1] == 0.0
+    res = solve_path(arm, Ts, dt_s=dt, q_start_rad=Q[0] if window_first else None, window_first=window_first,
+                     backend=backend)
+    assert res.ok, res.message
+    q = res.q_rad
+    pos, ang = pose_error(Ts, forward_kinematics(arm, q))
+    assert pos.max() <= 1e-9 and ang.max() <= 1e-9, (pos.max(), ang.max())
+    assert np.all(q >= arm.lower_rad) and np.all(q <= arm.upper_rad)
+    assert np.all(np.abs(np.diff(q, axis=0)) <= w)
+    assert res.max_step_ratio <= 1.0 and res.config_changes == 0
+    if window_first:
+        assert np.all(np.abs(q[0] - Q[0]) <= w)

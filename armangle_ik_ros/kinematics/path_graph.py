@@ -476,6 +476,8 @@ def cells_step(a_p, b_p, reach_p, qmin_p, qmax_p, a_c, b_c, feas_c, qmin_c, qmax
 # Whole passes (the compiled twins run these as one call) ---------------------------------------------------
 # Where a candidate came from (the layers carry it): the grid, a domain end, a frontier window, the rescue.
 GRID, DOMAIN, WINDOW, RESCUE = 0, 1, 2, 3
+# A split of the free sum at an exactly singular arm angle, nearest a parent's (trajectory._singular_layer).
+SINGULAR = 4
 
 
 def sorted_layer(K, t4, l2, l6, psi, q, kind, lo, hi, mid, half, beta):

@@ -45,7 +45,8 @@ import numpy as np
 
 from . import path_graph
 from .arm import ArmModel
-from .arm_angle import ALL_CONFIGS, coefficients, config_of, wrist_geometry
+from .arm_angle import ALL_CONFIGS, coefficients, config_of, joints_from_coefficients, split_pair, wrist_geometry
+from .feasibility import touch_roots
 from .fk import forward_kinematics, pose_error
 from .solver import IKStatus, SolveOptions, feasible_arm_angles, solve
 
@@ -562,24 +563,32 @@ class _Search:
         lo, hi, mid, half, w, grid = ctx.lo, ctx.hi, ctx.mid, ctx.half, ctx.w, self.grid
         K, t4, band, inv_scale, times = self.K, self.t4, self.band, self.inv_scale, ctx.layer_time_s
         psi_p, q_p, kind_p, C_p, _ = layer
+        singular = self._singular_points()
         for b0 in range(1, ctx.n, BLOCK_POINTS):
-            t_block = time.perf_counter()
             b1 = min(b0 + BLOCK_POINTS, ctx.n)
             self._grid_q(b0)
             Qg = self._block[1]
             _, dom_psi, cuts, _ = self._domain_block(b0)
-            flat = kern.coarse_block(K[b0:b1], t4[b0:b1], self.l2, self.l6, grid, Qg, dom_psi, cuts, psi_p, q_p, C_p,
-                                     kind_p, lo, hi, mid, half, beta, gamma, w[b0:b1], band[b0:b1],
-                                     inv_scale[b0:b1], MAX_FRONTIER, MAX_RESCUE)
-            psi_f, q_f, kind_f, C_f, bp_f, starts, dead = flat
-            for i in range(len(starts) - 1):
-                sl = slice(starts[i], starts[i + 1])
-                self.layers.append((psi_f[sl], q_f[sl], kind_f[sl], C_f[sl], bp_f[sl]))
-            times[b0:b0 + len(starts) - 1] += (time.perf_counter() - t_block) / (len(starts) - 1)
-            if dead >= 0:
-                self.dead_at = b0 + int(dead)
-                return None
-            psi_p, q_p, kind_p, C_p, _ = self.layers[-1]
+            # A point with an exactly singular arm angle is a block of its own: its layer gains the singular
+            # candidates (_singular_layer) before the next point is stepped from it.
+            marks = sorted({b0, b1} | {k for k in singular if b0 <= k < b1} | {k + 1 for k in singular if b0 <= k < b1})
+            for s0, s1 in zip(marks[:-1], marks[1:], strict=True):
+                t_block = time.perf_counter()
+                flat = kern.coarse_block(K[s0:s1], t4[s0:s1], self.l2, self.l6, grid, Qg[s0 - b0:s1 - b0], dom_psi,
+                                         cuts[s0 - b0:s1 - b0 + 1], psi_p, q_p, C_p, kind_p, lo, hi, mid, half, beta,
+                                         gamma, w[s0:s1], band[s0:s1], inv_scale[s0:s1], MAX_FRONTIER, MAX_RESCUE)
+                psi_f, q_f, kind_f, C_f, bp_f, starts, dead = flat
+                for i in range(len(starts) - 1):
+                    sl = slice(starts[i], starts[i + 1])
+                    self.layers.append((psi_f[sl], q_f[sl], kind_f[sl], C_f[sl], bp_f[sl]))
+                if s0 in singular and len(starts) == 2:
+                    self.layers[-1] = self._singular_layer(s0, singular[s0], self.layers[-1], (psi_p, q_p, C_p))
+                    dead = -1 if np.isfinite(self.layers[-1][3]).any() else 0
+                times[s0:s0 + len(starts) - 1] += (time.perf_counter() - t_block) / (len(starts) - 1)
+                if dead >= 0:
+                    self.dead_at = s0 + int(dead)
+                    return None
+                psi_p, q_p, kind_p, C_p, _ = self.layers[-1]
         psi_path, q_path = self._backtrack(len(self.layers) - 1)
         self.layers = []
         for step, half_width in REFINE:
@@ -591,6 +600,63 @@ class _Search:
                                               self.inv_scale, self.q_start, self.start_mode)
             ctx.layer_time_s[:ctx.n] += (time.perf_counter() - t0) / ctx.n
         return psi_path, q_path
+
+    def _singular_points(self):
+        """{point: [(psi, joints, flags)]}: the arm angles where a point is exactly singular (t2 = 0 or t6 = 0
+        at a touching point, the fallback's flags), with the fallback's joints there."""
+        if not hasattr(self, "_singular"):
+            K = self.K[:self.ctx.n]
+            x = touch_roots(K)
+            self._singular = {}
+            for k in np.nonzero(np.any(np.isfinite(x), axis=1))[0].tolist():
+                xs = x[k][np.isfinite(x[k])]
+                q, flags = joints_from_coefficients(K[k:k + 1], self.t4[k:k + 1], np.array([self.l2]),
+                                                    np.array([self.l6]), xs[None], return_flags=True)
+                got = [(float(xs[i]), q[0, i], int(flags[0, i])) for i in range(len(xs)) if flags[0, i]]
+                if got:
+                    self._singular[k] = got
+        return self._singular
+
+    def _singular_layer(self, k, points, layer, prev):
+        """Point k's layer with its singular candidates added (and relaxed). At an exactly singular arm angle
+        only t1 + t3 (t5 + t7) is defined; the fallback's split (t3 = 0) is one name among a continuum, and a
+        motion that passes through the singular posture (t2 reaching 0 along the path) continues with the
+        split nearest its neighbours. So each singular arm angle becomes one candidate per reachable parent
+        within the band, split nearest that parent's joints (the window-weighted split, moved into the
+        limits along the sum if it left them)."""
+        ctx = self.ctx
+        psi_p, q_p, C_p = prev
+        reach = np.nonzero(np.isfinite(C_p))[0]
+        if not len(reach):
+            return layer
+        reach = reach if len(reach) <= MAX_RESCUE else reach[np.linspace(0, len(reach) - 1, MAX_RESCUE).astype(int)]
+        w, lo, hi = ctx.w[k], ctx.lo, ctx.hi
+        more_psi, more_q = [], []
+        for x, q0, flags in points:
+            near = reach[np.abs(path_graph.wrap(psi_p[reach] - x)) <= self.band[k]]
+            if not len(near):
+                continue
+            q = np.repeat(q0[None], len(near), axis=0)
+            for ia, ib, bit in ((0, 2, 1), (4, 6, 2)):
+                if not flags & bit:
+                    continue
+                a, b = split_pair(q0[ia] + q0[ib], q_p[near, ia], q_p[near, ib], w[ia], w[ib])
+                tot = a + b
+                a_lo = np.maximum(lo[ia], tot - hi[ib])
+                a_hi = np.minimum(hi[ia], tot - lo[ib])
+                a = np.where(a_lo <= a_hi, np.clip(a, a_lo, a_hi), a)
+                q[:, ia], q[:, ib] = a, tot - a
+            more_psi.append(np.full(len(near), x))
+            more_q.append(q)
+        if not more_psi:
+            return layer
+        psi2, q2, kind2, base2 = path_graph.sorted_layer(self.K[k], self.t4[k], self.l2, self.l6,
+                                                         np.concatenate(more_psi), np.concatenate(more_q),
+                                                         np.full(sum(map(len, more_psi)), path_graph.SINGULAR),
+                                                         lo, hi, ctx.mid, ctx.half, ctx.opts.beta)
+        C2, bp2 = path_graph.relax(psi_p, q_p, C_p, psi2, q2, base2, w, float(self.band[k]), self.inv_scale[k],
+                                   ctx.opts.gamma)
+        return path_graph._merge(layer, (psi2, q2, kind2, C2, bp2))
 
     def _backtrack(self, k_last):
         psi_path = np.empty(k_last + 1)
