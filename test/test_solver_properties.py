@@ -532,6 +532,20 @@ def psi_resolution_rad(arm, T, res):
     return 4.0 * float(np.spacing(abs(res.psi))) * rate
 
 
+def solved_near_q_prev(name, q, target, backend):
+    """solve(FK(target), q_prev=q): ok, FK-exact within the limits, and within 10 |target - q| of q (plus the arm
+    angle's resolution there). Returns (T, result)."""
+    arm = ARMS[name]
+    d = float(np.max(np.abs(target - q)))
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    bound = 10.0 * d + psi_resolution_rad(arm, T, res)
+    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist())
+    return T, res
+
+
 @st.composite
 def near_singular_move(draw):
     """(name, q, target): t2 or t6 within 1e-6 of 0 or exactly 0 (one of them; both at once is left out), a
@@ -560,14 +574,8 @@ def test_small_moves_next_to_theta2_or_theta6_0_stay_near_q_prev(case, backend):
     name, q, target = case
     arm = ARMS[name]
     assume(arm.within_limits(target) and config_of(target) == config_of(q))
-    d = float(np.max(np.abs(target - q)))
-    assume(d > 0.0)
-    T = forward_kinematics(arm, target)
-    res = solve(arm, T, q_prev=q, backend=backend)
-    assert res.ok, res
-    assert_solution(arm, T, res.q)
-    bound = 10.0 * d + psi_resolution_rad(arm, T, res)
-    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist())
+    assume(float(np.max(np.abs(target - q))) > 0.0)
+    T, res = solved_near_q_prev(name, q, target, backend)
 
 
 @st.composite
@@ -601,13 +609,7 @@ def test_small_moves_across_theta2_or_theta6_0_stay_near_q_prev(case, backend):
     name, q, target = case
     arm = ARMS[name]
     assume(arm.within_limits(target) and config_of(target) != config_of(q))
-    d = float(np.max(np.abs(target - q)))
-    T = forward_kinematics(arm, target)
-    res = solve(arm, T, q_prev=q, backend=backend)
-    assert res.ok, res
-    assert_solution(arm, T, res.q)
-    bound = 10.0 * d + psi_resolution_rad(arm, T, res)
-    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist())
+    T, res = solved_near_q_prev(name, q, target, backend)
     Q, ok = solve_batch(arm, T[None], q_prev=q[None], backend=backend)
     assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
 
