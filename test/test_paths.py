@@ -642,3 +642,21 @@ def test_a_motion_through_the_exact_shoulder_singularity_is_found(backend, windo
     assert res.max_step_ratio <= 1.0 and res.config_changes == 0
     if window_first:
         assert np.all(np.abs(q[0] - Q[0]) <= w)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dt_s", [0.02, 0.2, 1.0])
+def test_a_slowly_stamped_path_does_not_swing_the_elbow(iiwa, backend, dt_s):
+    """The step cost was scaled by the whole window v_max dt: on a path stamped 1 s apart a joint step cost next
+    to nothing, and the configuration objective alone chose each point (0.89 rad steps, 0.128 at 0.2 s, on a
+    motion whose own joints step 0.016 rad). Scaled by v_max * min(dt, STEP_COST_DT_CAP_S) the path stays with
+    the motion at any stamp spacing."""
+    qa = np.array([1.05, 1.66, 2.08, 1.15, 1.32, -0.35, 0.69])
+    qb = np.array([0.73, 1.92, 2.34, 1.37, 1.26, -0.47, 0.61])
+    Q = qa + np.linspace(0.0, 1.0, 21)[:, None] * (qb - qa)
+    Ts = forward_kinematics(iiwa, Q)
+    res = solve_path(iiwa, Ts, dt_s=dt_s, backend=backend)
+    assert res.ok, res.message
+    assert np.max(np.linalg.norm(forward_kinematics(iiwa, res.q_rad)[:, :3, 3] - Ts[:, :3, 3], axis=1)) <= 1e-9
+    assert np.all(res.q_rad >= iiwa.lower_rad - 1e-12) and np.all(res.q_rad <= iiwa.upper_rad + 1e-12)
+    assert np.max(np.abs(np.diff(res.q_rad, axis=0))) <= 0.03

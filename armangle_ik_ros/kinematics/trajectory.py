@@ -12,8 +12,9 @@ v_max dt_k from point k-1 to point k. It searches the whole (point, psi) plane o
   where the grid loses the reachable set, the exact windows of every reachable candidate; an edge is a
   step checked on the joints themselves;
 - backward, the best path by the objective: the sum over the points of beta ||x|| (eq. 46-47, distance
-  to the limits) and over the steps of gamma * mean_j (dq_j / (v_max_j dt))^2 (smoothness: 1 for a step
-  at full speed on every joint); then the same on two finer tubes around that path (1/8 and 1/64 of the
+  to the limits) and over the steps of gamma * mean_j (dq_j / (v_max_j min(dt, STEP_COST_DT_CAP_S)))^2
+  (smoothness: 1 for a step at full speed on every joint at 20 Hz or faster; for slower stamps a joint step
+  keeps its cost rather than fade with dt); then the same on two finer tubes around that path (1/8 and 1/64 of the
   grid step), which smooths out the grid's quantization and is never worse.
 
 Guarantee. Every returned motion is verified: forward kinematics, limits, windows (a step is at most
@@ -60,6 +61,10 @@ MAX_RESCUE = 512
 REFINE = ((1.0 / 8.0, 6), (1.0 / 64.0, 6))
 # Points per block of grid joints evaluated at once (memory: block x M x 7 doubles).
 BLOCK_POINTS = 64
+# The step cost is scaled by v_max * min(dt, this): with steps slower than this the cost of a joint step no longer
+# fades with dt (scaled by the whole window, a path stamped 1 s apart swung the elbow 0.89 rad between poses whose
+# own joints step 0.016 rad: the configuration objective alone chose each point).
+STEP_COST_DT_CAP_S = 0.05
 _JOINT = ("joint 1", "joint 2", "joint 3", "joint 4", "joint 5", "joint 6", "joint 7")
 
 
@@ -238,7 +243,7 @@ def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None,
                              f"{config!r}") from exc
 
     w = v_max[None, :] * dt[:, None]                   # (N, 7) the full windows
-    ctx = _Context(arm, Ts, w, q_start, window_first, opts, kern, solve_options)
+    ctx = _Context(arm, Ts, w, q_start, window_first, opts, kern, solve_options, np.asarray(v_max, dtype=float))
     result = ctx.run(cfgs)
     result.backend = backend_name
     if projected.size:
@@ -300,8 +305,9 @@ def _warm_up_numba() -> None:
 class _Context:
     """One solve_path call: the poses, windows and options, and the per-configuration searches."""
 
-    def __init__(self, arm, Ts, w, q_start, window_first, opts, kern, solve_options):
+    def __init__(self, arm, Ts, w, q_start, window_first, opts, kern, solve_options, v_max):
         self.arm, self.Ts, self.w_full, self.q_start, self.window_first = arm, Ts, w, q_start, window_first
+        self.v_max = v_max                               # (7,) rad/s, for the step cost's scale
         self.w = w - path_graph.WINDOW_MARGIN_RAD        # the search's windows (strictly inside v_max dt)
         self.opts, self.kern, self.solve_options = opts, kern, solve_options
         # Writable copies: the compiled kernels specialize on read-only arrays (twice the compile time).
@@ -481,12 +487,13 @@ class _Search:
         self.dead_at = None
         self._dblock = (-1, None, None, None)
         self._block = (-1, None)
-        # Step cost gamma * mean over joints of (dq / (v_max dt))^2: 1 for a step at full speed on every joint.
+        # Step cost gamma * mean over joints of (dq / (v_max min(dt, STEP_COST_DT_CAP_S)))^2: 1 for a step at full
+        # speed on every joint (at 20 Hz or faster).
         # Entry 0 is never used (point 0 is scored from q_start by start_costs) and its window is 0 when dt_s[0]
         # is: left 0 rather than inf (a divide-by-zero warning on every such path).
         w_full = ctx.w_full[:len(self.K)]
         self.inv_scale = np.zeros_like(w_full)
-        self.inv_scale[1:] = 1.0 / (w_full[1:] * math.sqrt(7.0))
+        self.inv_scale[1:] = 1.0 / (np.minimum(w_full[1:], ctx.v_max * STEP_COST_DT_CAP_S) * math.sqrt(7.0))
         self.start_mode = 0 if ctx.q_start is None else (2 if ctx.window_first else 1)
         self.q_start = ctx.q_start if ctx.q_start is not None else np.zeros(7)
 
