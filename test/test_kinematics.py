@@ -570,3 +570,17 @@ def test_arm_model_refuses_what_is_not_a_real_value(change, what):
         ArmModel(**{**fields, **change})
     with pytest.raises(ValueError, match="real numbers"):
         base.with_limits(np.full(7, -1.0 + 0.1j), base.upper_rad)
+
+
+def test_joints_at_refuses_a_non_finite_arm_angle_or_pose():
+    """joints_at returned NaN joints for a NaN arm angle or pose, silently."""
+    arm = arm_of("iiwa14")
+    T = forward_kinematics(arm, arm.mid_rad)
+    with pytest.raises(ValueError, match="psi must be finite"):
+        joints_at(arm, T, np.array([0.0, np.nan]), (1, 1, 1))
+    bad = T.copy()
+    bad[0, 3] = np.nan
+    with pytest.raises(ValueError, match="pose T must be finite"):
+        joints_at(arm, bad, 0.0, (1, 1, 1))
+    q = joints_at(arm, T, 0.3, (1, 1, 1))
+    assert np.all(np.isfinite(q)) and np.allclose(forward_kinematics(arm, q), T, atol=1e-12)

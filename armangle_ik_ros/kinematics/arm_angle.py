@@ -218,10 +218,15 @@ def joints_at(arm: ArmModel, T, psi, config) -> np.ndarray:
     """The seven joints (rad) for pose T (4, 4), arm angle psi (rad, scalar or (M,)) and a global
     configuration config = (lambda2, lambda4, lambda6), each +-1. Eq. 5-31.
 
-    Raises ValueError if the wrist is out of reach. The joints are returned whether or not they lie
-    within the arm's limits (see feasible_arm_angles for that).
+    Raises ValueError if the wrist is out of reach, or for a pose or arm angle that is not finite (they gave NaN
+    joints silently). The joints are returned whether or not they lie within the arm's limits (see
+    feasible_arm_angles for that).
     """
     T = np.asarray(T, dtype=float).reshape(1, 4, 4)
+    if not np.all(np.isfinite(T)):
+        raise ValueError("the pose T must be finite")
+    if not np.all(np.isfinite(np.asarray(psi, dtype=float))):
+        raise ValueError(f"psi must be finite arm angles (rad), got {psi!r}")
     l2, l4, l6 = _check_config(config)
     _, _, cos_t4 = wrist_geometry(arm, T)
     if abs(cos_t4[0]) > 1.0 + REACH_TOL:
