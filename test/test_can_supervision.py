@@ -291,13 +291,13 @@ def test_node_logs_an_unsent_estop_as_error_and_publishes_it():
             raise EstopSendError("E-STOP requested by host; E-STOP send: the frame could not be sent (3 attempts)")
 
     node = type("FakeNode", (), {})()
-    node.worker = type("W", (), {"cancel": lambda self: calls.append(("cancel",))})()
+    node.worker = type("W", (), {"cancel": lambda self, why=None: calls.append(("cancel", why))})()
     node.bridge = Bridge()
     node.get_logger = lambda: Logger()
     node._publish_diagnostics = lambda: calls.append(("diagnostics",))
     with pytest.raises(EstopSendError):
         ArmAngleIkNode._estop(node)
-    assert calls[0] == ("cancel",)
+    assert calls[0] == ("cancel", "estop")
     assert calls[1][0] == "error" and "E-STOP frame NOT sent" in calls[1][1]
     assert calls[2] == ("diagnostics",)
 
