@@ -345,12 +345,13 @@ class MotionWorker:
         # rad steps, a 2.5 rad elbow swing between poses 4 cm apart, with the windows 10x wide). Only where those
         # windows alone block it (stamps too fast), again path_max_retime_factor wide, since the timing below
         # decides (retime, or reject with the factor).
-        slack = min(FIRST_WINDOW_SLACK, self.path_max_retime_factor)
-        path = self._solve("path", self.arm, Ts, q_now, steps * slack, self.v_max_rad_s,
-                           self.solver.preferred_config, self.solver.kwargs())
-        if not path["ok"] and _windows_only(path.get("binding")) and self.path_max_retime_factor > slack:
-            path = self._solve("path", self.arm, Ts, q_now, steps * self.path_max_retime_factor, self.v_max_rad_s,
+        def solved(window_factor):
+            return self._solve("path", self.arm, Ts, q_now, steps * window_factor, self.v_max_rad_s,
                                self.solver.preferred_config, self.solver.kwargs())
+        slack = min(FIRST_WINDOW_SLACK, self.path_max_retime_factor)
+        path = solved(slack)
+        if not path["ok"] and _windows_only(path.get("binding")) and self.path_max_retime_factor > slack:
+            path = solved(self.path_max_retime_factor)
         q = path["q"]
         rep = Report("path", path["ok"], path["status"], path["message"], psi_rad=path["psi_last"],
                      domain_rad=path["domain_last"], config=path["config"], solve_time_s=path["solve_time_s"],
@@ -410,14 +411,17 @@ class MotionWorker:
                            f"{rep.stream_stretch}")
             self.on_report(rep)
 
+    def _refuse(self, rep: Report, status: ReportStatus, failed_index: int | None, message: str) -> None:
+        """Report rep as refused (status, failed_index, message) and count it."""
+        rep.ok, rep.status, rep.failed_index, rep.message = False, status, failed_index, message
+        self.stats["rejected"] += 1
+        self.on_report(rep)
+
     def _refused_if_stale(self, rep: Report, n: int, job: _Job) -> bool:
         """Report a path or joint trajectory of n points that _stale() refuses (BRIDGE_REFUSED); True if it did."""
         stale = self._stale(job)
         if stale:
-            rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
-            rep.message = f"{_what(rep)} of {points_text(n)} not streamed: {stale}"
-            self.stats["rejected"] += 1
-            self.on_report(rep)
+            self._refuse(rep, ReportStatus.BRIDGE_REFUSED, 0, f"{_what(rep)} of {points_text(n)} not streamed: {stale}")
         return bool(stale)
 
     def _follow(self, rep: Report, sampled: SampledPath, n: int, job: _Job) -> int | None:
@@ -428,11 +432,8 @@ class MotionWorker:
         try:
             return self.bridge.follow(sampled)
         except Exception as exc:  # noqa: BLE001 - LimitError, ValueError, or a bridge state refusal
-            rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, 0
-            rep.message = (f"{_what(rep)} of {points_text(n)} not streamed: bridge refused it: "
-                           f"{type(exc).__name__}: {exc}")
-            self.stats["rejected"] += 1
-            self.on_report(rep)
+            self._refuse(rep, ReportStatus.BRIDGE_REFUSED, 0, f"{_what(rep)} of {points_text(n)} not streamed: "
+                         f"bridge refused it: {type(exc).__name__}: {exc}")
             return None
 
     def _watch_path(self, rep: Report, path_id: int, q: np.ndarray, point_sample: np.ndarray) -> bool:
@@ -472,11 +473,9 @@ class MotionWorker:
             return False
         state = _state_name(self.bridge)
         if state != "ENABLED" and not done:
-            rep.ok, rep.status, rep.failed_index = False, ReportStatus.BRIDGE_REFUSED, published
-            rep.message = (f"{_what(rep)} stopped at point {published} of {n}: bridge {state}"
-                           + (f" ({self.bridge.last_fault})" if getattr(self.bridge, "last_fault", None) else ""))
-            self.stats["rejected"] += 1
-            self.on_report(rep)
+            self._refuse(rep, ReportStatus.BRIDGE_REFUSED, published,
+                         f"{_what(rep)} stopped at point {published} of {n}: bridge {state}"
+                         + (f" ({self.bridge.last_fault})" if getattr(self.bridge, "last_fault", None) else ""))
             return False
         while published < n:                         # the last samples: at the end, at rest
             self._published(q[published])
@@ -503,7 +502,6 @@ class MotionWorker:
             why = self._cancel_why
         by = (f"by {why}" if why is not None else "(newer target, stop, disable, estop or shutdown)")
         rep.message = f"{_what(rep)} cancelled {by} after {at} of its {points_text(n)}; a controlled stop"
-
         self.on_report(rep)
 
     def _stream_one_point(self, rep: Report, q: np.ndarray) -> None:
@@ -538,13 +536,11 @@ class MotionWorker:
                 tolerance = job.start_tolerance_rad
                 if job.first_point == 0 and tolerance is not None and np.max(off) > tolerance:
                     j = int(np.argmax(off))
-                    rep.ok, rep.status, rep.failed_index = False, ReportStatus.INVALID_INPUT, 0
-                    rep.message = (f"joint trajectory of {points_text(n)} not streamed: when it started the arm "
-                                   f"held joint {j + 1} {off[j]:.6g} rad from its first point (t = 0), beyond the "
-                                   f"start tolerance ({tolerance:g} rad): the arm moved since it "
-                                   "arrived; start it later than t = 0 to be joined from where the arm is")
-                    self.stats["rejected"] += 1
-                    self.on_report(rep)
+                    self._refuse(rep, ReportStatus.INVALID_INPUT, 0,
+                                 f"joint trajectory of {points_text(n)} not streamed: when it started the arm held "
+                                 f"joint {j + 1} {off[j]:.6g} rad from its first point (t = 0), beyond the start "
+                                 f"tolerance ({tolerance:g} rad): the arm moved since it arrived; start it later "
+                                 "than t = 0 to be joined from where the arm is")
                     return
                 if job.first_point == 1 and job.retime is not None and np.max(off) > AT_PATH_START_RAD:
                     q_all = job.q.copy()
@@ -552,11 +548,8 @@ class MotionWorker:
                     try:
                         sampled = job.retime(q_all)
                     except ValueError as exc:
-                        rep.ok, rep.status, rep.failed_index = False, ReportStatus.INVALID_INPUT, 0
-                        rep.message = (f"joint trajectory of {points_text(n)} not streamed: timed again from where "
-                                       f"the arm holds at its start, {exc}")
-                        self.stats["rejected"] += 1
-                        self.on_report(rep)
+                        self._refuse(rep, ReportStatus.INVALID_INPUT, 0, f"joint trajectory of {points_text(n)} "
+                                     f"not streamed: timed again from where the arm holds at its start, {exc}")
                         return
                     job.q, rep.retime_factor = q_all, sampled.retime_factor
                     if self._cancel.is_set():
@@ -580,7 +573,6 @@ class MotionWorker:
         finally:
             if job.on_done is not None:
                 job.on_done(rep)
-
 
     def _held_reference(self) -> np.ndarray | None | bool:
         """Bring whatever moves to a controlled stop (a preempted trajectory's stop, a pose move) and return the
