@@ -207,25 +207,20 @@ class MotionGenerator:
         if self._mode is Mode.HOLD:
             return 0.0
         self._require_planner()
-        traj = self._brake()
-        if traj is None:
-            self._stop_pending = True
-            if self._mode is Mode.PATH:
-                return (len(self._path.q_rad) - 1 - self._path_k) * self.dt_s
-            return max(float(self._traj.duration) - self._t_s, 0.0)
-        self._start(traj, Mode.STOP, None)
-        self._path = None
-        return float(traj.duration)
+        duration = self._start_stop()
+        if duration is not None:
+            return duration
+        self._stop_pending = True
+        if self._mode is Mode.PATH:
+            return (len(self._path.q_rad) - 1 - self._path_k) * self.dt_s
+        return max(float(self._traj.duration) - self._t_s, 0.0)
 
     # One cycle --------------------------------------------------------------------------------------------
     def step(self) -> Reference:
         """Advance one cycle and return its reference."""
         self._cycle += 1
         if self._stop_pending and self._mode is not Mode.HOLD and self._otg is not None:
-            traj = self._brake()
-            if traj is not None:
-                self._start(traj, Mode.STOP, None)
-                self._path = None
+            self._start_stop()
         self._p_last = self._p
         if self._mode in (Mode.MOVE, Mode.APPROACH, Mode.STOP):
             self._t_s += self.dt_s
@@ -284,6 +279,16 @@ class MotionGenerator:
         if int(result) < 0:
             raise MotionError(f"Ruckig could not plan the move: {result}")
         return traj
+
+    def _start_stop(self) -> float | None:
+        """Start the first brake that fits (_brake), dropping any path; its duration (s), or None (nothing
+        changed) if none fits."""
+        traj = self._brake()
+        if traj is None:
+            return None
+        self._start(traj, Mode.STOP, None)
+        self._path = None
+        return float(traj.duration)
 
     def _brake(self):
         """The first stop from the current state that stays within the position limits and v_max (see stop()),
