@@ -206,16 +206,16 @@ class CanBridge:
             raise ValueError(f"v_max*dt is below one count (0.001 deg) at {rate_hz} Hz; lower the rate")
         self.reflex = WireStepReflex(self.limits.velocity_rad_s, self.limits.acceleration_rad_s2, self.period_s)
         dv, da = self.reflex.planning_margin()
-        low = self.limits.acceleration_rad_s2 < 2.0 * da
-        if low.any():                # the rounding margin would take more than half of a_max: refused, not capped
+        try:
+            #: What the motion generator plans within: the limits less the wire's rounding.
+            self.planning_limits = self.limits.reduced(dv, da)
+        except ValueError as exc:    # the rounding margin would take more than half of a_max: refused, not capped
             j = int(np.argmin(self.limits.acceleration_rad_s2))      # the joint that sets the rate allowed
             max_rate_hz = rate_hz * math.sqrt(float(self.limits.acceleration_rad_s2.min()) / (2.0 * da))
             raise ValueError(f"a_max of joint {j + 1} ({float(self.limits.acceleration_rad_s2[j]):.4g} rad/s^2) is too "
                              f"low for the wire's rounding at {rate_hz:g} Hz: the motion plans within a_max less one "
                              f"count per dt^2 ({da:.4g} rad/s^2), which needs a_max >= {2.0 * da:.4g} rad/s^2; raise "
-                             f"a_max or lower rate_hz to {math.floor(max_rate_hz):g} Hz or less")
-        #: What the motion generator plans within: the limits less the wire's rounding.
-        self.planning_limits = self.limits.reduced(dv, da)
+                             f"a_max or lower rate_hz to {math.floor(max_rate_hz):g} Hz or less") from exc
         self.motion = MotionGenerator(self.planning_limits, self.period_s, self.map.lower_rad, self.map.upper_rad)
         # Speed limit field of the set-point frame: 0.1 deg/s, rounded down.
         self.speed_limit_deg_s = np.minimum(np.floor(np.rad2deg(self.limits.velocity_rad_s) * 10.0) / 10.0,

@@ -15,11 +15,17 @@ DEFAULT_ACCEL_TIME_S = 0.25
 DEFAULT_JERK_TIME_S = 0.05
 
 
-def _vec7(values, what: str) -> np.ndarray:
+def real_values(values, what: str) -> np.ndarray:
+    """values as a float array; ValueError naming `what` for what is not real numbers (complex: its imaginary part
+    would be dropped with only a warning; bool: True taken as 1; strings)."""
     raw = np.asarray(values)
-    if raw.dtype.kind not in "iuf":      # complex (its imaginary part dropped with a warning), bool, strings
+    if raw.dtype.kind not in "iuf":
         raise ValueError(f"{what} must be real numbers, got {raw.dtype} values")
-    arr = raw.astype(float).reshape(-1)
+    return raw.astype(float)
+
+
+def _vec7(values, what: str) -> np.ndarray:
+    arr = real_values(values, what).reshape(-1)
     if arr.shape != (N_JOINTS,):
         raise ValueError(f"{what} must have {N_JOINTS} entries, got {arr.size}")
     if not np.all(np.isfinite(arr)):

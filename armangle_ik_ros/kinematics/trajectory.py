@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import path_graph
-from .arm import ArmModel
+from .arm import ArmModel, real_values
 from .arm_angle import ALL_CONFIGS, coefficients, config_of, joints_from_coefficients, split_pair, wrist_geometry
 from .feasibility import touch_roots
 from .fk import forward_kinematics, pose_error
@@ -149,17 +149,8 @@ class _WindowedDomains(Sequence):
         return self._cache[k]
 
 
-def _real(values, name: str) -> np.ndarray:
-    """values as a float array; ValueError naming `name` for what is not real numbers (complex: its imaginary part
-    was dropped with only a warning; bool: True taken as 1)."""
-    raw = np.asarray(values)
-    if raw.dtype.kind not in "iuf":
-        raise ValueError(f"{name} must be real numbers, got {raw.dtype} values")
-    return raw.astype(float)
-
-
 def _durations(dt_s, n_points: int) -> np.ndarray:
-    arr = _real(dt_s, "dt_s")
+    arr = real_values(dt_s, "dt_s")
     if arr.ndim > 1 or (arr.ndim == 1 and arr.shape != (n_points,)):
         raise ValueError(f"dt_s must be one duration or {n_points} (one per point), got shape {arr.shape}")
     dt = np.broadcast_to(arr, (n_points,)).copy()
@@ -219,13 +210,13 @@ def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None,
     if v_max_rad_s is None:
         v_max = arm.velocity_limit_rad_s
     else:
-        v_arr = _real(v_max_rad_s, "v_max_rad_s")
+        v_arr = real_values(v_max_rad_s, "v_max_rad_s")
         if v_arr.ndim > 1 or (v_arr.ndim == 1 and v_arr.shape != (7,)):
             raise ValueError(f"v_max_rad_s must be one value or 7 (one per joint), got shape {v_arr.shape}")
         v_max = np.broadcast_to(v_arr, (7,))
     if not np.all(np.isfinite(v_max)) or np.any(v_max <= 0.0):
         raise ValueError("v_max_rad_s must be finite and > 0 for every joint")
-    q_start = None if q_start_rad is None else _real(q_start_rad, "q_start_rad")
+    q_start = None if q_start_rad is None else real_values(q_start_rad, "q_start_rad")
     if q_start is not None and (q_start.shape != (7,) or not np.all(np.isfinite(q_start))):
         raise ValueError(f"q_start_rad must be 7 finite joint angles, got shape {q_start.shape}")
     if window_first and q_start is None:
