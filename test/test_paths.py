@@ -602,7 +602,7 @@ def test_bad_input_is_refused(iiwa):
     for kwargs, what in (({"dt_s": True}, "dt_s must be real"), ({"dt_s": 0.01 + 1j}, "dt_s must be real"),
                          ({"v_max_rad_s": 1.0 + 1j}, "v_max_rad_s must be real"),
                          ({"q_start_rad": iiwa.mid_rad + 0j}, "q_start_rad must be real"),
-                         ({"q_start_rad": np.zeros(6)}, r"7 finite joint angles, got shape \(6,\)")):
+                         ({"q_start_rad": np.zeros(6)}, r"7 finite joint angles.*got shape \(6,\)")):
         with pytest.raises(ValueError, match=what):
             solve_path(iiwa, Ts, **{"dt_s": 0.01, **kwargs})
     with pytest.raises(ValueError):

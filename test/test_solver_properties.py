@@ -23,6 +23,7 @@ from armangle_ik_ros.kinematics import (
     pose_error,
     solve,
     solve_batch,
+    solve_path,
 )
 from armangle_ik_ros.kinematics.solver import IKInputError
 
@@ -427,6 +428,86 @@ def test_bad_input_is_invalid_input(backend):
     Q, ok, status = solve_batch(arm, bad, return_status=True, backend=backend)
     assert ok.tolist() == [True, False, True]
     assert status[1] == IKStatus.INVALID_INPUT and status[0] == IKStatus.OK
+
+
+def test_ragged_bool_and_huge_vectors_are_invalid_input(backend):
+    """A ragged q_prev or window (numpy's own ValueError before), a bool one (True taken as 1 rad), a q_prev
+    beyond two half turns (1e300 squared to inf and read as 'numerical failure'): INVALID_INPUT, in solve(),
+    solve_batch() (IKInputError, or the row's status) and feasible_arm_angles() (ValueError)."""
+    arm = ARMS["iiwa14"]
+    q = np.full(7, 0.3)
+    T = forward_kinematics(arm, q)
+    ragged = [1.0, 2.0, [3.0]] + [0.0] * 4
+    for kwargs in ({"q_prev": ragged}, {"lower_rad": ragged}, {"upper_rad": ragged},
+                   {"q_prev": np.zeros(7, dtype=bool)}, {"lower_rad": np.ones(7, dtype=bool)},
+                   {"q_prev": np.full(7, 1e300)}, {"q_prev": q + 7.0}, {"q_prev": np.r_[q[:6], -1e160]}):
+        res = solve(arm, T, backend=backend, **kwargs)
+        assert not res.ok and res.status == IKStatus.INVALID_INPUT and res.message, (kwargs, res)
+        assert "numerical failure" not in res.message
+    for kwargs in ({"q_prev": ragged}, {"q_prev": np.zeros(7, dtype=bool)}):
+        with pytest.raises(IKInputError, match="INVALID_INPUT"):
+            solve_batch(arm, T[None], backend=backend, **kwargs)
+    Q, ok, status = solve_batch(arm, np.stack([T, T]), q_prev=np.stack([q, np.full(7, 1e300)]),
+                                return_status=True, backend=backend)
+    assert ok.tolist() == [True, False] and status[1] == IKStatus.INVALID_INPUT
+    assert_solution(arm, T, Q[0])
+    with pytest.raises(ValueError, match="INVALID_INPUT"):
+        feasible_arm_angles(arm, T, (1, 1, 1), lower_rad=ragged)
+    with pytest.raises(ValueError, match="q_start_rad"):
+        solve_path(arm, np.stack([T, T]), q_start_rad=np.full(7, 1e300))
+    # just inside the bound is a q_prev like any other (a measured joint a hair beyond its limit is one)
+    res = solve(arm, T, q_prev=q + 0.5, backend=backend)
+    assert res.ok
+    assert_solution(arm, T, res.q)
+    res = solve(arm, T, lower_rad=q + 0.1, upper_rad=q - 0.1, backend=backend)
+    assert res.status == IKStatus.JOINT_LIMITS and "np.int64" not in res.message and "[1, 2, 3" in res.message
+
+
+@pytest.mark.parametrize("j", [1, 5])
+def test_holding_a_singular_posture_says_singular(j, backend):
+    """q_prev = q with t2 = 0 (t6 = 0) exactly: the answer is q itself, and its status is SINGULAR with the
+    fallback's note, as without q_prev (q_prev's own candidate reported OK: an untrue status)."""
+    arm = ARMS["humanoid_sec7_3"]
+    q = np.array([-0.40211441231025136, 0.3, 1.548861207302103, -2.0873543278848854, -2.7178613400541076, 0.4,
+                  -1.6016213127527836])
+    q[j] = 0.0
+    T = forward_kinematics(arm, q)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok and np.max(np.abs(res.q - q)) <= 1e-9, res
+    assert_solution(arm, T, res.q)
+    assert res.status == IKStatus.SINGULAR and ("theta2 = 0" if j == 1 else "theta6 = 0") in res.message, res
+    _, ok, status = solve_batch(arm, T[None], q_prev=q, return_status=True, backend=backend)
+    assert ok[0] and status[0] == IKStatus.SINGULAR
+    q[j] = 1e-6  # next to it, not at it: OK
+    res = solve(arm, forward_kinematics(arm, q), q_prev=q, backend=backend)
+    assert res.ok and res.status == IKStatus.OK, res
+
+
+@pytest.mark.parametrize("scale", [1.0 - 4e-7, 1.0 + 4e-7, "float32"])
+def test_projected_pose_decides_reach_as_solve_batch(scale, backend):
+    """A rotation within the validity check but not orthonormal is solved as its projection: reach, shoulder and
+    the straight elbow come from that pose's wrist, in solve() as in solve_batch() (solve() judged the raw
+    rotation's wrist: UNREACHABLE where solve_batch solved, at a stretched elbow)."""
+    arm = ARMS["iiwa14"]
+    n_checked = 0
+    for t4 in (0.0, 1e-4, 1e-3):
+        q = np.array([0.3, 0.8, -0.2, t4, 0.4, 0.9, 0.1])
+        T = forward_kinematics(arm, q)
+        if scale == "float32":  # the rotation only: a float32 position would leave the reach at t4 = 0
+            T[:3, :3] = T[:3, :3].astype(np.float32)
+        else:
+            T[:3, :3] *= scale
+        res = solve(arm, T, backend=backend)
+        Q, ok, status = solve_batch(arm, T[None], return_status=True, backend=backend)
+        assert res.ok == bool(ok[0]) and res.status == status[0], (t4, res, status)
+        if res.ok:
+            n_checked += 1
+            U, _, Vt = np.linalg.svd(T[:3, :3])
+            Tp = T.copy()
+            Tp[:3, :3] = U @ Vt
+            assert_solution(arm, Tp, res.q)
+            np.testing.assert_array_equal(res.q, Q[0])
+    assert n_checked >= 2
 
 
 def test_no_numba_is_honoured_and_backend_explicit():

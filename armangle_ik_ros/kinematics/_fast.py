@@ -2289,6 +2289,12 @@ if AVAILABLE:
                 out_info[0] = ic
                 out_info[1] = cand_f[r] + opts[0] * fro
                 out_info[2] = _arm_angle_of(K[bb], qprev)
+                # q_prev at t2 = 0 / t6 = 0 is that singular posture (its split kept): say so, as any answer there
+                flags = 0
+                for bit, j in ((1, 1), (2, 5)):
+                    if abs(math.sin(qprev[j])) < SINGULAR_SIN and math.cos(qprev[j]) > 0.0:
+                        flags |= bit
+                out_info[5] = flags
                 return
             bb = 0 if configs[ic, 1] > 0 else 1
             l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])

@@ -24,6 +24,9 @@ TANGENT_JOINTS = np.array([True, False, True, False, True, False, True])
 ORTHONORMAL_TOL = 1e-6        # max |R^T R - I| of a pose that is accepted at all
 ORTHONORMAL_EXACT_TOL = 1e-12  # beyond this (and within ORTHONORMAL_TOL) the rotation is projected onto SO(3)
 LAST_ROW_TOL = 1e-9            # max |last row - (0 0 0 1)|
+# max |q_prev| (and solve_path's q_start_rad): limits lie within [-pi, pi], so a joint beyond two half turns is no
+# arm's state; a huge one (1e154 and up) would square to inf in the objective and read as a numerical failure
+Q_PREV_MAX_ABS_RAD = 2.0 * np.pi
 
 # ---- closed forms -------------------------------------------------------------------------------------
 REACH_TOL = 1e-12        # |cos t4| may exceed 1 by this much (rounding) before the wrist is unreachable

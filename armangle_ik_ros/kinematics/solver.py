@@ -31,9 +31,11 @@ from .constants import (
     LIMIT_TOL_RAD,
     ORTHONORMAL_EXACT_TOL,
     ORTHONORMAL_TOL,
+    Q_PREV_MAX_ABS_RAD,
     REACH_TOL,
     SEARCH_CODES,
     SHOULDER_TOL_M,
+    SINGULAR_SIN,
 )
 from .feasibility import (
     FeasibleDomain,
@@ -350,7 +352,9 @@ def _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_b
         f_best[better] = total[better]
         q_best[better] = q_prev[better]
         psi_best[better] = psi[better]
-        flags_best[better] = 0
+        # q_prev at t2 = 0 / t6 = 0 is that singular posture (its split kept): flagged as any answer there
+        sing = (np.abs(np.sin(q_prev[:, [1, 5]])) < SINGULAR_SIN) & (np.cos(q_prev[:, [1, 5]]) > 0.0)
+        flags_best[better] = (sing[:, 0] * 1 + sing[:, 1] * 2)[better]
 
 
 def _limits(arm, lower_rad, upper_rad):
@@ -360,12 +364,16 @@ def _limits(arm, lower_rad, upper_rad):
 
 
 def _real_array(value, what, shape=None):
-    """value as a float array, or a message why it is not acceptable (complex, non-numeric, shape, NaN)."""
-    arr = np.asarray(value)
+    """value as a float array, or a message why it is not acceptable (complex, bool, non-numeric, ragged,
+    shape)."""
+    try:
+        arr = np.asarray(value)
+    except ValueError as exc:  # a ragged nesting ("inhomogeneous shape")
+        return None, f"{what} is not a numeric array: {exc}"
     if np.iscomplexobj(arr):
         return None, f"{what} must be real, got a complex array"
-    if arr.dtype == object or arr.dtype.kind not in "biuf":
-        return None, f"{what} must be numeric, got dtype {arr.dtype}"
+    if arr.dtype == object or arr.dtype.kind not in "iuf":  # bool too: True would be taken as 1 rad
+        return None, f"{what} must be real numbers in rad, got dtype {arr.dtype}"
     arr = arr.astype(float)
     if shape is not None and arr.shape != shape:
         if arr.size == int(np.prod(shape)):
@@ -418,6 +426,16 @@ def _precheck(arm, T, backend):
     if code == 1:
         return (IKStatus.INVALID_INPUT, "pose is not finite, or its rotation is not orthonormal (to "
                 f"{ORTHONORMAL_TOL:g}) and right-handed, or its last row is not 0 0 0 1", T, [], False)
+    notes = []
+    if orth > ORTHONORMAL_EXACT_TOL:
+        # The pose solved is the projected one: its wrist decides reach, the shoulder and the straight elbow
+        # (as in solve_batch; the raw rotation's approach axis moves the wrist by up to ~d_wt * 1e-6).
+        T = project_rotations(T[None])[0]
+        notes.append(f"rotation not orthonormal (max |R^T R - I| = {orth:.2g}): solved for its nearest rotation "
+                     "(SVD projection onto SO(3))")
+        p_sw, dist_a, cos_a = wrist_geometry(arm, T[None])
+        dist, cos_t4, rho = float(dist_a[0]), float(cos_a[0]), float(np.hypot(p_sw[0, 0], p_sw[0, 1]))
+        code = 2 if dist < SHOULDER_TOL_M else 3 if abs(cos_t4) > 1.0 + REACH_TOL else 0
     if code == 2:
         return (IKStatus.SINGULAR, "wrist at the shoulder centre: the arm-angle reference is undefined "
                 "(no fallback)", T, [], True)
@@ -425,14 +443,7 @@ def _precheck(arm, T, backend):
         reach = (abs(arm.d_se_m - arm.d_ew_m), arm.d_se_m + arm.d_ew_m)
         return IKStatus.UNREACHABLE, (f"wrist out of reach: |p_SW| = {dist:.6f} m, reachable "
                                       f"[{reach[0]:.6f}, {reach[1]:.6f}] m"), T, [], False
-    notes = []
     singular = False
-    if orth > ORTHONORMAL_EXACT_TOL:
-        T = project_rotations(T[None])[0]
-        notes.append(f"rotation not orthonormal (max |R^T R - I| = {orth:.2g}): solved for its nearest rotation "
-                     "(SVD projection onto SO(3))")
-        p_sw, _, _ = wrist_geometry(arm, T[None])
-        rho = float(np.hypot(p_sw[0, 0], p_sw[0, 1]))
     if rho == 0.0:
         notes.append("wrist on the base z axis: reference theta1 fixed to 0 (fallback)")
         singular = True
@@ -483,9 +494,14 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
             qp, why = q_prev.copy(), None
         else:
             qp, why = _real_array(q_prev, "q_prev", (7,))
-        # (math.isfinite over a list: numpy's isfinite + all was 3 us of a solve here)
-        if why or not all(map(math.isfinite, qp.tolist())):
-            return _fail(IKStatus.INVALID_INPUT, why or "q_prev must be 7 finite joint angles", backend, search)
+        if why:
+            return _fail(IKStatus.INVALID_INPUT, why, backend, search)
+        # (over a list: numpy's isfinite + all was 3 us of a solve here)
+        vals = qp.tolist()
+        if not (all(map(math.isfinite, vals)) and -Q_PREV_MAX_ABS_RAD <= min(vals)
+                and max(vals) <= Q_PREV_MAX_ABS_RAD):
+            return _fail(IKStatus.INVALID_INPUT, f"q_prev must be 7 finite joint angles within "
+                         f"+-{Q_PREV_MAX_ABS_RAD:.6g} rad, got {vals}", backend, search)
     if lower_rad is not None or upper_rad is not None:
         why, lower_rad, upper_rad = _check_limits(lower_rad, upper_rad)
         if why:
@@ -496,7 +512,7 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     projected = bool(notes) and notes[0].startswith("rotation not orthonormal")
     lo, hi = _limits(arm, lower_rad, upper_rad)
     if (lower_rad is not None or upper_rad is not None) and (lo > hi).any():
-        bad = [j + 1 for j in np.nonzero(lo > hi)[0]]
+        bad = [int(j) + 1 for j in np.nonzero(lo > hi)[0]]
         return IKResult(False, IKStatus.JOINT_LIMITS, message=f"the requested joint windows are empty for joint(s) "
                         f"{bad} (after intersecting with the arm's limits)", backend=backend, search=search,
                         rotation_projected=projected)
@@ -736,7 +752,8 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
     code[unreachable] = 2
     valid &= ~at_shoulder & ~unreachable
     if qp is not None:
-        bad_prev = valid & ~np.all(np.isfinite(qp), axis=1)
+        with np.errstate(invalid="ignore"):
+            bad_prev = valid & ~np.all(np.abs(qp) <= Q_PREV_MAX_ABS_RAD, axis=1)  # (NaN fails too)
         code[bad_prev] = 4
         valid &= ~bad_prev
     singular = (np.hypot(p_sw[:, 0], p_sw[:, 1]) == 0.0) | (np.abs(cos_t4) >= 1.0 - ELBOW_STRAIGHT_TOL)

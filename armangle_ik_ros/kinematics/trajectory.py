@@ -47,6 +47,7 @@ import numpy as np
 from . import path_graph
 from .arm import ArmModel, real_values
 from .arm_angle import ALL_CONFIGS, coefficients, config_of, joints_from_coefficients, split_pair, wrist_geometry
+from .constants import Q_PREV_MAX_ABS_RAD
 from .feasibility import touch_roots
 from .fk import forward_kinematics, pose_error
 from .solver import IKStatus, SolveOptions, feasible_arm_angles, solve
@@ -217,8 +218,9 @@ def solve_path(arm: ArmModel, Ts, q_start_rad=None, dt_s=0.01, v_max_rad_s=None,
     if not np.all(np.isfinite(v_max)) or np.any(v_max <= 0.0):
         raise ValueError("v_max_rad_s must be finite and > 0 for every joint")
     q_start = None if q_start_rad is None else real_values(q_start_rad, "q_start_rad")
-    if q_start is not None and (q_start.shape != (7,) or not np.all(np.isfinite(q_start))):
-        raise ValueError(f"q_start_rad must be 7 finite joint angles, got shape {q_start.shape}")
+    if q_start is not None and (q_start.shape != (7,) or not np.all(np.abs(q_start) <= Q_PREV_MAX_ABS_RAD)):
+        raise ValueError(f"q_start_rad must be 7 finite joint angles within +-{Q_PREV_MAX_ABS_RAD:.6g} rad, got "
+                         f"shape {q_start.shape}: {q_start.tolist()}")
     if window_first and q_start is None:
         window_first = False
     if window_first and not (np.isfinite(dt[0]) and dt[0] > 0.0):
