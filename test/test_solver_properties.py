@@ -637,9 +637,12 @@ def near_singular_move(draw):
     q = np.array([draw(st.floats(float(lo) + 1e-3, float(hi) - 1e-3)) for lo, hi in zip(arm.lower_rad, arm.upper_rad,
                                                                                       strict=True)])
     j = draw(st.sampled_from([1, 5]))
-    other = 6 - j
-    if abs(q[other]) < 1e-2:  # the other one well away from its singularity
-        q[other] = 0.5
+    # the other one, and the elbow, well away from their singularities: at a stretched elbow t4 from acos carries
+    # ~1e-16 / |t4| of rounding, and the joints move by that over |t4| (3.5e-3 rad at t4 = 4e-7 with t6 = 5e-9:
+    # a dense scan of that arm-angle family has nothing nearer q_prev; docs/design.md)
+    for k in (6 - j, 3):
+        if abs(q[k]) < 1e-2:
+            q[k] = 0.5 if arm.lower_rad[k] < 0.5 < arm.upper_rad[k] else 0.5 * (arm.lower_rad[k] + arm.upper_rad[k])
     q[j] = draw(st.sampled_from([0.0, 1.0, -1.0])) * 10.0 ** draw(st.floats(-12, -6))
     mag = 10.0 ** draw(st.floats(-8, -5))
     delta = np.array([draw(st.floats(-1.0, 1.0)) for _ in range(7)]) * mag
