@@ -51,6 +51,19 @@ TOUCH_TOL = 1e-12
 # feasibility.isolated_points) this near an arc is that arc's end (the limit roots there agree to ~1e-13).
 ISOLATED_GAP_RAD = 1e-9
 
+# End polish (both back ends): the search scores the plain closed form, whose t1, t2 (t5, t6) are off by
+# ~1e-16 / |sin t2| (|sin t6|) next to t2 = 0 (t6 = 0), where joints 1, 3 (5, 7) also swing at ~1 / |sin t| per rad
+# of psi, so that one ulp of psi moves the objective by up to ~1e-7 (at |sin t| ~ 1e-9). A candidate within
+# END_NEAR_RAD of an arc end is therefore rescored in the well-conditioned form at that end and the first
+# POLISH_ULPS ulps inside it when |sin t2| or |sin t6| is below NEAR_SINGULAR_SIN there, and, when nothing verified
+# (a joint a hair past its limit), at the smallest step inside, up to POLISH_STEP_MAX_RAD, that verifies (doubling,
+# then bisection to an ulp); then the split of t1 + t3 (t5 + t7) is tuned within the joint change of one ulp of psi
+# (search.resplit_within), which reaches a limit that falls between two doubles of psi.
+END_NEAR_RAD = 1e-9
+NEAR_SINGULAR_SIN = 1e-5
+POLISH_ULPS = 8
+POLISH_STEP_MAX_RAD = 1e-9
+
 # q_prev within this of t2 = 0 (t6 = 0): its configuration's neighbour across that singularity (lambda2 (lambda6)
 # flipped, where the same motion continues once t2 passes 0) is searched with it in the first stage, so that a
 # small move across 0 stays continuous (the moves are <= 1e-3 rad). Not near +-pi: flipping lambda2 there

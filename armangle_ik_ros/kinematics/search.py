@@ -115,6 +115,53 @@ def split_objective_min(q, flags, lo, hi, mid, half, beta, gamma, qp=None, iters
     return q
 
 
+def resplit_within(q, flags, lo, hi, mid, half, beta, gamma, qp, u) -> np.ndarray:
+    """Next to t2 = 0 (t6 = 0), not at the fallback (flags), the split of t1 + t3 (t5 + t7) of one joint vector q
+    (7,) with the lowest objective within the limits and within u / |sin t2| (|sin t6|) of q's own: the joint
+    change of one step u of psi there, so that the pose moves by ~u (rounding) while the limit a pair joint binds
+    at is reached between two adjacent doubles of psi. Golden section on the shift, as the kernel's
+    _resplit_within. Returns a new array."""
+    from .constants import NEAR_SINGULAR_SIN
+
+    q = np.array(q, dtype=float)
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    for ia, ib, bit in _PAIRS:
+        sn = abs(math.sin(q[ia + 1]))
+        if flags & bit or not sn < NEAR_SINGULAR_SIN or sn == 0.0:
+            continue
+        dmax = u / sn
+        a = max(-dmax, lo[ia] - q[ia], q[ib] - hi[ib])
+        b = min(dmax, hi[ia] - q[ia], q[ib] - lo[ib])
+        if not a < b:
+            continue
+        qa0, qb0 = q[ia], q[ib]
+        c = q.copy()
+
+        def f_at(x, c=c, qa0=qa0, qb0=qb0, ia=ia, ib=ib):
+            c[ia], c[ib] = qa0 + x, qb0 - x
+            return float(_objective_of(c, mid, half, beta, gamma, qp))
+
+        f_best = f_at(0.0) if _within(q, lo, hi) else math.inf
+        best = 0.0
+        x1, x2 = b - g * (b - a), a + g * (b - a)
+        f1, f2 = f_at(x1), f_at(x2)
+        for _ in range(60):
+            if f1 <= f2:
+                b, x2, f2 = x2, x1, f1
+                x1 = b - g * (b - a)
+                f1 = f_at(x1)
+            else:
+                a, x1, f1 = x1, x2, f2
+                x2 = a + g * (b - a)
+                f2 = f_at(x2)
+        for x in (a, b, x1 if f1 <= f2 else x2):
+            f = f_at(x)
+            c_ok = _within(c, lo, hi)
+            if c_ok and f < f_best:
+                f_best, best = f, x
+        q[ia], q[ib] = qa0 + best, qb0 - best
+    return q
+
 def _wrap_scalar(x):
     return (x + math.pi) % (2.0 * math.pi) - math.pi
 

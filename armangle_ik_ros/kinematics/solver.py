@@ -20,6 +20,7 @@ from .arm_angle import (
     _check_config,
     arm_angle_of,
     coefficients,
+    evaluate_rows,
     joints_from_coefficients,
     wrist_geometry,
 )
@@ -27,10 +28,18 @@ from .constants import (
     AXIS_TOL_M,
     CROSSING_RAD,
     ELBOW_STRAIGHT_TOL,
+    END_NEAR_RAD,
+    FD1,
+    FD5,
+    FN1,
+    FN5,
     LAST_ROW_TOL,
     LIMIT_TOL_RAD,
+    NEAR_SINGULAR_SIN,
     ORTHONORMAL_EXACT_TOL,
     ORTHONORMAL_TOL,
+    POLISH_STEP_MAX_RAD,
+    POLISH_ULPS,
     REACH_TOL,
     SEARCH_CODES,
     SHOULDER_TOL_M,
@@ -45,7 +54,15 @@ from .feasibility import (
     seam_roots,
 )
 from .fk import forward_kinematics, pose_error
-from .search import _objective_of, _within, global_search, interval_search, resolve_cut, resplit_singular
+from .search import (
+    _objective_of,
+    _within,
+    global_search,
+    interval_search,
+    resolve_cut,
+    resplit_singular,
+    resplit_within,
+)
 
 BACKENDS = ("auto", "numba", "numpy")
 
@@ -290,30 +307,10 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
             psi_prev = None if qp is None else arm_angle_of(pr.K[ap], qp)
             psi, f = global_search(pr.K[ap], pr.theta4[ap], l2, l6, alo, ahi, pr.lo[ap], pr.hi[ap], mid, half,
                                    beta=opts.beta, gamma=opts.gamma, q_prev=qp, psi_prev=psi_prev)
-        # Final joints at the very arm angle the search scored (wrapping first would move its last bits,
-        # and next to t2 = 0 that can leave the fallback's band); the well-conditioned form, unless rounding
-        # put it a hair outside a limit.
-        args = (pr.K[ap], pr.theta4[ap], l2, l6, psi[:, None])
-        psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
-        lo, hi = pr.lo[ap], pr.hi[ap]
-        q, flags = joints_from_coefficients(*args, precise=True, return_flags=True)
-        q, flags = resolve_cut(q[:, 0], lo, hi, qp), flags[:, 0]
-        q_plain = resolve_cut(joints_from_coefficients(*args, precise=False)[:, 0], lo, hi, qp)
-        # not at a singular point: there the plain form's acos puts t2 ~ 1e-8 off 0, and the split (which
-        # finds the limits itself) moved along that error would fail the FK check
-        q = np.where((_within(q, lo, hi) | (flags != 0))[:, None], q, q_plain)
-        if np.any(flags):
-            q = resplit_singular(q, flags, lo, hi, mid, half, opts.beta, opts.gamma, qp)
-        inside = _within(q, lo, hi)
-        # Rounding-level excess (<= LIMIT_TOL_RAD) is put back on the limit so that the returned joints
-        # satisfy the limits exactly; anything larger was rejected above, never clamped.
-        q = np.clip(q, lo, hi)
-        f = _objective_of(q, mid, half, opts.beta, opts.gamma, qp)
-        Td = Ts[pr.pose[ap]]
-        Tq = forward_kinematics(arm, q)
-        perr, aerr = pose_error(Td, Tq)
-        verified = inside & np.isfinite(f) & (perr <= opts.pos_tol_m) & (aerr <= opts.rot_tol_rad)
-        total = np.where(verified, f + opts.alpha * np.linalg.norm(Td - Tq, axis=(1, 2)), np.inf)
+        psi_w, q, flags, total = _finalize_rows(arm, Ts, pr, ap, np.arange(len(ap)), psi, qp, opts)
+        if opts.search == "global":  # (Algorithm 1 as the paper has it is left alone, as the kernel's search_arc)
+            psi_w, q, flags, total = _polish_ends(arm, Ts, pr, ap, alo, ahi, psi, qp, opts, psi_w, q, flags, total)
+        psi = psi_w
         # Best arc per problem.
         order = np.lexsort((total, ap))
         first = order[np.r_[True, ap[order][1:] != ap[order][:-1]]]
@@ -326,6 +323,126 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
     if q_prev is not None:
         _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_best)
     return psi_best, q_best, f_best, flags_best, n_arcs
+
+
+def _finalize_rows(arm, Ts, pr, ap, rows, psi, qp, opts):
+    """Candidates psi (M,) on arcs rows (M,) (indices into ap): the joints at the very arm angle the search scored
+    (wrapping first would move its last bits, and next to t2 = 0 that can leave the fallback's band) in the
+    well-conditioned form, unless rounding put it a hair outside a limit; the singular split; the FK and limit
+    check. Returns (psi wrapped, q (M, 7), flags, total), total = inf where the candidate does not verify."""
+    mid, half = arm.mid_rad, arm.half_range_rad
+    p = ap[rows]
+    qp_r = None if qp is None else qp[rows]
+    l2, l6 = pr.config[p, 0].astype(float), pr.config[p, 2].astype(float)
+    args = (pr.K[p], pr.theta4[p], l2, l6, psi[:, None])
+    psi_w = (psi + math.pi) % (2.0 * math.pi) - math.pi
+    lo, hi = pr.lo[p], pr.hi[p]
+    q, flags = joints_from_coefficients(*args, precise=True, return_flags=True)
+    q, flags = resolve_cut(q[:, 0], lo, hi, qp_r), flags[:, 0]
+    q_plain = resolve_cut(joints_from_coefficients(*args, precise=False)[:, 0], lo, hi, qp_r)
+    # not at a singular point: there the plain form's acos puts t2 ~ 1e-8 off 0, and the split (which
+    # finds the limits itself) moved along that error would fail the FK check
+    q = np.where((_within(q, lo, hi) | (flags != 0))[:, None], q, q_plain)
+    if np.any(flags):
+        q = resplit_singular(q, flags, lo, hi, mid, half, opts.beta, opts.gamma, qp_r)
+    inside = _within(q, lo, hi)
+    # Rounding-level excess (<= LIMIT_TOL_RAD) is put back on the limit so that the returned joints
+    # satisfy the limits exactly; anything larger was rejected above, never clamped.
+    q = np.clip(q, lo, hi)
+    f = _objective_of(q, mid, half, opts.beta, opts.gamma, qp_r)
+    Td = Ts[pr.pose[p]]
+    Tq = forward_kinematics(arm, q)
+    perr, aerr = pose_error(Td, Tq)
+    verified = inside & np.isfinite(f) & (perr <= opts.pos_tol_m) & (aerr <= opts.rot_tol_rad)
+    total = np.where(verified, f + opts.alpha * np.linalg.norm(Td - Tq, axis=(1, 2)), np.inf)
+    return psi_w, q, flags, total
+
+
+def _ulp_unit(x: float) -> float:
+    """The spacing of doubles at x (at least that at 1): the polish's step unit (as the kernel's _ulp_unit)."""
+    return math.ldexp(1.0, max(math.frexp(x)[1], 1) - 53)
+
+
+def _near_singular_at(K, psi):
+    """|sin t2| or |sin t6| below NEAR_SINGULAR_SIN at psi (M,) for coefficients K (M, 14, 3)."""
+    V = evaluate_rows(K, psi[:, None], [FN1, FD1, FN5, FD5])[:, :, 0]
+    tol2 = NEAR_SINGULAR_SIN * NEAR_SINGULAR_SIN
+    return (V[:, 0] ** 2 + V[:, 1] ** 2 < tol2) | (V[:, 2] ** 2 + V[:, 3] ** 2 < tol2)
+
+
+def _polish_ends(arm, Ts, pr, ap, alo, ahi, psi, qp, opts, psi_w, q, flags, total):
+    """Each arc's candidate psi that lies within END_NEAR_RAD of an arc end, rescored there in the well-conditioned
+    form (see END_NEAR_RAD; the kernel's _end_polish, step for step): at the end and POLISH_ULPS ulps inside where
+    t2 or t6 is near 0 (one ulp of psi moves the objective by up to ~1e-7 there, and the plain form the search
+    scored is off by as much), and, if nothing verified (rounding put the binding joint a hair past its limit), at
+    the smallest step inside that verifies; then the best split between two doubles of psi (resplit_within).
+    Returns (psi_w, q, flags, total) with the polished rows replaced."""
+    if not len(ap):
+        return psi_w, q, flags, total
+    width = ahi - alo
+    near_lo = psi - alo <= ahi - psi
+    e = np.where(near_lo, alo, ahi)
+    todo = (width > 0.0) & (np.abs(psi - e) <= END_NEAR_RAD)
+    todo &= ~np.isfinite(total) | _near_singular_at(pr.K[ap], psi)
+    if not np.any(todo):
+        return psi_w, q, flags, total
+    psi_w, q, flags, total = psi_w.copy(), q.copy(), flags.copy(), total.copy()
+    near_e = _near_singular_at(pr.K[ap], e)
+    for i in np.nonzero(todo)[0].tolist():
+        ei, dirn, wi = float(e[i]), 1.0 if near_lo[i] else -1.0, float(width[i])
+        u = _ulp_unit(ei)
+
+        def trial(xs, i=i):
+            """_finalize_rows at arm angles xs on arc i; keeps the best that beats row i. Verified flags (M,)."""
+            xs = np.asarray(xs, dtype=float)
+            pw, qq, fl, t = _finalize_rows(arm, Ts, pr, ap, np.full(len(xs), i), xs, qp, opts)
+            k = int(np.argmin(t))  # (the first of equal totals: the kernel keeps the first that is lower)
+            if t[k] < total[i]:
+                psi_w[i], q[i], flags[i], total[i] = pw[k], qq[k], fl[k], t[k]
+            return np.isfinite(t)
+
+        if near_e[i]:
+            ks = [k for k in range(POLISH_ULPS) if k * u < 0.5 * wi]
+            if ks:
+                trial([ei + dirn * (k * u) for k in ks])
+        if np.isfinite(total[i]):
+            continue
+        # nothing verified: the smallest step inside that does (doubling from an ulp, then bisection to an ulp)
+        steps = []
+        s = u
+        while s <= POLISH_STEP_MAX_RAD and s < 0.5 * wi:
+            steps.append(s)
+            s *= 2.0
+        if not steps:
+            continue
+        ok = np.isfinite(_finalize_rows(arm, Ts, pr, ap, np.full(len(steps), i),
+                                        np.array([ei + dirn * s for s in steps]), qp, opts)[3])
+        if not np.any(ok):
+            continue
+        j = int(np.argmax(ok))  # the first that verifies (the kernel doubles until one does)
+        trial([ei + dirn * steps[j]])
+        s_fail, s = (steps[j - 1] if j else 0.0), steps[j]
+        while s - s_fail > u:
+            m = 0.5 * (s_fail + s)
+            if trial([ei + dirn * m])[0]:
+                s = m
+            else:
+                s_fail = m
+    for i in np.nonzero(todo & np.isfinite(total))[0].tolist():
+        # the best split between this double of psi and the next (the answer's psi is kept)
+        p = ap[i]
+        qpi = None if qp is None else qp[i]
+        qt = resplit_within(q[i], int(flags[i]), pr.lo[p], pr.hi[p], arm.mid_rad, arm.half_range_rad, opts.beta,
+                            opts.gamma, qpi, _ulp_unit(float(e[i])))
+        Td = Ts[pr.pose[p]]
+        Tq = forward_kinematics(arm, qt)
+        perr, aerr = pose_error(Td, Tq)
+        if perr <= opts.pos_tol_m and aerr <= opts.rot_tol_rad:
+            t = float(_objective_of(qt, arm.mid_rad, arm.half_range_rad, opts.beta, opts.gamma, qpi)
+                      + opts.alpha * np.linalg.norm(Td - Tq))
+            if t < total[i]:
+                q[i], total[i] = qt, t
+    return psi_w, q, flags, total
 
 
 def _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_best):
