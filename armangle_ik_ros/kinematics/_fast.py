@@ -17,6 +17,7 @@ from .constants import (
     CS2,
     CS6,
     CUT_TOL_RAD,
+    END_NEAR_RAD,
     FD1,
     FD3,
     FD5,
@@ -29,7 +30,10 @@ from .constants import (
     ISOLATED_GAP_RAD,
     LAST_ROW_TOL,
     LIMIT_TOL_RAD,
+    NEAR_SINGULAR_SIN,
     ORTHONORMAL_TOL,
+    POLISH_STEP_MAX_RAD,
+    POLISH_ULPS,
     REACH_TOL,
     ROOT_TOL,
     SD13,
@@ -1962,8 +1966,8 @@ if AVAILABLE:
             if f == np.inf and flags == 0:
                 # An end whose binding joint the plain closed form puts beyond its limit (ill-conditioned
                 # next to t2 = 0 / t6 = 0, ~1e-9 rad at a +-pi seam) while the arc's inside is feasible:
-                # the candidate is the nearest inside arm angle that scores, as _end_inside steps at the
-                # check (4 ulp, times 4, up to 1e-9 rad), else the infimum at such an end is lost.
+                # the candidate is the nearest inside arm angle that scores (4 ulp, times 4, up to 1e-9 rad;
+                # _end_polish rescores it at the check), else the infimum at such an end is lost.
                 dirn = 1.0 if end == 0 else -1.0
                 width = arc_hi[i] - arc_lo[i]
                 step = _first_inside_step(x)
@@ -2294,9 +2298,9 @@ if AVAILABLE:
             l2, l6 = float(configs[ic, 0]), float(configs[ic, 2])
             total, psi_w, flags = _finalize(K[bb], t4[bb], l2, l6, cand_psi[r], lo, hi, mid, ihalf, qprev, has_prev,
                                             T, d, alpha, opts, q)
-            if total == np.inf:
-                total, psi_w, flags = _end_inside(K[bb], t4[bb], l2, l6, cand_psi[r], ic, arc_lo, arc_hi, arc_cfg,
-                                                  n_all, lo, hi, mid, ihalf, qprev, has_prev, T, d, alpha, opts, q)
+            total, psi_w, flags = _end_polish(K[bb], t4[bb], l2, l6, cand_psi[r], ic, arc_lo, arc_hi, arc_cfg, n_all,
+                                              lo, hi, mid, ihalf, qprev, has_prev, T, d, alpha, opts, q, qc, total,
+                                              psi_w, flags)
             if total < np.inf:
                 _put(q_out, q)
                 out_info[0] = ic
@@ -2314,27 +2318,140 @@ if AVAILABLE:
                                      end_f, n_end)
         out_info[6] = n_all
 
+    @njit(cache=True, inline="always")
+    def _near_singular_at(K, psi):
+        """|sin t2| or |sin t6| below NEAR_SINGULAR_SIN at psi (the plain form is ill-conditioned there)."""
+        s, c = math.sin(psi), math.cos(psi)
+        fn1, fd1 = _row(K, FN1, s, c), _row(K, FD1, s, c)
+        fn5, fd5 = _row(K, FN5, s, c), _row(K, FD5, s, c)
+        tol2 = NEAR_SINGULAR_SIN * NEAR_SINGULAR_SIN
+        return fn1 * fn1 + fd1 * fd1 < tol2 or fn5 * fn5 + fd5 * fd5 < tol2
+
+    @njit(cache=True, inline="always")
+    def _ulp_unit(x):
+        """The spacing of doubles at x (at least that at 1): the polish's step unit (solver._ulp_unit)."""
+        return math.ldexp(1.0, max(math.frexp(x)[1], 1) - 53)
+
     @njit(cache=True, **NO_RC)
-    def _end_inside(K, t4, l2, l6, psi, ic, arc_lo, arc_hi, arc_cfg, n_all, lo, hi, mid, ihalf, qprev, has_prev, Td,
-                    d, alpha, opts, q):
-        """An arc end (a joint exactly on a limit) that _finalize rejects because rounding put that joint a hair
-        beyond the limit: the nearest arm angle inside the arc that verifies, stepping in from 4 ulp by
-        factors of 4 up to 1e-9 rad (the objective moves by its slope times the step). Returns _finalize's
-        triple; total = inf if psi is no arc end or nothing within 1e-9 rad verifies."""
+    def _polish_try(K, t4, l2, l6, x, lo, hi, mid, ihalf, qprev, has_prev, Td, d, alpha, opts, q, qt, total, psi_w,
+                    flags):
+        """_finalize at x into qt; kept in q if it verifies with a lower total. Returns (total, psi_w, flags, x
+        verified)."""
+        t, pw, fl = _finalize(K, t4, l2, l6, x, lo, hi, mid, ihalf, qprev, has_prev, Td, d, alpha, opts, qt)
+        if t < total:
+            _put(q, qt)
+            return t, pw, fl, True
+        return total, psi_w, flags, t < np.inf
+
+    @njit(cache=True, **NO_RC)
+    def _resplit_within(q, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, u):
+        """In place: next to t2 = 0 (t6 = 0), not at the fallback, the split of t1 + t3 (t5 + t7) with the lowest
+        objective within the limits and within u / |sin t2| (|sin t6|) of q's own: the joint change of one step u
+        of psi there, so that the pose moves by ~u (rounding) while the limit a pair joint binds at is reached
+        between two adjacent doubles of psi (search.resplit_within is the numpy reference)."""
+        g = (math.sqrt(5.0) - 1.0) / 2.0
+        for pair in range(2):
+            ia = 0 if pair == 0 else 4
+            ib = ia + 2
+            sn = abs(math.sin(q[ia + 1]))
+            if (flags & (1 << pair)) != 0 or not sn < NEAR_SINGULAR_SIN or sn == 0.0:
+                continue
+            dmax = u / sn
+            a = max(-dmax, lo[ia] - q[ia], q[ib] - hi[ib])
+            b = min(dmax, hi[ia] - q[ia], q[ib] - lo[ib])
+            if not a < b:
+                continue
+            qa0, qb0 = q[ia], q[ib]
+            f_best = _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
+            best = 0.0
+            x1 = b - g * (b - a)
+            x2 = a + g * (b - a)
+            q[ia], q[ib] = qa0 + x1, qb0 - x1
+            f1 = _norm_objective(q, mid, ihalf, beta, gamma, qprev, has_prev)
+            q[ia], q[ib] = qa0 + x2, qb0 - x2
+            f2 = _norm_objective(q, mid, ihalf, beta, gamma, qprev, has_prev)
+            for _ in range(60):
+                if f1 <= f2:
+                    b, x2, f2 = x2, x1, f1
+                    x1 = b - g * (b - a)
+                    q[ia], q[ib] = qa0 + x1, qb0 - x1
+                    f1 = _norm_objective(q, mid, ihalf, beta, gamma, qprev, has_prev)
+                else:
+                    a, x1, f1 = x1, x2, f2
+                    x2 = a + g * (b - a)
+                    q[ia], q[ib] = qa0 + x2, qb0 - x2
+                    f2 = _norm_objective(q, mid, ihalf, beta, gamma, qprev, has_prev)
+            for r in range(3):
+                x = a if r == 0 else (b if r == 1 else (x1 if f1 <= f2 else x2))
+                q[ia], q[ib] = qa0 + x, qb0 - x
+                f = _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
+                if f < f_best:
+                    f_best, best = f, x
+            q[ia], q[ib] = qa0 + best, qb0 - best
+
+    @njit(cache=True, **NO_RC)
+    def _end_polish(K, t4, l2, l6, psi, ic, arc_lo, arc_hi, arc_cfg, n_all, lo, hi, mid, ihalf, qprev, has_prev, Td,
+                    d, alpha, opts, q, qt, total, psi_w, flags):
+        """A candidate within END_NEAR_RAD of an end of its arc, rescored there in the well-conditioned form (see
+        END_NEAR_RAD): at the end and POLISH_ULPS ulps inside where t2 or t6 is near 0 (one ulp of psi moves the
+        objective by up to ~1e-7 there, and the plain form the search scored is off by as much), and, if nothing
+        verified (rounding put the binding joint a hair past its limit), at the smallest step inside that
+        verifies; then the best split between two doubles of psi (_resplit_within). (total, psi_w, flags) and q:
+        _finalize's verdict on psi; returns the best, q holds its joints
+        (solver._polish_ends is the numpy reference)."""
+        if total < np.inf and not _near_singular_at(K, psi):
+            return total, psi_w, flags
+        e = np.nan
         dirn = 0.0
         width = 0.0
         for i in range(n_all):
-            if arc_cfg[i] == ic and (arc_lo[i] == psi or arc_hi[i] == psi):
-                dirn = 1.0 if arc_lo[i] == psi else -1.0
+            if arc_cfg[i] == ic and arc_lo[i] <= psi <= arc_hi[i] and arc_hi[i] > arc_lo[i]:
                 width = arc_hi[i] - arc_lo[i]
-        step = _first_inside_step(psi)
-        while dirn != 0.0 and step <= STEP_IN_MAX_RAD and step < 0.5 * width:
-            total, psi_w, flags = _finalize(K, t4, l2, l6, psi + dirn * step, lo, hi, mid, ihalf, qprev, has_prev, Td,
-                                            d, alpha, opts, q)
-            if total < np.inf:
-                return total, psi_w, flags
-            step *= 4.0
-        return np.inf, _wrap(psi), 0
+                if psi - arc_lo[i] <= arc_hi[i] - psi:
+                    e, dirn = arc_lo[i], 1.0
+                else:
+                    e, dirn = arc_hi[i], -1.0
+                break
+        if dirn == 0.0 or abs(psi - e) > END_NEAR_RAD:
+            return total, psi_w, flags
+        u = _ulp_unit(e)
+        if _near_singular_at(K, e):
+            for k in range(POLISH_ULPS):
+                if k * u >= 0.5 * width:
+                    break
+                total, psi_w, flags, _ = _polish_try(K, t4, l2, l6, e + dirn * (k * u), lo, hi, mid, ihalf, qprev,
+                                                     has_prev, Td, d, alpha, opts, q, qt, total, psi_w, flags)
+        if total == np.inf:
+            # nothing verified: the smallest step inside that does (doubling from an ulp, then bisection to an ulp)
+            s_fail = 0.0
+            s = u
+            found = False
+            while s <= POLISH_STEP_MAX_RAD and s < 0.5 * width:
+                total, psi_w, flags, found = _polish_try(K, t4, l2, l6, e + dirn * s, lo, hi, mid, ihalf, qprev,
+                                                         has_prev, Td, d, alpha, opts, q, qt, total, psi_w, flags)
+                if found:
+                    break
+                s_fail = s
+                s *= 2.0
+            while found and s - s_fail > u:
+                m = 0.5 * (s_fail + s)
+                total, psi_w, flags, ok = _polish_try(K, t4, l2, l6, e + dirn * m, lo, hi, mid, ihalf, qprev, has_prev,
+                                                      Td, d, alpha, opts, q, qt, total, psi_w, flags)
+                if ok:
+                    s = m
+                else:
+                    s_fail = m
+        if total < np.inf:
+            # the best split between this double of psi and the next (the answer's psi is kept)
+            _put(qt, q)
+            _resplit_within(qt, flags, lo, hi, mid, ihalf, opts[1], opts[2], qprev, has_prev, u)
+            pos, ang, fro = _fk_error(d, alpha, qt, Td)
+            if pos <= opts[5] and ang <= opts[6]:
+                t = _pair_objective(qt, lo, hi, mid, ihalf, opts[1], opts[2], qprev, has_prev) + opts[0] * fro
+                if t < total:
+                    _put(q, qt)
+                    total = t
+        return total, psi_w, flags
 
     @njit(cache=True, parallel=True, nogil=True)
     def solve_batch_kernel(Ts, valid, geom, lo, hi, mid, half, qprev, has_prev, configs, d, alpha, opts,
