@@ -1,0 +1,135 @@
+"""Narrowed joint windows (lower_rad / upper_rad, e.g. velocity windows) next to theta2 = 0 / theta6 = 0, on both
+back ends: the feasible arc is then ~1e-6 .. 1e-11 rad of psi wide, its end is where the optimum sits, joints 1, 3
+(5, 7) swing at ~1 / |sin t| per rad of psi there, and the plain closed form the search scores is off by ~1e-16 /
+|sin t|. Every answer is checked by forward kinematics and the window; its objective against a dense scan of the
+same objective (joints_at over psi: a full-circle grid, each arc's interior and the first doubles at its ends)."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from armangle_ik_ros.kinematics import (
+    ALL_CONFIGS,
+    ArmModel,
+    feasible_arm_angles,
+    forward_kinematics,
+    joints_at,
+    pose_error,
+    solve,
+    solve_batch,
+)
+
+PRESETS = ["iiwa14", "humanoid_sec7_3", "paper_sec7_1"]
+ARMS = {name: ArmModel.preset(name) for name in PRESETS}
+BETA = 0.5
+OBJ_TOL = 1e-9
+LIMIT_TOL_RAD = 1e-12
+
+
+def objective(arm, Q):
+    return BETA * np.linalg.norm((Q - arm.mid_rad) / arm.half_range_rad, axis=-1)
+
+
+def window_scan(arm, T, lo, hi) -> float:
+    """Minimum objective over a dense independent scan within the window [lo, hi], all 8 configurations."""
+    best = np.inf
+    for cfg in (tuple(int(c) for c in row) for row in ALL_CONFIGS):
+        psi = [np.linspace(-math.pi, math.pi, 20001)]
+        for a, b in feasible_arm_angles(arm, T, cfg, lower_rad=lo, upper_rad=hi).arcs:
+            psi.append(np.linspace(a, b, 2001))
+            for end, toward in ((a, b), (b, a)):  # the first 40 doubles from each end
+                x, xs = end, []
+                for _ in range(40):
+                    xs.append(x)
+                    x = np.nextafter(x, toward)
+                psi.append(np.array(xs))
+        Q = joints_at(arm, T, np.concatenate(psi), cfg)
+        ok = np.all((Q >= lo - LIMIT_TOL_RAD) & (Q <= hi + LIMIT_TOL_RAD), axis=1)
+        if ok.any():
+            best = min(best, float(objective(arm, Q[ok]).min()))
+    return best
+
+
+def check_window_answer(arm, T, lo, hi, backend):
+    r = solve(arm, T, lower_rad=lo, upper_rad=hi, backend=backend)
+    assert r.ok, (r.status, r.message)
+    pos, ang = pose_error(T, forward_kinematics(arm, r.q))
+    assert pos <= 1e-9 and ang <= 1e-9, (pos, ang)
+    assert np.all(r.q >= lo) and np.all(r.q <= hi), (r.q - lo, hi - r.q)
+    f = float(objective(arm, r.q))
+    f_scan = window_scan(arm, T, lo, hi)
+    assert f <= f_scan + OBJ_TOL, (f, f_scan, f - f_scan)
+    return r
+
+
+@pytest.mark.parametrize("name, q0", [
+    # t6 = -1e-7, window q +- 0.01: a single arc 6.3e-7 rad wide whose ends put joints 5 and 7 on the window; the
+    # plain form (search) had the end inside, the precise one 2e-10 rad outside (false "numerical failure")
+    ("iiwa14", [-0.18320433945392267, -1.1660977732683138, -1.653984255296534, -0.19328042933885348,
+                1.6058549150587123, -1e-07, -0.7890262329084372]),
+    ("iiwa14", [-1.7746410274063693, 1e-07, 1.8970916020956556, 1.813203149549833, -2.004457942961353,
+                1.3488540889779155, 1.6850661874503192]),
+])
+def test_narrow_window_next_to_theta2_or_theta6_0_is_solved(name, q0, backend):
+    arm = ARMS[name]
+    q0 = np.array(q0)
+    T = forward_kinematics(arm, q0)
+    check_window_answer(arm, T, q0 - 0.01, q0 + 0.01, backend)
+
+
+def test_narrow_window_optimum_at_an_arc_end_next_to_theta2_0(backend):
+    # t2 = 1e-10, t6 = 1e-9, window q +- 0.01: the arc is 9.1e-12 rad wide and one double of psi moves joint 1 by
+    # 9e-7 rad (the objective by 6.6e-8); the answer was 1 (numpy) or 6 (kernel) doubles inside the end, 6.6e-8 and
+    # 3.1e-7 above the scan
+    arm = ARMS["iiwa14"]
+    q0 = np.array([0.7553257106094877, 1e-10, 1.8575424124775664, -1.8474639798221157, -2.101452288077473, 1e-09,
+                   1.3877891411130987])
+    T = forward_kinematics(arm, q0)
+    r = check_window_answer(arm, T, q0 - 0.01, q0 + 0.01, backend)
+    # joint 1 binds at its window: the answer reaches it (between two doubles of psi, by the split of t1 + t3)
+    assert abs(r.q[0] - (q0[0] + 0.01)) <= 1e-9
+
+
+@st.composite
+def near_singular_window(draw):
+    name = draw(st.sampled_from(PRESETS))
+    arm = ARMS[name]
+    # (inside the limits: a joint exactly on two limits is reachable at one arm angle only, another matter)
+    u = np.array([draw(st.floats(0.02, 0.98)) for _ in range(7)])
+    q = arm.lower_rad + u * (arm.upper_rad - arm.lower_rad)
+    j = draw(st.sampled_from([1, 5]))
+    q[j] = draw(st.sampled_from([0.0, 1e-11, 1e-10, 1e-9, 1e-8, 1e-7])) * draw(st.sampled_from([-1.0, 1.0]))
+    other = 6 - j if j == 1 else 1
+    q[other] = math.copysign(max(abs(q[other]), 0.05), q[other])  # one joint near 0 at a time
+    w = draw(st.sampled_from([0.01, 0.05]))
+    return name, q, w
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(case=near_singular_window())
+def test_narrow_windows_next_to_theta2_or_theta6_0_are_solved_optimally(case, backend):
+    name, q0, w = case
+    arm = ARMS[name]
+    T = forward_kinematics(arm, q0)
+    lo, hi = np.maximum(q0 - w, arm.lower_rad), np.minimum(q0 + w, arm.upper_rad)
+    check_window_answer(arm, T, lo, hi, backend)
+
+
+def test_solve_batch_equals_solve_next_to_theta2_0(backend):
+    # (solve_batch has no windows: the arm's own limits, with joints near them and t2 / t6 near 0)
+    arm = ARMS["iiwa14"]
+    rng = np.random.default_rng(7)
+    Q0 = rng.uniform(arm.lower_rad, arm.upper_rad, size=(24, 7))
+    Q0[:12, 1] = 10.0 ** -rng.integers(7, 12, 12)
+    Q0[12:, 5] = -(10.0 ** -rng.integers(7, 12, 12))
+    Q0[::3, 0] = arm.upper_rad[0] - 1e-9
+    Ts = forward_kinematics(arm, Q0)
+    Q, ok = solve_batch(arm, Ts, backend=backend)
+    for i in range(len(Ts)):
+        r = solve(arm, Ts[i], backend=backend)
+        assert ok[i] == r.ok
+        if r.ok:
+            np.testing.assert_allclose(Q[i], r.q, rtol=0.0, atol=1e-12)
