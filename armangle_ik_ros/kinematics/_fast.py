@@ -797,15 +797,44 @@ if AVAILABLE:
             if abs(q[j]) > PI - SEAM_SIGN_RAD and q[j] * qi[j] < 0.0:
                 q[j] = q[j] - TWO_PI if q[j] > 0.0 else q[j] + TWO_PI
 
+    SING_RAW_SIN = 1e-12  # |sin t2| (|sin t6|) at a singular end above this: its own atan2 values are resolved
+
+    @njit(cache=True, **NO_RC)
+    def _one_sided(K, t4, l2, l6, x, side, flags, q_at, q):
+        """The joints a piece continues at a singular end x (fallback flags there) into q, for its box: SIDE_RAD
+        inside (side +1: the piece lies above x), except t1, t3 (t5, t7) wherever their own closed form at x is
+        resolved -- the pair not singular there (q_at: the joints at x), and a singular pair whose |sin t| at x
+        is a near miss above SING_RAW_SIN: such pairs still turn in that last SIDE_RAD (by ~1e-2 rad at |sin t|
+        ~ 5e-12 and 1e-8), and a box of the joints 1e-9 rad inside pruned a dip 4e-10 rad from x (answered
+        3.8e-3 rad from q_prev). At an exact zero the one-sided values move only ~SIDE_RAD there."""
+        joints_one(K, t4, l2, l6, x + side * SIDE_RAD, False, q)
+        sx, cx = math.sin(x), math.cos(x)
+        for e in range(2):
+            ia = 4 * e
+            ib = ia + 2
+            if (flags >> e) & 1 == 0:
+                q[ia] = q_at[ia]
+                q[ib] = q_at[ib]
+                continue
+            lam = l2 if e == 0 else l6
+            fn = _row(K, TANGENT_ROWS[2 * e, 1], sx, cx)
+            fd = _row(K, TANGENT_ROWS[2 * e, 2], sx, cx)
+            if fn * fn + fd * fd >= SING_RAW_SIN * SING_RAW_SIN:
+                q[ia] = fast_atan2(lam * fn, lam * fd)
+                q[ib] = fast_atan2(lam * _row(K, TANGENT_ROWS[2 * e + 1, 1], sx, cx),
+                                   lam * _row(K, TANGENT_ROWS[2 * e + 1, 2], sx, cx))
+
     @njit(cache=True, **NO_RC)
     def _ends_bound(K, t4, l2, l6, spec, a, b, fa, fb, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma, qa, qb,
                     qi):
         """_arc_bound from the ends' joints qa, qb already evaluated (fallback flags fa, fb): a singular end's
         one-sided joints, the +-pi sign the arc's inside continues, then bound_from_ends."""
         if fa != 0:
-            joints_one(K, t4, l2, l6, a + SIDE_RAD, False, qa)
+            _put(qi, qa)
+            _one_sided(K, t4, l2, l6, a, 1.0, fa, qi, qa)
         if fb != 0:
-            joints_one(K, t4, l2, l6, b - SIDE_RAD, False, qb)
+            _put(qi, qb)
+            _one_sided(K, t4, l2, l6, b, -1.0, fb, qi, qb)
         _side_fix(K, t4, l2, l6, a, 1.0, qa, qi)
         _side_fix(K, t4, l2, l6, b, -1.0, qb, qi)
         return (bound_from_ends(spec, qa, qb, a, b, l2, l6, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma),
@@ -1193,10 +1222,12 @@ if AVAILABLE:
         fn = _row(K, rn, s, c)
         fd = _row(K, rd, s, c)
         h0 = math.sqrt(fn * fn + fd * fd)
-        if h0 <= SING_MISS:
-            return True
         dn = K[rn, 0] * c - K[rn, 1] * s
         dd = K[rd, 0] * c - K[rd, 1] * s
+        # a near miss below SING_MISS still turns t1, t3 by ~h0 / (|dlt| rate) rad at psi: a true zero only where
+        # that is below 1e-3 (h0 = 5e-12 at 4e-10 rad: 1.3e-2 rad, rates off by ~1e7, f' > 0 beside a dip)
+        if h0 <= SING_MISS and h0 <= 1e-3 * max(abs(dlt), SIDE_RAD) * math.sqrt(dn * dn + dd * dd):
+            return True
         curv = abs(dn * (K[rd, 2] - fd) - dd * (K[rn, 2] - fn))
         return h0 * math.sqrt(dn * dn + dd * dd) <= 1e-3 * 0.5 * dlt * dlt * curv
 
@@ -2174,13 +2205,14 @@ if AVAILABLE:
                             # the singular point itself, split the best way (the bottom of a dip narrower
                             # than the fallback band), and one-sided limits for the pieces' bounds
                             _put(qs, q)
+                            _put(qc, q)
                             resplit_singular(qs, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
                             f = _pair_objective(qs, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
                             if f < ub:
                                 ub = f
                                 n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
-                            joints_one(K[bb], t4[bb], l2, l6, x - SIDE_RAD, False, qs)
-                            joints_one(K[bb], t4[bb], l2, l6, x + SIDE_RAD, False, q)
+                            _one_sided(K[bb], t4[bb], l2, l6, x, -1.0, flags, qc, qs)
+                            _one_sided(K[bb], t4[bb], l2, l6, x, 1.0, flags, qc, q)
                         else:
                             _put(qs, q)
                             f = _objective(qs, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
