@@ -614,6 +614,64 @@ def test_small_moves_across_theta2_or_theta6_0_stay_near_q_prev(case, backend):
     assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
 
 
+def coefficient_floor_rad(q):
+    """How well floating point fixes t1, t3 (t5, t7) next to t2 = 0 (t6 = 0): they are atan2s of sinusoids whose
+    O(1) terms round to ~16 ulp, around a circle of radius |sin t2| (|sin t6|), so no solver resolves them closer
+    than ~16 eps / |sin t| (3e-6 rad at t2 = 1e-9; psi_resolution_rad is the arm angle's own share)."""
+    return 16.0 * float(np.finfo(float).eps) / max(min(abs(math.sin(q[1])), abs(math.sin(q[5]))), 1e-300)
+
+
+@st.composite
+def both_near_zero_move(draw):
+    """(name, q, target): t2 and t6 both within 1e-3 of 0 (exactly 0 included), a move of 1e-8..1e-3 rad (it may
+    take t2 and / or t6 across 0: q_prev's neighbours across both are searched)."""
+    name = draw(st.sampled_from(PRESETS))
+    arm = ARMS[name]
+    q = np.array([draw(st.floats(float(lo) + 2e-3, float(hi) - 2e-3)) for lo, hi in zip(arm.lower_rad, arm.upper_rad,
+                                                                                      strict=True)])
+    if abs(q[3]) < 1e-2:  # the elbow well away from straight
+        q[3] = 0.5 if arm.lower_rad[3] < 0.5 < arm.upper_rad[3] else 0.5 * (arm.lower_rad[3] + arm.upper_rad[3])
+    for j in (1, 5):
+        q[j] = draw(st.sampled_from([0.0, 1.0, -1.0])) * 10.0 ** draw(st.floats(-12, -3))
+    mag = 10.0 ** draw(st.floats(-8, -3))
+    delta = np.array([draw(st.floats(-1.0, 1.0)) for _ in range(7)]) * mag
+    return name, q, np.clip(q + delta, arm.lower_rad, arm.upper_rad)
+
+
+# (the numpy reference takes ~10 s a solve here: few examples)
+@settings(max_examples=5, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(case=both_near_zero_move())
+# the kernel pruned the dip 4e-10 rad from the touching point at psi = pi (t2 = 0 there) by the box of the
+# joints 1e-9 rad inside, and answered 3.8e-3 rad away (f 0.57904 against 0.57714)
+@example(case=("humanoid_sec7_3",
+               np.array([0.1172609018843298, -0.0, 1.5827365965019133, -2.0889997966207106, -1.4822617705484937,
+                         1.7169746834294626e-09, -0.2598624280089723]),
+               np.array([0.11726091080264663, 3.127855991269396e-10, 1.5827366007973915, -2.088999798306975,
+                         -1.4822617772831927, -7.61288389323229e-09, -0.2598624211677662])))
+def test_small_moves_with_theta2_and_theta6_next_to_0_stay_near_q_prev(case, backend):
+    """Property: with t2 and t6 both next to 0, FK(q) with q_prev = q is q to 1e-9 rad, and a move of up to 1e-3 rad
+    is answered within 10 |delta| of q_prev (the target's own joints are such a solution, in a searched
+    configuration), to floating point's resolution there; FK-exact, within the limits; solve_batch agrees."""
+    name, q, target = case
+    arm = ARMS[name]
+    T0 = forward_kinematics(arm, q)
+    hold = solve(arm, T0, q_prev=q, backend=backend)
+    assert hold.ok, hold
+    assert_solution(arm, T0, hold.q)
+    assert np.max(np.abs(hold.q - q)) <= 1e-9, (name, q.tolist(), (hold.q - q).tolist())
+    d = float(np.max(np.abs(target - q)))
+    assume(d > 0.0)
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    bound = 10.0 * d + psi_resolution_rad(arm, T, res) + coefficient_floor_rad(target)
+    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist(), bound)
+    Q, ok = solve_batch(arm, T[None], q_prev=q[None], backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
+
+
 @pytest.mark.parametrize("shape", [(7, 1), (1, 7)])
 def test_limits_shaped_7_by_1_are_used_as_checked(shape, backend):
     """lower_rad / upper_rad of shape (7, 1) or (1, 7) pass the check as q_prev does (7 values): they are
