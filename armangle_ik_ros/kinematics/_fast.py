@@ -1202,6 +1202,7 @@ if AVAILABLE:
     # once turned f' < 0 into f' > 0 beside such a dip and pruned the optimum 2e-9 rad from q_prev's psi).
     SING_END_SIN = 1e-6
     SING_END_RAD = 1e-6
+    SING_ROUND = 1e-13   # |sin t| at the extreme at or below this: a true zero wherever psi is
     SING_MISS = 1e-11    # |sin t| at the extreme at or below this: a true zero (the coefficients' rounding gave up to
     #                      3e-14 at an exact t2 = 0 beside a stretched elbow)
 
@@ -1224,9 +1225,11 @@ if AVAILABLE:
         h0 = math.sqrt(fn * fn + fd * fd)
         dn = K[rn, 0] * c - K[rn, 1] * s
         dd = K[rd, 0] * c - K[rd, 1] * s
-        # a near miss below SING_MISS still turns t1, t3 by ~h0 / (|dlt| rate) rad at psi: a true zero only where
-        # that is below 1e-3 (h0 = 5e-12 at 4e-10 rad: 1.3e-2 rad, rates off by ~1e7, f' > 0 beside a dip)
-        if h0 <= SING_MISS and h0 <= 1e-3 * max(abs(dlt), SIDE_RAD) * math.sqrt(dn * dn + dd * dd):
+        # a near miss above rounding (1e-13) still turns t1, t3 by ~h0 / (|dlt| rate) rad away from the extreme: a
+        # true zero there only where that is below 1e-3 (h0 = 5e-12 at 4e-10 rad: 1.3e-2 rad, rates off by ~1e7,
+        # f' > 0 beside a dip); at the extreme itself the one-sided limits, as ever
+        if h0 <= SING_MISS and (h0 <= SING_ROUND or abs(dlt) <= 1e-12
+                                or h0 <= 1e-3 * abs(dlt) * math.sqrt(dn * dn + dd * dd)):
             return True
         curv = abs(dn * (K[rd, 2] - fd) - dd * (K[rn, 2] - fn))
         return h0 * math.sqrt(dn * dn + dd * dd) <= 1e-3 * 0.5 * dlt * dlt * curv
