@@ -66,6 +66,24 @@ def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qp=None) -> np.nd
     return q
 
 
+def _golden_section(f_at, a, b, iters):
+    """Golden-section search of f_at on [a, b] (a unimodal function there): (a, b, best inner point) after
+    iters steps (none where b <= a)."""
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = b - g * (b - a), a + g * (b - a)
+    f1, f2 = f_at(x1), f_at(x2)
+    for _ in range(iters if b > a else 0):
+        if f1 <= f2:
+            b, x2, f2 = x2, x1, f1
+            x1 = b - g * (b - a)
+            f1 = f_at(x1)
+        else:
+            a, x1, f1 = x1, x2, f2
+            x2 = a + g * (b - a)
+            f2 = f_at(x2)
+    return a, b, (x1 if f1 <= f2 else x2)
+
+
 def split_objective_min(q, flags, lo, hi, mid, half, beta, gamma, qp=None, iters=60) -> np.ndarray:
     """In place on one joint vector q (7,): for each flagged pair (t_a, t_b) with t_a + t_b = S (mod 2 pi)
     the split minimizing beta ||x|| + gamma ||(q - q_prev)/half||. On a line t_a + t_b = S + 2 pi k the
@@ -93,20 +111,8 @@ def split_objective_min(q, flags, lo, hi, mid, half, beta, gamma, qp=None, iters
                 c[ia], c[ib] = s_a, total - s_a
                 return float(_objective_of(c, mid, half, beta, gamma, qp))
 
-            a, b = min(s_mid, s_prev), max(s_mid, s_prev)
-            g = (math.sqrt(5.0) - 1.0) / 2.0
-            x1, x2 = b - g * (b - a), a + g * (b - a)
-            f1, f2 = f_at(x1), f_at(x2)
-            for _ in range(iters if b > a else 0):
-                if f1 <= f2:
-                    b, x2, f2 = x2, x1, f1
-                    x1 = b - g * (b - a)
-                    f1 = f_at(x1)
-                else:
-                    a, x1, f1 = x1, x2, f2
-                    x2 = a + g * (b - a)
-                    f2 = f_at(x2)
-            for s_a in (s_mid, s_prev, x1 if f1 <= f2 else x2):
+            _, _, x_best = _golden_section(f_at, min(s_mid, s_prev), max(s_mid, s_prev), iters)
+            for s_a in (s_mid, s_prev, x_best):
                 f = f_at(s_a)
                 if f < f_best:
                     f_best = f
@@ -124,7 +130,6 @@ def resplit_within(q, flags, lo, hi, mid, half, beta, gamma, qp, u) -> np.ndarra
     from .constants import NEAR_SINGULAR_SIN
 
     q = np.array(q, dtype=float)
-    g = (math.sqrt(5.0) - 1.0) / 2.0
     for ia, ib, bit in _PAIRS:
         sn = abs(math.sin(q[ia + 1]))
         if flags & bit or not sn < NEAR_SINGULAR_SIN or sn == 0.0:
@@ -143,18 +148,8 @@ def resplit_within(q, flags, lo, hi, mid, half, beta, gamma, qp, u) -> np.ndarra
 
         f_best = f_at(0.0) if _within(q, lo, hi) else math.inf
         best = 0.0
-        x1, x2 = b - g * (b - a), a + g * (b - a)
-        f1, f2 = f_at(x1), f_at(x2)
-        for _ in range(60):
-            if f1 <= f2:
-                b, x2, f2 = x2, x1, f1
-                x1 = b - g * (b - a)
-                f1 = f_at(x1)
-            else:
-                a, x1, f1 = x1, x2, f2
-                x2 = a + g * (b - a)
-                f2 = f_at(x2)
-        for x in (a, b, x1 if f1 <= f2 else x2):
+        a, b, x_best = _golden_section(f_at, a, b, 60)
+        for x in (a, b, x_best):
             f = f_at(x)
             c_ok = _within(c, lo, hi)
             if c_ok and f < f_best:
