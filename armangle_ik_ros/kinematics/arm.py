@@ -17,8 +17,11 @@ DEFAULT_JERK_TIME_S = 0.05
 
 def real_values(values, what: str) -> np.ndarray:
     """values as a float array; ValueError naming `what` for what is not real numbers (complex: its imaginary part
-    would be dropped with only a warning; bool: True taken as 1; strings)."""
-    raw = np.asarray(values)
+    would be dropped with only a warning; bool: True taken as 1; strings; a ragged nesting)."""
+    try:
+        raw = np.asarray(values)
+    except ValueError as exc:  # a ragged nesting ("inhomogeneous shape"): numpy's message names no argument
+        raise ValueError(f"{what} is not a numeric array: {exc}") from exc
     if raw.dtype.kind not in "iuf":
         raise ValueError(f"{what} must be real numbers, got {raw.dtype} values")
     return raw.astype(float)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _fast
-from .arm import ArmModel
+from .arm import ArmModel, real_values
 from .arm_angle import (
     ALL_CONFIGS,
     _check_config,
@@ -481,17 +481,11 @@ def _limits(arm, lower_rad, upper_rad):
 
 
 def _real_array(value, what, shape=None):
-    """value as a float array, or a message why it is not acceptable (complex, bool, non-numeric, ragged,
-    shape)."""
+    """value as a float array, or a message why it is not acceptable (what arm.real_values refuses, the shape)."""
     try:
-        arr = np.asarray(value)
-    except ValueError as exc:  # a ragged nesting ("inhomogeneous shape")
-        return None, f"{what} is not a numeric array: {exc}"
-    if np.iscomplexobj(arr):
-        return None, f"{what} must be real, got a complex array"
-    if arr.dtype == object or arr.dtype.kind not in "iuf":  # bool too: True would be taken as 1 rad
-        return None, f"{what} must be real numbers in rad, got dtype {arr.dtype}"
-    arr = arr.astype(float)
+        arr = real_values(value, what)
+    except ValueError as exc:
+        return None, str(exc)
     if shape is not None and arr.shape != shape:
         if arr.size == int(np.prod(shape)):
             arr = arr.reshape(shape)
