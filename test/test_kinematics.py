@@ -395,6 +395,12 @@ def test_bad_config_and_options_raise(backend):
         solve(arm, T, wrong_option=1, backend=backend)
     with pytest.raises(ValueError):
         solve(arm, T, n=2, backend=backend)
+    # out of range: each refused with its name, not taken into the search
+    for bad in ({"n": 1e300}, {"n": solver_module.N_SAMPLES_MAX + 1}, {"n": float("inf")}, {"n": 8.5},
+                {"pos_tol_m": 0.0}, {"rot_tol_rad": 0.0}, {"eps": 0.0}, {"gamma": -1.0}, {"beta": float("nan")}):
+        (key,) = bad
+        with pytest.raises(ValueError, match=f"option {key}"):
+            solve(arm, T, backend=backend, search="interval", **bad)
 
 
 def test_options_are_checked_on_every_call_and_kept_by_value(backend):

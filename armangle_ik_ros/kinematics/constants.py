@@ -27,6 +27,9 @@ LAST_ROW_TOL = 1e-9            # max |last row - (0 0 0 1)|
 # max |q_prev| (and solve_path's q_start_rad): limits lie within [-pi, pi], so a joint beyond two half turns is no
 # arm's state; a huge one (1e154 and up) would square to inf in the objective and read as a numerical failure
 Q_PREV_MAX_ABS_RAD = 2.0 * np.pi
+# Most samples per feasible arc of search="interval" (option n): the kernel's sample index is a 64-bit int, and
+# beyond this a solve takes seconds per arc with no gain (the paper's Algorithm 1 uses n ~ 10)
+N_SAMPLES_MAX = 1_000_000
 
 # ---- closed forms -------------------------------------------------------------------------------------
 REACH_TOL = 1e-12        # |cos t4| may exceed 1 by this much (rounding) before the wrist is unreachable

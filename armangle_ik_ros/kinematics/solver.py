@@ -35,6 +35,7 @@ from .constants import (
     FN5,
     LAST_ROW_TOL,
     LIMIT_TOL_RAD,
+    N_SAMPLES_MAX,
     NEAR_SINGULAR_SIN,
     ORTHONORMAL_EXACT_TOL,
     ORTHONORMAL_TOL,
@@ -114,11 +115,12 @@ class SolveOptions:
             if not math.isfinite(value) or value < 0.0:
                 raise ValueError(f"option {key} must be finite and >= 0, got {value}")
             setattr(self, key, value)
-        if self.eps <= 0.0:
-            raise ValueError("option eps must be > 0")
-        if isinstance(self.n, bool) or not isinstance(self.n, (int, float, np.number)) or int(self.n) != self.n \
-                or self.n < 3:
-            raise ValueError(f"option n must be an integer >= 3, got {self.n}")
+        for key in ("eps", "pos_tol_m", "rot_tol_rad"):  # a zero tolerance would fail every answer's FK check
+            if getattr(self, key) <= 0.0:
+                raise ValueError(f"option {key} must be > 0, got {getattr(self, key)}")
+        if isinstance(self.n, (bool, complex, np.complexfloating)) or not isinstance(self.n, (int, float, np.number)) \
+                or not math.isfinite(self.n) or int(self.n) != self.n or not 3 <= self.n <= N_SAMPLES_MAX:
+            raise ValueError(f"option n must be an integer in [3, {N_SAMPLES_MAX}], got {self.n}")
         self.n = int(self.n)
         if self.search not in SEARCH_CODES:
             raise ValueError(f"option search must be one of {sorted(SEARCH_CODES)}, got {self.search!r}")

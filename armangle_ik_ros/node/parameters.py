@@ -46,7 +46,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "solver.alpha": (0.5, "Weight of the pose-error term ||T_d - T|| of the arm-angle objective (eq. 47)."),
     "solver.beta": (0.5, "Weight of the normalized joint-limit-avoidance term ||x(psi)|| (eq. 46-47)."),
     "solver.gamma": (1.0, "Weight of the minimum-joint-change term towards the previous solution."),
-    "solver.n": (8, "Subdivisions per feasible psi interval of the search (Algorithm 1); >= 3."),
+    "solver.n": (8, "Subdivisions per feasible psi interval of the search (Algorithm 1); 3 .. 1000000."),
     "solver.eps": (1e-9, "Convergence tolerance of the psi search, rad; > 0."),
     "solver.preferred_config": ([0, 0, 0], "Preferred configuration (l2, l4, l6), each +1 or -1; "
                                            "[0, 0, 0] = best of all 8 (or the previous command's)."),
