@@ -2,7 +2,8 @@
 back ends: the feasible arc is then ~1e-6 .. 1e-11 rad of psi wide, its end is where the optimum sits, joints 1, 3
 (5, 7) swing at ~1 / |sin t| per rad of psi there, and the plain closed form the search scores is off by ~1e-16 /
 |sin t|. Every answer is checked by forward kinematics and the window; its objective against a dense scan of the
-same objective (joints_at over psi: a full-circle grid, each arc's interior and the first doubles at its ends)."""
+same objective in the back end's own arithmetic (scan_points: a full-circle grid, each arc's interior and the first
+doubles at its ends)."""
 import math
 
 import numpy as np
@@ -13,6 +14,7 @@ from hypothesis import strategies as st
 from armangle_ik_ros.kinematics import (
     ALL_CONFIGS,
     ArmModel,
+    _fast,
     feasible_arm_angles,
     forward_kinematics,
     joints_at,
@@ -32,23 +34,70 @@ def objective(arm, Q):
     return BETA * np.linalg.norm((Q - arm.mid_rad) / arm.half_range_rad, axis=-1)
 
 
-def window_scan(arm, T, lo, hi) -> float:
-    """Minimum objective over a dense independent scan within the window [lo, hi], all 8 configurations."""
+_KERNEL_JOINTS = []
+
+
+def _kernel_joints():
+    """A compiled loop of the kernel's own closed form (precise, as its answers are scored) over many psi."""
+    if not _KERNEL_JOINTS:
+        from numba import njit
+
+        @njit(cache=False)
+        def joints_many(K, t4, l2, l6, psi, out):
+            q = np.empty(7)
+            for i in range(psi.shape[0]):
+                _fast.joints_one(K, t4, l2, l6, psi[i], True, q)
+                for j in range(7):
+                    out[i, j] = q[j]
+
+        _KERNEL_JOINTS.append(joints_many)
+    return _KERNEL_JOINTS[0]
+
+
+def scan_points(arm, T, lo, hi, cfg, backend):
+    """(psi, joints) of a dense scan of one configuration in the back end's own arithmetic: a full-circle grid,
+    each feasible arc's interior and the first 40 doubles at its ends. The two back ends' coefficients differ
+    in the last bits, and next to t2 = 0 / t6 = 0 one double of psi moves joints 1, 3 (5, 7) by ~1e-6 rad: each
+    back end is held to the optimum of the objective it evaluates (its arcs and joints, not the other's)."""
+    if backend == "numpy":
+        arcs = feasible_arm_angles(arm, T, cfg, lower_rad=lo, upper_rad=hi).arcs
+    else:
+        K = np.empty((14, 3))
+        t4 = _fast.coefficients_one(np.ascontiguousarray(T), *arm.geometry_m, float(cfg[1]), K)
+        a_lo, a_hi = np.empty(_fast.ARC_CAP), np.empty(_fast.ARC_CAP)
+        n = _fast.domain_arcs(K, t4, float(cfg[0]), float(cfg[2]), np.array(lo, dtype=float),
+                              np.array(hi, dtype=float), a_lo, a_hi)
+        arcs = list(zip(a_lo[:n].tolist(), a_hi[:n].tolist(), strict=True))
+    psi = [np.linspace(-math.pi, math.pi, 20001)]
+    for a, b in arcs:
+        psi.append(np.linspace(a, b, 2001))
+        for end, toward in ((a, b), (b, a)):  # the first 40 doubles from each end
+            x, xs = end, []
+            for _ in range(40):
+                xs.append(x)
+                x = np.nextafter(x, toward)
+            psi.append(np.array(xs))
+    psi = np.concatenate(psi)
+    if backend == "numpy":
+        return psi, joints_at(arm, T, psi, cfg)
+    Q = np.empty((len(psi), 7))
+    _kernel_joints()(K, t4, float(cfg[0]), float(cfg[2]), psi, Q)
+    return psi, Q
+
+
+def window_scan(arm, T, lo, hi, backend="numpy") -> float:
+    """Minimum objective over a dense independent scan within the window [lo, hi], all 8 configurations, of
+    the joints that forward kinematics verifies (scan_points)."""
     best = np.inf
     for cfg in (tuple(int(c) for c in row) for row in ALL_CONFIGS):
-        psi = [np.linspace(-math.pi, math.pi, 20001)]
-        for a, b in feasible_arm_angles(arm, T, cfg, lower_rad=lo, upper_rad=hi).arcs:
-            psi.append(np.linspace(a, b, 2001))
-            for end, toward in ((a, b), (b, a)):  # the first 40 doubles from each end
-                x, xs = end, []
-                for _ in range(40):
-                    xs.append(x)
-                    x = np.nextafter(x, toward)
-                psi.append(np.array(xs))
-        Q = joints_at(arm, T, np.concatenate(psi), cfg)
+        _, Q = scan_points(arm, T, lo, hi, cfg, backend)
         ok = np.all((Q >= lo - LIMIT_TOL_RAD) & (Q <= hi + LIMIT_TOL_RAD), axis=1)
         if ok.any():
-            best = min(best, float(objective(arm, Q[ok]).min()))
+            good = np.nonzero(ok)[0]
+            pos, ang = pose_error(T, forward_kinematics(arm, Q[good]))
+            good = good[(pos <= 1e-9) & (ang <= 1e-9)]
+            if len(good):
+                best = min(best, float(objective(arm, Q[good]).min()))
     return best
 
 
@@ -59,7 +108,7 @@ def check_window_answer(arm, T, lo, hi, backend):
     assert pos <= 1e-9 and ang <= 1e-9, (pos, ang)
     assert np.all(r.q >= lo) and np.all(r.q <= hi), (r.q - lo, hi - r.q)
     f = float(objective(arm, r.q))
-    f_scan = window_scan(arm, T, lo, hi)
+    f_scan = window_scan(arm, T, lo, hi, backend)
     assert f <= f_scan + OBJ_TOL, (f, f_scan, f - f_scan)
     return r
 
