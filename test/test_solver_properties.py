@@ -722,9 +722,9 @@ def both_near_zero_move(draw):
     return name, q, np.clip(q + delta, arm.lower_rad, arm.upper_rad)
 
 
-# (the numpy reference takes ~10 s a solve here: few examples)
-@settings(max_examples=5, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+# (as many examples as the other properties: the numpy reference's singular split, one row at a time in Python,
+# took ~10 s a solve here and held this to 5; vectorized it takes ~0.1-0.4 s)
+@SETTINGS
 @given(case=both_near_zero_move())
 # the kernel pruned the dip 4e-10 rad from the touching point at psi = pi (t2 = 0 there) by the box of the
 # joints 1e-9 rad inside, and answered 3.8e-3 rad away (f 0.57904 against 0.57714)

@@ -60,9 +60,10 @@ def resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, qp=None) -> np.nd
     solves the pose, so take the one with the lowest objective within the limits (split_objective_min).
     Rows (Q, 7), limits (Q, 7); returns a new array."""
     q = np.array(q, dtype=float)
-    for i in np.nonzero(flags)[0]:
-        split_objective_min(q[i], int(flags[i]), lo[i], hi[i], mid, half, beta, gamma,
-                            None if qp is None else qp[i])
+    rows = np.nonzero(flags)[0]
+    if len(rows):
+        q[rows] = split_objective_min_rows(q[rows], flags[rows], lo[rows], hi[rows], mid, half, beta, gamma,
+                                           None if qp is None else qp[rows])
     return q
 
 
@@ -84,40 +85,106 @@ def _golden_section(f_at, a, b, iters):
     return a, b, (x1 if f1 <= f2 else x2)
 
 
+def _golden_section_rows(f_at, a, b, iters):
+    """_golden_section on arrays of brackets [a, b] (M,) at once, step for step (so the same doubles); rows with
+    b <= a take no step there. f_at maps (M,) points to (M,) values. Returns the best inner points (M,)."""
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    where = np.where
+    x1, x2 = b - g * (b - a), a + g * (b - a)
+    f1, f2 = f_at(x1), f_at(x2)
+    frozen = ~(b > a)
+    x_frozen = where(f1 <= f2, x1, x2)
+    # every row steps (a mask fewer per step, in the inner loop of the numpy search next to t2 = 0 / t6 = 0); the
+    # rows that must not are put back at the end
+    for _ in range(iters if not np.all(frozen) else 0):
+        left = f1 <= f2   # left: b, x2, f2 = x2, x1, f1; x1 = b - g (b - a); else a, x1, f1 = x1, x2, f2; x2 = ...
+        a = where(left, a, x1)
+        b = where(left, x2, b)
+        step = g * (b - a)
+        x_new = where(left, b - step, a + step)
+        f_new = f_at(x_new)
+        x1, x2 = where(left, x_new, x2), where(left, x1, x_new)
+        f1, f2 = where(left, f_new, f2), where(left, f1, f_new)
+    return where(frozen, x_frozen, where(f1 <= f2, x1, x2))
+
+
 def split_objective_min(q, flags, lo, hi, mid, half, beta, gamma, qp=None, iters=60) -> np.ndarray:
-    """In place on one joint vector q (7,): for each flagged pair (t_a, t_b) with t_a + t_b = S (mod 2 pi)
-    the split minimizing beta ||x|| + gamma ||(q - q_prev)/half||. On a line t_a + t_b = S + 2 pi k the
-    objective is convex in t_a; the x term is least at the limits' middle's projection, the q_prev term at
-    q_prev's, so the minimum lies between the two (clipped to the limits): golden section there. The
-    fallback's own split (t3 = 0 / t5 = 0) is kept if nothing beats it."""
+    """In place on one joint vector q (7,): split_objective_min_rows of that one row."""
+    q[:] = split_objective_min_rows(q[None], np.array([flags]), lo[None], hi[None], mid, half, beta, gamma,
+                                    None if qp is None else qp[None], iters)[0]
+    return q
+
+
+def split_objective_min_rows(q, flags, lo, hi, mid, half, beta, gamma, qp=None, iters=60) -> np.ndarray:
+    """Joint vectors q (N, 7) with flags (N,), limits (N, 7), q_prev (N, 7) or None: for each flagged pair
+    (t_a, t_b) with t_a + t_b = S (mod 2 pi) the split minimizing beta ||x|| + gamma ||(q - q_prev)/half||. On a
+    line t_a + t_b = S + 2 pi k the objective is convex in t_a; the x term is least at the limits' middle's
+    projection, the q_prev term at q_prev's, so the minimum lies between the two (clipped to the limits): golden
+    section there. The fallback's own split (t3 = 0 / t5 = 0) is kept if nothing beats it. All rows and the three
+    lines k = -1, 0, 1 at once (one row at a time in Python took ~10 s a solve where t2 and t6 are both next to 0:
+    thousands of flagged samples); the arithmetic is the scalar loop's, so the answers are the same doubles.
+    Returns a new array."""
+    q = np.array(q, dtype=float)
+    flags = np.asarray(flags)
+    two_pi = 2.0 * math.pi
     for ia, ib, bit in _PAIRS:
-        if not flags & bit:
+        r = np.nonzero(flags & bit)[0]
+        if not len(r):
             continue
-        best = q.copy()
-        f_best = float(_objective_of(q, mid, half, beta, gamma, qp)) if _within(q, lo, hi) else math.inf
-        total_w = float(_wrap_scalar(q[ia] + q[ib]))
+        qr, lor, hir = q[r], lo[r], hi[r]
+        qpr = None if qp is None else qp[r]
+        f_best = np.where(_within(qr, lor, hir), _objective_of(qr, mid, half, beta, gamma, qpr), np.inf)
+        total_w = (qr[:, ia] + qr[:, ib] + math.pi) % two_pi - math.pi
         wa = half[ia] ** 2 / (half[ia] ** 2 + half[ib] ** 2)
-        for k in (-1, 0, 1):
-            total = total_w + 2.0 * math.pi * k
-            s_lo = max(lo[ia], total - hi[ib])
-            s_hi = min(hi[ia], total - lo[ib])
-            if s_lo > s_hi:
-                continue
-            s_mid = min(max(mid[ia] + wa * (total - mid[ia] - mid[ib]), s_lo), s_hi)
-            s_prev = s_mid if qp is None else min(max(qp[ia] + wa * (total - qp[ia] - qp[ib]), s_lo), s_hi)
-            c = q.copy()
+        # lines k = -1, 0, 1 as blocks of rows: (3 n,)
+        total = np.concatenate([total_w + two_pi * k for k in (-1, 0, 1)])
+        lo3, hi3 = np.tile(lor, (3, 1)), np.tile(hir, (3, 1))
+        s_lo = np.maximum(lo3[:, ia], total - hi3[:, ib])
+        s_hi = np.minimum(hi3[:, ia], total - lo3[:, ib])
+        line_ok = ~(s_lo > s_hi)
+        s_mid = np.minimum(np.maximum(mid[ia] + wa * (total - mid[ia] - mid[ib]), s_lo), s_hi)
+        qp3 = None if qpr is None else np.tile(qpr, (3, 1))
+        s_prev = s_mid if qp3 is None else np.minimum(np.maximum(qp3[:, ia] + wa * (total - qp3[:, ia] - qp3[:, ib]),
+                                                                  s_lo), s_hi)
+        base = np.tile(qr, (3, 1))
+        # Squared normalized terms of the objective, joint-major (7, T, 3 n), T terms (x; and q - q_prev where it
+        # counts), of the joints the split leaves alone computed once; each evaluation overwrites the pair's two
+        # rows. The values are _objective_of's, and so is the sum: a row of 7 is summed left to right either way
+        # (numpy sums fewer than 8 in order), so the doubles are the same, with far fewer numpy calls (this runs
+        # ~60 times per pair per call).
+        offs = [mid] if qp3 is None or gamma == 0.0 else [mid, qp3]
+        offs_t = np.stack([np.broadcast_to(o, base.shape).T for o in offs], axis=1)       # (7, T, 3 n)
+        weights = np.array([beta, gamma][:len(offs)])[:, None]
+        d = (base.T[:, None, :] - offs_t) / half[:, None, None]
+        sq = d * d
+        pair = slice(ia, ib + 1, ib - ia)
+        offs_p, half_p = offs_t[pair], half[pair][:, None, None]
+        sp = np.empty((2, 1, len(total)))
 
-            def f_at(s_a, c=c, total=total, ia=ia, ib=ib):
-                c[ia], c[ib] = s_a, total - s_a
-                return float(_objective_of(c, mid, half, beta, gamma, qp))
+        def f_at(s_a, total=total, sq=sq, sp=sp, offs_p=offs_p, half_p=half_p, pair=pair, weights=weights):
+            sp[0, 0] = s_a
+            np.subtract(total, s_a, out=sp[1, 0])
+            dp = (sp - offs_p) / half_p
+            np.multiply(dp, dp, out=sq[pair])
+            f = np.sqrt(np.add.reduce(sq, axis=0)) * weights
+            return f[0] if len(f) == 1 else f[0] + f[1]
 
-            _, _, x_best = _golden_section(f_at, min(s_mid, s_prev), max(s_mid, s_prev), iters)
-            for s_a in (s_mid, s_prev, x_best):
-                f = f_at(s_a)
-                if f < f_best:
-                    f_best = f
-                    best = c.copy()
-        q[:] = best
+        x_best = _golden_section_rows(f_at, np.minimum(s_mid, s_prev), np.maximum(s_mid, s_prev), iters)
+        # candidates in the scalar loop's order (k = -1, 0, 1; s_mid, s_prev, x_best each): the first lowest that
+        # beats f_best wins (NaN never does)
+        n = len(r)
+        cand_s = np.stack([s.reshape(3, n) for s in (s_mid, s_prev, x_best)], axis=1).reshape(9, n)
+        cand_f = np.stack([np.where(line_ok, f_at(s), np.inf).reshape(3, n) for s in (s_mid, s_prev, x_best)],
+                          axis=1).reshape(9, n)
+        cand_f = np.where(np.isnan(cand_f), np.inf, cand_f)
+        j = np.argmin(cand_f, axis=0)
+        cols = np.arange(n)
+        take = cand_f[j, cols] < f_best
+        s_take = cand_s[j, cols]
+        t_take = total.reshape(3, n)[j // 3, cols]
+        rows_t = r[take]
+        q[rows_t, ia] = s_take[take]
+        q[rows_t, ib] = (t_take - s_take)[take]
     return q
 
 
@@ -156,9 +223,6 @@ def resplit_within(q, flags, lo, hi, mid, half, beta, gamma, qp, u) -> np.ndarra
                 f_best, best = f, x
         q[ia], q[ib] = qa0 + best, qb0 - best
     return q
-
-def _wrap_scalar(x):
-    return (x + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def search_objective(q, lo, hi, mid, half, beta, gamma, q_prev=None) -> np.ndarray:
@@ -315,9 +379,9 @@ def _global_chunk(K, theta4, l2, l6, a, b, lo, hi, mid, half, beta, gamma, q_pre
 def _objective_at(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev):
     q, flags = joints_from_coefficients(K, theta4, l2, l6, psi, precise=False, return_flags=True)
     if np.any(flags):  # at a singular point every split of the sum solves the pose: score the best one
-        for i, m in zip(*np.nonzero(flags), strict=True):
-            split_objective_min(q[i, m], int(flags[i, m]), lo[i], hi[i], mid, half, beta, gamma,
-                                None if q_prev is None else q_prev[i])
+        i, m = np.nonzero(flags)
+        q[i, m] = split_objective_min_rows(q[i, m], flags[i, m], lo[i], hi[i], mid, half, beta, gamma,
+                                           None if q_prev is None else q_prev[i])
     return search_objective(q, lo, hi, mid, half, beta, gamma, q_prev)
 
 
