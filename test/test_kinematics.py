@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from armangle_ik_ros.kinematics import (
@@ -224,6 +224,87 @@ def test_an_isolated_singular_arm_angle_is_feasible(case, search, backend):
         assert_solution(arm, T, res.q)
         f_res = 0.5 * float(np.linalg.norm((res.q - arm.mid_rad) / arm.half_range_rad))
         assert f_res <= best_split_objective(arm, Qx) + 1e-9
+
+
+# q with two joints exactly on their limits that leave their own configuration one arm angle: on one side of it
+# the first joint is beyond its limit, on the other side the second (random draws found them, ~1 in 60 iiwa14 q
+# with one to three joints on a limit)
+PINCHED_CASES = [
+    ("iiwa14", [-1.2160053323679232, -2.0943951023931953, 0.5640068410698844, -0.17622129232130512,
+                0.4347047863724067, -2.0943951023931953, -0.4779725566915687]),
+    ("iiwa14", [2.016897546952708, 2.0943951023931953, 0.06461594117549074, 2.0943951023931953,
+                -2.089272697752236, -2.0943951023931953, 1.119635994942569]),
+    ("iiwa14", [-1.1025587920142874, -2.0943951023931953, -2.9670597283903604, 0.6785854738761516,
+                -1.6512939475697823, -2.0943951023931953, -1.3998346147820773]),
+]
+
+
+@pytest.mark.parametrize("search", ["global", "interval"])
+@pytest.mark.parametrize("name, q", PINCHED_CASES)
+def test_a_single_arm_angle_between_two_limits_is_feasible(name, q, search, backend):
+    """T = FK(q), q within the limits with two joints on a limit: q's configuration is feasible at q's arm
+    angle alone (its two limit roots are ~1e-15 apart, a zero-width piece of the partition, which once took its
+    infeasible neighbours' verdict: JOINT_LIMITS 'no feasible arm angle'). The domain holds that arm angle,
+    a scan on both sides of it finds nothing, and solve() returns q with q_prev = q, and a valid answer
+    without."""
+    arm = arm_of(name)
+    q = np.array(q)
+    T = forward_kinematics(arm, q)
+    cfg = config_of(q)
+    dom = feasible_arm_angles(arm, T, cfg)
+    assert len(dom.arcs) == 1, dom.arcs
+    a, b = dom.arcs[0]
+    assert 0.0 <= b - a < 1e-12
+    assert np.max(np.abs(joints_at(arm, T, np.array([a, b]), cfg) - q)) < 1e-9
+    off = np.geomspace(1e-2, 1e-9, 300)
+    ok, _ = scan_mask(arm, T, cfg, np.concatenate([a - off, b + off]))
+    assert not ok.any()
+    res = solve(arm, T, q_prev=q, backend=backend, search=search)
+    assert res.ok, (res.status, res.message)
+    assert_solution(arm, T, res.q)
+    assert np.max(np.abs(res.q - q)) <= 1e-9
+    res = solve(arm, T, config=cfg, backend=backend, search=search)
+    assert res.ok, (res.status, res.message)
+    assert_solution(arm, T, res.q)
+    assert np.max(np.abs(res.q - q)) <= 1e-9  # the configuration's only feasible arm angle
+
+
+@settings(max_examples=30, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(u=st.lists(st.floats(0.0, 1.0), min_size=7, max_size=7),
+       on=st.lists(st.sampled_from([-1, 0, 0, 1]), min_size=7, max_size=7),
+       name=st.sampled_from(PRESETS))
+@example(u=[0.2950824311468091, 0.0, 0.5950447400288534, 0.45793026537353365, 0.5732551458625734, 0.0,
+            0.42175482793855895], on=[0, -1, 0, 0, 0, -1, 0], name="iiwa14")  # PINCHED_CASES[0]
+# t2 and t6 reach their limits tangentially from outside at psi = 0, and joints 1, 3, 5, 7 sit on -pi: the kernel
+# found no root for the tangency (rounding put it 1e-16 beyond) and kept t2's verdict from the piece before
+@example(u=[0.0, 0.0, 0.0, 0.90625, 0.0, 0.0, 0.0], on=[-1, -1, -1, 0, -1, -1, -1], name="humanoid_sec7_3")
+# two limit roots 1.1e-12 apart in the wrong order by rounding: the kernel judged the piece between them by a
+# stale verdict of t2 (now: every joint on a piece narrower than 1e-8 rad)
+@example(u=[0.6790539150558492, 0.0, 0.5156522632737262, 0.18973963090216373, 0.4994584454884057, 0.0,
+            0.09789061471527107], on=[0, -1, 0, 0, 0, 1, 0], name="paper_sec7_1")
+# a tangency's single feasible arm angle at a +-pi seam: numpy's seam cut dropped the zero-width arc
+@example(u=[0.1446723341574534, 0.0, 0.0, 0.6501181325842729, 0.4725685904972519, 0.3405347363053063, 0.0],
+         on=[0, -1, -1, 0, 0, 0, -1], name="humanoid_sec7_3")
+def test_poses_with_joints_on_their_limits_are_solved(u, on, name, backend):
+    """FK of any q within the limits, some joints exactly on a limit, is solved: without q_prev a valid answer
+    no worse than q itself, with q_prev = q the answer q. Not at a stretched elbow (|t4| < 1e-2; paper_sec7_1's
+    limit t4 >= 0): t4 = acos(cos t4) is ~2e-8 there, which moves joints on a limit ~1e-8 beyond it (a
+    documented limit, docs/design.md)."""
+    arm = arm_of(name)
+    q = arm.lower_rad + np.array(u) * (arm.upper_rad - arm.lower_rad)
+    on = np.array(on)
+    q = np.where(on > 0, arm.upper_rad, np.where(on < 0, arm.lower_rad, q))
+    assume(abs(q[3]) >= 1e-2)
+    T = forward_kinematics(arm, q)
+    res = solve(arm, T, backend=backend)
+    assert res.ok, (res.status, res.message)
+    assert_solution(arm, T, res.q)
+    f = 0.5 * float(np.linalg.norm((res.q - arm.mid_rad) / arm.half_range_rad))
+    assert f <= 0.5 * float(np.linalg.norm((q - arm.mid_rad) / arm.half_range_rad)) + 1e-9
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, (res.status, res.message)
+    assert np.max(np.abs(res.q - q)) <= 1e-9
 
 
 def test_velocity_windows_are_domains_too():

@@ -44,6 +44,7 @@ from .constants import (
     SN13,
     SN57,
     SUM_ROWS,
+    TANGENCY_TOL,
     TANGENT_ROWS,
     TOUCH_TOL,
     ZERO_WIDTH_RAD,
@@ -325,12 +326,12 @@ if AVAILABLE:
         return math.sqrt(a * a + b * b)
 
     @njit(cache=True, inline="always")
-    def _add_roots(A, B, C, roots, m):
+    def _add_roots(A, B, C, roots, m, tangency_tol=0.0):
         R = _amplitude(A, B)
         if R > ROOT_TOL:
             x = -C / R
-            if abs(x) <= 1.0:
-                sx = math.asin(x)
+            if abs(x) <= 1.0 + tangency_tol:  # a near miss of 0 by the extreme: a double root (TANGENCY_TOL)
+                sx = math.asin(min(1.0, max(-1.0, x)))
                 phi = math.atan2(B, A)
                 roots[m] = _wrap(sx - phi)
                 roots[m + 1] = _wrap(PI - sx - phi)
@@ -385,6 +386,31 @@ if AVAILABLE:
                 mk |= 1 << (7 + j)
         return mk
 
+    @njit(cache=True, inline="always")
+    def _marginal(q, flags, j, lo, hi):
+        """1 << j if a value of joint j (lambda = +-1, as _joint_bits) is within LIMIT_TOL_RAD of a limit: its
+        verdict there is rounding's, and it can change where no root of the joint is (at the edge of the
+        tolerance band, or on the far side of a tangency's double root), so partition evaluates the joint
+        again on the next piece."""
+        v = q[j]
+        if j == 3:
+            alt = v
+        elif j == 1 or j == 5:
+            alt = -v
+        elif (flags & (1 if j < 3 else 2)) != 0:
+            alt = v
+        else:
+            alt = _wrap(v + PI)
+        for x in (v, alt):
+            if abs(x - lo[j]) <= LIMIT_TOL_RAD or abs(x - hi[j]) <= LIMIT_TOL_RAD:
+                return 1 << j
+        return 0
+
+    TANGENCY_TAG = 8  # partition's tag of a double root: joint index + this
+    # A piece of the partition narrower than this is evaluated for every joint: its bounds' order, and so which
+    # joint's root bounds it on which side, is within the roots' rounding (~1e-12 rad, more near a tangency).
+    NARROW_PIECE_RAD = 1e-8
+
     @njit(cache=True)
     def partition(K, t4, lo, hi, bounds, masks):
         """See _partition (which takes its work arrays from the caller)."""
@@ -402,7 +428,10 @@ if AVAILABLE:
         A joint's verdict can change only at one of its own roots, or where t2 (t6) touches 0 or +-pi (joints
         1, 3 (5, 7) jump by pi there, and the singular fallback reshapes them): so each piece re-evaluates,
         at its midpoint, only the joints whose roots bound it since the last evaluated piece, and all joints
-        after a touching point or where the fallback applies (one joint instead of seven per piece)."""
+        after a touching point or where the fallback applies (one joint instead of seven per piece), and again
+        every joint whose last value was within LIMIT_TOL_RAD of a limit (_marginal: a verdict of rounding,
+        which can change with no root; a tangency just beyond a limit has a double root, TANGENCY_TOL), and
+        all of them on a piece narrower than NARROW_PIECE_RAD (the roots' order there is rounding's)."""
         # roots (2 MAX_ROOTS): 16 cosine + 24 tangent roots + 4 touching points; tags: the joint whose limit the
         # root is, -1 a touching point; q (7,): scratch
         m = 0
@@ -427,12 +456,14 @@ if AVAILABLE:
                         continue
                     z = math.cos(n_hi if w == 2 else n_lo)
                 x = (z - K[row, 2]) / R
-                if abs(x) <= 1.0:
-                    sx = math.asin(x)
+                if abs(x) <= 1.0 + TANGENCY_TOL:  # an extreme just beyond the level: a double root there
+                    sx = math.asin(min(1.0, max(-1.0, x)))
                     roots[m] = _wrap(sx - phi)
                     roots[m + 1] = _wrap(PI - sx - phi)
                     tags[m] = j
                     tags[m + 1] = j
+                    if roots[m] == roots[m + 1]:  # a double root: the piece before it is re-evaluated too
+                        tags[m] = tags[m + 1] = j + TANGENCY_TAG
                     m += 2
         for e in range(6):
             tab = TANGENT_ROWS if e < 4 else SUM_ROWS
@@ -443,8 +474,10 @@ if AVAILABLE:
             for lim in (lo[j], hi[j]):
                 sl, cl = math.sin(lim), math.cos(lim)
                 m2 = _add_roots(sl * K[rd, 0] - cl * K[rn, 0], sl * K[rd, 1] - cl * K[rn, 1],
-                                sl * K[rd, 2] - cl * K[rn, 2], roots, m)
+                                sl * K[rd, 2] - cl * K[rn, 2], roots, m, TANGENCY_TOL)
                 tags[m:m2] = j
+                if m2 == m + 2 and roots[m] == roots[m + 1]:
+                    tags[m] = tags[m + 1] = j + TANGENCY_TAG
                 m = m2
         m2 = _touch_points(K, roots, m)  # joints 1, 3 (5, 7) jump there: a bound of the partition
         tags[m:m2] = -1
@@ -467,12 +500,30 @@ if AVAILABLE:
         ALL = (1 << 7) - 1
         dirty = ALL
         mk = 0
+        marg = 0  # joints whose last value was within the tolerance of a limit (_marginal)
         for k in range(E):
             if k > 0:
-                dirty |= ALL if tags[k - 1] < 0 else 1 << tags[k - 1]
+                dirty |= ALL if tags[k - 1] < 0 else 1 << (tags[k - 1] % TANGENCY_TAG)
+            if k < E - 1 and tags[k] >= TANGENCY_TAG:
+                # a double root ends this piece: the joint may sit within the tolerance of its limit here with
+                # no root of its own since its last evaluation (a tangency from outside)
+                dirty |= 1 << (tags[k] - TANGENCY_TAG)
             if bounds[k + 1] - bounds[k] < ZERO_WIDTH_RAD:
-                masks[k] = mk  # a zero-width piece takes its neighbours' verdict (arcs_of_config)
+                # A zero-width piece takes its neighbours' verdict, or its own (precise form) where they
+                # disagree (arcs_of_config): two joints reaching a limit at one arm angle from opposite sides
+                # leave one feasible arm angle there. Not at the singular fallback: its isolated points are
+                # add_isolated's (any split of the sums). q's other joints are not read again (_joint_bits).
+                psi = 0.5 * (bounds[k] + bounds[k + 1])
+                flags = joints_sc(K, t4, 1.0, 1.0, math.sin(psi), math.cos(psi), True, q)
+                own = 0
+                if flags == 0:
+                    for j in range(7):
+                        own |= _joint_bits(q, 0, j, lo, hi)
+                masks[k] = own
                 continue
+            dirty |= marg
+            if bounds[k + 1] - bounds[k] < NARROW_PIECE_RAD:
+                dirty = ALL  # roots this close may be in the wrong order (rounding): every joint decides here
             psi = 0.5 * (bounds[k] + bounds[k + 1])
             s, c = math.sin(psi), math.cos(psi)
             if dirty != ALL:
@@ -498,11 +549,15 @@ if AVAILABLE:
                         for b in (j, 7 + j):
                             keep |= 1 << b
                         mk = (mk & ~keep) | _joint_bits(q, 0, j, lo, hi)
+                        marg = (marg & ~(1 << j)) | _marginal(q, 0, j, lo, hi)
             if dirty == ALL:
                 flags = joints_sc(K, t4, 1.0, 1.0, s, c, False, q)
                 mk = 0
+                marg = 0
                 for j in range(7):
                     mk |= _joint_bits(q, flags, j, lo, hi)
+                    if j != 3:
+                        marg |= _marginal(q, flags, j, lo, hi)
                 if flags != 0:
                     masks[k] = mk
                     dirty = ALL  # the fallback's values hold at this midpoint only
@@ -542,14 +597,14 @@ if AVAILABLE:
         for k in range(E):
             if not any_wide or _wide(bounds, k):
                 ok[k] = (masks[k] & need) == need
-            else:  # zero width: feasible only if its wide neighbours (cyclic) are, per joint
+            else:  # zero width: feasible per joint if its wide neighbours (cyclic) are, or it is itself
                 p = (k - 1) % E
                 while not _wide(bounds, p):
                     p = (p - 1) % E
                 nx = (k + 1) % E
                 while not _wide(bounds, nx):
                     nx = (nx + 1) % E
-                ok[k] = (masks[p] & masks[nx] & need) == need
+                ok[k] = (((masks[p] & masks[nx]) | masks[k]) & need) == need
         n_arcs = 0
         k = 0
         while k < E:

@@ -41,6 +41,10 @@ ROOT_TOL = 1e-14         # a sinusoid a sin + b cos + c with hypot(a, b) below t
 
 # ---- domains and search -------------------------------------------------------------------------------
 ZERO_WIDTH_RAD = 1e-13   # a piece of the partition narrower than this takes its neighbours' verdict
+# A joint whose extreme over psi comes this close to a limit (|x| <= 1 + this in the root's asin(x)) gets a
+# double root there: rounding can put a tangency just beyond the limit (no root) while the joint is within
+# LIMIT_TOL_RAD of it at one arm angle, the only feasible one; the partition then has a bound there.
+TANGENCY_TOL = 1e-9
 # A joint this close to a limit counts as on it: a joint that sits exactly on a limit for a whole range
 # of psi (e.g. cos t6 = 0 identically) must not flicker in and out with the last bit of rounding.
 LIMIT_TOL_RAD = 1e-12

@@ -28,6 +28,7 @@ from .constants import (
     ROOT_TOL,
     SEAM_TOL_RAD,
     SUM_ROWS,
+    TANGENCY_TOL,
     TANGENT_ROWS,
     TOUCH_TOL,
     ZERO_WIDTH_RAD,
@@ -38,12 +39,13 @@ _COSINE = tuple(tuple(int(v) for v in row) for row in COSINE_ROWS)
 _SUM = tuple(tuple(int(v) for v in row) for row in SUM_ROWS)
 
 
-def trig_roots(A, B, C) -> np.ndarray:
-    """Roots in [-pi, pi) of A sin psi + B cos psi + C = 0, elementwise: (...,) -> (..., 2), NaN if none."""
+def trig_roots(A, B, C, tangency_tol: float = 0.0) -> np.ndarray:
+    """Roots in [-pi, pi) of A sin psi + B cos psi + C = 0, elementwise: (...,) -> (..., 2), NaN if none.
+    tangency_tol: an extreme that misses 0 by this much (relative to the amplitude) is a double root."""
     R = np.hypot(A, B)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         x = -C / R
-    valid = (R > ROOT_TOL) & (np.abs(x) <= 1.0)
+    valid = (R > ROOT_TOL) & (np.abs(x) <= 1.0 + tangency_tol)
     s = np.arcsin(np.clip(np.where(valid, x, 0.0), -1.0, 1.0))
     phi = np.arctan2(B, A)  # A sin + B cos = R sin(psi + phi)
     r = np.stack([s - phi, math.pi - s - phi], axis=-1)
@@ -151,7 +153,7 @@ def limit_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
     A = np.stack([e[0] for e in eqs], axis=1)
     B = np.stack([e[1] for e in eqs], axis=1)
     C = np.stack([e[2] for e in eqs], axis=1)
-    return np.concatenate([trig_roots(A, B, C).reshape(K.shape[0], -1), touch_roots(K)], axis=1)
+    return np.concatenate([trig_roots(A, B, C, TANGENCY_TOL).reshape(K.shape[0], -1), touch_roots(K)], axis=1)
 
 
 def seam_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
@@ -211,6 +213,16 @@ def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi) -> tuple[np.ndarray, np
         next_idx = np.clip(next_idx, 0, big - 1)
         rows = np.arange(P)[:, None]
         inherit = joint_ok[rows, prev_idx] & joint_ok[rows, next_idx]
+        # Where the neighbours disagree the piece's own joints decide too (precise form): two joints that
+        # reach a limit at one arm angle from opposite sides (q2 and q6 both on their upper limits) leave a
+        # single feasible arm angle between two infeasible pieces, the piece between their roots. Not at the
+        # singular fallback: its isolated points are isolated_points' (any split of the sums).
+        rz, kz = np.nonzero(zero & ~np.all(inherit, axis=2))
+        if rz.size:
+            qz, fz = joints_from_coefficients(K[rz], theta4[rz], lambda2[rz], lambda6[rz], mids[rz, kz][:, None],
+                                              precise=True, return_flags=True)
+            own = (qz[:, 0] >= lo[rz] - LIMIT_TOL_RAD) & (qz[:, 0] <= hi[rz] + LIMIT_TOL_RAD)
+            inherit[rz, kz] |= own & (fz[:, :1] == 0)
         joint_ok = np.where(zero[:, :, None], inherit, joint_ok)
     feasible = np.all(joint_ok, axis=2)
     return bounds, joint_ok, feasible
@@ -272,7 +284,7 @@ def split_arcs(sp, lo, hi, seams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                 edges.append(c)
         edges.append(b)
         for x0, x1 in zip(edges[:-1], edges[1:], strict=True):
-            if x1 - x0 > 0.0:
+            if x1 - x0 > 0.0 or len(edges) == 2:  # an uncut arc is kept, a zero-width one too (as the kernel)
                 out_p.append(p)
                 out_lo.append(x0)
                 out_hi.append(x1)
