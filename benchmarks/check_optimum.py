@@ -2,16 +2,19 @@
 
     .venv/bin/python benchmarks/check_optimum.py [--n 10000] [--grid 20000] [--presets ...] [--backend auto]
 
-For each preset and each mode, on random reachable poses (a share of them near theta2 = 0, theta6 = 0 and,
-for +-180 degree joints, near +-pi):
+For each preset and each mode, on random reachable poses (a share of them near theta2 = 0, theta6 = 0, with
+joints on their limits and, for +-180 degree joints, near +-pi):
   no_prev  T = FK(q), no q_prev: the objective beta ||x|| over all 8 configurations;
   hold     T = FK(q), q_prev = q: the answer must be q to 1e-9 rad;
   move     T = FK(q + delta), |delta_j| <= 1e-3 rad, q_prev = q: the answer within 10 max|delta| of q_prev
-           wherever the grid has a point that close (in the configurations solve() searches).
+           wherever the grid, or the target q + delta itself, has a point that close (in the configurations
+           solve() searches).
 In every mode solve()'s objective (beta ||x|| + gamma ||(q - q_prev)/half_range||) must not exceed the grid's
 minimum of the same objective by more than 1e-9: the grid is GRID values of psi per configuration plus every
 feasible arc's ends, over the configurations solve() searches (all 8 without q_prev; with q_prev its own,
-or, when that has no feasible arm angle, the other 7). Prints counts and the worst cases; exits 1 on a miss.
+or, when that has no feasible arm angle, the other 7), plus the drawn target joints themselves where their
+configuration is searched (a solution known independently of the domain code). Prints counts and the worst
+cases; exits 1 on a miss.
 """
 from __future__ import annotations
 
@@ -46,7 +49,7 @@ MODES = ("no_prev", "hold", "move")
 
 def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
     """Uniform joints within the limits; a fifth near theta2 = 0 or theta6 = 0 (exactly 0 down to 1e-3),
-    and for joints whose limits are +-pi, a tenth near +-pi."""
+    for joints whose limits are +-pi a tenth near +-pi, and a tenth with joints on their limits."""
     q = rng.uniform(arm.lower_rad, arm.upper_rad, size=(n, 7))
     k = n // 10
     for j, rows in ((1, slice(0, k)), (5, slice(k, 2 * k))):
@@ -60,6 +63,14 @@ def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
         j = rng.choice(full, m)
         sign = rng.choice([-1.0, 1.0], m)
         q[np.arange(rows.start, rows.stop), j] = sign * (math.pi - 10.0 ** rng.uniform(-10, -3, m))
+    # a tenth with one to three joints exactly on a limit: two of them can leave a single feasible arm angle.
+    # Not t4 on a limit at 0 (paper_sec7_1): a stretched elbow, where acos rounding limits the answers
+    # (docs/design.md; answers up to ~2e-9 worse than the grid there).
+    for i in range(3 * k, 4 * k):
+        for j in rng.choice(7, size=rng.integers(1, 4), replace=False):
+            lim = arm.upper_rad[j] if rng.random() < 0.5 else arm.lower_rad[j]
+            if j != 3 or abs(lim) >= 1e-2:
+                q[i, j] = lim
     return q
 
 
@@ -169,6 +180,17 @@ def check(arm: ArmModel, mode: str, n: int, n_grid: int, seed: int, backend: str
     if q_prev is not None:
         f_ours = f_ours + gamma * np.linalg.norm((Q - q_prev) / arm.half_range_rad, axis=1)
     f_ours = np.where(np.isfinite(f_ours), f_ours, np.inf)
+    # The drawn joints are a solution known without the solver's domain code (the grid's arc ends come from
+    # it): a reference too wherever their configuration is one solve() searches. It alone catches an arm angle
+    # feasible at a single point (two joints on a limit) that the domain code misses.
+    f_known = beta * np.linalg.norm((target - arm.mid_rad) / arm.half_range_rad, axis=1)
+    if q_prev is not None:
+        f_known = f_known + gamma * np.linalg.norm((target - q_prev) / arm.half_range_rad, axis=1)
+    own = [int(np.nonzero(np.all(ALL_CONFIGS == np.array(config_of(t)), axis=1))[0][0]) for t in target]
+    known = cfg_use[np.arange(n), own]
+    f_grid = np.minimum(f_grid, np.where(known, f_known, np.inf))
+    if q_prev is not None:  # the target itself is max|delta| from q_prev: a solution that close exists
+        d_grid = np.minimum(d_grid, np.where(known, np.max(np.abs(target - q_prev), axis=1), np.inf))
     excess = f_ours - f_grid
     worse = np.nonzero((excess > OBJ_TOL) | (~np.isfinite(f_ours) & np.isfinite(f_grid)))[0]
     out = {"preset": arm.name, "mode": mode, "n": n, "grid": n_grid, "backend": backend, "search": search,
