@@ -269,6 +269,39 @@ def test_a_single_arm_angle_between_two_limits_is_feasible(name, q, search, back
     assert np.max(np.abs(res.q - q)) <= 1e-9  # the configuration's only feasible arm angle
 
 
+@pytest.mark.parametrize("q, lo, hi", [
+    # t3 = pi with the window [pi - 0.01, pi] (the +pi side of the cut only), t2 on its window edge
+    ([-1.505675997216918, -1.0693923871234745, math.pi, -1.825508439136895, 1.513898648432419, -2.2689280275926285,
+      0.6692100702129316],
+     [-1.505675997216918, -1.0693923871234745, 3.1315926535897933, -1.8301408394997687, 1.513898648432419,
+      -2.2689280275926285, 0.6689954314501596],
+     [-1.4974137637492064, -1.0687739177697388, math.pi, -1.8158766219694977, 1.5214323026137027,
+      -2.2589280275926287, 0.6705318586291235]),
+    # t7 = pi with the window [pi - 0.1, pi], other joints on window edges
+    ([-2.7442621046366265, -1.731047727119852, -2.1066127980265934, 0.5917211006341399, -1.5675590205686714,
+      -0.7206201228554745, math.pi],
+     [-2.7442621046366265, -1.8051133134961619, -2.202612771380008, 0.505046586640879, -1.6416004128135473,
+      -0.7206201228554745, 3.041592653589793],
+     [-2.679414706446059, -1.7259709225580964, -2.1066127980265934, 0.6430361281701641, -1.5675590205686714,
+      -0.6432158139893713, math.pi]),
+])
+def test_a_single_arm_angle_with_a_joint_at_the_cut_of_a_window(q, lo, hi, backend):
+    """humanoid_sec7_3 (limits +-180 deg), windows narrowed to q's joints: q's configuration is feasible at one
+    arm angle, where a tangent joint sits at +pi and its window holds only the +pi side. The joint's value
+    there may come out as -pi (the same angle): the zero-width piece's own verdict took -pi as outside the
+    window (JOINT_LIMITS; found by an adversarial probe), while the final check resolves the cut."""
+    arm = arm_of("humanoid_sec7_3")
+    q, lo, hi = np.array(q), np.array(lo), np.array(hi)
+    T = forward_kinematics(arm, q)
+    res = solve(arm, T, lower_rad=lo, upper_rad=hi, backend=backend)
+    assert res.ok, (res.status, res.message)
+    pos, ang = pose_error(T, forward_kinematics(arm, res.q))
+    assert pos <= POS_TOL_M and ang <= ROT_TOL_RAD
+    assert np.all(res.q >= lo) and np.all(res.q <= hi)
+    assert 0.5 * np.linalg.norm((res.q - arm.mid_rad) / arm.half_range_rad) <= \
+        0.5 * np.linalg.norm((q - arm.mid_rad) / arm.half_range_rad) + 1e-9
+
+
 @settings(max_examples=30, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(u=st.lists(st.floats(0.0, 1.0), min_size=7, max_size=7),

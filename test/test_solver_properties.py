@@ -565,6 +565,26 @@ def test_small_move_next_to_theta2_0_with_theta1_at_the_seam(backend):
     assert np.max(np.abs(res.q - q)) <= max(10.0 * np.max(np.abs(delta)), nearest)
 
 
+def test_small_move_to_a_seam_end_on_the_limits(backend):
+    """humanoid_sec7_3, q_prev with t1 = -pi, t3 = +pi (limits +-180 deg) and t2 on its lower limit; the target
+    keeps t1 = -pi and t2 on the limit. Its arm angle is where t1 crosses the seam and t2's limit root falls, the
+    end of an arc whose inside has t1 at +pi: the target itself (t1 = -pi there) is the answer. The kernel's root
+    put the end 2.3e-12 rad early, t1 = pi - 1.4e-12 there, whose other sign was 1.4e-12 beyond -pi (the limit
+    test's slack is 1e-12), and the arc's bound, taken with t1 at +pi, kept it out of the search: a 1e-3 rad
+    move was answered 4.04 rad away (found by check_optimum's on-limit draws)."""
+    arm = ARMS["humanoid_sec7_3"]
+    q = np.array([-3.141592653589793, -2.2689280275926285, 3.141592653589793, -1.0490852598135667,
+                  0.9016112441225497, -0.8687324793036788, 1.3597187023594026])
+    target = np.array([-3.141592653589793, -2.2689280275926285, 3.1414300115672673, -1.0488679422415188,
+                       0.9019055971506995, -0.8690950401982894, 1.3599111549689098])
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, (res.status, res.message)
+    assert_solution(arm, T, res.q)
+    assert float(objective(arm, res.q, q)) <= float(objective(arm, target, q)) + 1e-9
+    assert np.max(np.abs(res.q - q)) <= 10.0 * np.max(np.abs(target - q))
+
+
 @pytest.mark.parametrize("name, q, delta", [
     # t6 ~ 1e-7 (a touching point to TOUCH_TOL, but sin t6 never 0): the kernel took the one-sided limits of a
     # true zero at a piece end 1.4e-8 rad beside it, saw f' > 0 where f falls, and answered 6.27 rad away

@@ -38,6 +38,7 @@ from .constants import (
     ROOT_TOL,
     SD13,
     SD57,
+    SEAM_FLIP_TOL_RAD,
     SEAM_TOL_RAD,
     SHOULDER_TOL_M,
     SINGULAR_SIN,
@@ -290,16 +291,16 @@ if AVAILABLE:
 
     @njit(cache=True, **NO_RC)
     def _resolve_cut(q, lo, hi, qprev, has_prev):
-        """See search.resolve_cut: a tangent joint at +-pi takes the value nearer q_prev (else +pi)."""
+        """See search.resolve_cut: a tangent joint at +-pi takes the value within the limits, or where both are,
+        the one nearer q_prev (else +pi); clamped onto the limits (SEAM_FLIP_TOL_RAD)."""
         for j in (0, 2, 4, 6):
             if abs(abs(q[j]) - PI) < CUT_TOL_RAD:
                 alt = q[j] - TWO_PI if q[j] > 0 else q[j] + TWO_PI
-                if lo[j] - LIMIT_TOL_RAD <= alt <= hi[j] + LIMIT_TOL_RAD:
-                    if has_prev:
-                        if abs(alt - qprev[j]) < abs(q[j] - qprev[j]):
-                            q[j] = alt
-                    elif alt > q[j]:
-                        q[j] = alt
+                if lo[j] - SEAM_FLIP_TOL_RAD <= alt <= hi[j] + SEAM_FLIP_TOL_RAD:
+                    # the other sign if this one is outside the limits (a window [-pi, -pi + w]), else by preference
+                    if not _in_limits(q[j], lo[j], hi[j]) or \
+                            ((abs(alt - qprev[j]) < abs(q[j] - qprev[j])) if has_prev else alt > q[j]):
+                        q[j] = min(max(alt, lo[j]), hi[j])
 
     @njit(cache=True, inline="always")
     def _objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev):
@@ -368,12 +369,24 @@ if AVAILABLE:
         return lo_j - LIMIT_TOL_RAD <= x <= hi_j + LIMIT_TOL_RAD
 
     @njit(cache=True, inline="always")
-    def _joint_bits(q, flags, j, lo, hi):
+    def _in_limits_cut(x, lo_j, hi_j):
+        """_in_limits, or x at the atan2 cut (+-pi) with its other sign within the limits as _resolve_cut takes it
+        (a window [pi - w, pi] holds +pi, and x may be -pi)."""
+        if _in_limits(x, lo_j, hi_j):
+            return True
+        if abs(abs(x) - PI) >= CUT_TOL_RAD:
+            return False
+        alt = x - TWO_PI if x > 0 else x + TWO_PI
+        return lo_j - SEAM_FLIP_TOL_RAD <= alt <= hi_j + SEAM_FLIP_TOL_RAD
+
+    @njit(cache=True, inline="always")
+    def _joint_bits(q, flags, j, lo, hi, cut=False):
         """partition's mask bits of joint j from its lambda = +1 value q[j]: bit j, and bit 7 + j for the
         lambda = -1 value (atan2(-y, -x) = atan2(y, x) + pi, -acos(.); unchanged where the singular fallback
-        fixed t3 = 0 (t5 = 0))."""
+        fixed t3 = 0 (t5 = 0)). cut: a tangent joint at +-pi counts with either sign (_in_limits_cut)."""
         mk = 0
-        if _in_limits(q[j], lo[j], hi[j]):
+        tangent = j == 0 or j == 2 or j == 4 or j == 6
+        if _in_limits_cut(q[j], lo[j], hi[j]) if cut and tangent else _in_limits(q[j], lo[j], hi[j]):
             mk |= 1 << j
         if j != 3:
             if j == 1 or j == 5:
@@ -382,7 +395,7 @@ if AVAILABLE:
                 alt = q[j]
             else:
                 alt = _wrap(q[j] + PI)
-            if _in_limits(alt, lo[j], hi[j]):
+            if _in_limits_cut(alt, lo[j], hi[j]) if cut and tangent else _in_limits(alt, lo[j], hi[j]):
                 mk |= 1 << (7 + j)
         return mk
 
@@ -462,7 +475,7 @@ if AVAILABLE:
                     roots[m + 1] = _wrap(PI - sx - phi)
                     tags[m] = j
                     tags[m + 1] = j
-                    if roots[m] == roots[m + 1]:  # a double root: the piece before it is re-evaluated too
+                    if abs(x) >= 1.0:  # a double root: the piece before it is re-evaluated too
                         tags[m] = tags[m + 1] = j + TANGENCY_TAG
                     m += 2
         for e in range(6):
@@ -476,7 +489,8 @@ if AVAILABLE:
                 m2 = _add_roots(sl * K[rd, 0] - cl * K[rn, 0], sl * K[rd, 1] - cl * K[rn, 1],
                                 sl * K[rd, 2] - cl * K[rn, 2], roots, m, TANGENCY_TOL)
                 tags[m:m2] = j
-                if m2 == m + 2 and roots[m] == roots[m + 1]:
+                if m2 == m + 2 and abs(roots[m] - roots[m + 1]) < ZERO_WIDTH_RAD:  # a double root (rounding
+                    # may leave the two a few ulp apart)
                     tags[m] = tags[m + 1] = j + TANGENCY_TAG
                 m = m2
         m2 = _touch_points(K, roots, m)  # joints 1, 3 (5, 7) jump there: a bound of the partition
@@ -518,7 +532,7 @@ if AVAILABLE:
                 own = 0
                 if flags == 0:
                     for j in range(7):
-                        own |= _joint_bits(q, 0, j, lo, hi)
+                        own |= _joint_bits(q, 0, j, lo, hi, True)
                 masks[k] = own
                 continue
             dirty |= marg
@@ -1678,8 +1692,20 @@ if AVAILABLE:
             # as _arc_bound, with the ends' joints shared by the branch's configurations
             fa, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, a, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qa)
             fb, n_end[bb] = _end_joints(K[bb], t4[bb], l2, l6, b, end_x[bb], end_q[bb], end_f[bb], n_end[bb], qb)
-            arc_lb[n_all], arc_fl[n_all] = _ends_bound(K[bb], t4[bb], l2, l6, spec[bb], a, b, fa, fb, lo, hi, mid,
-                                                       ihalf, qprev, has_prev, beta, gamma, qa, qb, qi)
+            lb, fl = _ends_bound(K[bb], t4[bb], l2, l6, spec[bb], a, b, fa, fb, lo, hi, mid, ihalf, qprev, has_prev,
+                                 beta, gamma, qa, qb, qi)
+            # An end where a joint with limits +-pi sits at +-pi is also the joint vector of the other sign, which
+            # _admit_arc scores (_objective resolves the cut towards q_prev): it is not on the arc's continuous
+            # family the bound holds for, so the bound must not exceed it (q_prev at -pi, the arc arriving at +pi:
+            # the arc was never admitted and a 1e-3 rad move was answered 4 rad away)
+            for e in range(2):
+                if ((fl >> (2 * e)) & 3) == 0:
+                    _put(qi, qa if e == 0 else qb)
+                    _resolve_cut(qi, lo, hi, qprev, has_prev)
+                    if not _same7(qi, qa if e == 0 else qb):
+                        lb = min(lb, _objective(qi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev))
+            arc_lb[n_all] = lb
+            arc_fl[n_all] = fl
             n_all += 1
         return n_all
 

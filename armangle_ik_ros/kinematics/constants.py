@@ -50,6 +50,10 @@ TANGENCY_TOL = 1e-9
 LIMIT_TOL_RAD = 1e-12
 FULL_CIRCLE_TOL = 1e-12  # an arc this close to 2 pi long is the whole circle (no ends)
 CUT_TOL_RAD = 1e-9       # a tangent joint this close to +-pi is at its atan2 cut
+# The other sign of a joint at the cut is taken (clamped onto the limit) if it lies at most this far beyond a
+# limit at +-pi: an arc end where the seam and another joint's limit root coincide is rounded ~1e-12 off the
+# seam, and its other sign (the one next to q_prev) ~1e-12 beyond -pi. Clamping moves FK by < 2e-10 m.
+SEAM_FLIP_TOL_RAD = 1e-10
 # Limits within this of +-pi allow both +pi and -pi: such a joint would pass the +-pi seam (a 360 degree
 # turn of the real joint), so arcs are split where it reaches +-pi.
 SEAM_TOL_RAD = 1e-9

@@ -22,13 +22,16 @@ from . import intervals as iv
 from .arm_angle import joints_from_coefficients
 from .constants import (
     COSINE_ROWS,
+    CUT_TOL_RAD,
     FULL_CIRCLE_TOL,
     ISOLATED_GAP_RAD,
     LIMIT_TOL_RAD,
     ROOT_TOL,
+    SEAM_FLIP_TOL_RAD,
     SEAM_TOL_RAD,
     SUM_ROWS,
     TANGENCY_TOL,
+    TANGENT_JOINTS,
     TANGENT_ROWS,
     TOUCH_TOL,
     ZERO_WIDTH_RAD,
@@ -61,6 +64,15 @@ def cosine_bounds(lo, hi, lam) -> tuple[np.ndarray, np.ndarray]:
     z_lo = np.where(empty, 2.0, np.cos(m_hi))
     z_hi = np.where(empty, -2.0, np.cos(m_lo))
     return z_lo, z_hi
+
+
+def within_limits_at_cut(q, lo, hi) -> np.ndarray:
+    """q (..., 7) within [lo, hi] to LIMIT_TOL_RAD, a tangent joint at the atan2 cut (+-pi) with either sign as
+    search.resolve_cut takes it (a window [pi - w, pi] holds +pi, and the joint's value may be -pi)."""
+    ok = (q >= lo - LIMIT_TOL_RAD) & (q <= hi + LIMIT_TOL_RAD)
+    alt = q - 2.0 * math.pi * np.sign(q)
+    at_cut = TANGENT_JOINTS & (np.abs(np.abs(q) - math.pi) < CUT_TOL_RAD)
+    return ok | (at_cut & (alt >= lo - SEAM_FLIP_TOL_RAD) & (alt <= hi + SEAM_FLIP_TOL_RAD))
 
 
 def touch_roots(K) -> np.ndarray:
@@ -221,7 +233,7 @@ def elementary_arcs(K, theta4, lambda2, lambda6, lo, hi) -> tuple[np.ndarray, np
         if rz.size:
             qz, fz = joints_from_coefficients(K[rz], theta4[rz], lambda2[rz], lambda6[rz], mids[rz, kz][:, None],
                                               precise=True, return_flags=True)
-            own = (qz[:, 0] >= lo[rz] - LIMIT_TOL_RAD) & (qz[:, 0] <= hi[rz] + LIMIT_TOL_RAD)
+            own = within_limits_at_cut(qz[:, 0], lo[rz], hi[rz])
             inherit[rz, kz] |= own & (fz[:, :1] == 0)
         joint_ok = np.where(zero[:, :, None], inherit, joint_ok)
     feasible = np.all(joint_ok, axis=2)

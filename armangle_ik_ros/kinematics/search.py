@@ -14,7 +14,15 @@ import math
 import numpy as np
 
 from .arm_angle import joints_from_coefficients
-from .constants import COSINE_ROWS, CUT_TOL_RAD, FULL_CIRCLE_TOL, LIMIT_TOL_RAD, TANGENT_JOINTS, TANGENT_ROWS
+from .constants import (
+    COSINE_ROWS,
+    CUT_TOL_RAD,
+    FULL_CIRCLE_TOL,
+    LIMIT_TOL_RAD,
+    SEAM_FLIP_TOL_RAD,
+    TANGENT_JOINTS,
+    TANGENT_ROWS,
+)
 
 
 def normalized_joints(q, mid, half) -> np.ndarray:
@@ -27,15 +35,17 @@ _TANGENT_JOINTS = TANGENT_JOINTS
 
 def resolve_cut(q, lo, hi, q_prev=None) -> np.ndarray:
     """A tangent-type joint at the atan2 cut (|t| = pi) whose limits allow both +pi and -pi has two joint
-    values for one physical angle; take the one nearer q_prev (else +pi), so that the answer does not hang
-    on the sign of a rounding error. Arrays broadcast over the last axis (7)."""
+    values for one physical angle; take the one within the limits, or where both are, the one nearer q_prev
+    (else +pi), so that the answer does not hang on the sign of a rounding error; the other value may lie
+    SEAM_FLIP_TOL_RAD beyond the limit and is clamped onto it. Arrays broadcast over the last axis (7)."""
     near = _TANGENT_JOINTS & (np.abs(np.abs(q) - np.pi) < CUT_TOL_RAD)
     if not np.any(near):
         return q
     alt = q - 2.0 * np.pi * np.sign(q)
-    alt_ok = (alt >= lo - LIMIT_TOL_RAD) & (alt <= hi + LIMIT_TOL_RAD)
+    alt_ok = (alt >= lo - SEAM_FLIP_TOL_RAD) & (alt <= hi + SEAM_FLIP_TOL_RAD)
     pick = (alt > q) if q_prev is None else (np.abs(alt - q_prev) < np.abs(q - q_prev))
-    return np.where(near & alt_ok & pick, alt, q)
+    pick |= (q < lo - LIMIT_TOL_RAD) | (q > hi + LIMIT_TOL_RAD)  # this sign is outside (a window [-pi, -pi + w])
+    return np.where(near & alt_ok & pick, np.minimum(np.maximum(alt, lo), hi), q)
 
 
 def _objective_of(q, mid, half, beta, gamma, qp):
