@@ -141,6 +141,80 @@ def test_narrow_window_optimum_at_an_arc_end_next_to_theta2_0(backend):
     assert abs(r.q[0] - (q0[0] + 0.01)) <= 1e-9
 
 
+# Pinches: windows q +- 0.01 (within the arm's limits) with an edge at some of q's own joints, so that two joints
+# reach their window edges from opposite sides at q's arm angle, the only feasible one (q solves the pose).
+# Next to t2 = 0 / t6 = 0 (or at a stretched elbow) the two roots come out ~1e-12 rad apart in either order and
+# the narrow piece between them, judged at its midpoint, was outside: false JOINT_LIMITS, "no feasible arm angle"
+# (both back ends), or an arc the plain closed form scores outside at both ends, "no candidate passed the
+# forward-kinematics check" (kernel). ~2 % of such windows next to t = 0, ~0.2 % elsewhere.
+PINCHED_WINDOWS = [
+    ("iiwa14", [-0.36034553037836226, 0.005568732292927863, 2.7049546153046578, 0.9041966724093213,
+                1.6880251403536386, 0.9948165688319275, -2.6693480865435473], {0: "hi", 1: "lo", 3: "hi"}),
+    ("iiwa14", [-0.6818207957764031, 0.0001308882165592865, -1.7923629354875188, 0.1924049496628264,
+                2.154246961957049, -0.8896466320318392, -0.823946426704877], {1: "lo", 4: "hi", 6: "hi"}),
+    ("humanoid_sec7_3", [1.2969131607136353, 0.6025849746356502, -0.9962084829688087, 2.0114668214672644,
+                         0.07913765824249097, 0.00019953291401301023, -1.1571170001216884], {1: "hi", 6: "hi"}),
+    ("paper_sec7_1", [-0.40259647763488937, 0.3157745691922096, -0.9024999099713136, 2.1581950233286626,
+                      1.8900173299894538, 0.00013733692416162917, -1.9401855649334996], {2: "hi", 6: "hi"}),
+    ("paper_sec7_1", [-1.2108712710402814, -0.6795832923673139, 0.3560263773250014, 0.3463638157620067,
+                      -0.22489049576373876, 0.0023334601143182748, 0.7476595274883957], {4: "hi", 5: "hi"}),
+    # no joint next to 0 but a stretched elbow (t4 = -0.018 on its window's edge)
+    ("iiwa14", [2.8974722200623164, -0.03961324823681833, 1.702462424426339, -0.01760876296418523,
+                -0.19248700161413757, -1.721608474325344, -1.3790704626674302], {0: "lo", 2: "hi", 3: "hi"}),
+]
+
+
+def pinched_window(arm, q0, edges, w=0.01):
+    lo, hi = np.maximum(q0 - w, arm.lower_rad), np.minimum(q0 + w, arm.upper_rad)
+    for j, side in edges.items():
+        (lo if side == "lo" else hi)[j] = q0[j]
+    return lo, hi
+
+
+@pytest.mark.parametrize("name, q0, edges", PINCHED_WINDOWS)
+def test_a_pinched_window_is_solved(name, q0, edges, backend):
+    arm = ARMS[name]
+    q0 = np.array(q0)
+    T = forward_kinematics(arm, q0)
+    lo, hi = pinched_window(arm, q0, edges)
+    r = check_window_answer(arm, T, lo, hi, backend)
+    # the pinch point is the only feasible arm angle of q's configuration: the domain has it (an isolated arc)
+    dom = feasible_arm_angles(arm, T, r.config, lower_rad=lo, upper_rad=hi)
+    assert dom.arcs, dom
+
+
+@st.composite
+def pinched_window_case(draw):
+    name = draw(st.sampled_from(PRESETS))
+    arm = ARMS[name]
+    u = np.array([draw(st.floats(0.02, 0.98)) for _ in range(7)])
+    q = arm.lower_rad + u * (arm.upper_rad - arm.lower_rad)
+    j = draw(st.sampled_from([1, 5]))
+    q[j] = draw(st.sampled_from([1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2])) * draw(st.sampled_from([-1.0, 1.0]))
+    other = 6 - j if j == 1 else 1
+    q[other] = math.copysign(max(abs(q[other]), 0.05), q[other])
+    q[3] = math.copysign(max(abs(q[3]), 0.2), q[3])
+    # Not both joints of the pair next to the small t (1 and 3, or 5 and 7) on an edge: the closed form splits
+    # their well-conditioned sum with ~1e-16 / (|sin t| |sin t4|) of rounding, and two edges can then be farther
+    # apart than LIMIT_TOL_RAD in every double of psi (a limit of the arithmetic, docs/design.md)
+    pair = (0, 2) if j == 1 else (4, 6)
+    joints = draw(st.lists(st.sampled_from(range(7)), min_size=2, max_size=3, unique=True)
+                  .filter(lambda js: not set(pair) <= set(js)))
+    edges = {k: draw(st.sampled_from(["lo", "hi"])) for k in joints}
+    return name, q, edges
+
+
+@settings(max_examples=80, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(case=pinched_window_case())
+def test_pinched_windows_next_to_theta2_or_theta6_0_are_solved(case, backend):
+    name, q0, edges = case
+    arm = ARMS[name]
+    T = forward_kinematics(arm, q0)
+    lo, hi = pinched_window(arm, q0, edges)
+    check_window_answer(arm, T, lo, hi, backend)
+
+
 @st.composite
 def near_singular_window(draw):
     name = draw(st.sampled_from(PRESETS))

@@ -32,6 +32,10 @@ from .constants import (
     LIMIT_TOL_RAD,
     NEAR_SINGULAR_SIN,
     ORTHONORMAL_TOL,
+    PINCH_ITERS,
+    PINCH_PIECE_RAD,
+    PINCH_REACH_RAD,
+    PINCH_SKIP_RAD,
     POLISH_STEP_MAX_RAD,
     POLISH_ULPS,
     REACH_TOL,
@@ -603,6 +607,8 @@ if AVAILABLE:
             j = COSINE_ROWS[jj, 0]
             mlo, mhi = _cos_window(lo[j], hi[j], l2 if jj == 0 else l6)
             if mlo > mhi:
+                for k in range(E):
+                    ok[k] = True  # no arm angle at all: nothing for add_pinched to search either
                 return 0
         need = _config_need(l2, l6)
         any_wide = False
@@ -646,13 +652,16 @@ if AVAILABLE:
         bounds = np.empty(ARC_CAP)
         masks = np.empty(ARC_CAP, dtype=np.int64)
         E = partition(K, t4, lo, hi, bounds, masks)
-        n = arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi, np.empty(ARC_CAP, dtype=np.bool_))
+        ok = np.empty(ARC_CAP, dtype=np.bool_)
+        n = arcs_of_config(bounds, E, masks, l2, l6, lo, hi, arcs_lo, arcs_hi, ok)
         cut_x = np.empty(N_CUTS)
         cut_fd = np.empty(N_CUTS)
         cut_j = np.empty(N_CUTS, dtype=np.int64)
         n_cut = branch_cuts(K, lo, hi, cut_x, cut_fd, cut_j, np.empty(2))
         n = cut_at_seams(l2, l6, arcs_lo, arcs_hi, n, cut_x, cut_fd, cut_j, n_cut, np.empty(N_CUTS))
-        return add_isolated(K, t4, l2, l6, lo, hi, arcs_lo, arcs_hi, n, cut_x, cut_j, n_cut, np.empty(7))
+        q = np.empty(7)
+        n = add_isolated(K, t4, l2, l6, lo, hi, arcs_lo, arcs_hi, n, cut_x, cut_j, n_cut, q)
+        return add_pinched(K, t4, l2, l6, lo, hi, bounds, E, ok, arcs_lo, arcs_hi, n, q)
 
     @njit(cache=True, **NO_RC)
     def _fk_error(d, alpha, q, Td):
@@ -1201,14 +1210,79 @@ if AVAILABLE:
                     ok &= _splittable(q[ia] + q[ib], lo[ia], hi[ia], lo[ib], hi[ib])
                 else:
                     ok &= _in_limits(q[ia], lo[ia], hi[ia]) and _in_limits(q[ib], lo[ib], hi[ib])
-            for k in range(n):
-                off = (x - arcs_lo[k]) - TWO_PI * math.floor((x - arcs_lo[k]) / TWO_PI)
-                if off <= arcs_hi[k] - arcs_lo[k] + ISOLATED_GAP_RAD or off >= TWO_PI - ISOLATED_GAP_RAD:
-                    ok = False  # held by an arc already (or a duplicate of an earlier point)
-            if ok and n < arcs_lo.shape[0]:
+            if ok and not _held(x, arcs_lo, arcs_hi, n) and n < arcs_lo.shape[0]:
                 arcs_lo[n] = x
                 arcs_hi[n] = x
                 n += 1
+        return n
+
+    @njit(cache=True, inline="always")
+    def _held(x, arcs_lo, arcs_hi, n):
+        """One of the first n arcs holds arm angle x, to ISOLATED_GAP_RAD (or x repeats an earlier point)."""
+        for k in range(n):
+            off = (x - arcs_lo[k]) - TWO_PI * math.floor((x - arcs_lo[k]) / TWO_PI)
+            if off <= arcs_hi[k] - arcs_lo[k] + ISOLATED_GAP_RAD or off >= TWO_PI - ISOLATED_GAP_RAD:
+                return True
+        return False
+
+    @njit(cache=True, **NO_RC)
+    def _excess(K, t4, l2, l6, psi, lo, hi, q):
+        """feasibility.limit_excess: the largest excess of a joint over its limits at psi (precise form), a
+        tangent joint at the cut with its other sign where nearer; t4 left out; inf at the fallback."""
+        if joints_one(K, t4, l2, l6, psi, True, q) != 0:
+            return np.inf
+        worst = -np.inf
+        for j in (0, 1, 2, 4, 5, 6):
+            x = q[j]
+            e = max(lo[j] - x, x - hi[j])
+            if (j == 0 or j == 2 or j == 4 or j == 6) and abs(abs(x) - PI) < CUT_TOL_RAD:
+                alt = x - TWO_PI if x > 0 else x + TWO_PI
+                e = min(e, max(lo[j] - alt, alt - hi[j]) - (SEAM_FLIP_TOL_RAD - LIMIT_TOL_RAD))
+            worst = max(worst, e)
+        return worst
+
+    @njit(cache=True, **NO_RC)
+    def add_pinched(K, t4, l2, l6, lo, hi, bounds, E, ok, arcs_lo, arcs_hi, n, q):
+        """Append a zero-width arc at each pinch point that no arc holds (feasibility.pinched_points, the numpy
+        reference, step for step): a piece of the partition narrower than PINCH_PIECE_RAD, infeasible (ok, from
+        arcs_of_config) as are its nearest wide neighbours, searched by golden section of _excess over itself and
+        PINCH_REACH_RAD on each side. Returns the count. q (7,): scratch."""
+        g = (math.sqrt(5.0) - 1.0) / 2.0
+        for k in range(E):
+            if ok[k] or bounds[k + 1] - bounds[k] >= PINCH_PIECE_RAD or bounds[k] >= PI:
+                continue
+            before = (k - 1) % E
+            while before != k and bounds[before + 1] - bounds[before] < PINCH_PIECE_RAD:
+                before = (before - 1) % E
+            after = (k + 1) % E
+            while after != k and bounds[after + 1] - bounds[after] < PINCH_PIECE_RAD:
+                after = (after + 1) % E
+            if ok[before] or ok[after]:
+                continue  # next to an arc: its end is there
+            a, b = bounds[k], bounds[k + 1]
+            if _excess(K, t4, l2, l6, 0.5 * (a + b), lo, hi, q) > PINCH_SKIP_RAD:
+                continue
+            a -= PINCH_REACH_RAD
+            b += PINCH_REACH_RAD
+            # search._golden_section
+            x1, x2 = b - g * (b - a), a + g * (b - a)
+            f1, f2 = _excess(K, t4, l2, l6, x1, lo, hi, q), _excess(K, t4, l2, l6, x2, lo, hi, q)
+            for _ in range(PINCH_ITERS):
+                if f1 <= f2:
+                    b, x2, f2 = x2, x1, f1
+                    x1 = b - g * (b - a)
+                    f1 = _excess(K, t4, l2, l6, x1, lo, hi, q)
+                else:
+                    a, x1, f1 = x1, x2, f2
+                    x2 = a + g * (b - a)
+                    f2 = _excess(K, t4, l2, l6, x2, lo, hi, q)
+            x, f = (x1, f1) if f1 <= f2 else (x2, f2)
+            if f <= LIMIT_TOL_RAD:
+                x = _wrap(x)
+                if not _held(x, arcs_lo, arcs_hi, n) and n < arcs_lo.shape[0]:
+                    arcs_lo[n] = x
+                    arcs_hi[n] = x
+                    n += 1
         return n
 
     # ---- the global search: branch and bound over monotone pieces, then local refinement -------------
@@ -1683,6 +1757,7 @@ if AVAILABLE:
         na = arcs_of_config(bounds[bb], n_pieces[bb], masks[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, ok)
         na = cut_at_seams(l2, l6, tmp_lo, tmp_hi, na, cut_x[bb], cut_fd[bb], cut_j[bb], n_cut[bb], seams)
         na = add_isolated(K[bb], t4[bb], l2, l6, lo, hi, tmp_lo, tmp_hi, na, cut_x[bb], cut_j[bb], n_cut[bb], qi)
+        na = add_pinched(K[bb], t4[bb], l2, l6, lo, hi, bounds[bb], n_pieces[bb], ok, tmp_lo, tmp_hi, na, qi)
         for ia in range(na):
             a, b = tmp_lo[ia], tmp_hi[ia]
             qa, qb = arc_qa[n_all], arc_qb[n_all]
@@ -2094,6 +2169,13 @@ if AVAILABLE:
                         x = x + dirn * step
                         break
                     step *= 4.0
+                if f == np.inf:
+                    # no inside to step to (a pinch point's zero-width arc, add_pinched): the end in the precise
+                    # form, as _finalize will check it (the plain one's acos puts t2 ~1e-12 off at t2 ~ 1e-4)
+                    n_eval += 1
+                    joints_one(K[bb], t4[bb], l2, l6, x, True, q)
+                    _put(qc, q)
+                    f = _objective(qc, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
             if f < ub:
                 ub = f
                 n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)

@@ -64,6 +64,19 @@ TOUCH_TOL = 1e-12
 # An isolated feasible arm angle (an exactly singular touching point whose neighbours are infeasible, see
 # feasibility.isolated_points) this near an arc is that arc's end (the limit roots there agree to ~1e-13).
 ISOLATED_GAP_RAD = 1e-9
+# A pinch: two joints reaching limits from opposite sides at one arm angle (a window edge at a joint's value)
+# leave that single arm angle feasible. Next to t2 = 0 / t6 = 0 (or a stretched elbow) the two roots are rounded
+# ~1e-12 rad apart in either order while the joints turn at ~1 / |sin t| per rad of psi, so the narrow piece
+# between them, judged at its midpoint, is outside by more than LIMIT_TOL_RAD (random windows with edges at a
+# solution's joints: 2 % came back JOINT_LIMITS). A piece narrower than PINCH_PIECE_RAD that is infeasible, with
+# infeasible wide neighbours, is searched over itself and PINCH_REACH_RAD on each side (golden section of the
+# largest excess over the limits, precise form, PINCH_ITERS steps: to below an ulp of psi); an arm angle within
+# LIMIT_TOL_RAD of every limit there is an isolated arc. A piece whose midpoint is beyond a limit by more than
+# PINCH_SKIP_RAD is not searched (no joint turns that far within the reach short of the fallback's band).
+PINCH_PIECE_RAD = 1e-8
+PINCH_REACH_RAD = 1e-8
+PINCH_ITERS = 60
+PINCH_SKIP_RAD = 1e-2
 
 # End polish (both back ends): the search scores the plain closed form, whose t1, t2 (t5, t6) are off by
 # ~1e-16 / |sin t2| (|sin t6|) next to t2 = 0 (t6 = 0), where joints 1, 3 (5, 7) also swing at ~1 / |sin t| per rad

@@ -26,6 +26,10 @@ from .constants import (
     FULL_CIRCLE_TOL,
     ISOLATED_GAP_RAD,
     LIMIT_TOL_RAD,
+    PINCH_ITERS,
+    PINCH_PIECE_RAD,
+    PINCH_REACH_RAD,
+    PINCH_SKIP_RAD,
     ROOT_TOL,
     SEAM_FLIP_TOL_RAD,
     SEAM_TOL_RAD,
@@ -36,6 +40,7 @@ from .constants import (
     TOUCH_TOL,
     ZERO_WIDTH_RAD,
 )
+from .search import _golden_section
 
 _TANGENT = tuple(tuple(int(v) for v in row) for row in TANGENT_ROWS)
 _COSINE = tuple(tuple(int(v) for v in row) for row in COSINE_ROWS)
@@ -145,6 +150,59 @@ def add_isolated(sp, lo, hi, points) -> tuple[np.ndarray, np.ndarray, np.ndarray
         return sp, lo, hi
     xs = np.array(extra_x)
     return np.concatenate([sp, np.array(extra_p, dtype=sp.dtype)]), np.concatenate([lo, xs]), np.concatenate([hi, xs])
+
+
+def limit_excess(K_row, theta4, lambda2, lambda6, lo_row, hi_row, psi: float) -> float:
+    """The largest excess of a joint of one problem over its limits at psi (precise form; < 0: every joint inside
+    by that margin), a tangent joint at the +-pi cut with its other sign where that is nearer (within_limits_at_cut:
+    excess <= LIMIT_TOL_RAD is that test); t4, constant, left out; inf at the singular fallback (its isolated
+    points are isolated_points')."""
+    q, flags = joints_from_coefficients(K_row[None], np.array([theta4]), np.array([lambda2]), np.array([lambda6]),
+                                        np.array([[psi]]), precise=True, return_flags=True)
+    if flags[0, 0]:
+        return math.inf
+    q = q[0, 0]
+    e = np.maximum(lo_row - q, q - hi_row)
+    alt = q - 2.0 * math.pi * np.sign(q)
+    at_cut = TANGENT_JOINTS & (np.abs(np.abs(q) - math.pi) < CUT_TOL_RAD)
+    e_alt = np.maximum(lo_row - alt, alt - hi_row) - (SEAM_FLIP_TOL_RAD - LIMIT_TOL_RAD)
+    e = np.where(at_cut, np.minimum(e, e_alt), e)
+    e[3] = -math.inf
+    return float(np.max(e))
+
+
+def pinched_points(K, theta4, lambda2, lambda6, lo, hi, bounds, feasible) -> np.ndarray:
+    """Pinch points (P, M) (NaN padded): for each piece narrower than PINCH_PIECE_RAD that is infeasible, as are
+    the nearest wide pieces on either side (cyclic), the arm angle within PINCH_REACH_RAD of it with the smallest
+    limit_excess, where that is within LIMIT_TOL_RAD (see PINCH_PIECE_RAD). Padding (pieces from +pi) is skipped.
+    The kernel's add_pinched is the same search."""
+    P, E = feasible.shape
+    narrow = (bounds[:, 1:] - bounds[:, :-1]) < PINCH_PIECE_RAD
+    cand = narrow & ~feasible & (bounds[:, :-1] < math.pi)
+    pts: list[list[float]] = [[] for _ in range(P)]
+    for p in np.nonzero(np.any(cand, axis=1))[0].tolist():
+        args = (K[p], float(theta4[p]), float(lambda2[p]), float(lambda6[p]), lo[p], hi[p])
+        for k in np.nonzero(cand[p])[0].tolist():
+            before = (k - 1) % E
+            while before != k and narrow[p, before]:
+                before = (before - 1) % E
+            after = (k + 1) % E
+            while after != k and narrow[p, after]:
+                after = (after + 1) % E
+            if feasible[p, before] or feasible[p, after]:
+                continue  # next to an arc: its end is there
+            a, b = float(bounds[p, k]), float(bounds[p, k + 1])
+            if limit_excess(*args, 0.5 * (a + b)) > PINCH_SKIP_RAD:
+                continue
+            _, _, x = _golden_section(lambda psi, args=args: limit_excess(*args, psi), a - PINCH_REACH_RAD,
+                                      b + PINCH_REACH_RAD, PINCH_ITERS)
+            if limit_excess(*args, x) <= LIMIT_TOL_RAD:
+                pts[p].append((x + math.pi) % (2.0 * math.pi) - math.pi)
+    M = max(len(r) for r in pts) if P else 0
+    out = np.full((P, M), np.nan)
+    for p, r in enumerate(pts):
+        out[p, :len(r)] = r
+    return out
 
 
 def limit_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:

@@ -54,6 +54,7 @@ from .feasibility import (
     domain_from_arcs,
     elementary_arcs,
     isolated_points,
+    pinched_points,
     seam_roots,
 )
 from .fk import forward_kinematics, pose_error
@@ -287,6 +288,11 @@ def _build_problems(arm, Ts, pose_idx, configs, lo, hi) -> _Problems:
     feasible &= t4_ok[:, None]
     seams = seam_roots(K, l2, l6, lo, hi)
     isolated = np.where(t4_ok[:, None], isolated_points(K, theta4, l2, l6, lo, hi), np.nan)
+    # pinch points (a single feasible arm angle that the partition's narrow pieces miss): zero-width arcs too
+    # (a problem whose t4 is outside its limits counts as feasible everywhere here: nothing to search)
+    pinched = pinched_points(K, theta4, l2, l6, lo, hi, bounds, feasible | ~t4_ok[:, None])
+    if pinched.shape[1]:
+        isolated = np.concatenate([isolated, pinched], axis=1)
     return _Problems(pose_idx, configs, lo, hi, K, theta4, bounds, joint_ok, feasible, seams, isolated)
 
 
