@@ -623,6 +623,102 @@ def test_tiny_move_next_to_theta2_or_theta6_0_stays_near_q_prev(name, q, delta, 
     assert np.max(np.abs(res.q - q)) <= 10.0 * d, (res.q - q).tolist()
 
 
+# Small moves next to t2 = 0 / t6 = 0 with a joint on a limit or a window edge (an adversarial probe, 2026-12-24):
+# the closed form's split of t1 + t3 (t5 + t7) carries ~1e-16 / |sin t| of rounding there, the joint on the limit
+# falls a hair past it at every double of psi, the domain lost q_prev's configuration, and the answer came back
+# up to 3.1 rad from q_prev (both back ends). (name, target, q_prev, window {joint: (lo, hi)})
+SINGULAR_MOVES_ON_LIMITS = [
+    # window edge on t2 at the target's t2 = -3.2e-8, q_prev outside the window: t1 / t3 re-split by 0.045
+    ("iiwa14", [0.604500791031366, -3.2066000809277655e-08, 2.0400017786626803, 0.20787572456611156,
+                -0.7622975683743313, -1.0397346230131226, 0.1300845623959334],
+     [0.6045007868733312, -1.890747818187644e-08, 2.0400017808261364, 0.2078757069506465, -0.7622975868122683,
+      -1.0397346059845745, 0.130084548740522], {1: (-0.0005748112582493649, -3.2066000809277655e-08)}),
+    # t3 at +pi, t2 0 -> -2.9e-9, window edge on t5: answered in another elbow branch 1.57 rad away
+    ("humanoid_sec7_3", [-0.28995738603574744, -2.855323584216118e-09, 3.141592653589793, -0.2360084317917624,
+                         2.2112251688459827, 0.0009907944764648536, 2.2431520498311435],
+     [-0.28995738894677814, 0.0, 3.141592653589793, -0.2360084366212707, 2.211225165340453, -1.2288725590064772e-10,
+      2.243152049922979], {4: (2.2112251688459827, 2.2255017644686785)}),
+    # a zero-width window on t7, t2 = 0 -> -7.1e-4: the kernel's JOINT_LIMITS "no candidate passed"
+    ("paper_sec7_1", [-1.2066810390025295, -0.0007067720803461361, -2.0943951023931953, 0.17313966932102084,
+                      0.551443268650722, -0.001094245515817898, -1.00252501554537],
+     [-1.2066854877051463, -0.0, -2.0943951023931953, 0.17313906949800353, 0.5514349424340734, -0.0010993879730084178,
+      -1.002532770830096], {6: (-1.00252501554537, -1.00252501554537)}),
+    # t5 next to the -pi seam with t6 = -0.0 -> -8.5e-9, lower window edges at q_prev's t5 and t7: 2.56 rad away
+    ("humanoid_sec7_3", [1.3729350351452356, 0.0040279520886588845, -1.361777138155288, -1.2809076968297874,
+                         -3.1415650141635556, -8.488584419495893e-09, 2.894783187031274],
+     [1.3729350320323932, 0.0040279570280359394, -1.3617771433677797, -1.2809076912327748, -3.1415650205943115,
+      -0.0, 2.894783180712856], {4: (-3.1415650205943115, -3.137911424833094), 6: (2.894783180712856, math.pi)}),
+    # no window: t1, t5, t7 on their limits, t2 0 -> -8.9e-7, t6 ~ -1.1e-7: t5 / t7 re-split by 3.07 rad
+    ("iiwa14", [-2.9670597283903604, -8.902352180166301e-07, -1.5606385617934366, 1.7190665633660138,
+                -2.9670597169357813, -1.1595757947778591e-07, -3.0543261843552933],
+     [-2.9670597283903604, 0.0, -1.560638572303134, 1.7190665702833186, -2.9670597283903604, -1.0563132545165736e-07,
+      -3.0543261909900767], {}),
+    # no window: t1, t4, t7 on limits, t2 2.3e-9 -> -2.8e-7: t1 / t3 flipped by pi (numpy)
+    ("iiwa14", [-2.9670597283903604, -2.827011201295661e-07, -2.955258137677224, -2.0943951023931953,
+                -0.21337725292614465, 0.1050664569020426, -3.0543261909900767],
+     [-2.9670597283903604, 2.329578817468889e-09, -2.955258120852415, -2.0943951023931953, -0.21337724885028253,
+      0.10506639898983305, -3.0543261909900767], {}),
+]
+
+
+def check_move_near_singularity(arm, target, q_prev, lo, hi, backend):
+    """solve(FK(target), q_prev) within [lo, hi]: solved, FK-exact, inside, within 10 max|target - q_prev| of
+    q_prev and no worse than the target itself (an independent solution) by more than 1e-9."""
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q_prev, lower_rad=lo, upper_rad=hi, backend=backend)
+    assert res.ok, res
+    pos, ang = pose_error(T, forward_kinematics(arm, res.q))
+    assert pos <= 1e-9 and ang <= 1e-9, (pos, ang)
+    assert np.all(res.q >= lo) and np.all(res.q <= hi)
+    d = float(np.max(np.abs(target - q_prev)))
+    assert np.max(np.abs(res.q - q_prev)) <= 10.0 * d, (res.q - q_prev).tolist()
+    f, f_target = float(objective(arm, res.q, q_prev)), float(objective(arm, target, q_prev))
+    assert f <= f_target + 1e-9, (f, f_target)
+    return res
+
+
+@pytest.mark.parametrize("name, target, q_prev, window", SINGULAR_MOVES_ON_LIMITS)
+def test_small_move_next_to_theta2_or_theta6_0_on_a_limit(name, target, q_prev, window, backend):
+    arm = ARMS[name]
+    target, q_prev = np.array(target), np.array(q_prev)
+    lo, hi = arm.lower_rad.copy(), arm.upper_rad.copy()
+    for j, (a, b) in window.items():
+        lo[j], hi[j] = a, b
+    res = check_move_near_singularity(arm, target, q_prev, lo, hi, backend)
+    if not window:  # solve_batch takes no windows
+        Q, ok = solve_batch(arm, forward_kinematics(arm, target)[None], q_prev=q_prev[None], backend=backend)
+        assert ok[0] and np.array_equal(Q[0], res.q)
+
+
+@st.composite
+def singular_move_on_limits(draw):
+    name = draw(st.sampled_from(PRESETS))
+    arm = ARMS[name]
+    u = np.array([draw(st.floats(0.0, 1.0)) for _ in range(7)])
+    q = arm.lower_rad + u * (arm.upper_rad - arm.lower_rad)
+    j = draw(st.sampled_from([1, 5]))
+    q[j] = draw(st.sampled_from([0.0, 1e-9, -1e-9, 1e-7, -1e-7, 1e-6, -1e-6]))
+    for k in draw(st.lists(st.sampled_from([0, 2, 3, 4, 6]), min_size=1, max_size=3, unique=True)):
+        lim = arm.upper_rad[k] if draw(st.booleans()) else arm.lower_rad[k]
+        if k != 3 or abs(lim) >= 1e-2:
+            q[k] = lim
+    q[3] = math.copysign(max(abs(q[3]), 1e-2), q[3])  # (not a stretched elbow: docs/design.md)
+    scale = draw(st.sampled_from([1e-8, 1e-6, 1e-4, 1e-3]))
+    delta = np.array([draw(st.floats(-1.0, 1.0)) for _ in range(7)]) * scale
+    target = np.clip(q + delta, arm.lower_rad, arm.upper_rad)
+    target[3] = math.copysign(max(abs(target[3]), 1e-2), target[3])
+    return name, q, target
+
+
+@SETTINGS
+@given(case=singular_move_on_limits())
+def test_small_moves_next_to_theta2_or_theta6_0_with_joints_on_limits(case, backend):
+    name, q_prev, target = case
+    arm = ARMS[name]
+    assume(np.max(np.abs(target - q_prev)) > 0.0)
+    check_move_near_singularity(arm, target, q_prev, arm.lower_rad, arm.upper_rad, backend)
+
+
 def psi_resolution_rad(arm, T, res):
     """How far the joints move for 4 ulp of the answer's arm angle: next to t2 = 0 / t6 = 0 two joints turn at
     ~1 / |sin t| rad per rad of psi, so no arm angle in floating point lands closer to a target than this (at

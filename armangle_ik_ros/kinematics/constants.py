@@ -91,6 +91,15 @@ NEAR_SINGULAR_SIN = 1e-5
 POLISH_ULPS = 8
 POLISH_STEP_MAX_RAD = 1e-9
 
+# Small moves next to t2 = 0 / t6 = 0 (refine.py): with q_prev within REFINE_NEAR_SIN (|sin t2| or |sin t6|) of
+# that singularity and the target within REFINE_REACH_M / REFINE_REACH_RAD of FK(q_prev), solve() also runs
+# Gauss-Newton on the full FK from q_prev and takes its answer where it verifies and scores better. The band
+# holds q_prev one issue-8 move (1e-3 rad) away from |sin t| ~ 1e-6, where the closed form's split of t1 + t3
+# (t5 + t7) carries ~1e-10 rad of rounding and a joint on a limit falls off it; the reach, such a move's pose.
+REFINE_NEAR_SIN = 2e-3
+REFINE_REACH_M = 1e-2
+REFINE_REACH_RAD = 1e-2
+
 # q_prev within this of t2 = 0 (t6 = 0): its configuration's neighbour across that singularity (lambda2 (lambda6)
 # flipped, where the same motion continues once t2 passes 0) is searched with it in the first stage, so that a
 # small move across 0 stays continuous (the issue's moves are <= 1e-3 rad). Not near +-pi: flipping lambda2 there

@@ -20,6 +20,7 @@ from .arm_angle import (
     _check_config,
     arm_angle_of,
     coefficients,
+    config_of,
     evaluate_rows,
     joints_from_coefficients,
     wrist_geometry,
@@ -43,6 +44,9 @@ from .constants import (
     POLISH_ULPS,
     Q_PREV_MAX_ABS_RAD,
     REACH_TOL,
+    REFINE_NEAR_SIN,
+    REFINE_REACH_M,
+    REFINE_REACH_RAD,
     SEARCH_CODES,
     SHOULDER_TOL_M,
     SINGULAR_SIN,
@@ -58,6 +62,7 @@ from .feasibility import (
     seam_roots,
 )
 from .fk import forward_kinematics, pose_error
+from .refine import refine_from
 from .search import (
     _objective_of,
     _within,
@@ -643,8 +648,84 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
         stages = [_ALL_CONFIGS_I64]
     ctx = (notes, singular, projected, backend, search)
     if backend == "numba":
-        return _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx)
-    return _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx)
+        res = _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx)
+    else:
+        res = _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx)
+    if qp is not None and search == "global":
+        ref = _refined(arm, T, qp, lo, hi, opts, None if config is None else tuple(int(c) for c in cfg_arr[0]),
+                       res.q if res.ok else None)
+        if ref is not None:
+            q, total, cfg = ref
+            flags = _singular_flags(q)
+            all_notes = list(notes) + _notes_from_flags(flags, True) + [_REFINED_NOTE]
+            K, _ = coefficients(arm, T[None], np.array([cfg[1]], dtype=float))
+            perr, aerr = pose_error(T, forward_kinematics(arm, q))
+            all_cfgs = np.concatenate(stages)
+
+            def lazy(cfg=cfg, all_cfgs=all_cfgs):
+                doms = _domains_of(arm, T, all_cfgs, lo, hi)
+                return doms.get(cfg), doms
+            return IKResult(True, IKStatus.SINGULAR if (singular or flags) else IKStatus.OK, q,
+                            float(arm_angle_of(K, q[None])[0]), cfg, message="; ".join(all_notes), objective=total,
+                            position_error_m=float(perr), orientation_error_rad=float(aerr), lazy=lazy,
+                            backend=backend, search=search, rotation_projected=projected)
+    return res
+
+
+_REFINED_NOTE = ("refined from q_prev on the full forward kinematics (t2 or t6 next to 0, where the arm-angle "
+                 "closed form's split of t1 + t3 / t5 + t7 carries rounding past a joint limit)")
+
+
+def _singular_flags(q) -> int:
+    """The fallback's flags of joints q (1: t2 = 0, 2: t6 = 0, to SINGULAR_SIN), as the search reports them."""
+    return sum(bit for bit, j in ((1, 1), (2, 5)) if abs(math.sin(q[j])) < SINGULAR_SIN and math.cos(q[j]) > 0.0)
+
+
+def _total(arm, T, q, qp, opts, Tq=None) -> float:
+    """The search's total objective of joints q for pose T: objective + alpha * ||T - FK(q)||_F."""
+    Tq = forward_kinematics(arm, q) if Tq is None else Tq
+    return float(_objective_of(q[None], arm.mid_rad, arm.half_range_rad, opts.beta, opts.gamma, qp[None])[0]
+                 + opts.alpha * np.linalg.norm(T - Tq))
+
+
+def _near_refine_band(qp) -> bool:
+    return min(abs(math.sin(qp[1])), abs(math.sin(qp[5]))) < REFINE_NEAR_SIN
+
+
+def _refined(arm, T, qp, lo, hi, opts, config, q_answer):
+    """Gauss-Newton from q_prev (refine.py) for a small move next to t2 = 0 / t6 = 0: (q, total objective,
+    configuration) where it verifies (FK within the tolerances, within [lo, hi], in config if one is asked for)
+    and scores better than the search's answer q_answer (None: there is none) by more than rounding, else None.
+    Both back ends, solve and solve_batch."""
+    if not _near_refine_band(qp) or (q_answer is not None and np.array_equal(q_answer, qp)):
+        return None  # (q_prev itself is the answer where it solves the pose: nothing scores better)
+    perr, aerr = pose_error(T, forward_kinematics(arm, qp))
+    if perr > REFINE_REACH_M or aerr > REFINE_REACH_RAD:
+        return None
+    mid, half = arm.mid_rad, arm.half_range_rad
+
+    def objective(q):
+        return _objective_of(q, mid, half, opts.beta, opts.gamma, qp)
+
+    def enough(q0):
+        # the search's answer is as near q_prev as the first solution Gauss-Newton reaches (10x) and no worse:
+        # it found this neighbourhood itself (the common case, ~0.3 ms instead of ~2 ms)
+        return q_answer is not None and float(np.max(np.abs(q_answer - qp))) <= \
+            10.0 * max(float(np.max(np.abs(q0 - qp))), 1e-12) and objective(q_answer) <= objective(q0)
+    q = refine_from(arm, T, qp, lo, hi, objective, enough)
+    if q is None:
+        return None
+    Tq = forward_kinematics(arm, q)
+    perr, aerr = pose_error(T, Tq)
+    if perr > opts.pos_tol_m or aerr > opts.rot_tol_rad or not (np.all(q >= lo) and np.all(q <= hi)):
+        return None
+    cfg = tuple(int(c) for c in config_of(q))
+    if config is not None and cfg != config:
+        return None
+    total = _total(arm, T, q, qp, opts, Tq)
+    if q_answer is not None and not total < _total(arm, T, q_answer, qp, opts) - 1e-12:
+        return None
+    return q, total, cfg
 
 
 def _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
@@ -888,6 +969,14 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
     elif N:
         _solve_batch_numpy(arm, Tsafe, valid, qp, config, configs, opts, Q, ok, flags)
     Q[~ok] = np.nan
+    if qp is not None and opts.search == "global":
+        # small moves next to t2 = 0 / t6 = 0: Gauss-Newton from q_prev, as solve() (the arm's own limits)
+        cfg = None if config is None else tuple(int(c) for c in configs[0])
+        band = np.min(np.abs(np.sin(qp[:, [1, 5]])), axis=1) < REFINE_NEAR_SIN
+        for i in np.nonzero(valid & band)[0].tolist():
+            ref = _refined(arm, Tsafe[i], qp[i], arm.lower_rad, arm.upper_rad, opts, cfg, Q[i] if ok[i] else None)
+            if ref is not None:
+                Q[i], ok[i], flags[i] = ref[0], True, _singular_flags(ref[0])
     if not return_status:
         return Q, ok
     code[ok] = np.where(singular[ok] | (flags[ok] != 0), 1, 0)

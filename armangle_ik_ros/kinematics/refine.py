@@ -1,0 +1,124 @@
+"""Gauss-Newton on the full forward kinematics from q_prev, for small moves next to t2 = 0 / t6 = 0.
+
+Between the singular fallback (|sin t| < SINGULAR_SIN) and |sin t| ~ NEAR_SINGULAR_SIN the arm-angle closed form
+gives joints 1, 3 (5, 7) with ~1e-16 / |sin t| of rounding while their split barely moves the flange (a change
+of t1 by +d and t3 by -d moves it by ~|d sin t2|): a joint that sits on a limit there is a hair past it at every
+double of psi, the domain loses that configuration's arc, and a 1e-6 rad move was answered 3 rad away. The
+solution next to q_prev exists (the target's own joints); this finds it from q_prev by damped-free, minimum-norm
+Gauss-Newton steps on the pose error with the joints held inside their limits (a joint a step would push past
+a limit is put on it and the others take the rest of the step). solver.solve takes it where it scores better than
+the search's answer (README, "Continuity").
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .arm import ArmModel
+
+REFINE_ITERS = 30         # Gauss-Newton steps from q_prev (a small move converges in 3-5)
+CORRECT_ITERS = 6         # Gauss-Newton steps back onto the solution set after a step along its null direction
+REFINE_DONE = 1e-13       # position (m) and angle (rad) error below which an iteration stops
+REFINE_RANK_TOL = 1e-12   # relative singular value below which lstsq treats a direction as null
+NULL_SEARCH_ITERS = 30    # golden-section steps of the objective along the self-motion (to ~1e-6 of its span)
+
+
+def _frames(arm: ArmModel, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint axes z (7, 3), joint origins p (7, 3) in the base frame, and the flange pose (3, 4) (eq. 1-2, in
+    scalars: this runs ~100 times per refinement)."""
+    c0, c1, c2, c3 = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]  # columns of the frame
+    z = np.empty((7, 3))
+    p = np.empty((7, 3))
+    for j in range(7):
+        z[j] = c2
+        p[j] = c3
+        ct, st = math.cos(q[j]), math.sin(q[j])
+        ca, sa = math.cos(arm.alpha_rad[j]), math.sin(arm.alpha_rad[j])
+        d = arm.d_m[j]
+        c0, c1, c2, c3 = ([ct * a + st * b for a, b in zip(c0, c1, strict=True)],
+                          [-st * ca * a + ct * ca * b + sa * c for a, b, c in zip(c0, c1, c2, strict=True)],
+                          [st * sa * a - ct * sa * b + ca * c for a, b, c in zip(c0, c1, c2, strict=True)],
+                          [d * c + e for c, e in zip(c2, c3, strict=True)])
+    return z, p, np.array([c0, c1, c2, c3]).T
+
+
+def _jacobian_residual(arm: ArmModel, Td, q) -> tuple[np.ndarray, np.ndarray]:
+    """Geometric Jacobian (6, 7) (linear, angular, base frame) at q and the pose error of FK(q) against Td as one
+    (6,) vector (position, small-angle rotation)."""
+    z, p, T = _frames(arm, q)
+    J = np.vstack([np.cross(z, T[:, 3] - p).T, z.T])
+    Re = Td[:3, :3] @ T[:, :3].T
+    rot = 0.5 * np.array([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]])
+    return J, np.concatenate([Td[:3, 3] - T[:, 3], rot])
+
+
+def _converged(e) -> bool:
+    return bool(np.linalg.norm(e[:3]) < REFINE_DONE and np.linalg.norm(e[3:]) < REFINE_DONE)
+
+
+def gauss_newton(arm: ArmModel, Td, q_start, lo, hi, iters: int) -> tuple[np.ndarray, bool]:
+    """Minimum-norm Gauss-Newton steps from q_start towards pose Td within [lo, hi] (a joint a step would push past
+    a limit goes onto it and the others take the rest of the step). Returns (q, converged)."""
+    q = np.clip(np.asarray(q_start, dtype=float), lo, hi)
+    for _ in range(iters):
+        J, e = _jacobian_residual(arm, Td, q)
+        if _converged(e):
+            return q, True
+        free = np.ones(7, dtype=bool)
+        dq = np.zeros(7)
+        rest = e.copy()
+        for _ in range(7):
+            step = np.zeros(7)
+            step[free] = np.linalg.lstsq(J[:, free], rest, rcond=REFINE_RANK_TOL)[0]
+            trial = q + dq + step
+            past = free & ((trial < lo) | (trial > hi))
+            if not past.any():
+                dq += step
+                break
+            onto = np.clip(trial, lo, hi) - (q + dq)
+            dq[past] += onto[past]
+            rest = rest - J[:, past] @ onto[past]
+            free &= ~past
+            if not free.any():
+                break
+        q = np.clip(q + dq, lo, hi)
+    return q, _converged(_jacobian_residual(arm, Td, q)[1])
+
+
+def refine_from(arm: ArmModel, Td, q_start, lo, hi, objective, enough=None) -> np.ndarray | None:
+    """The solution of pose Td within [lo, hi] next to q_start with the lowest objective(q) along the arm's
+    self-motion there, or None where Gauss-Newton from q_start does not converge (a target out of reach of its
+    neighbourhood) or enough(q0) says the first solution q0 it reaches needs no search. The self-motion is
+    searched (golden section) up to twice the step from q_start on either side: the objective's optimum next to
+    q_prev is within that (its distance term grows as fast as the limit-avoidance term can fall, gamma >= beta);
+    each point is put back onto the solution set by Gauss-Newton."""
+    q0, ok = gauss_newton(arm, Td, q_start, lo, hi, REFINE_ITERS)
+    if not ok or (enough is not None and enough(q0)):
+        return None
+    if np.array_equal(q0, q_start):
+        return q0  # q_start solves the pose: with gamma >= beta nothing scores better (triangle inequality)
+    J, _ = _jacobian_residual(arm, Td, q0)
+    n = np.linalg.svd(J)[2][-1]  # the self-motion's direction (J's null vector)
+    span = max(2.0 * float(np.linalg.norm(q0 - np.asarray(q_start, dtype=float))), 1e-9)
+
+    def f_at(s):
+        q, ok = gauss_newton(arm, Td, q0 + s * n, lo, hi, CORRECT_ITERS)
+        return (float(objective(q)), q) if ok else (np.inf, q)
+
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    a, b = -span, span
+    x1, x2 = b - g * (b - a), a + g * (b - a)
+    (f1, q1), (f2, q2) = f_at(x1), f_at(x2)
+    for _ in range(NULL_SEARCH_ITERS):
+        if f1 <= f2:
+            b, x2, f2, q2 = x2, x1, f1, q1
+            x1 = b - g * (b - a)
+            f1, q1 = f_at(x1)
+        else:
+            a, x1, f1, q1 = x1, x2, f2, q2
+            x2 = a + g * (b - a)
+            f2, q2 = f_at(x2)
+    f0 = float(objective(q0))
+    best_f, best_q = min((f0, 0, q0), (f1, 1, q1), (f2, 2, q2))[0::2]
+    return best_q
