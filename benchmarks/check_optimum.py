@@ -49,7 +49,8 @@ MODES = ("no_prev", "hold", "move")
 
 def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
     """Uniform joints within the limits; a fifth near theta2 = 0 or theta6 = 0 (exactly 0 down to 1e-3),
-    for joints whose limits are +-pi a tenth near +-pi, and a tenth with joints on their limits."""
+    for joints whose limits are +-pi a tenth near +-pi, a tenth with joints on their limits, and a tenth with
+    both (t2 or t6 within 1e-6 of 0 and joints on limits)."""
     q = rng.uniform(arm.lower_rad, arm.upper_rad, size=(n, 7))
     k = n // 10
     for j, rows in ((1, slice(0, k)), (5, slice(k, 2 * k))):
@@ -71,6 +72,16 @@ def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
             lim = arm.upper_rad[j] if rng.random() < 0.5 else arm.lower_rad[j]
             if j != 3 or abs(lim) >= 1e-2:
                 q[i, j] = lim
+    # a tenth with both: t2 or t6 at 0 or 1e-9 .. 1e-6 and one to three other joints on a limit (the closed form's
+    # split of t1 + t3 / t5 + t7 carries ~1e-16 / |sin t| there and a joint on a limit fell past it: moves were
+    # answered up to 3 rad away before solve() refined small moves from q_prev, 2026-12-24)
+    for i in range(4 * k, 5 * k):
+        j = int(rng.choice([1, 5]))
+        q[i, j] = 0.0 if rng.random() < 0.4 else rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(-9, -6)
+        for jj in rng.choice([0, 2, 3, 4, 6], size=rng.integers(1, 4), replace=False):
+            lim = arm.upper_rad[jj] if rng.random() < 0.5 else arm.lower_rad[jj]
+            if jj != 3 or abs(lim) >= 1e-2:
+                q[i, jj] = lim
     return q
 
 

@@ -226,6 +226,8 @@ def near_singular_window(draw):
     q[j] = draw(st.sampled_from([0.0, 1e-11, 1e-10, 1e-9, 1e-8, 1e-7])) * draw(st.sampled_from([-1.0, 1.0]))
     other = 6 - j if j == 1 else 1
     q[other] = math.copysign(max(abs(q[other]), 0.05), q[other])  # one joint near 0 at a time
+    # not a stretched elbow (t4 = 0 exactly with t6 = 1e-7 came back JOINT_LIMITS: acos rounding, docs/design.md)
+    q[3] = math.copysign(max(abs(q[3]), 1e-2), q[3])
     w = draw(st.sampled_from([0.01, 0.05]))
     return name, q, w
 

@@ -20,8 +20,14 @@ from .arm import ArmModel
 REFINE_ITERS = 30         # Gauss-Newton steps from q_prev (a small move converges in 3-5)
 CORRECT_ITERS = 6         # Gauss-Newton steps back onto the solution set after a step along its null direction
 REFINE_DONE = 1e-13       # position (m) and angle (rad) error below which an iteration stops
-REFINE_RANK_TOL = 1e-12   # relative singular value below which lstsq treats a direction as null
-NULL_SEARCH_ITERS = 30    # golden-section steps of the objective along the self-motion (to ~1e-6 of its span)
+REFINE_OK = 1e-11         # ... and at or below which a stalled one has converged (a joint on a limit can leave
+#                           ~4e-13 m that no step removes; the tolerances of a solve are 1e-9)
+# relative singular value below which lstsq treats a direction as null: the split of t1 + t3 (t5 + t7) at |sin t|
+# below ~1e-7, where a step along it would be rounding divided by |sin t| (and pushed both joints of a pair past
+# their +-pi limits at once, stalling the iteration)
+REFINE_RANK_TOL = 1e-7
+NULL_SEARCH_ITERS = 24    # golden-section steps along the self-motion: to ~1e-5 of its span (the objective is
+#                           quadratic there, ~gamma / span in curvature: ~1e-10 span off its minimum)
 
 
 def _frames(arm: ArmModel, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -53,18 +59,21 @@ def _jacobian_residual(arm: ArmModel, Td, q) -> tuple[np.ndarray, np.ndarray]:
     return J, np.concatenate([Td[:3, 3] - T[:, 3], rot])
 
 
-def _converged(e) -> bool:
-    return bool(np.linalg.norm(e[:3]) < REFINE_DONE and np.linalg.norm(e[3:]) < REFINE_DONE)
+def _error(e) -> float:
+    return max(float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:])))
 
 
 def gauss_newton(arm: ArmModel, Td, q_start, lo, hi, iters: int) -> tuple[np.ndarray, bool]:
     """Minimum-norm Gauss-Newton steps from q_start towards pose Td within [lo, hi] (a joint a step would push past
     a limit goes onto it and the others take the rest of the step). Returns (q, converged)."""
     q = np.clip(np.asarray(q_start, dtype=float), lo, hi)
+    last = np.inf
     for _ in range(iters):
         J, e = _jacobian_residual(arm, Td, q)
-        if _converged(e):
+        err = _error(e)
+        if err < REFINE_DONE or (err <= REFINE_OK and err > 0.5 * last):  # done, or stalled at rounding
             return q, True
+        last = err
         free = np.ones(7, dtype=bool)
         dq = np.zeros(7)
         rest = e.copy()
@@ -72,29 +81,29 @@ def gauss_newton(arm: ArmModel, Td, q_start, lo, hi, iters: int) -> tuple[np.nda
             step = np.zeros(7)
             step[free] = np.linalg.lstsq(J[:, free], rest, rcond=REFINE_RANK_TOL)[0]
             trial = q + dq + step
-            past = free & ((trial < lo) | (trial > hi))
-            if not past.any():
+            excess = np.where(free, np.maximum(lo - trial, trial - hi), 0.0)
+            if not np.any(excess > 0.0):
                 dq += step
                 break
-            onto = np.clip(trial, lo, hi) - (q + dq)
-            dq[past] += onto[past]
-            rest = rest - J[:, past] @ onto[past]
-            free &= ~past
+            k = int(np.argmax(excess))  # the joint furthest past its limit goes onto it; the others step again
+            onto = min(max(trial[k], lo[k]), hi[k]) - (q[k] + dq[k])
+            dq[k] += onto
+            rest = rest - J[:, k] * onto
+            free[k] = False
             if not free.any():
                 break
         q = np.clip(q + dq, lo, hi)
-    return q, _converged(_jacobian_residual(arm, Td, q)[1])
+    return q, _error(_jacobian_residual(arm, Td, q)[1]) <= REFINE_OK
 
 
-def refine_from(arm: ArmModel, Td, q_start, lo, hi, objective, enough=None) -> np.ndarray | None:
+def refine_from(arm: ArmModel, Td, q_start, lo, hi, objective) -> np.ndarray | None:
     """The solution of pose Td within [lo, hi] next to q_start with the lowest objective(q) along the arm's
     self-motion there, or None where Gauss-Newton from q_start does not converge (a target out of reach of its
-    neighbourhood) or enough(q0) says the first solution q0 it reaches needs no search. The self-motion is
-    searched (golden section) up to twice the step from q_start on either side: the objective's optimum next to
-    q_prev is within that (its distance term grows as fast as the limit-avoidance term can fall, gamma >= beta);
-    each point is put back onto the solution set by Gauss-Newton."""
+    neighbourhood). The self-motion is searched (golden section) up to twice the step from q_start on either side:
+    the objective's optimum next to q_prev is within that (its distance term grows as fast as the limit-avoidance
+    term can fall, gamma >= beta); each point is put back onto the solution set by Gauss-Newton."""
     q0, ok = gauss_newton(arm, Td, q_start, lo, hi, REFINE_ITERS)
-    if not ok or (enough is not None and enough(q0)):
+    if not ok:
         return None
     if np.array_equal(q0, q_start):
         return q0  # q_start solves the pose: with gamma >= beta nothing scores better (triangle inequality)

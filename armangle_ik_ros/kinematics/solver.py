@@ -707,12 +707,7 @@ def _refined(arm, T, qp, lo, hi, opts, config, q_answer):
     def objective(q):
         return _objective_of(q, mid, half, opts.beta, opts.gamma, qp)
 
-    def enough(q0):
-        # the search's answer is as near q_prev as the first solution Gauss-Newton reaches (10x) and no worse:
-        # it found this neighbourhood itself (the common case, ~0.3 ms instead of ~2 ms)
-        return q_answer is not None and float(np.max(np.abs(q_answer - qp))) <= \
-            10.0 * max(float(np.max(np.abs(q0 - qp))), 1e-12) and objective(q_answer) <= objective(q0)
-    q = refine_from(arm, T, qp, lo, hi, objective, enough)
+    q = refine_from(arm, T, qp, lo, hi, objective)
     if q is None:
         return None
     Tq = forward_kinematics(arm, q)
