@@ -96,9 +96,13 @@ POLISH_STEP_MAX_RAD = 1e-9
 # Gauss-Newton on the full FK from q_prev and takes its answer where it verifies and scores better. The band
 # holds q_prev one issue-8 move (1e-3 rad) away from |sin t| ~ 1e-6, where the closed form's split of t1 + t3
 # (t5 + t7) carries ~1e-10 rad of rounding and a joint on a limit falls off it; the reach, such a move's pose.
+# It runs only where the search failed or a joint of q_prev lies within REFINE_EDGE_RAD of a limit or window edge
+# (or beyond it): the rounding costs a solution only where a joint sits on a limit, and near the home pose (t2 =
+# t6 = 0, joints mid-range) every solve would otherwise pay ~6 ms for nothing.
 REFINE_NEAR_SIN = 2e-3
 REFINE_REACH_M = 1e-2
 REFINE_REACH_RAD = 1e-2
+REFINE_EDGE_RAD = 2e-3
 
 # q_prev within this of t2 = 0 (t6 = 0): its configuration's neighbour across that singularity (lambda2 (lambda6)
 # flipped, where the same motion continues once t2 passes 0) is searched with it in the first stage, so that a

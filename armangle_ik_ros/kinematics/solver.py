@@ -44,6 +44,7 @@ from .constants import (
     POLISH_ULPS,
     Q_PREV_MAX_ABS_RAD,
     REACH_TOL,
+    REFINE_EDGE_RAD,
     REFINE_NEAR_SIN,
     REFINE_REACH_M,
     REFINE_REACH_RAD,
@@ -699,6 +700,8 @@ def _refined(arm, T, qp, lo, hi, opts, config, q_answer):
     Both back ends, solve and solve_batch."""
     if not _near_refine_band(qp) or (q_answer is not None and np.array_equal(q_answer, qp)):
         return None  # (q_prev itself is the answer where it solves the pose: nothing scores better)
+    if q_answer is not None and not (np.any(qp <= lo + REFINE_EDGE_RAD) or np.any(qp >= hi - REFINE_EDGE_RAD)):
+        return None  # no joint next to a limit: the closed form's rounding costs nothing there
     perr, aerr = pose_error(T, forward_kinematics(arm, qp))
     if perr > REFINE_REACH_M or aerr > REFINE_REACH_RAD:
         return None
@@ -967,7 +970,8 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
     if qp is not None and opts.search == "global":
         # small moves next to t2 = 0 / t6 = 0: Gauss-Newton from q_prev, as solve() (the arm's own limits)
         cfg = None if config is None else tuple(int(c) for c in configs[0])
-        band = np.min(np.abs(np.sin(qp[:, [1, 5]])), axis=1) < REFINE_NEAR_SIN
+        with np.errstate(invalid="ignore"):  # (a row with a non-finite q_prev is refused, not refined)
+            band = np.min(np.abs(np.sin(qp[:, [1, 5]])), axis=1) < REFINE_NEAR_SIN
         for i in np.nonzero(valid & band)[0].tolist():
             ref = _refined(arm, Tsafe[i], qp[i], arm.lower_rad, arm.upper_rad, opts, cfg, Q[i] if ok[i] else None)
             if ref is not None:
