@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from .arm import ArmModel
+from .search import _golden_section
 
 REFINE_ITERS = 30         # Gauss-Newton steps from q_prev (a small move converges in 3-5)
 CORRECT_ITERS = 6         # Gauss-Newton steps back onto the solution set after a step along its null direction
@@ -111,23 +112,13 @@ def refine_from(arm: ArmModel, Td, q_start, lo, hi, objective) -> np.ndarray | N
     n = np.linalg.svd(J)[2][-1]  # the self-motion's direction (J's null vector)
     span = max(2.0 * float(np.linalg.norm(q0 - np.asarray(q_start, dtype=float))), 1e-9)
 
-    def f_at(s):
-        q, ok = gauss_newton(arm, Td, q0 + s * n, lo, hi, CORRECT_ITERS)
-        return (float(objective(q)), q) if ok else (np.inf, q)
+    def correct(s):
+        return gauss_newton(arm, Td, q0 + s * n, lo, hi, CORRECT_ITERS)
 
-    g = (np.sqrt(5.0) - 1.0) / 2.0
-    a, b = -span, span
-    x1, x2 = b - g * (b - a), a + g * (b - a)
-    (f1, q1), (f2, q2) = f_at(x1), f_at(x2)
-    for _ in range(NULL_SEARCH_ITERS):
-        if f1 <= f2:
-            b, x2, f2, q2 = x2, x1, f1, q1
-            x1 = b - g * (b - a)
-            f1, q1 = f_at(x1)
-        else:
-            a, x1, f1, q1 = x1, x2, f2, q2
-            x2 = a + g * (b - a)
-            f2, q2 = f_at(x2)
-    f0 = float(objective(q0))
-    best_f, best_q = min((f0, 0, q0), (f1, 1, q1), (f2, 2, q2))[0::2]
-    return best_q
+    def f_at(s):
+        q, ok = correct(s)
+        return float(objective(q)) if ok else np.inf
+
+    _, _, s_best = _golden_section(f_at, -span, span, NULL_SEARCH_ITERS)
+    q_best, ok = correct(s_best)
+    return q_best if ok and float(objective(q_best)) < float(objective(q0)) else q0

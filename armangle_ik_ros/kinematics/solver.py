@@ -484,8 +484,7 @@ def _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_b
         q_best[better] = q_prev[better]
         psi_best[better] = psi[better]
         # q_prev at t2 = 0 / t6 = 0 is that singular posture (its split kept): flagged as any answer there
-        sing = (np.abs(np.sin(q_prev[:, [1, 5]])) < SINGULAR_SIN) & (np.cos(q_prev[:, [1, 5]]) > 0.0)
-        flags_best[better] = (sing[:, 0] * 1 + sing[:, 1] * 2)[better]
+        flags_best[better] = _singular_flags(q_prev)[better]
 
 
 def _limits(arm, lower_rad, upper_rad):
@@ -657,7 +656,7 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
                        res.q if res.ok else None)
         if ref is not None:
             q, total, cfg = ref
-            flags = _singular_flags(q)
+            flags = int(_singular_flags(q))
             all_notes = list(notes) + _notes_from_flags(flags, True) + [_REFINED_NOTE]
             K, _ = coefficients(arm, T[None], np.array([cfg[1]], dtype=float))
             perr, aerr = pose_error(T, forward_kinematics(arm, q))
@@ -677,9 +676,12 @@ _REFINED_NOTE = ("refined from q_prev on the full forward kinematics (t2 or t6 n
                  "closed form's split of t1 + t3 / t5 + t7 carries rounding past a joint limit)")
 
 
-def _singular_flags(q) -> int:
-    """The fallback's flags of joints q (1: t2 = 0, 2: t6 = 0, to SINGULAR_SIN), as the search reports them."""
-    return sum(bit for bit, j in ((1, 1), (2, 5)) if abs(math.sin(q[j])) < SINGULAR_SIN and math.cos(q[j]) > 0.0)
+def _singular_flags(q) -> np.ndarray:
+    """The fallback's flags of joints q (..., 7) (1: t2 = 0, 2: t6 = 0, to SINGULAR_SIN), as the search reports
+    them for its answers."""
+    q = np.asarray(q)
+    sing = (np.abs(np.sin(q[..., [1, 5]])) < SINGULAR_SIN) & (np.cos(q[..., [1, 5]]) > 0.0)
+    return sing[..., 0] * 1 + sing[..., 1] * 2
 
 
 def _total(arm, T, q, qp, opts, Tq=None) -> float:
@@ -975,7 +977,7 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
         for i in np.nonzero(valid & band)[0].tolist():
             ref = _refined(arm, Tsafe[i], qp[i], arm.lower_rad, arm.upper_rad, opts, cfg, Q[i] if ok[i] else None)
             if ref is not None:
-                Q[i], ok[i], flags[i] = ref[0], True, _singular_flags(ref[0])
+                Q[i], ok[i], flags[i] = ref[0], True, int(_singular_flags(ref[0]))
     if not return_status:
         return Q, ok
     code[ok] = np.where(singular[ok] | (flags[ok] != 0), 1, 0)
