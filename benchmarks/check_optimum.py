@@ -42,6 +42,10 @@ from armangle_ik_ros.kinematics import (
 from armangle_ik_ros.kinematics.arm_angle import config_of
 
 OBJ_TOL = 1e-9
+SINGULAR_SIN = 1e-10   # the fallback's threshold (constants.SINGULAR_SIN), restated for the band samples
+BAND_N = 401           # arm angles over +-BAND_HALF_RAD around a maximum of cos t2 / cos t6 at 1 (the fallback's
+BAND_HALF_RAD = 2e-9   # band is ~1e-10 rad wide there)
+SPLIT_N = 64           # splits tried per sum with q_prev (besides the two projections)
 HOLD_TOL_RAD = 1e-9
 PRESETS = ("iiwa14", "paper_sec7_1", "humanoid_sec7_3")
 MODES = ("no_prev", "hold", "move")
@@ -50,7 +54,8 @@ MODES = ("no_prev", "hold", "move")
 def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
     """Uniform joints within the limits; a fifth near theta2 = 0 or theta6 = 0 (exactly 0 down to 1e-3),
     for joints whose limits are +-pi a tenth near +-pi, a tenth with joints on their limits, and a tenth with
-    both (t2 or t6 within 1e-6 of 0 and joints on limits)."""
+    both (t2 or t6 within 1e-6 of 0 and joints on limits; where it is exactly 0, half of them with the other of
+    t2 / t6 at 1e-9.5 .. 1e-7.5)."""
     q = rng.uniform(arm.lower_rad, arm.upper_rad, size=(n, 7))
     k = n // 10
     for j, rows in ((1, slice(0, k)), (5, slice(k, 2 * k))):
@@ -78,6 +83,10 @@ def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
     for i in range(4 * k, 5 * k):
         j = int(rng.choice([1, 5]))
         q[i, j] = 0.0 if rng.random() < 0.4 else rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(-9, -6)
+        if q[i, j] == 0.0 and rng.random() < 0.5:
+            # and the other pair next to its own singularity: its joints sweep across the fallback's band of
+            # this one, where the best split is a dip of up to 1e-1 (solved since 2026-12-25, BAND_SAMPLES)
+            q[i, 6 - j] = rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(-9.5, -7.5)
         for jj in rng.choice([0, 2, 3, 4, 6], size=rng.integers(1, 4), replace=False):
             lim = arm.upper_rad[jj] if rng.random() < 0.5 else arm.lower_rad[jj]
             if jj != 3 or abs(lim) >= 1e-2:
@@ -88,11 +97,44 @@ def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
 if _fast.AVAILABLE:
     from numba import njit, prange
 
+    @njit(cache=True)
+    def _best_split(q, ia, ib, lo, hi, mid, ihalf, qprev, has_prev, beta, gamma):
+        """In place: the split of q[ia] + q[ib] (mod 2 pi) within the limits with the lowest objective, written
+        without the solver's code: without q_prev the closed-form minimizer of the split's quadratic (clipped),
+        with it that and q_prev's projection and SPLIT_N equally spaced splits. False where none is within the
+        limits."""
+        best_f = np.inf
+        best_a = q[ia]
+        best_b = q[ib]
+        qa0, qb0 = q[ia], q[ib]
+        wa, wb = ihalf[ia] ** 2, ihalf[ib] ** 2
+        for kk in (-1, 0, 1):
+            total = qa0 + qb0 + 2.0 * math.pi * kk
+            s_lo, s_hi = max(lo[ia], total - hi[ib]), min(hi[ia], total - lo[ib])
+            if s_lo > s_hi:
+                continue
+            n_try = 2 + (SPLIT_N if has_prev else 0)
+            for t in range(n_try):
+                if t == 0:
+                    s = (mid[ia] * wa + (total - mid[ib]) * wb) / (wa + wb)
+                elif t == 1:
+                    s = (qprev[ia] * wa + (total - qprev[ib]) * wb) / (wa + wb) if has_prev else s_lo
+                else:
+                    s = s_lo + (s_hi - s_lo) * (t - 2) / (SPLIT_N - 1)
+                s = min(max(s, s_lo), s_hi)
+                q[ia], q[ib] = s, total - s
+                f = _fast._norm_objective(q, mid, ihalf, beta, gamma, qprev, has_prev)
+                if f < best_f:
+                    best_f, best_a, best_b = f, q[ia], q[ib]
+        q[ia], q[ib] = best_a, best_b
+        return best_f < np.inf
+
     @njit(cache=True, parallel=True)
-    def _grid(Ts, geom, lo, hi, mid, ihalf, qprev, has_prev, cfg_use, beta, gamma, n_grid, f_min, d_min):
-        """Per pose: the objective's minimum over psi = -pi + 2 pi k / n_grid and every arc end, in the
-        configurations flagged in cfg_use (N, 8); and the smallest max|q(psi) - q_prev| on the grid. ihalf: 1 / the
-        half ranges, as the kernel's objective takes them."""
+    def _grid(Ts, geom, d, alpha, lo, hi, mid, ihalf, qprev, has_prev, cfg_use, beta, gamma, n_grid, f_min, d_min):
+        """Per pose: the objective's minimum over psi = -pi + 2 pi k / n_grid, every arc end and, where t2 or t6
+        touches 0, the fallback's band with the best splits (FK-checked), in the configurations flagged in
+        cfg_use (N, 8); and the smallest max|q(psi) - q_prev| on the grid. ihalf: 1 / the half ranges, as the
+        kernel's objective takes them."""
         N = Ts.shape[0]
         configs = np.array([[1, 1, 1], [1, 1, -1], [1, -1, 1], [1, -1, -1], [-1, 1, 1], [-1, 1, -1],
                             [-1, -1, 1], [-1, -1, -1]])
@@ -111,15 +153,42 @@ if _fast.AVAILABLE:
                 n_arcs = _fast.domain_arcs(K, t4, l2, l6, lo, hi, arcs_lo, arcs_hi)
                 if n_arcs == 0:
                     continue
-                for k in range(n_grid + 2 * n_arcs):
+                # where cos t2 / cos t6 reaches 1 (t2 / t6 touches 0): BAND_N more arm angles over +-BAND_HALF_RAD
+                # around that maximum, each with the best split of the sum where the fallback applies (_best_split)
+                peaks = np.full(2, np.nan)
+                for e, row in enumerate((2, 9)):  # CS2, CS6
+                    amp = math.sqrt(K[row, 0] ** 2 + K[row, 1] ** 2)
+                    if abs(K[row, 2] + amp - 1.0) <= 1e-9:
+                        peaks[e] = math.atan2(K[row, 0], K[row, 1])
+                n_band = 2 * BAND_N
+                for k in range(n_grid + 2 * n_arcs + n_band):
+                    split = False
                     if k < n_grid:
                         psi = -math.pi + 2.0 * math.pi * k / n_grid
-                    else:
+                    elif k < n_grid + 2 * n_arcs:
                         a = (k - n_grid) // 2
                         psi = arcs_lo[a] if (k - n_grid) % 2 == 0 else arcs_hi[a]
                         psi = psi - 2.0 * math.pi * math.floor((psi + math.pi) / (2.0 * math.pi))
+                    else:
+                        kb = k - n_grid - 2 * n_arcs
+                        if peaks[kb // BAND_N] != peaks[kb // BAND_N]:
+                            continue
+                        psi = peaks[kb // BAND_N] + BAND_HALF_RAD * (2.0 * (kb % BAND_N) / (BAND_N - 1) - 1.0)
+                        split = True
                     _fast.joints_one(K, t4, l2, l6, psi, True, q)
+                    if split:
+                        ok = True
+                        for jj in (1, 5):
+                            if abs(math.sin(q[jj])) < SINGULAR_SIN and math.cos(q[jj]) > 0.0:
+                                ok &= _best_split(q, jj - 1, jj + 1, lo, hi, mid, ihalf, qprev[i], has_prev, beta,
+                                                  gamma)
+                        if not ok:
+                            continue
                     f = _fast._objective(q, lo, hi, mid, ihalf, beta, gamma, qprev[i], has_prev)
+                    if split and f < best:
+                        pos, ang, fro = _fast._fk_error(d, alpha, q, Ts[i])
+                        if not (pos <= 1e-9 and ang <= 1e-9):
+                            f = np.inf
                     if f < best:
                         best = f
                     if has_prev and f < np.inf:
@@ -136,7 +205,7 @@ def grid_minimum(arm, Ts, q_prev, cfg_use, beta, gamma, n_grid):
     f_min = np.full(N, np.inf)
     d_min = np.full(N, np.inf)
     qp = np.zeros((N, 7)) if q_prev is None else np.ascontiguousarray(q_prev)
-    _grid(np.ascontiguousarray(Ts), arm.geometry_m, arm.lower_rad.copy(), arm.upper_rad.copy(), arm.mid_rad,
+    _grid(np.ascontiguousarray(Ts), arm.geometry_m, arm.d_m, arm.alpha_rad, arm.lower_rad.copy(), arm.upper_rad.copy(), arm.mid_rad,
           1.0 / arm.half_range_rad, qp, q_prev is not None, cfg_use, beta, gamma, n_grid, f_min, d_min)
     return f_min, d_min
 

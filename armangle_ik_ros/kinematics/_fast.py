@@ -12,6 +12,9 @@ import os
 import numpy as np
 
 from .constants import (
+    BAND_ITERS,
+    BAND_SAMPLES,
+    BAND_TOUCH_TOL,
     COSINE_ROWS,
     CROSSING_RAD,
     CS2,
@@ -1340,6 +1343,104 @@ if AVAILABLE:
         _put(qc, q)
         return _objective(qc, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
 
+    @njit(cache=True, **NO_RC)
+    def fallback_band(K, e, x):
+        """The fallback's band (see BAND_SAMPLES) of t2 (e = 0) / t6 (e = 1) around x (a cos t2 / cos t6 maximum,
+        lifted where the caller wants it): (lo, hi) where fn^2 + fd^2 < SINGULAR_SIN^2, lo > hi where there is
+        none. fn, fd are linear in (sin, cos) of psi, so over the ~1e-10 rad of the band their squared norm is a
+        quadratic in the offset: its minimum is found by three recentring steps, its level crossings in closed
+        form (the second-order terms are ~1e-20 against SINGULAR_SIN)."""
+        rn = FN1 if e == 0 else FN5
+        rd = FD1 if e == 0 else FD5
+        ua = vb = 0.0
+        A = 0.0
+        for _ in range(3):
+            s, c = math.sin(x), math.cos(x)
+            ua = _row(K, rn, s, c)
+            vb = _row(K, rd, s, c)
+            da = K[rn, 0] * c - K[rn, 1] * s
+            db = K[rd, 0] * c - K[rd, 1] * s
+            A = da * da + db * db
+            if not A > 0.0:
+                return 1.0, 0.0
+            x -= (ua * da + vb * db) / A
+        s, c = math.sin(x), math.cos(x)
+        ua = _row(K, rn, s, c)
+        vb = _row(K, rd, s, c)
+        room = SINGULAR_SIN * SINGULAR_SIN - (ua * ua + vb * vb)
+        if not room > 0.0:
+            return 1.0, 0.0
+        h = math.sqrt(room / A)
+        return x - h, x + h
+
+    @njit(cache=True, **NO_RC)
+    def _band_f(K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
+        """The objective at psi as _finalize will score it: precise form, the best split where the fallback
+        applies (inf outside the limits)."""
+        flags = joints_one(K, t4, l2, l6, psi, True, q)
+        _resolve_cut(q, lo, hi, qprev, has_prev)
+        if flags == 0:
+            return _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
+        resplit_singular(q, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
+        return _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
+
+    @njit(cache=True, **NO_RC)
+    def band_search(K, t4, l2, l6, spec, a, b, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
+        """The best arm angle of the arc [a, b] inside the fallback's bands of t2 and t6 (BAND_SAMPLES): (its
+        objective (inf: none feasible, or no band meets the arc), its psi, evaluations)."""
+        best_f = np.inf
+        best_x = np.nan
+        n_eval = 0
+        g = (math.sqrt(5.0) - 1.0) / 2.0
+        mid_ab = 0.5 * (a + b)
+        for e in range(2):
+            o = 40 + 4 * e
+            if not abs(spec[o + 1] - 1.0) <= BAND_TOUCH_TOL:
+                continue
+            u, v = fallback_band(K, e, mid_ab + _wrap(spec[o] - mid_ab))
+            u = max(u, a)
+            v = min(v, b)
+            if u > v:
+                continue
+            step = (v - u) / BAND_SAMPLES
+            k_best = -1
+            f_best = np.inf
+            for k in range(BAND_SAMPLES + 1):
+                x = u + k * step if k < BAND_SAMPLES else v
+                f = _band_f(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                n_eval += 1
+                if f < f_best:
+                    f_best = f
+                    k_best = k
+            if k_best < 0:
+                continue
+            x_best = u + k_best * step if k_best < BAND_SAMPLES else v
+            lo_x = max(u, x_best - step)
+            hi_x = min(v, x_best + step)
+            x1 = hi_x - g * (hi_x - lo_x)
+            x2 = lo_x + g * (hi_x - lo_x)
+            f1 = _band_f(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+            f2 = _band_f(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+            n_eval += 2
+            for _ in range(BAND_ITERS if hi_x > lo_x else 0):
+                if f1 <= f2:
+                    hi_x, x2, f2 = x2, x1, f1
+                    x1 = hi_x - g * (hi_x - lo_x)
+                    f1 = _band_f(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                else:
+                    lo_x, x1, f1 = x1, x2, f2
+                    x2 = lo_x + g * (hi_x - lo_x)
+                    f2 = _band_f(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                n_eval += 1
+            if f1 < f_best:
+                f_best, x_best = f1, x1
+            if f2 < f_best:
+                f_best, x_best = f2, x2
+            if f_best < best_f:
+                best_f = f_best
+                best_x = x_best
+        return best_f, best_x, n_eval
+
     # f' at a piece end takes the one-sided limits (_singular_rates) where |sin t2| (|sin t6|) is below
     # SING_END_SIN and the end within ~SING_END_RAD of the point where it is 0 (|sin t| over its rate): the
     # closed-form rates lose ~1e-16 / sin^2 t there, the limits are first order in the distance. Only where
@@ -2179,6 +2280,13 @@ if AVAILABLE:
             if f < ub:
                 ub = f
                 n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
+        # the fallback's bands (BAND_SAMPLES): the best split there is a dip no piece's bound sees
+        f, x, n_b = band_search(K[bb], t4[bb], l2, l6, spec[bb], arc_lo[i], arc_hi[i], lo, hi, mid, ihalf, beta,
+                                gamma, qprev, has_prev, q)
+        n_eval += n_b
+        if f < ub:
+            ub = f
+            n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
         if has_prev:  # q_prev's own arm angle, in closed form
             x = arc_lo[i] + _wrap(psi_prev[bb] - arc_lo[i] - PI) + PI
             if x <= arc_hi[i]:

@@ -91,6 +91,17 @@ NEAR_SINGULAR_SIN = 1e-5
 POLISH_ULPS = 8
 POLISH_STEP_MAX_RAD = 1e-9
 
+# The fallback's band: where |sin t2| (|sin t6|) < SINGULAR_SIN around the cos t2 (cos t6) maximum, every split of
+# t1 + t3 (t5 + t7) solves the pose, so the objective there is the best split's (resplit_singular), not the plain
+# form's: a dip ~SINGULAR_SIN rad wide that no bound of the monotone pieces sees, and where the other pair is next
+# to its own singularity its joints sweep by ~SINGULAR_SIN / |sin t| across it (t6 ~ 1e-9 beside t2 = 0 with joints
+# on limits: answers up to 8e-2 worse than a scan of the band). Each feasible arc that meets the band is searched
+# over it: BAND_SAMPLES + 1 equally spaced arm angles, then BAND_ITERS golden-section steps between the best one's
+# neighbours (both back ends). A maximum whose cos value is farther than BAND_TOUCH_TOL from 1 has no band.
+BAND_SAMPLES = 16
+BAND_ITERS = 40
+BAND_TOUCH_TOL = 1e-9
+
 # Small moves next to t2 = 0 / t6 = 0 (refine.py): with q_prev within REFINE_NEAR_SIN (|sin t2| or |sin t6|) of
 # that singularity and the target within REFINE_REACH_M / REFINE_REACH_RAD of FK(q_prev), solve() also runs
 # Gauss-Newton on the full FK from q_prev and takes its answer where it verifies and scores better. The band

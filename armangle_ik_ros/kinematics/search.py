@@ -15,11 +15,19 @@ import numpy as np
 
 from .arm_angle import joints_from_coefficients
 from .constants import (
+    BAND_ITERS,
+    BAND_SAMPLES,
+    BAND_TOUCH_TOL,
     COSINE_ROWS,
     CUT_TOL_RAD,
+    FD1,
+    FD5,
+    FN1,
+    FN5,
     FULL_CIRCLE_TOL,
     LIMIT_TOL_RAD,
     SEAM_FLIP_TOL_RAD,
+    SINGULAR_SIN,
     TANGENT_JOINTS,
     TANGENT_ROWS,
 )
@@ -423,3 +431,92 @@ def _golden(K, theta4, l2, l6, x0, x1, lo, hi, mid, half, beta, gamma, q_prev):
     x = np.where(fc <= fd, c, d)
     fx = np.minimum(fc, fd)
     return x.reshape(Q, R), fx.reshape(Q, R)
+
+
+# ---- the fallback's bands (both back ends: the kernel's band_search, step for step) ----------------------------
+def _wrap_angle(x):
+    """The kernel's _wrap (x - 2 pi floor((x + pi) / 2 pi)), the same doubles."""
+    return x - 2.0 * math.pi * np.floor((x + math.pi) / (2.0 * math.pi))
+
+
+def fallback_band(K, e, x) -> tuple[np.ndarray, np.ndarray]:
+    """Per problem the fallback's band (BAND_SAMPLES) of t2 (e = 0) / t6 (e = 1) around x (P,), a cos t2 / cos t6
+    maximum: (lo, hi) (P,) where fn^2 + fd^2 < SINGULAR_SIN^2, lo > hi where there is none (the kernel's
+    fallback_band: three recentring steps on the quadratic that fn^2 + fd^2 is over the band, then its level
+    crossings)."""
+    rn, rd = (FN1, FD1) if e == 0 else (FN5, FD5)
+    x = np.array(x, dtype=float)
+    none = np.zeros(x.shape, dtype=bool)
+    A = np.ones(x.shape)
+    for _ in range(3):
+        s, c = np.sin(x), np.cos(x)
+        ua = K[:, rn, 0] * s + K[:, rn, 1] * c + K[:, rn, 2]
+        vb = K[:, rd, 0] * s + K[:, rd, 1] * c + K[:, rd, 2]
+        da = K[:, rn, 0] * c - K[:, rn, 1] * s
+        db = K[:, rd, 0] * c - K[:, rd, 1] * s
+        A = da * da + db * db
+        none |= ~(A > 0.0)
+        x = x - np.where(none, 0.0, (ua * da + vb * db) / np.where(none, 1.0, A))
+    s, c = np.sin(x), np.cos(x)
+    ua = K[:, rn, 0] * s + K[:, rn, 1] * c + K[:, rn, 2]
+    vb = K[:, rd, 0] * s + K[:, rd, 1] * c + K[:, rd, 2]
+    room = SINGULAR_SIN * SINGULAR_SIN - (ua * ua + vb * vb)
+    none |= ~(room > 0.0)
+    h = np.sqrt(np.where(none, 0.0, room) / np.where(none, 1.0, A))
+    return np.where(none, 1.0, x - h), np.where(none, 0.0, x + h)
+
+
+def _band_objective(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev):
+    """The objective at psi (P,) as the candidate check scores it (the kernel's _band_f): the precise form, the
+    +-pi cut resolved, the best split where the fallback applies; inf outside the limits."""
+    q, flags = joints_from_coefficients(K, theta4, l2, l6, psi[:, None], precise=True, return_flags=True)
+    q, flags = resolve_cut(q[:, 0], lo, hi, q_prev), flags[:, 0]
+    if np.any(flags):
+        q = resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, q_prev)
+    f = _objective_of(q, mid, half, beta, gamma, q_prev)
+    return np.where(_within(q, lo, hi) & ~np.isnan(f), f, np.inf)
+
+
+def band_search(K, theta4, l2, l6, arc_lo, arc_hi, lo, hi, mid, half, beta=0.5, gamma=1.0,
+                q_prev=None) -> tuple[np.ndarray, np.ndarray]:
+    """Per arc (Q arrays, as global_search) the best arm angle inside the fallback's bands of t2 and t6 that meet
+    it (BAND_SAMPLES + 1 equally spaced samples, then BAND_ITERS golden-section steps between the best one's
+    neighbours): (psi (Q,), f (Q,)), f = inf where no band meets the arc or nothing there is feasible. Where
+    every split of t1 + t3 (t5 + t7) solves the pose the objective dips by up to ~1e-1 over ~1e-10 rad, which
+    the samples and bounds of the arcs' search do not see."""
+    Q = len(arc_lo)
+    best_f = np.full(Q, np.inf)
+    best_x = np.full(Q, np.nan)
+    mid_ab = 0.5 * (arc_lo + arc_hi)
+    for e, (_, row) in enumerate(COSINE_ROWS):
+        ka, kb, kc = K[:, row, 0], K[:, row, 1], K[:, row, 2]
+        touch = np.abs(kc + np.sqrt(ka * ka + kb * kb) - 1.0) <= BAND_TOUCH_TOL
+        if not np.any(touch):
+            continue
+        r = np.nonzero(touch)[0]
+        u, v = fallback_band(K[r], e, mid_ab[r] + _wrap_angle(np.arctan2(ka[r], kb[r]) - mid_ab[r]))
+        u, v = np.maximum(u, arc_lo[r]), np.minimum(v, arc_hi[r])
+        keep = ~(u > v)
+        if not np.any(keep):
+            continue
+        r, u, v = r[keep], u[keep], v[keep]
+        args = (K[r], theta4[r], l2[r], l6[r])
+        lims = (lo[r], hi[r], mid, half, beta, gamma, None if q_prev is None else q_prev[r])
+        step = (v - u) / BAND_SAMPLES
+        xs = np.stack([u + k * step if k < BAND_SAMPLES else v for k in range(BAND_SAMPLES + 1)], axis=1)
+        fs = np.stack([_band_objective(*args, xs[:, k], *lims) for k in range(BAND_SAMPLES + 1)], axis=1)
+        k_best = np.argmin(fs, axis=1)  # (the first of equal values, as the kernel's strict <)
+        rows = np.arange(len(r))
+        f_e, x_e = fs[rows, k_best], xs[rows, k_best]
+        found = np.isfinite(f_e)
+        lo_x = np.maximum(u, x_e - step)
+        hi_x = np.minimum(v, x_e + step)
+        x_g = _golden_section_rows(lambda x, args=args, lims=lims: _band_objective(*args, x, *lims), lo_x, hi_x,
+                                   BAND_ITERS)
+        f_g = _band_objective(*args, x_g, *lims)
+        better = found & (f_g < f_e)
+        f_e, x_e = np.where(better, f_g, f_e), np.where(better, x_g, x_e)
+        take = found & (f_e < best_f[r])
+        best_f[r[take]] = f_e[take]
+        best_x[r[take]] = x_e[take]
+    return best_x, best_f

@@ -67,6 +67,7 @@ from .refine import refine_from
 from .search import (
     _objective_of,
     _within,
+    band_search,
     global_search,
     interval_search,
     resolve_cut,
@@ -323,6 +324,10 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
             psi_prev = None if qp is None else arm_angle_of(pr.K[ap], qp)
             psi, f = global_search(pr.K[ap], pr.theta4[ap], l2, l6, alo, ahi, pr.lo[ap], pr.hi[ap], mid, half,
                                    beta=opts.beta, gamma=opts.gamma, q_prev=qp, psi_prev=psi_prev)
+            # the fallback's bands: the best split there is a dip the samples do not see (BAND_SAMPLES)
+            psi_b, f_b = band_search(pr.K[ap], pr.theta4[ap], l2, l6, alo, ahi, pr.lo[ap], pr.hi[ap], mid, half,
+                                     beta=opts.beta, gamma=opts.gamma, q_prev=qp)
+            psi = np.where(f_b < f, psi_b, psi)
         psi_w, q, flags, total = _finalize_rows(arm, Ts, pr, ap, np.arange(len(ap)), psi, qp, opts)
         if opts.search == "global":  # (Algorithm 1 as the paper has it is left alone, as the kernel's search_arc)
             psi_w, q, flags, total = _polish_ends(arm, Ts, pr, ap, alo, ahi, psi, qp, opts, psi_w, q, flags, total)
