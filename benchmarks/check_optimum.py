@@ -182,6 +182,11 @@ if _fast.AVAILABLE:
                             if abs(math.sin(q[jj])) < SINGULAR_SIN and math.cos(q[jj]) > 0.0:
                                 ok &= _best_split(q, jj - 1, jj + 1, lo, hi, mid, ihalf, qprev[i], has_prev, beta,
                                                   gamma)
+                        # strictly within the limits, as the answers are: LIMIT_TOL_RAD's 1e-12 of slack is ~1e-12
+                        # rad of psi beside an arc end, where t5 / t7 of a pair at |sin t| ~ 1e-9 sweep at ~1e9 rad
+                        # per rad (a sample 1.5e-13 rad outside scored 6e-6 below the arc's end)
+                        for jj in range(7):
+                            ok &= lo[jj] <= q[jj] <= hi[jj]
                         if not ok:
                             continue
                     f = _fast._objective(q, lo, hi, mid, ihalf, beta, gamma, qprev[i], has_prev)
