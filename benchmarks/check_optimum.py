@@ -210,8 +210,9 @@ def grid_minimum(arm, Ts, q_prev, cfg_use, beta, gamma, n_grid):
     f_min = np.full(N, np.inf)
     d_min = np.full(N, np.inf)
     qp = np.zeros((N, 7)) if q_prev is None else np.ascontiguousarray(q_prev)
-    _grid(np.ascontiguousarray(Ts), arm.geometry_m, arm.d_m, arm.alpha_rad, arm.lower_rad.copy(), arm.upper_rad.copy(), arm.mid_rad,
-          1.0 / arm.half_range_rad, qp, q_prev is not None, cfg_use, beta, gamma, n_grid, f_min, d_min)
+    _grid(np.ascontiguousarray(Ts), arm.geometry_m, arm.d_m, arm.alpha_rad, arm.lower_rad.copy(),
+          arm.upper_rad.copy(), arm.mid_rad, 1.0 / arm.half_range_rad, qp, q_prev is not None, cfg_use, beta, gamma,
+          n_grid, f_min, d_min)
     return f_min, d_min
 
 

@@ -41,10 +41,10 @@ def touching_point(arm, T, cfg, j):
     return x if abs(joints_at(arm, T, np.array([x]), cfg)[0, j]) < 1e-6 else None
 
 
-def best_split(arm, q, ia, ib):
-    """In place: the split of q[ia] + q[ib] (mod 2 pi) within the limits minimizing x_a^2 + x_b^2 (closed form of
-    the quadratic, clipped); False where no split of the sum is within the limits."""
-    lo, hi, m, h = arm.lower_rad, arm.upper_rad, arm.mid_rad, arm.half_range_rad
+def best_split(arm, q, ia, ib, lo, hi):
+    """In place: the split of q[ia] + q[ib] (mod 2 pi) within [lo, hi] minimizing x_a^2 + x_b^2 (closed form of the
+    quadratic, clipped); False where no split of the sum is within the limits."""
+    m, h = arm.mid_rad, arm.half_range_rad
     best = None
     for k in (-1, 0, 1):
         total = q[ia] + q[ib] + 2.0 * math.pi * k
@@ -62,12 +62,15 @@ def best_split(arm, q, ia, ib):
     return True
 
 
-def band_scan(arm, T) -> float:
+def band_scan(arm, T, lo=None, hi=None) -> float:
     """The least objective over a fine grid around every touching point of t2 / t6 in all 8 configurations, each
-    flagged sample with its best split (FK-checked), and the plain samples as they are."""
+    flagged sample with its best split (FK-checked), and the plain samples as they are, within [lo, hi] (default:
+    the arm's limits)."""
+    lo = arm.lower_rad if lo is None else np.asarray(lo, dtype=float)
+    hi = arm.upper_rad if hi is None else np.asarray(hi, dtype=float)
     best = np.inf
     for cfg in (tuple(int(c) for c in row) for row in ALL_CONFIGS):
-        for j, (ia, ib) in ((1, (0, 2)), (5, (4, 6))):
+        for j in (1, 5):
             x0 = touching_point(arm, T, cfg, j)
             if x0 is None:
                 continue
@@ -76,8 +79,8 @@ def band_scan(arm, T) -> float:
             for jj, (a, b) in ((1, (0, 2)), (5, (4, 6))):
                 flagged = (np.abs(np.sin(Q[:, jj])) < SINGULAR_SIN) & (np.cos(Q[:, jj]) > 0.0)
                 for r in np.nonzero(flagged)[0]:
-                    keep[r] &= best_split(arm, Q[r], a, b)
-            keep &= np.all((Q >= arm.lower_rad) & (Q <= arm.upper_rad), axis=1)
+                    keep[r] &= best_split(arm, Q[r], a, b, lo, hi)
+            keep &= np.all((Q >= lo) & (Q <= hi), axis=1)
             Q = Q[keep]
             if not len(Q):
                 continue
@@ -88,16 +91,20 @@ def band_scan(arm, T) -> float:
     return best
 
 
-def check_band_answer(arm, q0, backend):
-    T = forward_kinematics(arm, np.asarray(q0, dtype=float))
-    res = solve(arm, T, backend=backend)
+def check_band_answer(arm, q0, backend, lo=None, hi=None):
+    q0 = np.asarray(q0, dtype=float)
+    T = forward_kinematics(arm, q0)
+    res = solve(arm, T, lower_rad=lo, upper_rad=hi, backend=backend)
     assert res.ok, res
     pos, ang = pose_error(T, forward_kinematics(arm, res.q))
     assert pos <= 1e-9 and ang <= 1e-9, (pos, ang)
-    assert np.all(res.q >= arm.lower_rad) and np.all(res.q <= arm.upper_rad)
+    L = arm.lower_rad if lo is None else np.maximum(lo, arm.lower_rad)
+    H = arm.upper_rad if hi is None else np.minimum(hi, arm.upper_rad)
+    assert np.all(res.q >= L) and np.all(res.q <= H)
     got = float(objective(arm, res.q))
     assert abs(got - res.objective) <= 1e-9
-    ref = min(band_scan(arm, T), float(objective(arm, np.asarray(q0))))
+    known = float(objective(arm, q0)) if np.all((q0 >= L) & (q0 <= H)) else np.inf
+    ref = min(band_scan(arm, T, L, H), known)
     assert got <= ref + OBJ_TOL, (list(q0), got, ref)
     return got, ref
 
@@ -115,9 +122,25 @@ def check_band_answer(arm, q0, backend):
                 -2.9670597283903604, 0.0, -3.0543261909900767]),
     ("humanoid_sec7_3", [2.5775699510774093, -1.64043898396608e-09, -3.141592653589793, 0.48626731543212154,
                          -3.141592653589793, 0.0, -3.141592653589793]),
+    # a code review's: the band lies in a gap between two arcs (the arcs are cut with the fallback's own split),
+    # which a search of the arcs' parts of it never reached (6e-2 and 1e-4 worse, both back ends)
+    ("paper_sec7_1", [1.2096636058339802, 1.7050286323290476e-10, 2.0943951023931953, 1.426900906466875,
+                      -1.1099929068907146, 0.0, 0.6904843266753442]),
+    ("iiwa14", [-0.18696438392388126, 0.0, -2.9670597283903604, 1.3907362306895892, -2.9670597283903604,
+                -7.814214623586154e-10, 3.0543261909900767]),
 ])
 def test_the_best_split_inside_the_band_is_found(name, q0, backend):
     check_band_answer(ARMS[name], q0, backend)
+
+
+def test_a_window_whose_only_solutions_are_in_the_band_is_solved(backend):
+    """A code review's: with the window q0 +- 0.01, the plain form's t5 has no feasible arm angle (no arcs), while
+    the band's best split is feasible (q0 itself is): both back ends said JOINT_LIMITS."""
+    arm = ARMS["iiwa14"]
+    q0 = np.array([-2.2041087865754103, -6.213178248452556e-07, 2.9670597283903604, -1.974222865139759,
+                   2.9670597283903604, 0.0, -3.0543261909900767])
+    check_band_answer(arm, q0, backend, lo=np.clip(q0 - 0.01, arm.lower_rad, arm.upper_rad),
+                      hi=np.clip(q0 + 0.01, arm.lower_rad, arm.upper_rad))
 
 
 @st.composite

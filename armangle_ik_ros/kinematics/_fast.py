@@ -1301,6 +1301,9 @@ if AVAILABLE:
     # An arc end that rounding puts a hair past its limit is replaced by the nearest inside arm angle that
     # works: steps from 4 ulp, times 4, up to STEP_IN_MAX_RAD (the objective moves by its slope times the step).
     STEP_IN_MAX_RAD = 1e-9
+    # A candidate whose search value is within this of the best verified total is verified too (_global_core):
+    # the plain form the search scores is off by up to ~1e-7 next to t2 = 0 / t6 = 0 (END_NEAR_RAD)
+    VERIFY_MARGIN = 1e-6
 
     @njit(cache=True, inline="always")
     def _first_inside_step(psi):
@@ -1375,67 +1378,124 @@ if AVAILABLE:
 
     @njit(cache=True, **NO_RC)
     def _band_f(K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
-        """The objective at psi as _finalize will score it: precise form, the best split where the fallback
-        applies (inf outside the limits)."""
+        """The objective at psi as _finalize will score it: precise form, the +-pi cut resolved, the best split
+        where the fallback applies (inf outside the limits)."""
         flags = joints_one(K, t4, l2, l6, psi, True, q)
         _resolve_cut(q, lo, hi, qprev, has_prev)
-        if flags == 0:
-            return _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
-        resplit_singular(q, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
+        if flags != 0:
+            resplit_singular(q, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
         return _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
 
     @njit(cache=True, **NO_RC)
-    def band_search(K, t4, l2, l6, spec, a, b, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
-        """The best arm angle of the arc [a, b] inside the fallback's bands of t2 and t6 (BAND_SAMPLES): (its
-        objective (inf: none feasible, or no band meets the arc), its psi, evaluations)."""
+    def _band_excess(K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
+        """The largest excess over the limits (rad, 0 within them) of the joints _band_f scores at psi."""
+        flags = joints_one(K, t4, l2, l6, psi, True, q)
+        _resolve_cut(q, lo, hi, qprev, has_prev)
+        if flags != 0:
+            resplit_singular(q, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
+        ex = 0.0
+        for j in range(7):
+            ex = max(ex, lo[j] - q[j], q[j] - hi[j])
+        return ex
+
+    @njit(cache=True, **NO_RC)
+    def band_search(K, t4, l2, l6, spec, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
+        """The best arm angle of one configuration inside the fallback's bands of t2 and t6 (BAND_SAMPLES),
+        whether or not the domain's arcs reach into them (the arcs are cut with the fallback's own split, which a
+        band's best split need not share): (its objective (inf: no band, or none of it feasible), its psi,
+        evaluations). The golden-section steps only where the other pair is next to its own singularity at the
+        band's centre (|sin t| < NEAR_SINGULAR_SIN) or a neighbour of the best sample is infeasible: elsewhere
+        every joint moves by at most ~|band| / 1e-5 ~ 2e-5 rad across the band, smoothly, and the objective's least
+        sample (an end of the band) is its minimum. Where no sample is feasible, the arm angle of the band with the
+        smallest largest excess over the limits (golden section, PINCH_ITERS steps, as add_pinched) is the candidate
+        if that excess is within LIMIT_TOL_RAD: window edges at a solution's own joints leave a sliver ~1e-12 rad
+        wide there (not searched where every sample is beyond a limit by more than PINCH_SKIP_RAD)."""
         best_f = np.inf
         best_x = np.nan
         n_eval = 0
         g = (math.sqrt(5.0) - 1.0) / 2.0
-        mid_ab = 0.5 * (a + b)
         for e in range(2):
             o = 40 + 4 * e
             if not abs(spec[o + 1] - 1.0) <= BAND_TOUCH_TOL:
                 continue
-            u, v = fallback_band(K, e, mid_ab + _wrap(spec[o] - mid_ab))
-            u = max(u, a)
-            v = min(v, b)
+            u, v = fallback_band(K, e, _wrap(spec[o]))
             if u > v:
                 continue
             step = (v - u) / BAND_SAMPLES
             k_best = -1
             f_best = np.inf
+            f_last = np.inf
+            edge = False  # a neighbour of the best sample is infeasible
             for k in range(BAND_SAMPLES + 1):
                 x = u + k * step if k < BAND_SAMPLES else v
                 f = _band_f(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
                 n_eval += 1
+                if k == k_best + 1 and k_best >= 0 and f == np.inf:
+                    edge = True
                 if f < f_best:
                     f_best = f
                     k_best = k
+                    edge = k > 0 and f_last == np.inf
+                f_last = f
             if k_best < 0:
+                ex_min = np.inf
+                for k in range(BAND_SAMPLES + 1):
+                    x = u + k * step if k < BAND_SAMPLES else v
+                    ex_min = min(ex_min, _band_excess(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev,
+                                                      has_prev, q))
+                n_eval += BAND_SAMPLES + 1
+                if ex_min > PINCH_SKIP_RAD:
+                    continue
+                lo_x, hi_x = u, v
+                x1 = hi_x - g * (hi_x - lo_x)
+                x2 = lo_x + g * (hi_x - lo_x)
+                e1 = _band_excess(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                e2 = _band_excess(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                n_eval += 2
+                for _ in range(PINCH_ITERS if hi_x > lo_x else 0):
+                    if e1 <= e2:
+                        hi_x, x2, e2 = x2, x1, e1
+                        x1 = hi_x - g * (hi_x - lo_x)
+                        e1 = _band_excess(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                    else:
+                        lo_x, x1, e1 = x1, x2, e2
+                        x2 = lo_x + g * (hi_x - lo_x)
+                        e2 = _band_excess(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                    n_eval += 1
+                x = x1 if e1 <= e2 else x2
+                if min(e1, e2) <= LIMIT_TOL_RAD:
+                    f = _band_f(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                    n_eval += 1
+                    if f < best_f:
+                        best_f = f
+                        best_x = x
                 continue
             x_best = u + k_best * step if k_best < BAND_SAMPLES else v
-            lo_x = max(u, x_best - step)
-            hi_x = min(v, x_best + step)
-            x1 = hi_x - g * (hi_x - lo_x)
-            x2 = lo_x + g * (hi_x - lo_x)
-            f1 = _band_f(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-            f2 = _band_f(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-            n_eval += 2
-            for _ in range(BAND_ITERS if hi_x > lo_x else 0):
-                if f1 <= f2:
-                    hi_x, x2, f2 = x2, x1, f1
-                    x1 = hi_x - g * (hi_x - lo_x)
-                    f1 = _band_f(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-                else:
-                    lo_x, x1, f1 = x1, x2, f2
-                    x2 = lo_x + g * (hi_x - lo_x)
-                    f2 = _band_f(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-                n_eval += 1
-            if f1 < f_best:
-                f_best, x_best = f1, x1
-            if f2 < f_best:
-                f_best, x_best = f2, x2
+            sc, cc = math.sin(0.5 * (u + v)), math.cos(0.5 * (u + v))
+            rn, rd = (FN5, FD5) if e == 0 else (FN1, FD1)
+            fo, do = _row(K, rn, sc, cc), _row(K, rd, sc, cc)
+            if edge or fo * fo + do * do < NEAR_SINGULAR_SIN * NEAR_SINGULAR_SIN:
+                lo_x = max(u, x_best - step)
+                hi_x = min(v, x_best + step)
+                x1 = hi_x - g * (hi_x - lo_x)
+                x2 = lo_x + g * (hi_x - lo_x)
+                f1 = _band_f(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                f2 = _band_f(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                n_eval += 2
+                for _ in range(BAND_ITERS if hi_x > lo_x else 0):
+                    if f1 <= f2:
+                        hi_x, x2, f2 = x2, x1, f1
+                        x1 = hi_x - g * (hi_x - lo_x)
+                        f1 = _band_f(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                    else:
+                        lo_x, x1, f1 = x1, x2, f2
+                        x2 = lo_x + g * (hi_x - lo_x)
+                        f2 = _band_f(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                    n_eval += 1
+                if f1 < f_best:
+                    f_best, x_best = f1, x1
+                if f2 < f_best:
+                    f_best, x_best = f2, x2
             if f_best < best_f:
                 best_f = f_best
                 best_x = x_best
@@ -2280,13 +2340,6 @@ if AVAILABLE:
             if f < ub:
                 ub = f
                 n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
-        # the fallback's bands (BAND_SAMPLES): the best split there is a dip no piece's bound sees
-        f, x, n_b = band_search(K[bb], t4[bb], l2, l6, spec[bb], arc_lo[i], arc_hi[i], lo, hi, mid, ihalf, beta,
-                                gamma, qprev, has_prev, q)
-        n_eval += n_b
-        if f < ub:
-            ub = f
-            n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
         if has_prev:  # q_prev's own arm angle, in closed form
             x = arc_lo[i] + _wrap(psi_prev[bb] - arc_lo[i] - PI) + PI
             if x <= arc_hi[i]:
@@ -2381,6 +2434,7 @@ if AVAILABLE:
             n_end = dom
         # q_prev itself: with gamma >= beta the global optimum whenever it solves the pose (triangle inequality).
         prev_ic = -1
+        prev_optimal = False  # q_prev solves the pose with gamma >= beta: nothing scores lower (no band search)
         if has_prev:
             for ic in range(C):
                 if use_stage[ic] and ((qprev[1] >= 0.0) == (configs[ic, 0] > 0)) and \
@@ -2398,6 +2452,7 @@ if AVAILABLE:
                         cand_psi[0] = np.nan
                         cand_ic[0] = prev_ic
                         n_cand = 1
+                        prev_optimal = gamma >= beta
         # critical points per branch
         for bb in range(2):
             if has_prev:
@@ -2449,6 +2504,15 @@ if AVAILABLE:
                                                             arc_qa, arc_qb, arc_fl, q, qc, cand_f, cand_psi, cand_ic,
                                                             n_cand, ub, crit, n_crit, psi_prev, seen, P_a, P_b, P_lb,
                                                             P_ic, P_kind, P_qa, P_qb, n_pool, n_eval)
+                if not prev_optimal:
+                    # the fallback's bands (BAND_SAMPLES): the best split there is a dip no piece's bound sees,
+                    # and the arcs need not reach into it
+                    f, x, n_b = band_search(K[bb], t4[bb], l2, l6, spec[bb], lo, hi, mid, ihalf, beta, gamma, qprev,
+                                            has_prev, q)
+                    n_eval += n_b
+                    if f < ub:
+                        ub = f
+                        n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
                 continue
             if P_kind[k] == 0:
                 # split the arc at its interior critical points into monotone pieces
@@ -2613,14 +2677,22 @@ if AVAILABLE:
             total, psi_w, flags = _end_polish(K[bb], t4[bb], l2, l6, cand_psi[r], ic, arc_lo, arc_hi, arc_cfg, n_all,
                                               lo, hi, mid, ihalf, qprev, has_prev, T, d, alpha, opts, q, qc, total,
                                               psi_w, flags)
-            if total < np.inf:
+            if total == np.inf and out_info[0] < 0:
+                out_info[7] += 1  # (failures before any success: a pruning value that did not verify)
+            if total < np.inf and (out_info[0] < 0 or total < out_info[1]):
                 _put(q_out, q)
                 out_info[0] = ic
                 out_info[1] = total
                 out_info[2] = psi_w
                 out_info[5] = flags
+            # the next candidates too while their search value is within VERIFY_MARGIN of the best verified total:
+            # the check rescores them in the precise form and polishes arc ends, which can reorder near neighbours
+            # (a band point and an arc end beside it: 1.9e-8)
+            if out_info[0] >= 0 and not (r > 0 and cand_f[r - 1] <= out_info[1] + VERIFY_MARGIN
+                                         and cand_psi[r - 1] == cand_psi[r - 1]):
                 return
-            out_info[7] += 1
+        if out_info[0] >= 0:
+            return
         # nothing verified: the failure message counts the arcs of the configurations never built, too
         for ic in range(C):
             if use_stage[ic] and (built >> ic) & 1 == 0:

@@ -95,11 +95,13 @@ POLISH_STEP_MAX_RAD = 1e-9
 # t1 + t3 (t5 + t7) solves the pose, so the objective there is the best split's (resplit_singular), not the plain
 # form's: a dip ~SINGULAR_SIN rad wide that no bound of the monotone pieces sees, and where the other pair is next
 # to its own singularity its joints sweep by ~SINGULAR_SIN / |sin t| across it (t6 ~ 1e-9 beside t2 = 0 with joints
-# on limits: answers up to 8e-2 worse than a scan of the band). Each feasible arc that meets the band is searched
-# over it: BAND_SAMPLES + 1 equally spaced arm angles, then BAND_ITERS golden-section steps between the best one's
-# neighbours (both back ends). A maximum whose cos value is farther than BAND_TOUCH_TOL from 1 has no band.
-BAND_SAMPLES = 16
-BAND_ITERS = 40
+# on limits: answers up to 8e-2 worse than a scan of the band), and the domain's arcs, cut with the fallback's own
+# split, need not reach into it. Each configuration's band is searched (both back ends): BAND_SAMPLES + 1 equally
+# spaced arm angles, then, where the other pair is next to its own singularity (|sin t| < NEAR_SINGULAR_SIN) or a
+# neighbour of the best sample is infeasible, BAND_ITERS golden-section steps between the best one's neighbours
+# (to below an ulp of psi). A maximum whose cos value is farther than BAND_TOUCH_TOL from 1 has no band.
+BAND_SAMPLES = 8
+BAND_ITERS = 30
 BAND_TOUCH_TOL = 1e-9
 
 # Small moves next to t2 = 0 / t6 = 0 (refine.py): with q_prev within REFINE_NEAR_SIN (|sin t2| or |sin t6|) of

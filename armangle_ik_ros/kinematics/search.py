@@ -26,6 +26,9 @@ from .constants import (
     FN5,
     FULL_CIRCLE_TOL,
     LIMIT_TOL_RAD,
+    NEAR_SINGULAR_SIN,
+    PINCH_ITERS,
+    PINCH_SKIP_RAD,
     SEAM_FLIP_TOL_RAD,
     SINGULAR_SIN,
     TANGENT_JOINTS,
@@ -477,25 +480,38 @@ def _band_objective(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_pr
     return np.where(_within(q, lo, hi) & ~np.isnan(f), f, np.inf)
 
 
-def band_search(K, theta4, l2, l6, arc_lo, arc_hi, lo, hi, mid, half, beta=0.5, gamma=1.0,
+def _band_excess(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev):
+    """The largest excess over the limits (rad, 0 within them) of the joints _band_objective scores at psi (P,)
+    (the kernel's _band_excess)."""
+    q, flags = joints_from_coefficients(K, theta4, l2, l6, psi[:, None], precise=True, return_flags=True)
+    q, flags = resolve_cut(q[:, 0], lo, hi, q_prev), flags[:, 0]
+    if np.any(flags):
+        q = resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, q_prev)
+    return np.maximum(np.max(np.maximum(lo - q, q - hi), axis=1), 0.0)
+
+
+def band_search(K, theta4, l2, l6, lo, hi, mid, half, beta=0.5, gamma=1.0,
                 q_prev=None) -> tuple[np.ndarray, np.ndarray]:
-    """Per arc (Q arrays, as global_search) the best arm angle inside the fallback's bands of t2 and t6 that meet
-    it (BAND_SAMPLES + 1 equally spaced samples, then BAND_ITERS golden-section steps between the best one's
-    neighbours): (psi (Q,), f (Q,)), f = inf where no band meets the arc or nothing there is feasible. Where
-    every split of t1 + t3 (t5 + t7) solves the pose the objective dips by up to ~1e-1 over ~1e-10 rad, which
-    the samples and bounds of the arcs' search do not see."""
-    Q = len(arc_lo)
-    best_f = np.full(Q, np.inf)
-    best_x = np.full(Q, np.nan)
-    mid_ab = 0.5 * (arc_lo + arc_hi)
+    """Per problem (P arrays, K (P, 14, 3), limits (P, 7), q_prev (P, 7) or None) the best arm angle inside the
+    fallback's bands of t2 and t6, whether or not the domain's arcs reach into them (the kernel's band_search,
+    step for step): BAND_SAMPLES + 1 equally spaced samples, then BAND_ITERS golden-section steps between the
+    best one's neighbours where the other pair is next to its own singularity at the band's centre (|sin t| <
+    NEAR_SINGULAR_SIN) or a neighbour of the best sample is infeasible; where no sample is feasible, the arm angle of
+    the band with the smallest largest excess over the limits (golden section, PINCH_ITERS steps) if that is within
+    LIMIT_TOL_RAD (a sliver left by window edges at a solution's joints), unless every sample is beyond a limit by
+    more than PINCH_SKIP_RAD. Returns (psi (P,), f (P,)), f = inf where
+    there is no band or nothing in it is feasible. Where every split of t1 + t3 (t5 + t7) solves the pose the
+    objective dips by up to ~1e-1 over ~1e-10 rad, which the arcs' samples and bounds do not see."""
+    P = len(K)
+    best_f = np.full(P, np.inf)
+    best_x = np.full(P, np.nan)
     for e, (_, row) in enumerate(COSINE_ROWS):
         ka, kb, kc = K[:, row, 0], K[:, row, 1], K[:, row, 2]
         touch = np.abs(kc + np.sqrt(ka * ka + kb * kb) - 1.0) <= BAND_TOUCH_TOL
         if not np.any(touch):
             continue
         r = np.nonzero(touch)[0]
-        u, v = fallback_band(K[r], e, mid_ab[r] + _wrap_angle(np.arctan2(ka[r], kb[r]) - mid_ab[r]))
-        u, v = np.maximum(u, arc_lo[r]), np.minimum(v, arc_hi[r])
+        u, v = fallback_band(K[r], e, _wrap_angle(np.arctan2(ka[r], kb[r])))
         keep = ~(u > v)
         if not np.any(keep):
             continue
@@ -503,19 +519,45 @@ def band_search(K, theta4, l2, l6, arc_lo, arc_hi, lo, hi, mid, half, beta=0.5, 
         args = (K[r], theta4[r], l2[r], l6[r])
         lims = (lo[r], hi[r], mid, half, beta, gamma, None if q_prev is None else q_prev[r])
         step = (v - u) / BAND_SAMPLES
-        xs = np.stack([u + k * step if k < BAND_SAMPLES else v for k in range(BAND_SAMPLES + 1)], axis=1)
-        fs = np.stack([_band_objective(*args, xs[:, k], *lims) for k in range(BAND_SAMPLES + 1)], axis=1)
+        n = BAND_SAMPLES + 1
+        xs = np.stack([u + k * step if k < BAND_SAMPLES else v for k in range(n)], axis=1)
+        fs = np.stack([_band_objective(*args, xs[:, k], *lims) for k in range(n)], axis=1)
         k_best = np.argmin(fs, axis=1)  # (the first of equal values, as the kernel's strict <)
         rows = np.arange(len(r))
         f_e, x_e = fs[rows, k_best], xs[rows, k_best]
         found = np.isfinite(f_e)
-        lo_x = np.maximum(u, x_e - step)
-        hi_x = np.minimum(v, x_e + step)
-        x_g = _golden_section_rows(lambda x, args=args, lims=lims: _band_objective(*args, x, *lims), lo_x, hi_x,
-                                   BAND_ITERS)
-        f_g = _band_objective(*args, x_g, *lims)
-        better = found & (f_g < f_e)
-        f_e, x_e = np.where(better, f_g, f_e), np.where(better, x_g, x_e)
+        pad = np.concatenate([np.zeros((len(r), 1)), fs, np.zeros((len(r), 1))], axis=1)  # (finite outside)
+        edge = (pad[rows, k_best] == np.inf) | (pad[rows, k_best + 2] == np.inf)
+        c = 0.5 * (u + v)
+        rn, rd = (FN5, FD5) if e == 0 else (FN1, FD1)
+        fo = K[r, rn, 0] * np.sin(c) + K[r, rn, 1] * np.cos(c) + K[r, rn, 2]
+        do = K[r, rd, 0] * np.sin(c) + K[r, rd, 1] * np.cos(c) + K[r, rd, 2]
+        refine = found & (edge | (fo * fo + do * do < NEAR_SINGULAR_SIN * NEAR_SINGULAR_SIN))
+        if np.any(refine):
+            g = np.nonzero(refine)[0]
+            args_g = tuple(a[g] for a in args)
+            lims_g = (lims[0][g], lims[1][g], mid, half, beta, gamma, None if q_prev is None else lims[6][g])
+            lo_x = np.maximum(u[g], x_e[g] - step[g])
+            hi_x = np.minimum(v[g], x_e[g] + step[g])
+            x_g = _golden_section_rows(lambda x, a=args_g, m=lims_g: _band_objective(*a, x, *m), lo_x, hi_x,
+                                       BAND_ITERS)
+            f_g = _band_objective(*args_g, x_g, *lims_g)
+            better = f_g < f_e[g]
+            f_e[g[better]], x_e[g[better]] = f_g[better], x_g[better]
+        sliver = ~found
+        if np.any(sliver):
+            ex = np.min(np.stack([_band_excess(*args, xs[:, k], *lims) for k in range(n)], axis=1), axis=1)
+            sliver &= ex <= PINCH_SKIP_RAD
+        if np.any(sliver):
+            g = np.nonzero(sliver)[0]
+            args_g = tuple(a[g] for a in args)
+            lims_g = (lims[0][g], lims[1][g], mid, half, beta, gamma, None if q_prev is None else lims[6][g])
+            x_s = _golden_section_rows(lambda x, a=args_g, m=lims_g: _band_excess(*a, x, *m), u[g], v[g],
+                                       PINCH_ITERS)
+            ok_s = _band_excess(*args_g, x_s, *lims_g) <= LIMIT_TOL_RAD
+            f_s = np.where(ok_s, _band_objective(*args_g, x_s, *lims_g), np.inf)
+            f_e[g], x_e[g] = f_s, np.where(ok_s, x_s, x_e[g])
+            found[g] = np.isfinite(f_s)
         take = found & (f_e < best_f[r])
         best_f[r[take]] = f_e[take]
         best_x[r[take]] = x_e[take]

@@ -324,15 +324,36 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
             psi_prev = None if qp is None else arm_angle_of(pr.K[ap], qp)
             psi, f = global_search(pr.K[ap], pr.theta4[ap], l2, l6, alo, ahi, pr.lo[ap], pr.hi[ap], mid, half,
                                    beta=opts.beta, gamma=opts.gamma, q_prev=qp, psi_prev=psi_prev)
-            # the fallback's bands: the best split there is a dip the samples do not see (BAND_SAMPLES)
-            psi_b, f_b = band_search(pr.K[ap], pr.theta4[ap], l2, l6, alo, ahi, pr.lo[ap], pr.hi[ap], mid, half,
-                                     beta=opts.beta, gamma=opts.gamma, q_prev=qp)
-            psi = np.where(f_b < f, psi_b, psi)
         psi_w, q, flags, total = _finalize_rows(arm, Ts, pr, ap, np.arange(len(ap)), psi, qp, opts)
         if opts.search == "global":  # (Algorithm 1 as the paper has it is left alone, as the kernel's search_arc)
             psi_w, q, flags, total = _polish_ends(arm, Ts, pr, ap, alo, ahi, psi, qp, opts, psi_w, q, flags, total)
         psi = psi_w
-        # Best arc per problem.
+    else:
+        psi, q, flags, total = np.empty(0), np.empty((0, 7)), np.zeros(0, dtype=np.int64), np.empty(0)
+    if opts.search == "global":
+        # the fallback's bands, per problem (BAND_SAMPLES): the best split there is a dip the arcs' samples do not
+        # see, and the arcs need not reach into it; not where q_prev solves the pose with gamma >= beta (nothing
+        # scores lower, and a band point a rounding lower would move a held singular posture)
+        todo = np.ones(P, dtype=bool) if q_prev is None or opts.gamma < opts.beta else \
+            ~_prev_solves(arm, Ts, pr, q_prev, opts)
+        pb = np.nonzero(todo & np.isfinite(pr.theta4))[0]
+        if len(pb):
+            qpb = None if q_prev is None else q_prev[pb]
+            psi_b, f_b = band_search(pr.K[pb], pr.theta4[pb], pr.config[pb, 0].astype(float),
+                                     pr.config[pb, 2].astype(float), pr.lo[pb], pr.hi[pb], mid, half,
+                                     beta=opts.beta, gamma=opts.gamma, q_prev=qpb)
+            hit = np.isfinite(f_b)
+            if np.any(hit):
+                pb, psi_b = pb[hit], psi_b[hit]
+                pw_b, q_b, fl_b, t_b = _finalize_rows(arm, Ts, pr, pb, np.arange(len(pb)), psi_b,
+                                                      None if qpb is None else qpb[hit], opts)
+                ap = np.concatenate([ap, pb])
+                psi = np.concatenate([psi, pw_b])
+                q = np.concatenate([q, q_b])
+                flags = np.concatenate([flags, fl_b])
+                total = np.concatenate([total, t_b])
+    if len(ap):
+        # Best arc (or band point) per problem.
         order = np.lexsort((total, ap))
         first = order[np.r_[True, ap[order][1:] != ap[order][:-1]]]
         pidx = ap[first]
@@ -344,6 +365,16 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
     if q_prev is not None:
         _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_best)
     return psi_best, q_best, f_best, flags_best, n_arcs
+
+
+def _prev_solves(arm, Ts, pr, q_prev, opts) -> np.ndarray:
+    """Per problem: q_prev solves its pose (FK within a tenth of the tolerances), lies within its limits and has
+    its configuration (as the kernel's q_prev candidate; _prev_candidate)."""
+    from .arm_angle import config_of
+
+    perr, aerr = pose_error(Ts[pr.pose], forward_kinematics(arm, q_prev))
+    return (np.all(config_of(q_prev) == pr.config, axis=1) & _within(q_prev, pr.lo, pr.hi)
+            & (perr <= 0.1 * opts.pos_tol_m) & (aerr <= 0.1 * opts.rot_tol_rad))
 
 
 def _finalize_rows(arm, Ts, pr, ap, rows, psi, qp, opts):
@@ -470,14 +501,9 @@ def _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_b
     """q_prev itself, where it solves the pose (FK within a tenth of the tolerances), lies within the
     problem's limits and has the problem's configuration. With gamma >= beta it is then the global optimum
     (triangle inequality), and it holds the position exactly, also at t2 = 0 / t6 = 0 and at +-pi."""
-    from .arm_angle import config_of
-
     Td = Ts[pr.pose]
     Tq = forward_kinematics(arm, q_prev)
-    perr, aerr = pose_error(Td, Tq)
-    same_cfg = np.all(config_of(q_prev) == pr.config, axis=1)
-    good = (same_cfg & _within(q_prev, pr.lo, pr.hi) & (perr <= 0.1 * opts.pos_tol_m)
-            & (aerr <= 0.1 * opts.rot_tol_rad))
+    good = _prev_solves(arm, Ts, pr, q_prev, opts)
     if not np.any(good):
         return
     f = _objective_of(q_prev, arm.mid_rad, arm.half_range_rad, opts.beta, opts.gamma, q_prev)
