@@ -1399,6 +1399,39 @@ if AVAILABLE:
         return ex
 
     @njit(cache=True, **NO_RC)
+    def _band_golden(K, t4, l2, l6, a, b, iters, excess, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
+        """Golden section on [a, b] of _band_excess (excess) or _band_f: the last two inner points and their values
+        (x1, v1, x2, v2); search._golden_section's steps (numba cannot take the Python helper)."""
+        g = (math.sqrt(5.0) - 1.0) / 2.0
+        x1 = b - g * (b - a)
+        x2 = a + g * (b - a)
+        if excess:
+            v1 = _band_excess(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+            v2 = _band_excess(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+        else:
+            v1 = _band_f(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+            v2 = _band_f(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+        for _ in range(iters if b > a else 0):
+            left = v1 <= v2
+            if left:
+                b, x2, v2 = x2, x1, v1
+                x1 = b - g * (b - a)
+                x = x1
+            else:
+                a, x1, v1 = x1, x2, v2
+                x2 = a + g * (b - a)
+                x = x2
+            if excess:
+                v = _band_excess(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+            else:
+                v = _band_f(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+            if left:
+                v1 = v
+            else:
+                v2 = v
+        return x1, v1, x2, v2
+
+    @njit(cache=True, **NO_RC)
     def band_search(K, t4, l2, l6, spec, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
         """The best arm angle of one configuration inside the fallback's bands of t2 and t6 (BAND_SAMPLES),
         whether or not the domain's arcs reach into them (the arcs are cut with the fallback's own split, which a
@@ -1413,7 +1446,6 @@ if AVAILABLE:
         best_f = np.inf
         best_x = np.nan
         n_eval = 0
-        g = (math.sqrt(5.0) - 1.0) / 2.0
         for e in range(2):
             o = 40 + 4 * e
             if not abs(spec[o + 1] - 1.0) <= BAND_TOUCH_TOL:
@@ -1446,22 +1478,9 @@ if AVAILABLE:
                 n_eval += BAND_SAMPLES + 1
                 if ex_min > PINCH_SKIP_RAD:
                     continue
-                lo_x, hi_x = u, v
-                x1 = hi_x - g * (hi_x - lo_x)
-                x2 = lo_x + g * (hi_x - lo_x)
-                e1 = _band_excess(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-                e2 = _band_excess(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-                n_eval += 2
-                for _ in range(PINCH_ITERS if hi_x > lo_x else 0):
-                    if e1 <= e2:
-                        hi_x, x2, e2 = x2, x1, e1
-                        x1 = hi_x - g * (hi_x - lo_x)
-                        e1 = _band_excess(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-                    else:
-                        lo_x, x1, e1 = x1, x2, e2
-                        x2 = lo_x + g * (hi_x - lo_x)
-                        e2 = _band_excess(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-                    n_eval += 1
+                x1, e1, x2, e2 = _band_golden(K, t4, l2, l6, u, v, PINCH_ITERS, True, lo, hi, mid, ihalf, beta,
+                                              gamma, qprev, has_prev, q)
+                n_eval += PINCH_ITERS + 2
                 x = x1 if e1 <= e2 else x2
                 if min(e1, e2) <= LIMIT_TOL_RAD:
                     f = _band_f(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
@@ -1475,23 +1494,9 @@ if AVAILABLE:
             rn, rd = (FN5, FD5) if e == 0 else (FN1, FD1)
             fo, do = _row(K, rn, sc, cc), _row(K, rd, sc, cc)
             if edge or fo * fo + do * do < NEAR_SINGULAR_SIN * NEAR_SINGULAR_SIN:
-                lo_x = max(u, x_best - step)
-                hi_x = min(v, x_best + step)
-                x1 = hi_x - g * (hi_x - lo_x)
-                x2 = lo_x + g * (hi_x - lo_x)
-                f1 = _band_f(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-                f2 = _band_f(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-                n_eval += 2
-                for _ in range(BAND_ITERS if hi_x > lo_x else 0):
-                    if f1 <= f2:
-                        hi_x, x2, f2 = x2, x1, f1
-                        x1 = hi_x - g * (hi_x - lo_x)
-                        f1 = _band_f(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-                    else:
-                        lo_x, x1, f1 = x1, x2, f2
-                        x2 = lo_x + g * (hi_x - lo_x)
-                        f2 = _band_f(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-                    n_eval += 1
+                x1, f1, x2, f2 = _band_golden(K, t4, l2, l6, max(u, x_best - step), min(v, x_best + step),
+                                              BAND_ITERS, False, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+                n_eval += BAND_ITERS + 2
                 if f1 < f_best:
                     f_best, x_best = f1, x1
                 if f2 < f_best:
