@@ -1378,8 +1378,8 @@ if AVAILABLE:
 
     @njit(cache=True, **NO_RC)
     def _band_f(K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
-        """The objective at psi as _finalize will score it: precise form, the +-pi cut resolved, the best split
-        where the fallback applies (inf outside the limits)."""
+        """The objective at psi in the precise form, the +-pi cut resolved, the best split where the fallback
+        applies (inf outside the limits; _finalize also retries the plain form and clamps onto the limits)."""
         flags = joints_one(K, t4, l2, l6, psi, True, q)
         _resolve_cut(q, lo, hi, qprev, has_prev)
         if flags != 0:
@@ -1438,11 +1438,12 @@ if AVAILABLE:
         band's best split need not share): (its objective (inf: no band, or none of it feasible), its psi,
         evaluations). The golden-section steps only where the other pair is next to its own singularity at the
         band's centre (|sin t| < NEAR_SINGULAR_SIN) or a neighbour of the best sample is infeasible: elsewhere
-        every joint moves by at most ~|band| / 1e-5 ~ 2e-5 rad across the band, smoothly, and the objective's least
-        sample (an end of the band) is its minimum. Where no sample is feasible, the arm angle of the band with the
-        smallest largest excess over the limits (golden section, PINCH_ITERS steps, as add_pinched) is the candidate
-        if that excess is within LIMIT_TOL_RAD: window edges at a solution's own joints leave a sliver ~1e-12 rad
-        wide there (not searched where every sample is beyond a limit by more than PINCH_SKIP_RAD)."""
+        every joint moves by at most ~|band| / 1e-5 (~2e-5 rad for a 2e-10 rad band) across it, smoothly, and the
+        objective's least sample (an end of the band) is its minimum. Where no sample is feasible, the arm angle of
+        the band with the smallest largest excess over the limits (golden section, PINCH_ITERS steps, as
+        add_pinched) is the candidate if that excess is within LIMIT_TOL_RAD: window edges at a solution's own
+        joints leave a sliver ~1e-12 rad wide there (not searched where every sample is beyond a limit by more than
+        PINCH_SKIP_RAD)."""
         best_f = np.inf
         best_x = np.nan
         n_eval = 0
@@ -2515,8 +2516,8 @@ if AVAILABLE:
                     f, x, n_b = band_search(K[bb], t4[bb], l2, l6, spec[bb], lo, hi, mid, ihalf, beta, gamma, qprev,
                                             has_prev, q)
                     n_eval += n_b
-                    if f < ub:
-                        ub = f
+                    if f < ub + VERIFY_MARGIN:  # (f is the precise form's, ub may be the plain form's: verified
+                        ub = min(ub, f)         # with the candidates within VERIFY_MARGIN of it)
                         n_cand = _push(cand_f, cand_psi, cand_ic, n_cand, f, x, ic)
                 continue
             if P_kind[k] == 0:
@@ -2661,10 +2662,12 @@ if AVAILABLE:
         out_info[5] = 0
         for r in range(n_cand - 1, -1, -1):
             ic = cand_ic[r]
-            if cand_psi[r] != cand_psi[r]:  # q_prev itself
+            if cand_psi[r] != cand_psi[r]:  # q_prev itself: unless a verified answer has a lower total (numpy's rule)
+                pos, ang, fro = _fk_error(d, alpha, qprev, T)
+                if out_info[0] >= 0 and not cand_f[r] + opts[0] * fro < out_info[1]:
+                    return
                 _put(q_out, qprev)
                 bb = 0 if configs[ic, 1] > 0 else 1
-                pos, ang, fro = _fk_error(d, alpha, qprev, T)
                 out_info[0] = ic
                 out_info[1] = cand_f[r] + opts[0] * fro
                 out_info[2] = _arm_angle_of(K[bb], qprev)
@@ -2682,7 +2685,7 @@ if AVAILABLE:
             total, psi_w, flags = _end_polish(K[bb], t4[bb], l2, l6, cand_psi[r], ic, arc_lo, arc_hi, arc_cfg, n_all,
                                               lo, hi, mid, ihalf, qprev, has_prev, T, d, alpha, opts, q, qc, total,
                                               psi_w, flags)
-            if total == np.inf and out_info[0] < 0:
+            if not total < np.inf and out_info[0] < 0:
                 out_info[7] += 1  # (failures before any success: a pruning value that did not verify)
             if total < np.inf and (out_info[0] < 0 or total < out_info[1]):
                 _put(q_out, q)
@@ -2693,8 +2696,7 @@ if AVAILABLE:
             # the next candidates too while their search value is within VERIFY_MARGIN of the best verified total:
             # the check rescores them in the precise form and polishes arc ends, which can reorder near neighbours
             # (a band point and an arc end beside it: 1.9e-8)
-            if out_info[0] >= 0 and not (r > 0 and cand_f[r - 1] <= out_info[1] + VERIFY_MARGIN
-                                         and cand_psi[r - 1] == cand_psi[r - 1]):
+            if out_info[0] >= 0 and not (r > 0 and cand_f[r - 1] <= out_info[1] + VERIFY_MARGIN):
                 return
         if out_info[0] >= 0:
             return

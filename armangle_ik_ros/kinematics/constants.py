@@ -99,7 +99,9 @@ POLISH_STEP_MAX_RAD = 1e-9
 # split, need not reach into it. Each configuration's band is searched (both back ends): BAND_SAMPLES + 1 equally
 # spaced arm angles, then, where the other pair is next to its own singularity (|sin t| < NEAR_SINGULAR_SIN) or a
 # neighbour of the best sample is infeasible, BAND_ITERS golden-section steps between the best one's neighbours
-# (to below an ulp of psi). A maximum whose cos value is farther than BAND_TOUCH_TOL from 1 has no band.
+# (to ~1e-7 of the band: below an ulp of psi for a ~2e-10 rad band at |psi| >~ 0.25); where no sample is feasible,
+# the least-excess point (PINCH_ITERS, unless every sample is PINCH_SKIP_RAD beyond a limit) if within
+# LIMIT_TOL_RAD. A maximum whose cos value is farther than BAND_TOUCH_TOL from 1 has no band.
 BAND_SAMPLES = 8
 BAND_ITERS = 30
 BAND_TOUCH_TOL = 1e-9

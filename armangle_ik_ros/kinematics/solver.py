@@ -334,9 +334,10 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
         # the fallback's bands, per problem (BAND_SAMPLES): the best split there is a dip the arcs' samples do not
         # see, and the arcs need not reach into it; not where q_prev solves the pose with gamma >= beta (nothing
         # scores lower, and a band point a rounding lower would move a held singular posture)
-        todo = np.ones(P, dtype=bool) if q_prev is None or opts.gamma < opts.beta else \
-            ~_prev_solves(arm, Ts, pr, q_prev, opts)
-        pb = np.nonzero(todo & np.isfinite(pr.theta4))[0]
+        todo = (pr.theta4 >= pr.lo[:, 3] - LIMIT_TOL_RAD) & (pr.theta4 <= pr.hi[:, 3] + LIMIT_TOL_RAD)
+        if q_prev is not None and opts.gamma >= opts.beta:  # (every configuration of such a pose, as the kernel)
+            todo &= ~np.isin(pr.pose, pr.pose[_prev_solves(arm, Ts, pr, q_prev, opts)])
+        pb = np.nonzero(todo)[0]
         if len(pb):
             qpb = None if q_prev is None else q_prev[pb]
             psi_b, f_b = band_search(pr.K[pb], pr.theta4[pb], pr.config[pb, 0].astype(float),
