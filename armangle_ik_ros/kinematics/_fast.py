@@ -1377,58 +1377,47 @@ if AVAILABLE:
         return x - h, x + h
 
     @njit(cache=True, **NO_RC)
-    def _band_f(K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
-        """The objective at psi in the precise form, the +-pi cut resolved, the best split where the fallback
-        applies (inf outside the limits; _finalize also retries the plain form and clamps onto the limits)."""
+    def _band_value(excess, K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
+        """The joints at psi in the precise form, the +-pi cut resolved, the best split where the fallback applies,
+        into q; returns their objective (inf outside the limits; _finalize also retries the plain form and clamps
+        onto the limits), or with excess their largest excess over the limits (rad, 0 within them)."""
         flags = joints_one(K, t4, l2, l6, psi, True, q)
         _resolve_cut(q, lo, hi, qprev, has_prev)
         if flags != 0:
             resplit_singular(q, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
-        return _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
-
-    @njit(cache=True, **NO_RC)
-    def _band_excess(K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
-        """The largest excess over the limits (rad, 0 within them) of the joints _band_f scores at psi."""
-        flags = joints_one(K, t4, l2, l6, psi, True, q)
-        _resolve_cut(q, lo, hi, qprev, has_prev)
-        if flags != 0:
-            resplit_singular(q, flags, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
+        if not excess:
+            return _pair_objective(q, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev)
         ex = 0.0
         for j in range(7):
             ex = max(ex, lo[j] - q[j], q[j] - hi[j])
         return ex
 
+    @njit(cache=True, inline="always")
+    def _band_f(K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
+        return _band_value(False, K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+
+    @njit(cache=True, inline="always")
+    def _band_excess(K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
+        return _band_value(True, K, t4, l2, l6, psi, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+
     @njit(cache=True, **NO_RC)
     def _band_golden(K, t4, l2, l6, a, b, iters, excess, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q):
-        """Golden section on [a, b] of _band_excess (excess) or _band_f: the last two inner points and their values
-        (x1, v1, x2, v2); search._golden_section's steps (numba cannot take the Python helper)."""
+        """Golden section on [a, b] of _band_value(excess): the last two inner points and their values (x1, v1, x2,
+        v2); search._golden_section's steps (numba cannot take the Python helper)."""
         g = (math.sqrt(5.0) - 1.0) / 2.0
         x1 = b - g * (b - a)
         x2 = a + g * (b - a)
-        if excess:
-            v1 = _band_excess(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-            v2 = _band_excess(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-        else:
-            v1 = _band_f(K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-            v2 = _band_f(K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+        v1 = _band_value(excess, K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
+        v2 = _band_value(excess, K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
         for _ in range(iters if b > a else 0):
-            left = v1 <= v2
-            if left:
+            if v1 <= v2:
                 b, x2, v2 = x2, x1, v1
                 x1 = b - g * (b - a)
-                x = x1
+                v1 = _band_value(excess, K, t4, l2, l6, x1, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
             else:
                 a, x1, v1 = x1, x2, v2
                 x2 = a + g * (b - a)
-                x = x2
-            if excess:
-                v = _band_excess(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-            else:
-                v = _band_f(K, t4, l2, l6, x, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
-            if left:
-                v1 = v
-            else:
-                v2 = v
+                v2 = _band_value(excess, K, t4, l2, l6, x2, lo, hi, mid, ihalf, beta, gamma, qprev, has_prev, q)
         return x1, v1, x2, v2
 
     @njit(cache=True, **NO_RC)

@@ -469,24 +469,26 @@ def fallback_band(K, e, x) -> tuple[np.ndarray, np.ndarray]:
     return np.where(none, 1.0, x - h), np.where(none, 0.0, x + h)
 
 
-def _band_objective(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev):
-    """The objective at psi (P,) as the candidate check scores it (the kernel's _band_f): the precise form, the
-    +-pi cut resolved, the best split where the fallback applies; inf outside the limits."""
+def _band_joints(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev):
+    """The joints (P, 7) at psi (P,) in the precise form, the +-pi cut resolved, the best split where the fallback
+    applies (the kernel's _band_value)."""
     q, flags = joints_from_coefficients(K, theta4, l2, l6, psi[:, None], precise=True, return_flags=True)
     q, flags = resolve_cut(q[:, 0], lo, hi, q_prev), flags[:, 0]
     if np.any(flags):
         q = resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, q_prev)
+    return q
+
+
+def _band_objective(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev):
+    """The objective of _band_joints at psi (P,), as the candidate check scores it; inf outside the limits."""
+    q = _band_joints(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev)
     f = _objective_of(q, mid, half, beta, gamma, q_prev)
     return np.where(_within(q, lo, hi) & ~np.isnan(f), f, np.inf)
 
 
 def _band_excess(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev):
-    """The largest excess over the limits (rad, 0 within them) of the joints _band_objective scores at psi (P,)
-    (the kernel's _band_excess)."""
-    q, flags = joints_from_coefficients(K, theta4, l2, l6, psi[:, None], precise=True, return_flags=True)
-    q, flags = resolve_cut(q[:, 0], lo, hi, q_prev), flags[:, 0]
-    if np.any(flags):
-        q = resplit_singular(q, flags, lo, hi, mid, half, beta, gamma, q_prev)
+    """The largest excess over the limits (rad, 0 within them) of _band_joints at psi (P,)."""
+    q = _band_joints(K, theta4, l2, l6, psi, lo, hi, mid, half, beta, gamma, q_prev)
     return np.maximum(np.max(np.maximum(lo - q, q - hi), axis=1), 0.0)
 
 
@@ -516,8 +518,12 @@ def band_search(K, theta4, l2, l6, lo, hi, mid, half, beta=0.5, gamma=1.0,
         if not np.any(keep):
             continue
         r, u, v = r[keep], u[keep], v[keep]
-        args = (K[r], theta4[r], l2[r], l6[r])
-        lims = (lo[r], hi[r], mid, half, beta, gamma, None if q_prev is None else q_prev[r])
+        def rows_of(g, r=r):
+            """The problem arguments and limits of _band_objective / _band_excess for rows g of r."""
+            return ((K[r[g]], theta4[r[g]], l2[r[g]], l6[r[g]]),
+                    (lo[r[g]], hi[r[g]], mid, half, beta, gamma, None if q_prev is None else q_prev[r[g]]))
+
+        args, lims = rows_of(slice(None))
         step = (v - u) / BAND_SAMPLES
         n = BAND_SAMPLES + 1
         xs = np.stack([u + k * step if k < BAND_SAMPLES else v for k in range(n)], axis=1)
@@ -535,8 +541,7 @@ def band_search(K, theta4, l2, l6, lo, hi, mid, half, beta=0.5, gamma=1.0,
         refine = found & (edge | (fo * fo + do * do < NEAR_SINGULAR_SIN * NEAR_SINGULAR_SIN))
         if np.any(refine):
             g = np.nonzero(refine)[0]
-            args_g = tuple(a[g] for a in args)
-            lims_g = (lims[0][g], lims[1][g], mid, half, beta, gamma, None if q_prev is None else lims[6][g])
+            args_g, lims_g = rows_of(g)
             lo_x = np.maximum(u[g], x_e[g] - step[g])
             hi_x = np.minimum(v[g], x_e[g] + step[g])
             x_g = _golden_section_rows(lambda x, a=args_g, m=lims_g: _band_objective(*a, x, *m), lo_x, hi_x,
@@ -550,8 +555,7 @@ def band_search(K, theta4, l2, l6, lo, hi, mid, half, beta=0.5, gamma=1.0,
             sliver &= ex <= PINCH_SKIP_RAD
         if np.any(sliver):
             g = np.nonzero(sliver)[0]
-            args_g = tuple(a[g] for a in args)
-            lims_g = (lims[0][g], lims[1][g], mid, half, beta, gamma, None if q_prev is None else lims[6][g])
+            args_g, lims_g = rows_of(g)
             x_s = _golden_section_rows(lambda x, a=args_g, m=lims_g: _band_excess(*a, x, *m), u[g], v[g],
                                        PINCH_ITERS)
             ok_s = _band_excess(*args_g, x_s, *lims_g) <= LIMIT_TOL_RAD

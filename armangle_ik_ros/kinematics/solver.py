@@ -330,13 +330,14 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
         psi = psi_w
     else:
         psi, q, flags, total = np.empty(0), np.empty((0, 7)), np.zeros(0, dtype=np.int64), np.empty(0)
+    prev_good, Tq_prev = (None, None) if q_prev is None else _prev_solves(arm, Ts, pr, q_prev, opts)
     if opts.search == "global":
         # the fallback's bands, per problem (BAND_SAMPLES): the best split there is a dip the arcs' samples do not
         # see, and the arcs need not reach into it; not where q_prev solves the pose with gamma >= beta (nothing
         # scores lower, and a band point a rounding lower would move a held singular posture)
-        todo = (pr.theta4 >= pr.lo[:, 3] - LIMIT_TOL_RAD) & (pr.theta4 <= pr.hi[:, 3] + LIMIT_TOL_RAD)
+        todo = pr.joint_ok[:, 0, 3].copy()  # (t4 within its limits: all or nothing, eq. 8)
         if q_prev is not None and opts.gamma >= opts.beta:  # (every configuration of such a pose, as the kernel)
-            todo &= ~np.isin(pr.pose, pr.pose[_prev_solves(arm, Ts, pr, q_prev, opts)])
+            todo &= ~np.isin(pr.pose, pr.pose[prev_good])
         pb = np.nonzero(todo)[0]
         if len(pb):
             qpb = None if q_prev is None else q_prev[pb]
@@ -364,18 +365,19 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
         q_best[pidx[ok]] = q[first][ok]
         flags_best[pidx[ok]] = flags[first][ok]
     if q_prev is not None:
-        _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_best)
+        _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_best, prev_good, Tq_prev)
     return psi_best, q_best, f_best, flags_best, n_arcs
 
 
-def _prev_solves(arm, Ts, pr, q_prev, opts) -> np.ndarray:
-    """Per problem: q_prev solves its pose (FK within a tenth of the tolerances), lies within its limits and has
-    its configuration (as the kernel's q_prev candidate; _prev_candidate)."""
+def _prev_solves(arm, Ts, pr, q_prev, opts) -> tuple[np.ndarray, np.ndarray]:
+    """Per problem: whether q_prev solves its pose (FK within a tenth of the tolerances), lies within its limits and
+    has its configuration (as the kernel's q_prev candidate), and FK(q_prev) (P, 4, 4)."""
     from .arm_angle import config_of
 
-    perr, aerr = pose_error(Ts[pr.pose], forward_kinematics(arm, q_prev))
+    Tq = forward_kinematics(arm, q_prev)
+    perr, aerr = pose_error(Ts[pr.pose], Tq)
     return (np.all(config_of(q_prev) == pr.config, axis=1) & _within(q_prev, pr.lo, pr.hi)
-            & (perr <= 0.1 * opts.pos_tol_m) & (aerr <= 0.1 * opts.rot_tol_rad))
+            & (perr <= 0.1 * opts.pos_tol_m) & (aerr <= 0.1 * opts.rot_tol_rad)), Tq
 
 
 def _finalize_rows(arm, Ts, pr, ap, rows, psi, qp, opts):
@@ -498,13 +500,12 @@ def _polish_ends(arm, Ts, pr, ap, alo, ahi, psi, qp, opts, psi_w, q, flags, tota
     return psi_w, q, flags, total
 
 
-def _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_best):
+def _prev_candidate(arm, Ts, pr, q_prev, opts, psi_best, q_best, f_best, flags_best, good, Tq):
     """q_prev itself, where it solves the pose (FK within a tenth of the tolerances), lies within the
-    problem's limits and has the problem's configuration. With gamma >= beta it is then the global optimum
-    (triangle inequality), and it holds the position exactly, also at t2 = 0 / t6 = 0 and at +-pi."""
+    problem's limits and has the problem's configuration (good, Tq: _prev_solves). With gamma >= beta it is then
+    the global optimum (triangle inequality), and it holds the position exactly, also at t2 = 0 / t6 = 0 and at
+    +-pi."""
     Td = Ts[pr.pose]
-    Tq = forward_kinematics(arm, q_prev)
-    good = _prev_solves(arm, Ts, pr, q_prev, opts)
     if not np.any(good):
         return
     f = _objective_of(q_prev, arm.mid_rad, arm.half_range_rad, opts.beta, opts.gamma, q_prev)
