@@ -6,6 +6,7 @@ Cases (1000 points, 0.01 s apart, the arms' own velocity limits):
   eq54   the paper's Sec. 7.2 circle on iiwa14            (target: global <= 2x greedy)
   eq55   the paper's Sec. 7.3 circle on humanoid_sec7_3   (target: global <= 5 s on one core)
   helix  issue 9's helix on iiwa14 (two turns, tool rotating 345 deg)
+  t2=0   iiwa14 moving t1, t3 about the home posture with t2 exactly 0 at every point (every point singular)
 Each solver runs --rounds times, round-robin, and is reported from its fastest round (the same rule for
 both, against load bursts on a shared machine). The process is pinned to one core and numba to one
 thread. Every motion is checked with forward kinematics, the limits and the windows before it counts.
@@ -70,6 +71,14 @@ def helix(n=1000):
     return Ts
 
 
+def held_t2_zero(n=1000):
+    """Joints of a move about iiwa14's home posture with t2 exactly 0 throughout (t1 0 -> 0.5, t3 0 -> -0.3 rad)."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    qa = np.array([0.0, 0.0, 0.0, 1.2, 0.2, 0.5, 0.0])
+    qb = np.array([0.5, 0.0, -0.3, 1.2, 0.2, 0.5, 0.0])
+    return qa + t * (qb - qa)
+
+
 def greedy_solve_path(arm, Ts, dt_s=DT_S):
     """The greedy solve_path of commit 51a1f36 (no q_start): returns (ok, q (M, 7), failed index)."""
     dt = np.full(len(Ts), dt_s)
@@ -118,7 +127,8 @@ def verify(arm, Ts, q) -> str:
 
 def run_benchmark(rounds=3, backend="auto"):
     iiwa, humanoid = ArmModel.preset("iiwa14"), ArmModel.preset("humanoid_sec7_3")
-    cases = {"eq54": (iiwa, eq54_circle()), "eq55": (humanoid, eq55_circle()), "helix": (iiwa, helix())}
+    cases = {"eq54": (iiwa, eq54_circle()), "eq55": (humanoid, eq55_circle()), "helix": (iiwa, helix()),
+             "t2=0": (iiwa, forward_kinematics(iiwa, held_t2_zero()))}
     # Warm-up outside the clock (numba compile or cache load, first-call caches).
     for arm, Ts in cases.values():
         solve_path(arm, Ts[:3], dt_s=DT_S, backend=backend)

@@ -24,6 +24,7 @@ from armangle_ik_ros.kinematics import (
     solve_path,
 )
 from armangle_ik_ros.kinematics import trajectory as trajectory_module
+from armangle_ik_ros.kinematics.constants import SINGULAR_SIN
 from armangle_ik_ros.kinematics.fk import joint_frames
 from armangle_ik_ros.kinematics.solver import IKStatus
 from armangle_ik_ros.paper_targets import eq54_circle, eq55_circle
@@ -94,6 +95,9 @@ def assert_motion(arm, Ts, res, dt, v_max=None, q_start=None, window_first=False
         qk = joints_at(arm, Ts[k], res.psi_rad[k], res.config)
         d = np.abs(qk - q[k])
         d[list(TANGENT)] = np.minimum(d[list(TANGENT)], np.abs(2 * math.pi - d[list(TANGENT)]))
+        for c, (ia, ib) in ((1, (0, 2)), (5, (4, 6))):
+            if abs(math.sin(qk[c])) < SINGULAR_SIN and math.cos(qk[c]) > 0.0:  # the fallback: only the sum is defined
+                d[[ia, ib]] = abs(math.remainder(float(qk[ia] + qk[ib] - q[k, ia] - q[k, ib]), 2 * math.pi))
         assert d.max() <= 1e-9, (k, d.max())
 
 
@@ -660,3 +664,40 @@ def test_a_slowly_stamped_path_does_not_swing_the_elbow(iiwa, backend, dt_s):
     assert np.max(np.linalg.norm(forward_kinematics(iiwa, res.q_rad)[:, :3, 3] - Ts[:, :3, 3], axis=1)) <= 1e-9
     assert np.all(res.q_rad >= iiwa.lower_rad - 1e-12) and np.all(res.q_rad <= iiwa.upper_rad + 1e-12)
     assert np.max(np.abs(np.diff(res.q_rad, axis=0))) <= 0.03
+
+
+def _held_singular_motion(which, n):
+    """A motion with t2 (which=1) or t6 (which=5) exactly 0 at every point while the joints around it move: every
+    point is a singular touching point, where only t1 + t3 (t5 + t7) is defined."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    if which == 1:
+        qa = np.array([0.0, 0.0, 0.0, 1.2, 0.2, 0.5, 0.0])
+        qb = np.array([0.5, 0.0, -0.3, 1.2, 0.2, 0.5, 0.0])
+    else:
+        qa = np.array([0.2, 0.5, 0.0, -1.0, 0.0, 0.0, 0.0])
+        qb = np.array([0.2, 0.5, 0.1, -1.0, 0.6, 0.0, -0.6])
+    return qa + t * (qb - qa)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("which", [1, 5])
+def test_a_motion_held_at_the_exact_singularity_is_found(iiwa, backend, which):
+    """t2 (t6) held at exactly 0 along the whole path (a move about the home posture): every point's layer gains
+    the singular candidates, one per reachable parent, and the path through them is a motion. (On the compiled
+    back end the singular layers used numpy's relax: 7 s for 300 such points, 0.35 s with the kernel's.)"""
+    Q = _held_singular_motion(which, 40)
+    Ts = forward_kinematics(iiwa, Q)
+    assert np.all(Q[:, which] == 0.0)
+    res = solve_path(iiwa, Ts, dt_s=0.01, backend=backend)
+    assert_motion(iiwa, Ts, res, 0.01)
+
+
+@pytest.mark.skipif(not _path_fast.AVAILABLE, reason="numba not installed")
+@pytest.mark.parametrize("which", [1, 5])
+def test_backends_agree_on_a_motion_held_at_the_exact_singularity(iiwa, which):
+    Ts = forward_kinematics(iiwa, _held_singular_motion(which, 40))
+    a = solve_path(iiwa, Ts, dt_s=0.01, backend="numba")
+    b = solve_path(iiwa, Ts, dt_s=0.01, backend="numpy")
+    assert (a.ok, a.config) == (b.ok, b.config)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (a.psi_rad - b.psi_rad))), 0.0, atol=1e-9)
+    np.testing.assert_allclose(a.q_rad, b.q_rad, atol=1e-9)

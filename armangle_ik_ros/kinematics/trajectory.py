@@ -662,13 +662,18 @@ class _Search:
             more_q.append(q)
         if not more_psi:
             return layer
-        psi2, q2, kind2, base2 = path_graph.sorted_layer(self.K[k], self.t4[k], self.l2, self.l6,
-                                                         np.concatenate(more_psi), np.concatenate(more_q),
-                                                         np.full(sum(map(len, more_psi)), path_graph.SINGULAR),
-                                                         lo, hi, ctx.mid, ctx.half, ctx.opts.beta)
-        C2, bp2 = path_graph.relax(psi_p, q_p, C_p, psi2, q2, base2, w, float(self.band[k]), self.inv_scale[k],
-                                   ctx.opts.gamma)
-        return path_graph._merge(layer, (psi2, q2, kind2, C2, bp2))
+        # the back end's own layer functions: with t2 (t6) at 0 on every point each layer gains up to MAX_RESCUE
+        # candidates, relaxed against as many parents (numpy's relax there: 20 ms a point, 7 s for 300 points)
+        kern = ctx.kern
+        psi2, q2, kind2, base2 = kern.sorted_layer(self.K[k], self.t4[k], self.l2, self.l6,
+                                                   np.concatenate(more_psi), np.concatenate(more_q),
+                                                   np.full(sum(map(len, more_psi)), path_graph.SINGULAR),
+                                                   lo, hi, ctx.mid, ctx.half, ctx.opts.beta)
+        C2, bp2 = kern.relax(psi_p, q_p, C_p, psi2, q2, base2, w, float(self.band[k]), self.inv_scale[k],
+                             ctx.opts.gamma)
+        if kern is path_graph:
+            return path_graph._merge(layer, (psi2, q2, kind2, C2, bp2))
+        return kern._merge(*layer, psi2, q2, kind2, C2, bp2)
 
     def _backtrack(self, k_last):
         psi_path = np.empty(k_last + 1)
