@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _fast
+from . import _fast, coaxial
 from .arm import ArmModel, real_values
 from .arm_angle import (
     ALL_CONFIGS,
@@ -685,24 +685,171 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     else:
         res = _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx)
     if qp is not None and search == "global":
-        ref = _refined(arm, T, qp, lo, hi, opts, None if config is None else tuple(int(c) for c in cfg_arr[0]),
-                       res.q if res.ok else None)
-        if ref is not None:
-            q, total, cfg = ref
-            flags = int(_singular_flags(q))
-            all_notes = list(notes) + _notes_from_flags(flags, True) + [_REFINED_NOTE]
-            K, _ = coefficients(arm, T[None], np.array([cfg[1]], dtype=float))
-            perr, aerr = pose_error(T, forward_kinematics(arm, q))
-            all_cfgs = np.concatenate(stages)
-
-            def lazy(cfg=cfg, all_cfgs=all_cfgs):
-                doms = _domains_of(arm, T, all_cfgs, lo, hi)
-                return doms.get(cfg), doms
-            return IKResult(True, IKStatus.SINGULAR if (singular or flags) else IKStatus.OK, q,
-                            float(arm_angle_of(K, q[None])[0]), cfg, message="; ".join(all_notes), objective=total,
-                            position_error_m=float(perr), orientation_error_rad=float(aerr), lazy=lazy,
-                            backend=backend, search=search, rotation_projected=projected)
+        res = _with_refined(arm, T, qp, lo, hi, opts, config, cfg_arr if config is not None else None, res, notes,
+                            singular, stages, backend, search, projected)
+    cfg_req = None if config is None else tuple(int(c) for c in cfg_arr[0])
+    if res.ok and search == "global":
+        res = _with_coaxial_split(arm, T, qp, lo, hi, opts, res, notes, singular, stages, backend, search, projected,
+                                  cfg_req)
+    elif (res.status == IKStatus.JOINT_LIMITS and search == "global" and singular
+          and (config is not None or lower_rad is not None or upper_rad is not None)):
+        res = _coaxial_rescue(arm, T, qp, lo, hi, opts, res, notes, stages, backend, search, projected, cfg_req,
+                              options)
     return res
+
+
+def _coaxial_rescue(arm, T, qp, lo, hi, opts, res, notes, stages, backend, search, projected, config, options):
+    """A JOINT_LIMITS of a requested configuration or window at a stretched elbow: the pose solved without them,
+    and that answer's coaxial group split within them (coaxial.best_split); res where that gives nothing. At a
+    coaxial posture every solution is a split of its group (or of an image's), so the closed form's slice of the
+    family, which the restricted search sees, can miss every one inside (a +-0.01 window on t3 around a solution,
+    (1, 1, 1) requested where t4 = t6 = 0)."""
+    free = solve(arm, T, q_prev=qp, **options)
+    if not free.ok:
+        return res
+    _, t2, _, t4, _, t6, _ = free.q.tolist()
+    tol = coaxial.COAXIAL_TOL_RAD
+    if not (abs(t4) <= tol and (abs(t2) <= tol or abs(t6) <= tol)):
+        return res
+    everything = {(a, b) for a in (1, -1) for b in (1, -1)}
+    got = _coaxial_answer(arm, T, free.q, qp, lo, hi, opts, config, everything, free.config, must_beat=False)
+    if got is None:
+        return res
+    return _coaxial_result(arm, T, qp, lo, hi, got, notes, stages, backend, search, projected)
+
+
+def _with_refined(arm, T, qp, lo, hi, opts, config, cfg_arr, res, notes, singular, stages, backend, search,
+                  projected):
+    """res, or the Gauss-Newton refinement from q_prev where it runs and scores better (_refined)."""
+    ref = _refined(arm, T, qp, lo, hi, opts, None if config is None else tuple(int(c) for c in cfg_arr[0]),
+                   res.q if res.ok else None)
+    if ref is None:
+        return res
+    q, total, cfg = ref
+    flags = int(_singular_flags(q))
+    all_notes = list(notes) + _notes_from_flags(flags, True) + [_REFINED_NOTE]
+    K, _ = coefficients(arm, T[None], np.array([cfg[1]], dtype=float))
+    perr, aerr = pose_error(T, forward_kinematics(arm, q))
+    all_cfgs = np.concatenate(stages)
+
+    def lazy(cfg=cfg, all_cfgs=all_cfgs):
+        doms = _domains_of(arm, T, all_cfgs, lo, hi)
+        return doms.get(cfg), doms
+    return IKResult(True, IKStatus.SINGULAR if (singular or flags) else IKStatus.OK, q,
+                    float(arm_angle_of(K, q[None])[0]), cfg, message="; ".join(all_notes), objective=total,
+                    position_error_m=float(perr), orientation_error_rad=float(aerr), lazy=lazy,
+                    backend=backend, search=search, rotation_projected=projected)
+
+
+_COAXIAL_NOTE = ("joints of one coaxial group (t2, t4 / t4, t6 at 0: joints 1, 3, 5 / 3, 5, 7 on one axis line) "
+                 "re-split: the pose fixes only their sum")
+
+
+def _wrap_pi(x: float) -> float:
+    return math.remainder(x, 2.0 * math.pi)
+
+
+def _siblings(q, cfg, allowed):
+    """[(q, cfg)] and q's images in the other shoulder / wrist configurations whose (lambda2, lambda6) are in allowed,
+    each with its configuration: (t1 + pi, -t2, t3 + pi) and (t5 + pi, -t6, t7 + pi) give the same R03 / R47
+    (spherical shoulder and wrist); none where t2 (t6) is within COAXIAL_TOL_RAD of 0 (a group's joint: the same
+    family)."""
+    out = [(q, cfg)]
+    flips = []
+    if abs(q[1]) > coaxial.COAXIAL_TOL_RAD:
+        flips.append((0, 1, 2))
+    if abs(q[5]) > coaxial.COAXIAL_TOL_RAD:
+        flips.append((4, 5, 6))
+    for n in range(1, 1 << len(flips)):
+        c = q.copy()
+        lam = list(cfg)
+        for b, (ia, im, ib) in enumerate(flips):
+            if (n >> b) & 1:
+                c[ia], c[im], c[ib] = _wrap_pi(c[ia] + math.pi), -c[im], _wrap_pi(c[ib] + math.pi)
+                lam[0 if ia == 0 else 2] *= -1
+        if (lam[0], lam[2]) in allowed:
+            out.append((c, tuple(lam)))
+    return out
+
+
+def _label(q, base):
+    """The configuration of joints q: the sign of t2, t4, t6, or base's where that joint is exactly 0 (there it
+    belongs to both, and base is the one searched: its domain holds the answer)."""
+    return tuple(b if q[j] == 0.0 else (1 if q[j] > 0.0 else -1) for j, b in zip((1, 3, 5), base, strict=True))
+
+
+def _coaxial_answer(arm, T, q_answer, qp, lo, hi, opts, config, allowed, base_cfg, must_beat=True):
+    """(q, total, configuration, position error, orientation error) of answer q_answer's coaxial group re-split
+    (coaxial.best_split), in its own configuration base_cfg and in the other (lambda2, lambda6) of allowed (each
+    configuration's family is its group's splits there: the arm angle only turns the group), the best that
+    verifies (FK, limits, the requested configuration) and scores better than q_answer by more than 1e-12 (or, with
+    must_beat False, at all: q_answer outside lo, hi or the configuration), else None."""
+    best = None
+    f_best = _total(arm, T, q_answer, qp, opts) - 1e-12 if must_beat else math.inf
+    for start, base in _siblings(q_answer, tuple(base_cfg), allowed):
+        q = coaxial.best_split(arm, T, start, qp, lo, hi, opts.beta, opts.gamma)
+        if q is None:
+            continue
+        cfg = _label(q, base if config is None else config)
+        if config is not None and cfg != tuple(config):
+            continue  # (t4 = 0 is both lambda4, and t2 = 0 (t6 = 0) both lambda2 (lambda6): not another sign)
+        Tq = forward_kinematics(arm, q)
+        perr, aerr = pose_error(T, Tq)
+        if perr > opts.pos_tol_m or aerr > opts.rot_tol_rad or not (np.all(q >= lo) and np.all(q <= hi)):
+            continue
+        total = _total(arm, T, q, qp, opts, Tq)
+        if total < f_best:
+            best, f_best = (q, total, cfg, float(perr), float(aerr)), total
+    return best
+
+
+def _allowed_pairs(configs) -> set:
+    """The (lambda2, lambda6) of a stage's configurations."""
+    return {(int(c[0]), int(c[2])) for c in configs}
+
+
+def _stage_pairs(stages, q):
+    """The (lambda2, lambda6) of the first stage that holds answer q's (either sign where t2 / t6 is within
+    COAXIAL_TOL_RAD of 0; lambda4 not looked at: t4 is, in a coaxial group): the stage its search came from."""
+    tol = coaxial.COAXIAL_TOL_RAD
+    l2s = (1, -1) if abs(q[1]) <= tol else ((1,) if q[1] > 0.0 else (-1,))
+    l6s = (1, -1) if abs(q[5]) <= tol else ((1,) if q[5] > 0.0 else (-1,))
+    for st in stages:
+        pairs = _allowed_pairs(st)
+        if any((a, b) in pairs for a in l2s for b in l6s):
+            return pairs
+    return _allowed_pairs(stages[-1])
+
+
+def _with_coaxial_split(arm, T, qp, lo, hi, opts, res, notes, singular, stages, backend, search, projected, config):
+    """res, or its coaxial group re-split (coaxial.best_split) where that verifies and scores better."""
+    _, t2, _, t4, _, t6, _ = res.q.tolist()  # (the common case returns here: ~0.3 us)
+    tol = coaxial.COAXIAL_TOL_RAD
+    if not (abs(t4) <= tol and (abs(t2) <= tol or abs(t6) <= tol)):
+        return res
+    if qp is not None and opts.gamma >= opts.beta and np.array_equal(res.q, qp):
+        return res  # q_prev itself solves the pose: nothing scores lower (triangle inequality)
+    got = _coaxial_answer(arm, T, res.q, qp, lo, hi, opts, config, _stage_pairs(stages, res.q), res.config)
+    if got is None:
+        return res
+    return _coaxial_result(arm, T, qp, lo, hi, got, notes, stages, backend, search, projected)
+
+
+def _coaxial_result(arm, T, qp, lo, hi, got, notes, stages, backend, search, projected):
+    """The IKResult of a coaxial split (_coaxial_answer's tuple)."""
+    q, total, cfg, perr, aerr = got
+    flags = int(_singular_flags(q))
+    all_notes = list(notes) + _notes_from_flags(flags, qp is not None) + [_COAXIAL_NOTE]
+    K, _ = coefficients(arm, T[None], np.array([cfg[1]], dtype=float))
+    all_cfgs = np.concatenate(stages)
+
+    def lazy(cfg=cfg, all_cfgs=all_cfgs):
+        doms = _domains_of(arm, T, all_cfgs, lo, hi)
+        return doms.get(cfg), doms
+    return IKResult(True, IKStatus.SINGULAR, q, float(arm_angle_of(K, q[None])[0]), cfg,
+                    message="; ".join(dict.fromkeys(all_notes)), objective=total, position_error_m=perr,
+                    orientation_error_rad=aerr, lazy=lazy, backend=backend, search=search,
+                    rotation_projected=projected)
 
 
 _REFINED_NOTE = ("refined from q_prev on the full forward kinematics (t2 or t6 next to 0, where the arm-angle "
@@ -718,9 +865,11 @@ def _singular_flags(q) -> np.ndarray:
 
 
 def _total(arm, T, q, qp, opts, Tq=None) -> float:
-    """The search's total objective of joints q for pose T: objective + alpha * ||T - FK(q)||_F."""
+    """The search's total objective of joints q for pose T: objective + alpha * ||T - FK(q)||_F (qp None: without
+    the q_prev term)."""
     Tq = forward_kinematics(arm, q) if Tq is None else Tq
-    return float(_objective_of(q[None], arm.mid_rad, arm.half_range_rad, opts.beta, opts.gamma, qp[None])[0]
+    return float(_objective_of(q[None], arm.mid_rad, arm.half_range_rad, opts.beta, opts.gamma,
+                               None if qp is None else qp[None])[0]
                  + opts.alpha * np.linalg.norm(T - Tq))
 
 
@@ -1011,6 +1160,20 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
             ref = _refined(arm, Tsafe[i], qp[i], arm.lower_rad, arm.upper_rad, opts, cfg, Q[i] if ok[i] else None)
             if ref is not None:
                 Q[i], ok[i], flags[i] = ref[0], True, int(_singular_flags(ref[0]))
+    if opts.search == "global" and N:
+        # coaxial groups (t4 and t2 or t6 at 0): the group's split, as solve() (_with_coaxial_split)
+        with np.errstate(invalid="ignore"):
+            near0 = np.abs(Q[:, [1, 3, 5]]) <= coaxial.COAXIAL_TOL_RAD
+        cfg = None if config is None else tuple(int(c) for c in configs[0])
+        for i in np.nonzero(ok & near0[:, 1] & (near0[:, 0] | near0[:, 2]))[0].tolist():
+            if qp is not None and opts.gamma >= opts.beta and np.array_equal(Q[i], qp[i]):
+                continue  # q_prev itself (see _with_coaxial_split)
+            # the stage solve() would have answered in: all 8, the requested one, or q_prev's own first
+            own = _first_stages(qp[i]) if qp is not None and config is None else [configs]
+            q = _coaxial_answer(arm, Tsafe[i], Q[i], None if qp is None else qp[i], arm.lower_rad, arm.upper_rad,
+                                opts, cfg, _stage_pairs(own, Q[i]), config_of(Q[i]))
+            if q is not None:
+                Q[i], flags[i] = q[0], int(_singular_flags(q[0]))
     if not return_status:
         return Q, ok
     code[ok] = np.where(singular[ok] | (flags[ok] != 0), 1, 0)
