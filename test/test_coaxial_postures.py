@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from armangle_ik_ros.kinematics import ALL_CONFIGS, ArmModel, forward_kinematics, pose_error, solve, solve_batch
+from armangle_ik_ros.kinematics.solver import IKStatus
 
 PRESETS = ["iiwa14", "humanoid_sec7_3", "paper_sec7_1"]
 BACKENDS = ["numba", "numpy"]
@@ -276,3 +277,15 @@ def test_solve_batch_keeps_q_prev_stage_at_a_coaxial_posture():
     assert ok[0] and res.ok
     np.testing.assert_allclose(Q[0], res.q, atol=1e-9)
     assert res.q[5] < 0.0
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_solve_batch_answers_a_requested_configuration_at_a_coaxial_posture_as_solve_does(backend):
+    arm = ArmModel.preset("iiwa14")
+    q = np.array([0.3, 0.4, -0.2, 0.0, -0.1, 0.0, 0.2])
+    T = forward_kinematics(arm, q)
+    for cfg in ((1, 1, 1), (1, -1, -1)):
+        Q, ok, status = solve_batch(arm, T[None], config=cfg, return_status=True, backend=backend)
+        res = solve(arm, T, config=cfg, backend=backend)
+        assert ok[0] and res.ok and status[0] == IKStatus.SINGULAR
+        np.testing.assert_allclose(Q[0], res.q, atol=1e-9)

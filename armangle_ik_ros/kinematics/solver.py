@@ -1174,6 +1174,12 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
                                 opts, cfg, _stage_pairs(own, Q[i]), config_of(Q[i]))
             if q is not None:
                 Q[i], flags[i] = q[0], int(_singular_flags(q[0]))
+        if config is not None:
+            # a requested configuration that failed at a stretched elbow: solve()'s rescue (_coaxial_rescue)
+            for i in np.nonzero(valid & ~ok & singular)[0].tolist():
+                res = solve(arm, Tsafe[i], q_prev=None if qp is None else qp[i], config=cfg, **options)
+                if res.ok:
+                    Q[i], ok[i], flags[i] = res.q, True, int(_singular_flags(res.q))
     if not return_status:
         return Q, ok
     code[ok] = np.where(singular[ok] | (flags[ok] != 0), 1, 0)
