@@ -28,8 +28,8 @@ import numpy as np
 
 from .arm import ArmModel
 from .fk import joint_frames
-from .refine import _jacobian_residual
-from .search import _golden_section
+from .refine import _error, _jacobian_residual
+from .search import _golden_section, _objective_of
 
 COAXIAL_TOL_RAD = 1e-6   # an even joint this near 0 is taken as 0 (the stretched elbow's acos leaves ~3e-8)
 GOLDEN_ITERS = 64        # golden-section steps on a segment or a pair's line (to ~4e-14 of its length)
@@ -37,6 +37,13 @@ PAIR_SWEEPS = 60         # sweeps over the group's pairs where a limit is in the
 SWEEP_DONE = 1e-15       # a sweep that lowers the objective by less than this ends them
 CORRECT_ITERS = 6        # Gauss-Newton steps back onto the pose after the even joints are set to 0
 CORRECT_TOL = 1e-13      # ... to this position (m) and angle (rad) error
+
+
+def may_have_group(q) -> bool:
+    """t4 and t2 or t6 within COAXIAL_TOL_RAD of 0: the answers coaxial_groups can find a group in (a cheap test on
+    Python floats, for every solve)."""
+    _, t2, _, t4, _, t6, _ = q.tolist()
+    return abs(t4) <= COAXIAL_TOL_RAD and (abs(t2) <= COAXIAL_TOL_RAD or abs(t6) <= COAXIAL_TOL_RAD)
 
 
 def coaxial_groups(arm: ArmModel, q) -> list:
@@ -91,20 +98,13 @@ def _onto_pose(arm: ArmModel, T, qs, idx) -> np.ndarray | None:
     snapped = [j for j in (1, 3, 5) if qs[j] == 0.0]
     cols = [j for j in range(7) if j not in idx and j not in snapped] + [int(idx[0])]
     q = qs.copy()
-    for _ in range(CORRECT_ITERS):
+    for it in range(CORRECT_ITERS + 1):
         J, e = _jacobian_residual(arm, T, q)
-        if max(float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))) <= CORRECT_TOL:
+        if _error(e) <= CORRECT_TOL:
             return q
-        q[cols] += np.linalg.lstsq(J[:, cols], e, rcond=None)[0]
-    J, e = _jacobian_residual(arm, T, q)
-    return q if max(float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))) <= CORRECT_TOL else None
-
-
-def _objective(q, mid, half, beta, gamma, q_prev):
-    f = beta * math.sqrt(float(np.sum(((q - mid) / half) ** 2)))
-    if q_prev is not None and gamma != 0.0:
-        f += gamma * math.sqrt(float(np.sum(((q - q_prev) / half) ** 2)))
-    return f
+        if it < CORRECT_ITERS:
+            q[cols] += np.linalg.lstsq(J[:, cols], e, rcond=None)[0]
+    return None
 
 
 def _line_min(x0, d, mid, half, beta, gamma, q_prev, t_lo, t_hi):
@@ -166,7 +166,7 @@ def _group_split(arm, T, qs, idx, signs, q_prev, lo, hi, beta, gamma):
     qp = None if q_prev is None else np.asarray(q_prev, dtype=float)
 
     def f(x):
-        return _objective(x, mid, half, beta, gamma, qp)
+        return float(_objective_of(x, mid, half, beta, gamma, qp))
 
     def inside(x):
         return bool(np.all(x >= lo) and np.all(x <= hi))
@@ -187,7 +187,7 @@ def _group_split(arm, T, qs, idx, signs, q_prev, lo, hi, beta, gamma):
         x = x_mid + u * (x_prev - x_mid)
         if not inside(x):
             start = qs if k == 0 and inside(qs) else _onto_branch(x, idx, signs, lo, hi, total)
-            x = _pair_sweeps(start, idx, signs, lo, hi, f, (mid, half, beta, gamma, qp))
+            x = _pair_sweeps(start, idx, signs, lo, hi, (mid, half, beta, gamma, qp))
         fx = f(x)
         if fx < best_f:
             best_q, best_f = x, fx
@@ -208,10 +208,13 @@ def _onto_branch(x, idx, signs, lo, hi, total):
     return y
 
 
-def _pair_sweeps(x, idx, signs, lo, hi, f, args):
+def _pair_sweeps(x, idx, signs, lo, hi, args):
     """Exact minimization of the objective (args: mid, half, beta, gamma, q_prev) over each pair (a, b) of the group
     in turn along x_a + s_a t, x_b - s_b t (the sum kept), within the limits, from x (within them)."""
     x = x.copy()
+
+    def f(y):
+        return float(_objective_of(y, *args))
     last = f(x)
     for _ in range(PAIR_SWEEPS):
         for ia in range(len(idx)):

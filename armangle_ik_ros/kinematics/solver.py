@@ -372,8 +372,6 @@ def _solve_problems(arm, Ts, pr: _Problems, q_prev, opts: SolveOptions):
 def _prev_solves(arm, Ts, pr, q_prev, opts) -> tuple[np.ndarray, np.ndarray]:
     """Per problem: whether q_prev solves its pose (FK within a tenth of the tolerances), lies within its limits and
     has its configuration (as the kernel's q_prev candidate), and FK(q_prev) (P, 4, 4)."""
-    from .arm_angle import config_of
-
     Tq = forward_kinematics(arm, q_prev)
     perr, aerr = pose_error(Ts[pr.pose], Tq)
     return (np.all(config_of(q_prev) == pr.config, axis=1) & _within(q_prev, pr.lo, pr.hi)
@@ -684,61 +682,62 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
         res = _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx)
     else:
         res = _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx)
-    if qp is not None and search == "global":
-        res = _with_refined(arm, T, qp, lo, hi, opts, config, cfg_arr if config is not None else None, res, notes,
-                            singular, stages, backend, search, projected)
     cfg_req = None if config is None else tuple(int(c) for c in cfg_arr[0])
+    rctx = (notes, singular, stages, backend, search, projected)  # what an answer replacing the search's needs
+    if qp is not None and search == "global":
+        res = _with_refined(arm, T, qp, lo, hi, opts, cfg_req, res, rctx)
     if res.ok and search == "global":
-        res = _with_coaxial_split(arm, T, qp, lo, hi, opts, res, notes, singular, stages, backend, search, projected,
-                                  cfg_req)
+        res = _with_coaxial_split(arm, T, qp, lo, hi, opts, res, cfg_req, rctx)
     elif (res.status == IKStatus.JOINT_LIMITS and search == "global" and singular
           and (config is not None or lower_rad is not None or upper_rad is not None)):
-        res = _coaxial_rescue(arm, T, qp, lo, hi, opts, res, notes, stages, backend, search, projected, cfg_req,
-                              options)
+        res = _coaxial_rescue(arm, T, qp, lo, hi, opts, res, cfg_req, rctx, options)
     return res
 
 
-def _coaxial_rescue(arm, T, qp, lo, hi, opts, res, notes, stages, backend, search, projected, config, options):
+def _coaxial_rescue(arm, T, qp, lo, hi, opts, res, config, rctx, options):
     """A JOINT_LIMITS of a requested configuration or window at a stretched elbow: the pose solved without them,
     and that answer's coaxial group split within them (coaxial.best_split); res where that gives nothing. At a
     coaxial posture every solution is a split of its group (or of an image's), so the closed form's slice of the
     family, which the restricted search sees, can miss every one inside (a +-0.01 window on t3 around a solution,
     (1, 1, 1) requested where t4 = t6 = 0)."""
     free = solve(arm, T, q_prev=qp, **options)
-    if not free.ok:
-        return res
-    _, t2, _, t4, _, t6, _ = free.q.tolist()
-    tol = coaxial.COAXIAL_TOL_RAD
-    if not (abs(t4) <= tol and (abs(t2) <= tol or abs(t6) <= tol)):
+    if not free.ok or not coaxial.may_have_group(free.q):
         return res
     everything = {(a, b) for a in (1, -1) for b in (1, -1)}
     got = _coaxial_answer(arm, T, free.q, qp, lo, hi, opts, config, everything, free.config, must_beat=False)
     if got is None:
         return res
-    return _coaxial_result(arm, T, qp, lo, hi, got, notes, stages, backend, search, projected)
+    q, total, cfg, perr, aerr = got
+    return _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, _COAXIAL_NOTE, True, rctx)
 
 
-def _with_refined(arm, T, qp, lo, hi, opts, config, cfg_arr, res, notes, singular, stages, backend, search,
-                  projected):
+def _with_refined(arm, T, qp, lo, hi, opts, config, res, rctx):
     """res, or the Gauss-Newton refinement from q_prev where it runs and scores better (_refined)."""
-    ref = _refined(arm, T, qp, lo, hi, opts, None if config is None else tuple(int(c) for c in cfg_arr[0]),
-                   res.q if res.ok else None)
+    ref = _refined(arm, T, qp, lo, hi, opts, config, res.q if res.ok else None)
     if ref is None:
         return res
     q, total, cfg = ref
-    flags = int(_singular_flags(q))
-    all_notes = list(notes) + _notes_from_flags(flags, True) + [_REFINED_NOTE]
-    K, _ = coefficients(arm, T[None], np.array([cfg[1]], dtype=float))
     perr, aerr = pose_error(T, forward_kinematics(arm, q))
+    return _replaced(arm, T, qp, lo, hi, q, total, cfg, float(perr), float(aerr), _REFINED_NOTE, False, rctx)
+
+
+def _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, note, singular_always, rctx):
+    """The IKResult of an answer that replaces the search's (a refinement, a coaxial split): its singular flags'
+    notes and note added to the pose's, its arm angle in configuration cfg, the domains computed on first access.
+    SINGULAR where singular_always, the pose is (rctx) or the answer is at the fallback."""
+    notes, singular, stages, backend, search, projected = rctx
+    flags = int(_singular_flags(q))
+    all_notes = list(notes) + _notes_from_flags(flags, qp is not None) + [note]
+    K, _ = coefficients(arm, T[None], np.array([cfg[1]], dtype=float))
     all_cfgs = np.concatenate(stages)
 
     def lazy(cfg=cfg, all_cfgs=all_cfgs):
         doms = _domains_of(arm, T, all_cfgs, lo, hi)
         return doms.get(cfg), doms
-    return IKResult(True, IKStatus.SINGULAR if (singular or flags) else IKStatus.OK, q,
-                    float(arm_angle_of(K, q[None])[0]), cfg, message="; ".join(all_notes), objective=total,
-                    position_error_m=float(perr), orientation_error_rad=float(aerr), lazy=lazy,
-                    backend=backend, search=search, rotation_projected=projected)
+    return IKResult(True, IKStatus.SINGULAR if (singular_always or singular or flags) else IKStatus.OK, q,
+                    float(arm_angle_of(K, q[None])[0]), cfg, message="; ".join(dict.fromkeys(all_notes)),
+                    objective=total, position_error_m=perr, orientation_error_rad=aerr, lazy=lazy, backend=backend,
+                    search=search, rotation_projected=projected)
 
 
 _COAXIAL_NOTE = ("joints of one coaxial group (t2, t4 / t4, t6 at 0: joints 1, 3, 5 / 3, 5, 7 on one axis line) "
@@ -821,35 +820,18 @@ def _stage_pairs(stages, q):
     return _allowed_pairs(stages[-1])
 
 
-def _with_coaxial_split(arm, T, qp, lo, hi, opts, res, notes, singular, stages, backend, search, projected, config):
+def _with_coaxial_split(arm, T, qp, lo, hi, opts, res, config, rctx):
     """res, or its coaxial group re-split (coaxial.best_split) where that verifies and scores better."""
-    _, t2, _, t4, _, t6, _ = res.q.tolist()  # (the common case returns here: ~0.3 us)
-    tol = coaxial.COAXIAL_TOL_RAD
-    if not (abs(t4) <= tol and (abs(t2) <= tol or abs(t6) <= tol)):
+    if not coaxial.may_have_group(res.q):  # (the common case returns here: ~0.3 us)
         return res
     if qp is not None and opts.gamma >= opts.beta and np.array_equal(res.q, qp):
         return res  # q_prev itself solves the pose: nothing scores lower (triangle inequality)
+    stages = rctx[2]
     got = _coaxial_answer(arm, T, res.q, qp, lo, hi, opts, config, _stage_pairs(stages, res.q), res.config)
     if got is None:
         return res
-    return _coaxial_result(arm, T, qp, lo, hi, got, notes, stages, backend, search, projected)
-
-
-def _coaxial_result(arm, T, qp, lo, hi, got, notes, stages, backend, search, projected):
-    """The IKResult of a coaxial split (_coaxial_answer's tuple)."""
     q, total, cfg, perr, aerr = got
-    flags = int(_singular_flags(q))
-    all_notes = list(notes) + _notes_from_flags(flags, qp is not None) + [_COAXIAL_NOTE]
-    K, _ = coefficients(arm, T[None], np.array([cfg[1]], dtype=float))
-    all_cfgs = np.concatenate(stages)
-
-    def lazy(cfg=cfg, all_cfgs=all_cfgs):
-        doms = _domains_of(arm, T, all_cfgs, lo, hi)
-        return doms.get(cfg), doms
-    return IKResult(True, IKStatus.SINGULAR, q, float(arm_angle_of(K, q[None])[0]), cfg,
-                    message="; ".join(dict.fromkeys(all_notes)), objective=total, position_error_m=perr,
-                    orientation_error_rad=aerr, lazy=lazy, backend=backend, search=search,
-                    rotation_projected=projected)
+    return _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, _COAXIAL_NOTE, True, rctx)
 
 
 _REFINED_NOTE = ("refined from q_prev on the full forward kinematics (t2 or t6 next to 0, where the arm-angle "
@@ -1151,9 +1133,9 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
     elif N:
         _solve_batch_numpy(arm, Tsafe, valid, qp, config, configs, opts, Q, ok, flags)
     Q[~ok] = np.nan
+    cfg = None if config is None else tuple(int(c) for c in configs[0])
     if qp is not None and opts.search == "global":
         # small moves next to t2 = 0 / t6 = 0: Gauss-Newton from q_prev, as solve() (the arm's own limits)
-        cfg = None if config is None else tuple(int(c) for c in configs[0])
         with np.errstate(invalid="ignore"):  # (a row with a non-finite q_prev is refused, not refined)
             band = np.min(np.abs(np.sin(qp[:, [1, 5]])), axis=1) < REFINE_NEAR_SIN
         for i in np.nonzero(valid & band)[0].tolist():
@@ -1163,8 +1145,7 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
     if opts.search == "global" and N:
         # coaxial groups (t4 and t2 or t6 at 0): the group's split, as solve() (_with_coaxial_split)
         with np.errstate(invalid="ignore"):
-            near0 = np.abs(Q[:, [1, 3, 5]]) <= coaxial.COAXIAL_TOL_RAD
-        cfg = None if config is None else tuple(int(c) for c in configs[0])
+            near0 = np.abs(Q[:, [1, 3, 5]]) <= coaxial.COAXIAL_TOL_RAD  # (coaxial.may_have_group, per row)
         for i in np.nonzero(ok & near0[:, 1] & (near0[:, 0] | near0[:, 2]))[0].tolist():
             if qp is not None and opts.gamma >= opts.beta and np.array_equal(Q[i], qp[i]):
                 continue  # q_prev itself (see _with_coaxial_split)
