@@ -814,6 +814,47 @@ def test_small_moves_across_theta2_or_theta6_0_stay_near_q_prev(case, backend):
     assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
 
 
+@st.composite
+def elbow_crossing_move(draw):
+    """(name, q, target): the elbow next to straight (t4 within 1e-4 of 0, exactly 0 included), t2 and t6 anywhere
+    or next to 0 (the zero posture, where the arm starts), a move of up to 1e-3 rad that takes t4 across 0 to
+    |t4| >= 1e-4 (the target's t4 from acos resolves its joints to ~1e-16 / t4^2 rad: 1e-8 there)."""
+    name = draw(st.sampled_from(PRESETS))
+    arm = ARMS[name]
+    q = np.array([draw(st.floats(float(lo) + 2e-3, float(hi) - 2e-3)) for lo, hi in zip(arm.lower_rad, arm.upper_rad,
+                                                                                      strict=True)])
+    for j in (1, 5):
+        if draw(st.booleans()):
+            q[j] = draw(st.sampled_from([0.0, 1.0, -1.0])) * 10.0 ** draw(st.floats(-10, -3))
+    q[3] = draw(st.sampled_from([0.0, 1.0, -1.0])) * 10.0 ** draw(st.floats(-10, -4))
+    mag = 10.0 ** draw(st.floats(-4, -3))
+    delta = np.array([draw(st.floats(-1.0, 1.0)) for _ in range(7)]) * mag
+    side = math.copysign(1.0, q[3]) if q[3] != 0.0 else draw(st.sampled_from([1.0, -1.0]))
+    delta[3] = -side * (abs(q[3]) + draw(st.floats(1e-4, 1e-3 - abs(q[3]))))
+    return name, q, q + delta
+
+
+@SETTINGS
+@given(case=elbow_crossing_move())
+def test_small_moves_across_a_straight_elbow_stay_near_q_prev(case, backend):
+    """Property: a move of up to 1e-3 rad that takes t4 across 0 (the elbow through straight) is answered within
+    10 |delta| of q_prev: q_prev's neighbour across t4 = 0 is searched with its own configuration (a probe: from
+    iiwa14's / the humanoid's zero posture 10-30 % of such moves answered 0.5-1.3 rad away, as only lambda4 =
+    q_prev's was searched first). FK-exact, within the limits; solve_batch agrees."""
+    name, q, target = case
+    arm = ARMS[name]
+    assume(arm.within_limits(target) and arm.within_limits(q))
+    d = float(np.max(np.abs(target - q)))
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    bound = 10.0 * d + psi_resolution_rad(arm, T, res) + coefficient_floor_rad(target)
+    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist(), bound)
+    Q, ok = solve_batch(arm, T[None], q_prev=q[None], backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0), (Q[0] - res.q).tolist()
+
+
 def coefficient_floor_rad(q):
     """How well floating point fixes t1, t3 (t5, t7) next to t2 = 0 (t6 = 0): they are atan2s of sinusoids whose
     O(1) terms round to ~16 ulp, around a circle of radius |sin t2| (|sin t6|), so no solver resolves them closer

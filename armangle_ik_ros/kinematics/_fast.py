@@ -2854,13 +2854,14 @@ if AVAILABLE:
                 use[:] = True
                 qp = qprev[i]
                 if own_first:
-                    # q_prev's configuration, and its neighbours across t2 = 0 / t6 = 0 where q_prev is next to
-                    # them (see CROSSING_RAD; as solver._first_stages)
+                    # q_prev's configuration, and its neighbours across t2 = 0 / t4 = 0 / t6 = 0 where q_prev is
+                    # next to them (see CROSSING_RAD; as solver._first_stages)
                     near2 = abs(qp[1]) < CROSSING_RAD
+                    near4 = abs(qp[3]) < CROSSING_RAD
                     near6 = abs(qp[5]) < CROSSING_RAD
                     for ic in range(C):
                         use[ic] = ((near2 or ((qp[1] >= 0) * 2 - 1) == configs[ic, 0])
-                                   and ((qp[3] >= 0) * 2 - 1) == configs[ic, 1]
+                                   and (near4 or ((qp[3] >= 0) * 2 - 1) == configs[ic, 1])
                                    and (near6 or ((qp[5] >= 0) * 2 - 1) == configs[ic, 2]))
                 solve_configs_ws(Ts[i], geom, lo, hi, mid, half, qp, has_prev, configs, d, alpha, opts, use, q, info,
                                  wf, wi, wb)

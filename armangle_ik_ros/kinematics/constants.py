@@ -119,10 +119,11 @@ REFINE_REACH_M = 1e-2
 REFINE_REACH_RAD = 1e-2
 REFINE_EDGE_RAD = 2e-3
 
-# q_prev within this of t2 = 0 (t6 = 0): its configuration's neighbour across that singularity (lambda2 (lambda6)
-# flipped, where the same motion continues once t2 passes 0) is searched with it in the first stage, so that a
-# small move across 0 stays continuous (the moves are <= 1e-3 rad). Not near +-pi: flipping lambda2 there
-# would pass the +-pi seam.
+# q_prev within this of t2 = 0, t4 = 0 or t6 = 0: its configuration's neighbour across that singularity (lambda2,
+# lambda4 or lambda6 flipped, where the same motion continues once the joint passes 0: the elbow through straight
+# for t4) is searched with it in the first stage, so that a small move across 0 stays continuous (the moves
+# are <= 1e-3 rad; at the zero posture, all three next to 0, the first stage is all 8). Not near +-pi: flipping
+# lambda2 there would pass the +-pi seam.
 CROSSING_RAD = 1e-3
 
 # Search codes (SolveOptions.search), as the kernel reads them from the packed options.

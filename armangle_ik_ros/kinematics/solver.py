@@ -618,7 +618,7 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     """Inverse kinematics of one pose T (4, 4) -> IKResult.
 
     config=None searches all 8 configurations (with q_prev: q_prev's own first, with its neighbours across
-    t2 = 0 / t6 = 0 where q_prev is within CROSSING_RAD of them (a move across 0 continues there), the others
+    t2 = 0 / t4 = 0 / t6 = 0 where q_prev is within CROSSING_RAD of them (a move across 0 continues there), the others
     only if those have no solution). lower_rad/upper_rad narrow the arm's limits for this call (e.g. velocity windows).
     options: see SolveOptions (weights, search="global"|"interval", backend="auto"|"numba"|"numpy").
     Malformed input (pose, config, limits, q_prev) gives INVALID_INPUT with a message; malformed options
@@ -940,20 +940,22 @@ def _domains_of(arm, T, configs, lo, hi) -> dict:
             for i in range(P)}
 
 
-# Stages of the configuration search, built once: all 8, or q_prev's own first (with its neighbours across t2 = 0
-# and / or t6 = 0 where q_prev is within CROSSING_RAD of them) and then the others, each in ALL_CONFIGS' order.
+# Stages of the configuration search, built once: all 8, or q_prev's own first (with its neighbours across t2 = 0,
+# t4 = 0 and / or t6 = 0 where q_prev is within CROSSING_RAD of them) and then the others, each in ALL_CONFIGS'
+# order.
 _ALL_CONFIGS_I64 = np.ascontiguousarray(ALL_CONFIGS, dtype=np.int64)
 
 
-def _first_stage_rows(i: int, near2: bool, near6: bool) -> np.ndarray:
+def _first_stage_rows(i: int, near2: bool, near4: bool, near6: bool) -> np.ndarray:
     own = _ALL_CONFIGS_I64[i]
-    return np.array([(near2 or c[0] == own[0]) and c[1] == own[1] and (near6 or c[2] == own[2])
+    return np.array([(near2 or c[0] == own[0]) and (near4 or c[1] == own[1]) and (near6 or c[2] == own[2])
                      for c in _ALL_CONFIGS_I64])
 
 
-_STAGES_FROM_OWN = {(i, n2, n6): [np.ascontiguousarray(_ALL_CONFIGS_I64[m]), np.ascontiguousarray(_ALL_CONFIGS_I64[~m])]
-                    for i in range(8) for n2 in (False, True) for n6 in (False, True)
-                    for m in [_first_stage_rows(i, n2, n6)]}
+_STAGES_FROM_OWN = {(i, n2, n4, n6): [np.ascontiguousarray(_ALL_CONFIGS_I64[m]),
+                                      np.ascontiguousarray(_ALL_CONFIGS_I64[~m])]
+                    for i in range(8) for n2 in (False, True) for n4 in (False, True) for n6 in (False, True)
+                    for m in [_first_stage_rows(i, n2, n4, n6)]}
 _USE_ALL = {n: np.ones(n, dtype=bool) for n in range(1, 9)}
 # the rows of those stage arrays as config tuples (a tuple of numpy ints costs ~2 us per answer)
 _ROW_TUPLES = {id(a): [tuple(r) for r in a.tolist()]
@@ -963,7 +965,8 @@ _ROW_TUPLES = {id(a): [tuple(r) for r in a.tolist()]
 def _first_stages(qp) -> list:
     """The configuration stages for q_prev: its own (and its neighbours across a singularity it is next to), then
     the rest (see CROSSING_RAD)."""
-    return _STAGES_FROM_OWN[(_config_index(qp), abs(qp[1]) < CROSSING_RAD, abs(qp[5]) < CROSSING_RAD)]
+    return _STAGES_FROM_OWN[(_config_index(qp), abs(qp[1]) < CROSSING_RAD, abs(qp[3]) < CROSSING_RAD,
+                             abs(qp[5]) < CROSSING_RAD)]
 
 
 def _row_tuples(configs) -> list:
