@@ -5,6 +5,14 @@ import random
 import sys
 
 import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run (CI's included): a red run is then a change's, not a new
+# draw's. HYPOTHESIS_PROFILE=explore draws fresh ones on each run, to hunt for counterexamples; one it finds goes
+# into the test as an @example.
+settings.register_profile("repeatable", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 # The bridge, the simulator and the test run as threads of one process, as in the node, so the tests use the
 # node's GIL switch interval (ik_node.GIL_SWITCH_INTERVAL_S, 0.5 ms): with Python's default 5 ms, every time the

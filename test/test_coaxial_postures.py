@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from armangle_ik_ros.kinematics import ALL_CONFIGS, ArmModel, forward_kinematics, pose_error, solve, solve_batch
@@ -191,6 +191,11 @@ def test_a_requested_configuration_is_kept_at_a_coaxial_posture(backend):
 @given(name=st.sampled_from(PRESETS), group=st.sampled_from(list(GROUPS)), backend=st.sampled_from(BACKENDS),
        u=st.lists(st.floats(-0.9, 0.9), min_size=7, max_size=7), with_prev=st.booleans(),
        d=st.lists(st.floats(-DELTA_RAD, DELTA_RAD), min_size=7, max_size=7))
+# a random draw: Gauss-Newton from q_prev (t2 across 0 beside the 3-5-7 group, a joint on a limit) ended at t4 ~5e-6,
+# off the group, 3e-5 worse than the pose's own joints, and ran before the split, which then saw no group
+@example(name="paper_sec7_1", group="357", backend="numba", u=[0.0, 7.203366935720629e-4, 0.00390625, 0.0,
+         1.911704531429284e-4, 0.0, 0.0], with_prev=True, d=[0.0, -9.96870888152619e-4, 0.0, 0.0, 0.0, 0.0,
+                                                             -6.234574137916036e-4])
 def test_property_coaxial_answers_are_solutions_no_worse_than_the_pose_own_joints(name, group, backend, u, with_prev,
                                                                                    d):
     arm = ArmModel.preset(name)

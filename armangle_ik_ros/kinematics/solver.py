@@ -684,12 +684,18 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
         res = _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx)
     cfg_req = None if config is None else tuple(int(c) for c in cfg_arr[0])
     rctx = (notes, singular, stages, backend, search, projected)  # what an answer replacing the search's needs
-    if qp is not None and search == "global":
-        res = _with_refined(arm, T, qp, lo, hi, opts, cfg_req, res, rctx)
-    if res.ok and search == "global":
+    if search != "global":
+        return res
+    # the search's answer re-split first, then the refinement against that: Gauss-Newton from q_prev ends off
+    # the group (t4 ~5e-6 beside a 3-5-7 group, 3e-5 worse than its best split, where it went first)
+    if res.ok:
         res = _with_coaxial_split(arm, T, qp, lo, hi, opts, res, cfg_req, rctx)
-    elif (res.status == IKStatus.JOINT_LIMITS and search == "global" and singular
-          and (config is not None or lower_rad is not None or upper_rad is not None)):
+    if qp is not None:
+        refined = _with_refined(arm, T, qp, lo, hi, opts, cfg_req, res, rctx)
+        if refined is not res:
+            res = _with_coaxial_split(arm, T, qp, lo, hi, opts, refined, cfg_req, rctx)
+    if (res.status == IKStatus.JOINT_LIMITS and singular
+            and (config is not None or lower_rad is not None or upper_rad is not None)):
         res = _coaxial_rescue(arm, T, qp, lo, hi, opts, res, cfg_req, rctx, options)
     return res
 
@@ -1137,19 +1143,12 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
         _solve_batch_numpy(arm, Tsafe, valid, qp, config, configs, opts, Q, ok, flags)
     Q[~ok] = np.nan
     cfg = None if config is None else tuple(int(c) for c in configs[0])
-    if qp is not None and opts.search == "global":
-        # small moves next to t2 = 0 / t6 = 0: Gauss-Newton from q_prev, as solve() (the arm's own limits)
-        with np.errstate(invalid="ignore"):  # (a row with a non-finite q_prev is refused, not refined)
-            band = np.min(np.abs(np.sin(qp[:, [1, 5]])), axis=1) < REFINE_NEAR_SIN
-        for i in np.nonzero(valid & band)[0].tolist():
-            ref = _refined(arm, Tsafe[i], qp[i], arm.lower_rad, arm.upper_rad, opts, cfg, Q[i] if ok[i] else None)
-            if ref is not None:
-                Q[i], ok[i], flags[i] = ref[0], True, int(_singular_flags(ref[0]))
-    if opts.search == "global" and N:
+
+    def coaxial_split(rows):
         # coaxial groups (t4 and t2 or t6 at 0): the group's split, as solve() (_with_coaxial_split)
         with np.errstate(invalid="ignore"):
-            near0 = np.abs(Q[:, [1, 3, 5]]) <= coaxial.COAXIAL_TOL_RAD  # (coaxial.may_have_group, per row)
-        for i in np.nonzero(ok & near0[:, 1] & (near0[:, 0] | near0[:, 2]))[0].tolist():
+            near0 = np.abs(Q[rows][:, [1, 3, 5]]) <= coaxial.COAXIAL_TOL_RAD  # (coaxial.may_have_group, per row)
+        for i in rows[ok[rows] & near0[:, 1] & (near0[:, 0] | near0[:, 2])].tolist():
             if qp is not None and opts.gamma >= opts.beta and np.array_equal(Q[i], qp[i]):
                 continue  # q_prev itself (see _with_coaxial_split)
             # the stage solve() would have answered in: all 8, the requested one, or q_prev's own first
@@ -1158,6 +1157,21 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
                                 opts, cfg, _stage_pairs(own, Q[i]), config_of(Q[i]))
             if q is not None:
                 Q[i], flags[i] = q[0], int(_singular_flags(q[0]))
+
+    if opts.search == "global" and N:
+        coaxial_split(np.arange(N))  # the search's answers first, then the refinement against them (as solve())
+    if qp is not None and opts.search == "global":
+        # small moves next to t2 = 0 / t6 = 0: Gauss-Newton from q_prev, as solve() (the arm's own limits)
+        with np.errstate(invalid="ignore"):  # (a row with a non-finite q_prev is refused, not refined)
+            band = np.min(np.abs(np.sin(qp[:, [1, 5]])), axis=1) < REFINE_NEAR_SIN
+        refined = []
+        for i in np.nonzero(valid & band)[0].tolist():
+            ref = _refined(arm, Tsafe[i], qp[i], arm.lower_rad, arm.upper_rad, opts, cfg, Q[i] if ok[i] else None)
+            if ref is not None:
+                Q[i], ok[i], flags[i] = ref[0], True, int(_singular_flags(ref[0]))
+                refined.append(i)
+        coaxial_split(np.array(refined, dtype=np.int64))
+    if opts.search == "global" and N:
         if config is not None:
             # a requested configuration that failed at a stretched elbow: solve()'s rescue (_coaxial_rescue)
             for i in np.nonzero(valid & ~ok & singular)[0].tolist():
