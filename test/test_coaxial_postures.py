@@ -196,6 +196,10 @@ def test_a_requested_configuration_is_kept_at_a_coaxial_posture(backend):
 @example(name="paper_sec7_1", group="357", backend="numba", u=[0.0, 7.203366935720629e-4, 0.00390625, 0.0,
          1.911704531429284e-4, 0.0, 0.0], with_prev=True, d=[0.0, -9.96870888152619e-4, 0.0, 0.0, 0.0, 0.0,
                                                              -6.234574137916036e-4])
+# an explore draw: q_prev 9.4e-10 off the four-joint group's plane; the split's line search expanded its norms as
+# quadratics, which resolve a norm to ~1e-8 next to its zero: a split 1.5e-8 rad off, 6e-9 worse than q
+@example(name="iiwa14", group="1357", backend="numba", u=[0.5, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0], with_prev=True,
+         d=[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.381237085131975e-10])
 def test_property_coaxial_answers_are_solutions_no_worse_than_the_pose_own_joints(name, group, backend, u, with_prev,
                                                                                    d):
     arm = ArmModel.preset(name)

@@ -108,22 +108,30 @@ def _onto_pose(arm: ArmModel, T, qs, idx) -> np.ndarray | None:
 
 
 def _line_min(x0, d, mid, half, beta, gamma, q_prev, t_lo, t_hi):
-    """argmin over t in [t_lo, t_hi] of the objective at x0 + t d, by golden section on its two norms as quadratics
-    in t (scalar arithmetic: the objective is convex along any line)."""
+    """argmin over t in [t_lo, t_hi] of the objective at x0 + t d, by golden section on its two norms (scalar
+    arithmetic: the objective is convex along any line). Each norm |r + t e| is taken as
+    sqrt(|r_perp|^2 + |e|^2 (t - t_near)^2), its nearest point t_near and the perpendicular r_perp computed once:
+    expanded as r.r + 2 t r.e + t^2 e.e it cancels to ~1e-16 next to its zero, a norm resolved to only ~1e-8 there
+    (a split 1.5e-8 rad from q_prev's, 6e-9 worse, where q_prev was 1e-9 off the group's plane)."""
     e = d / half
-    r = (x0 - mid) / half
-    am, bm, cm = float(r @ r), float(r @ e), float(e @ e)
+    cm = float(e @ e)
+    if not cm > 0.0:
+        return t_lo
+
+    def norm_along(x_ref):
+        r = (x0 - x_ref) / half
+        t_near = -float(r @ e) / cm
+        perp = r + t_near * e
+        return float(perp @ perp), t_near
+
+    pm, tm = norm_along(mid)
     use_prev = q_prev is not None and gamma != 0.0
-    if use_prev:
-        rp = (x0 - q_prev) / half
-        ap, bp = float(rp @ rp), float(rp @ e)
-    else:
-        ap = bp = 0.0
+    pp, tp = norm_along(q_prev) if use_prev else (0.0, 0.0)
 
     def f(t):
-        v = beta * math.sqrt(max(am + t * (2.0 * bm + t * cm), 0.0))
+        v = beta * math.sqrt(pm + cm * (t - tm) ** 2)
         if use_prev:
-            v += gamma * math.sqrt(max(ap + t * (2.0 * bp + t * cm), 0.0))
+            v += gamma * math.sqrt(pp + cm * (t - tp) ** 2)
         return v
     return _golden(f, t_lo, t_hi)[0]
 
