@@ -855,6 +855,73 @@ def test_small_moves_across_a_straight_elbow_stay_near_q_prev(case, backend):
     assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0), (Q[0] - res.q).tolist()
 
 
+# Poses FK(q) of q within the limits with joints on limits next to a straight elbow that came back JOINT_LIMITS (a
+# probe of 300 such poses a preset, without q_prev: 4 of 900; and one more from a probe of small moves): the closed
+# form's ~1e-16 / |t4| of rounding put a joint past a limit at every arm angle (by 1e-12 .. 1e-9, LIMIT_TOL_RAD is
+# 1e-12).
+NEAR_MISS_POSES = [
+    ("humanoid_sec7_3", [2.6624706034453016, -2.2689280275926285, 0.5652390739606994, -2.3279336649493566e-05, 0.0,
+                         -2.2689280275926285, -3.141592653589793]),
+    ("humanoid_sec7_3", [-2.6281217467878686, 2.2689280275926285, -2.8516443453105205, -3.471266586571283e-06,
+                         -0.9541153142256804, 2.2689280275926285, -0.6171197494866818]),
+    ("humanoid_sec7_3", [-3.141592653589793, 1.4163879949428662, -1.634887817849657, -5.732886365055049e-06,
+                         -3.141592653589793, 2.2689280275926285, 2.728121718723357]),
+    ("paper_sec7_1", [-1.3245152020691324, -0.7853981633974483, 2.0943951023931953, 3.1355285616599073e-06,
+                      0.024992512999296057, 1.5707963267948966, 0.25627723397594204]),
+    ("paper_sec7_1", [-0.0002932834396515451, 0.7853981633974483, -6.509318813558744e-05, 0.00025060902333569687,
+                      -0.11397095448749342, -1.1302515588727988, 1.5992819038550437]),
+]
+
+
+@pytest.mark.parametrize("name, q", NEAR_MISS_POSES)
+def test_joints_on_limits_next_to_a_straight_elbow_are_solved(name, q, backend):
+    """FK(q) for such a q is solved (Gauss-Newton from the arm angle of least excess over the limits, then along the
+    self-motion), no worse than q itself, FK-exact within the limits; solve_batch too. The dense scan of the closed
+    form finds no feasible arm angle here, so q is the reference."""
+    arm = ARMS[name]
+    q = np.array(q)
+    assert arm.within_limits(q)
+    T = forward_kinematics(arm, q)
+    res = solve(arm, T, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    assert objective(arm, res.q) <= objective(arm, q) + 1e-9
+    assert "Gauss-Newton from the arm angle nearest the limits" in res.message
+    Q, ok = solve_batch(arm, T[None], backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
+
+
+@st.composite
+def on_limits_next_to_straight(draw):
+    """(name, q): the elbow within 1e-6 .. 1e-2 of straight, one to three other joints on a limit, and half the time
+    a tangent joint at 0 (the arm plane through a cosine joint's extreme, where one on its limit pins one arm angle)."""
+    name = draw(st.sampled_from(PRESETS))
+    arm = ARMS[name]
+    q = np.array([draw(st.floats(float(lo), float(hi))) for lo, hi in zip(arm.lower_rad, arm.upper_rad, strict=True)])
+    q[3] = draw(st.sampled_from([1.0, -1.0])) * 10.0 ** draw(st.floats(-6, -2))
+    for j in draw(st.lists(st.sampled_from([0, 1, 2, 4, 5, 6]), min_size=1, max_size=3, unique=True)):
+        q[j] = arm.upper_rad[j] if draw(st.booleans()) else arm.lower_rad[j]
+    if draw(st.booleans()):
+        q[draw(st.sampled_from([0, 2, 4, 6]))] = 0.0
+    return name, np.clip(q, arm.lower_rad, arm.upper_rad)
+
+
+@SETTINGS
+@given(case=on_limits_next_to_straight())
+def test_property_joints_on_limits_next_to_a_straight_elbow_are_solved(case, backend):
+    """Property: FK(q) of q within the limits, joints on limits, the elbow next to straight: ok (q is a solution),
+    FK-exact within the limits, and solve_batch agrees."""
+    name, q = case
+    arm = ARMS[name]
+    assume(arm.within_limits(q))
+    T = forward_kinematics(arm, q)
+    res = solve(arm, T, backend=backend)
+    assert res.ok, (name, q.tolist(), res)
+    assert_solution(arm, T, res.q)
+    Q, ok = solve_batch(arm, T[None], backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
+
+
 def coefficient_floor_rad(q):
     """How well floating point fixes t1, t3 (t5, t7) next to t2 = 0 (t6 = 0): they are atan2s of sinusoids whose
     O(1) terms round to ~16 ulp, around a circle of radius |sin t2| (|sin t6|), so no solver resolves them closer

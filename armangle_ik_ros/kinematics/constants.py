@@ -126,5 +126,21 @@ REFINE_EDGE_RAD = 2e-3
 # lambda2 there would pass the +-pi seam.
 CROSSING_RAD = 1e-3
 
+# Next to a stretched elbow the closed form's joints carry ~1e-16 / |t4| of rounding (1.2e-12 rad at t4 = 2.5e-4),
+# past LIMIT_TOL_RAD: where a joint's extreme over psi sits on its limit (or two joints pinch one arm angle between
+# their limits) every arm angle came out beyond a limit by 1e-12 .. 1e-9, and FK(q) of q within the limits came
+# back JOINT_LIMITS (1.3 % of such poses with joints on limits and |t4| < 1e-2, without q_prev). solve() then looks,
+# where its search found nothing and the elbow is within NEAR_MISS_ELBOW_RAD of straight, for the arm angle of least
+# excess over the limits (a NEAR_MISS_GRID grid per configuration, its NEAR_MISS_STARTS lowest local minima zoomed
+# in on, refine.near_miss) and, where that is within NEAR_MISS_RAD, runs Gauss-Newton from its joints onto the pose with
+# the joints held within the limits (refine.near_miss); the answer is verified as any other.
+NEAR_MISS_ELBOW_RAD = 1e-2
+NEAR_MISS_GRID = 1024
+NEAR_MISS_STARTS = 4
+NEAR_MISS_ZOOM = 33
+NEAR_MISS_ZOOMS = 12
+NEAR_MISS_RAD = 1e-8
+NEAR_MISS_SPAN_RAD = 1e-2  # then the best objective along the self-motion within this (refine.near_miss_polished)
+
 # Search codes (SolveOptions.search), as the kernel reads them from the packed options.
 SEARCH_CODES = {"global": 0, "interval": 1}

@@ -8,6 +8,9 @@ solution next to q_prev exists (the target's own joints); this finds it from q_p
 Gauss-Newton steps on the pose error with the joints held inside their limits (a joint a step would push past
 a limit is put on it and the others take the rest of the step). solver.solve takes it where it scores better than
 the search's answer (README, "Continuity").
+
+near_miss: the same Gauss-Newton from the joints at the arm angle of least excess over the limits, where the
+search found nothing next to a straight elbow (constants.NEAR_MISS_ELBOW_RAD).
 """
 from __future__ import annotations
 
@@ -16,6 +19,20 @@ import math
 import numpy as np
 
 from .arm import ArmModel
+from .arm_angle import coefficients, joints_from_coefficients
+from .constants import (
+    CUT_TOL_RAD,
+    LIMIT_TOL_RAD,
+    NEAR_MISS_GRID,
+    NEAR_MISS_RAD,
+    NEAR_MISS_SPAN_RAD,
+    NEAR_MISS_STARTS,
+    NEAR_MISS_ZOOM,
+    NEAR_MISS_ZOOMS,
+    PINCH_SKIP_RAD,
+    SEAM_FLIP_TOL_RAD,
+    TANGENT_JOINTS,
+)
 from .search import _golden_section
 
 REFINE_ITERS = 30         # Gauss-Newton steps from q_prev (a small move converges in 3-5)
@@ -97,20 +114,22 @@ def gauss_newton(arm: ArmModel, Td, q_start, lo, hi, iters: int) -> tuple[np.nda
     return q, _error(_jacobian_residual(arm, Td, q)[1]) <= REFINE_OK
 
 
-def refine_from(arm: ArmModel, Td, q_start, lo, hi, objective) -> np.ndarray | None:
+def refine_from(arm: ArmModel, Td, q_start, lo, hi, objective, span_rad=None) -> np.ndarray | None:
     """The solution of pose Td within [lo, hi] next to q_start with the lowest objective(q) along the arm's
     self-motion there, or None where Gauss-Newton from q_start does not converge (a target out of reach of its
-    neighbourhood). The self-motion is searched (golden section) up to twice the step from q_start on either side:
-    the objective's optimum next to q_prev is within that (its distance term grows as fast as the limit-avoidance
-    term can fall, gamma >= beta); each point is put back onto the solution set by Gauss-Newton."""
+    neighbourhood). The self-motion is searched (golden section) up to span_rad on either side, by default twice
+    the step from q_start: the objective's optimum next to q_prev is within that (its distance term grows as fast as
+    the limit-avoidance term can fall, gamma >= beta); each point is put back onto the solution set by
+    Gauss-Newton."""
     q0, ok = gauss_newton(arm, Td, q_start, lo, hi, REFINE_ITERS)
     if not ok:
         return None
-    if np.array_equal(q0, q_start):
+    if span_rad is None and np.array_equal(q0, q_start):
         return q0  # q_start solves the pose: with gamma >= beta nothing scores better (triangle inequality)
     J, _ = _jacobian_residual(arm, Td, q0)
     n = np.linalg.svd(J)[2][-1]  # the self-motion's direction (J's null vector)
-    span = max(2.0 * float(np.linalg.norm(q0 - np.asarray(q_start, dtype=float))), 1e-9)
+    span = span_rad if span_rad is not None else max(2.0 * float(np.linalg.norm(q0 - np.asarray(q_start,
+                                                                                             dtype=float))), 1e-9)
 
     def correct(s):
         return gauss_newton(arm, Td, q0 + s * n, lo, hi, CORRECT_ITERS)
@@ -122,3 +141,57 @@ def refine_from(arm: ArmModel, Td, q_start, lo, hi, objective) -> np.ndarray | N
     _, _, s_best = _golden_section(f_at, -span, span, NULL_SEARCH_ITERS)
     q_best, ok = correct(s_best)
     return q_best if ok and float(objective(q_best)) < float(objective(q0)) else q0
+
+
+def _excess_at(K, t4, l2, l6, psi, lo, hi) -> np.ndarray:
+    """Largest excess of a joint over its limits at arm angles psi (M,) of one problem (precise form), as
+    feasibility.limit_excess (a tangent joint at the +-pi cut with its other sign where nearer, t4 left out, inf at
+    the singular fallback), vectorized."""
+    q, flags = joints_from_coefficients(K, t4, np.array([l2]), np.array([l6]), psi[None], precise=True,
+                                        return_flags=True)
+    q = q[0]
+    e = np.maximum(lo - q, q - hi)
+    alt = q - 2.0 * math.pi * np.sign(q)
+    at_cut = TANGENT_JOINTS & (np.abs(np.abs(q) - math.pi) < CUT_TOL_RAD)
+    e_alt = np.maximum(lo - alt, alt - hi) - (SEAM_FLIP_TOL_RAD - LIMIT_TOL_RAD)
+    e = np.where(at_cut, np.minimum(e, e_alt), e)
+    e[:, 3] = -math.inf
+    out = np.max(e, axis=1)
+    out[flags[0] != 0] = math.inf  # (the fallback's splits are the search's isolated points)
+    return out
+
+
+def near_miss(arm: ArmModel, Td, config, lo, hi) -> np.ndarray | None:
+    """A solution of pose Td in configuration config (l2, l4, l6) within [lo, hi] where the closed form puts a joint
+    past a limit at every arm angle, by at most NEAR_MISS_RAD at the least-excess one (a stretched elbow's rounding,
+    constants.NEAR_MISS_ELBOW_RAD): Gauss-Newton from that arm angle's joints onto the pose, the joints held within
+    the limits. The least-excess arm angle: the grid's lowest local minima, each zoomed in on (NEAR_MISS_ZOOM points
+    across +-2 spacings, NEAR_MISS_ZOOMS times: to below an ulp of psi; vectorized, where golden section on
+    limit_excess took ~60 ms a solve). None where no arm angle comes that close or Gauss-Newton does not converge."""
+    l2, l4, l6 = (float(c) for c in config)
+    K, t4 = coefficients(arm, np.asarray(Td, dtype=float)[None], np.array([l4]))
+    psi = np.linspace(-math.pi, math.pi, NEAR_MISS_GRID, endpoint=False)
+    excess = _excess_at(K, t4, l2, l6, psi, lo, hi)
+    dips = np.nonzero((excess <= np.roll(excess, 1)) & (excess <= np.roll(excess, -1)) & (excess <= PINCH_SKIP_RAD))[0]
+    dips = dips[np.argsort(excess[dips])][:NEAR_MISS_STARTS]
+    for k in dips.tolist():
+        x, w = float(psi[k]), 2.0 * math.pi / NEAR_MISS_GRID
+        for _ in range(NEAR_MISS_ZOOMS):
+            xs = x + np.linspace(-2.0 * w, 2.0 * w, NEAR_MISS_ZOOM)
+            e = _excess_at(K, t4, l2, l6, xs, lo, hi)
+            x, w = float(xs[int(np.argmin(e))]), 4.0 * w / (NEAR_MISS_ZOOM - 1)
+        if not float(np.min(e)) <= NEAR_MISS_RAD:
+            continue
+        q0 = joints_from_coefficients(K, t4, np.array([l2]), np.array([l6]), np.array([[x]]), precise=True)[0, 0]
+        q_new, ok = gauss_newton(arm, Td, q0, lo, hi, REFINE_ITERS)
+        if ok:
+            return q_new
+    return None
+
+
+def near_miss_polished(arm: ArmModel, Td, q, lo, hi, objective) -> np.ndarray:
+    """near_miss's answer q moved along the self-motion, within NEAR_MISS_SPAN_RAD, to the lowest objective(q) within
+    the limits (it starts on the edge of a feasible set that the closed form's rounding hid: up to ~4e-7 above the
+    pose's own joints there); q where that finds nothing better."""
+    better = refine_from(arm, Td, q, lo, hi, objective, span_rad=NEAR_MISS_SPAN_RAD)
+    return better if better is not None and float(objective(better)) < float(objective(q)) else q

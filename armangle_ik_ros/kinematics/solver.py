@@ -37,6 +37,7 @@ from .constants import (
     LAST_ROW_TOL,
     LIMIT_TOL_RAD,
     N_SAMPLES_MAX,
+    NEAR_MISS_ELBOW_RAD,
     NEAR_SINGULAR_SIN,
     ORTHONORMAL_EXACT_TOL,
     ORTHONORMAL_TOL,
@@ -63,7 +64,7 @@ from .feasibility import (
     seam_roots,
 )
 from .fk import forward_kinematics, pose_error
-from .refine import refine_from
+from .refine import near_miss, near_miss_polished, refine_from
 from .search import (
     _objective_of,
     _within,
@@ -697,7 +698,55 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     if (res.status == IKStatus.JOINT_LIMITS and singular
             and (config is not None or lower_rad is not None or upper_rad is not None)):
         res = _coaxial_rescue(arm, T, qp, lo, hi, opts, res, cfg_req, rctx, options)
+    if res.status == IKStatus.JOINT_LIMITS and _near_straight(arm, T):
+        res = _near_miss_rescue(arm, T, qp, lo, hi, opts, res, cfg_req, rctx)
     return res
+
+
+def _near_straight(arm, T) -> bool:
+    """The elbow within NEAR_MISS_ELBOW_RAD of straight at pose T (see NEAR_MISS_ELBOW_RAD)."""
+    cos_t4 = float(wrist_geometry(arm, T[None])[2][0])
+    return cos_t4 >= math.cos(NEAR_MISS_ELBOW_RAD)
+
+
+_NEAR_MISS_NOTE = ("a joint on its limit next to a stretched elbow, where the closed form's rounding (~1e-16 / |t4|) "
+                   "put a joint past a limit at every arm angle: solved by Gauss-Newton from the arm angle nearest "
+                   "the limits")
+
+
+def _verified(arm, T, q, qp, lo, hi, opts):
+    """(total objective, position error, orientation error) of joints q where FK(q) is pose T to the tolerances and
+    q is within [lo, hi], else None."""
+    Tq = forward_kinematics(arm, q)
+    perr, aerr = pose_error(T, Tq)
+    if perr > opts.pos_tol_m or aerr > opts.rot_tol_rad or not (np.all(q >= lo) and np.all(q <= hi)):
+        return None
+    return _total(arm, T, q, qp, opts, Tq), float(perr), float(aerr)
+
+
+def _near_miss_rescue(arm, T, qp, lo, hi, opts, res, config, rctx):
+    """A JOINT_LIMITS next to a stretched elbow: the best verified refine.near_miss answer over the configurations
+    searched (the requested one), moved along the self-motion where that verifies and scores lower; else res."""
+    best = None
+    for row in _row_tuples(np.concatenate(rctx[2])):
+        q = near_miss(arm, T, row, lo, hi)
+        cfg = None if q is None else _label(q, row)
+        if q is None or (config is not None and cfg != tuple(config)):
+            continue
+        got = _verified(arm, T, q, qp, lo, hi, opts)
+        if got is not None and (best is None or got[0] < best[1][0]):
+            best = (q, got, cfg)
+    if best is None:
+        return res
+    q, got, cfg = best
+    mid, half = arm.mid_rad, arm.half_range_rad
+    polished = near_miss_polished(arm, T, q, lo, hi, lambda x: _objective_of(x, mid, half, opts.beta, opts.gamma, qp))
+    if polished is not q and _label(polished, cfg) == cfg:
+        got2 = _verified(arm, T, polished, qp, lo, hi, opts)
+        if got2 is not None and got2[0] < got[0]:
+            q, got = polished, got2
+    total, perr, aerr = got
+    return _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, _NEAR_MISS_NOTE, False, rctx)
 
 
 def _coaxial_rescue(arm, T, qp, lo, hi, opts, res, config, rctx, options):
@@ -798,13 +847,9 @@ def _coaxial_answer(arm, T, q_answer, qp, lo, hi, opts, config, allowed, base_cf
         cfg = _label(q, base if config is None else config)
         if config is not None and cfg != tuple(config):
             continue  # (t4 = 0 is both lambda4, and t2 = 0 (t6 = 0) both lambda2 (lambda6): not another sign)
-        Tq = forward_kinematics(arm, q)
-        perr, aerr = pose_error(T, Tq)
-        if perr > opts.pos_tol_m or aerr > opts.rot_tol_rad or not (np.all(q >= lo) and np.all(q <= hi)):
-            continue
-        total = _total(arm, T, q, qp, opts, Tq)
-        if total < f_best:
-            best, f_best = (q, total, cfg, float(perr), float(aerr)), total
+        got = _verified(arm, T, q, qp, lo, hi, opts)
+        if got is not None and got[0] < f_best:
+            best, f_best = (q, got[0], cfg, got[1], got[2]), got[0]
     return best
 
 
@@ -1172,12 +1217,13 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
                 refined.append(i)
         coaxial_split(np.array(refined, dtype=np.int64))
     if opts.search == "global" and N:
-        if config is not None:
-            # a requested configuration that failed at a stretched elbow: solve()'s rescue (_coaxial_rescue)
-            for i in np.nonzero(valid & ~ok & singular)[0].tolist():
-                res = solve(arm, Tsafe[i], q_prev=None if qp is None else qp[i], config=cfg, **options)
-                if res.ok:
-                    Q[i], ok[i], flags[i] = res.q, True, int(_singular_flags(res.q))
+        # solve()'s rescues of a failed row: next to a straight elbow (_near_miss_rescue), and a requested
+        # configuration at a stretched or folded one (_coaxial_rescue)
+        again = valid & ~ok & ((cos_t4 >= math.cos(NEAR_MISS_ELBOW_RAD)) | (singular & (config is not None)))
+        for i in np.nonzero(again)[0].tolist():
+            res = solve(arm, Tsafe[i], q_prev=None if qp is None else qp[i], config=cfg, **options)
+            if res.ok:
+                Q[i], ok[i], flags[i] = res.q, True, int(_singular_flags(res.q))
     if not return_status:
         return Q, ok
     code[ok] = np.where(singular[ok] | (flags[ok] != 0), 1, 0)
