@@ -922,6 +922,123 @@ def test_property_joints_on_limits_next_to_a_straight_elbow_are_solved(case, bac
     assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
 
 
+@st.composite
+def move_on_limits_next_to_straight(draw):
+    """(name, q, target): the elbow within 1e-6 .. 2e-3 of straight, one to three other joints on a limit, half the
+    time a tangent joint at 0, and a move of 1e-6 .. 1e-3 rad (clipped to the limits)."""
+    name = draw(st.sampled_from(PRESETS))
+    arm = ARMS[name]
+    q = np.array([draw(st.floats(float(lo), float(hi))) for lo, hi in zip(arm.lower_rad, arm.upper_rad, strict=True)])
+    q[3] = draw(st.sampled_from([1.0, -1.0])) * 10.0 ** draw(st.floats(-6, math.log10(2e-3)))
+    for j in draw(st.lists(st.sampled_from([0, 1, 2, 4, 5, 6]), min_size=1, max_size=3, unique=True)):
+        q[j] = arm.upper_rad[j] if draw(st.booleans()) else arm.lower_rad[j]
+    if draw(st.booleans()):
+        q[draw(st.sampled_from([0, 2, 4, 6]))] = 0.0
+    q = np.clip(q, arm.lower_rad, arm.upper_rad)
+    delta = np.array([draw(st.floats(-1.0, 1.0)) for _ in range(7)]) * 10.0 ** draw(st.floats(-6, -3))
+    return name, q, np.clip(q + delta, arm.lower_rad, arm.upper_rad)
+
+
+def check_move_on_limits_next_to_straight(name, q, target, backend):
+    """solve(FK(target), q_prev=q) within 10 |target - q| of q (the target's own joints are such a solution), to the
+    arm angle's and the coefficients' resolution; FK-exact within the limits; solve_batch agrees."""
+    arm = ARMS[name]
+    d = float(np.max(np.abs(target - q)))
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, (name, q.tolist(), target.tolist(), res)
+    assert_solution(arm, T, res.q)
+    bound = 10.0 * d + psi_resolution_rad(arm, T, res) + coefficient_floor_rad(target)
+    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist(), bound)
+    Q, ok = solve_batch(arm, T[None], q_prev=q[None], backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0), (Q[0] - res.q).tolist()
+
+
+@SETTINGS
+@given(case=move_on_limits_next_to_straight())
+def test_property_small_moves_on_limits_next_to_a_straight_elbow_stay_near_q_prev(case, backend):
+    """Property: next to a straight elbow, with joints on limits, a small move is answered within 10 |delta| of
+    q_prev (see check_move_on_limits_next_to_straight)."""
+    name, q, target = case
+    arm = ARMS[name]
+    assume(arm.within_limits(q) and arm.within_limits(target) and abs(target[3]) >= 1e-6)
+    assume(float(np.max(np.abs(target - q))) > 0.0)
+    check_move_on_limits_next_to_straight(name, q, target, backend)
+
+
+# A probe of such moves (600, the property's draw, q_prev's elbow within 1e-6 .. 1e-2 of straight): these 12 were
+# answered 2e-5 .. 4.2 rad from q_prev (ratio to the move up to 2.6e6), q_prev's configuration JOINT_LIMITS by the
+# closed form's rounding or its answer on the edge of a sliver; Gauss-Newton from q_prev now runs next to a straight
+# elbow too (REFINE_NEAR_SIN on |sin t4|).
+MOVES_ON_LIMITS_NEXT_TO_STRAIGHT = [
+    ("humanoid_sec7_3",
+     [-2.6911251954109483, -0.6932674688947673, 0.3967112252846796, -1.4780736938731866e-06, 1.7822358599861285,
+      -0.08664130331063502, -3.141592653589793],
+     [-2.6911249169704288, -0.6932682053474778, 0.3967099157281906, -5.543524490505374e-06, 1.7822401342002083,
+      -0.0866450627754956, -3.141592653589793]),
+    ("iiwa14",
+     [-0.8469487964551261, 2.0943951023931953, 0.0, -1.676249245877675e-05, 1.9633014143422578, 0.9143228018043432,
+      -3.0543261909900767],
+     [-0.8469623412586658, 2.0943951023931953, -5.9314076411403316e-05, -1.980466788009988e-05, 1.9633522847034897,
+      0.914328695979194, -3.0543261909900767]),
+    ("iiwa14",
+     [0.0, -1.2118018404224953, -2.061849183124351, -1.150183711080921e-05, -2.9670597283903604, -2.0943951023931953,
+      2.3215505419940268],
+     [-1.528198213908025e-06, -1.2118015313467019, -2.0618511639655273, -1.1386087569277437e-05, -2.9670597283903604,
+      -2.0943951023931953, 2.3215487815538776]),
+    ("iiwa14",
+     [-2.9670597283903604, 1.5523328085304007, 2.9670597283903604, -1.0463875114063456e-05, -0.09662465612975835,
+      -0.2384168235448596, 3.0543261909900767],
+     [-2.9670597283903604, 1.552363874962622, 2.9670597283903604, 4.412016922548283e-05, -0.09669861956673616,
+      -0.23835178445867938, 3.054321311990134]),
+    ("iiwa14",
+     [2.9670597283903604, 2.0943951023931953, -2.5183388517673846, 1.1212317875064609e-05, -1.5094276399300166,
+      -0.1761197250445936, 3.0543261909900767],
+     [2.9670597283903604, 2.0943951023931953, -2.5183376674364064, 1.0389663359559627e-05, -1.5094280016510133,
+      -0.17611876164046955, 3.0543261909900767]),
+    ("iiwa14",
+     [-2.9670597283903604, 2.0943951023931953, 1.9092880935162446, 0.0002594033003766837, 0.0, 2.0943951023931953,
+      -1.6028904994435058],
+     [-2.9670597283903604, 2.0943951023931953, 1.909289841118255, 0.00026073065418450814, -2.4718813042836883e-07,
+      2.0943951023931953, -1.6028914628736541]),
+    ("paper_sec7_1",
+     [1.5707963267948966, 0.4417508950468756, 2.0943951023931953, 0.0, 0.8588947693691944, -1.5707963267948966,
+      0.14487001982319514],
+     [1.5707963267948966, 0.44174719625654596, 2.094389928964611, 1.327708765237405e-06, 0.8588986845479076,
+      -1.5707963267948966, 0.14487481896481597]),
+    ("paper_sec7_1",
+     [1.5707963267948966, -0.4504124832900115, 0.8767758652274487, 0.0, 2.356194490192345, -1.5707963267948966,
+      1.0149267283121985],
+     [1.5707963267948966, -0.4504103010565906, 0.8767760110589653, 1.0102685165050241e-06, 2.356194490192345,
+      -1.5707956392199616, 1.0149272120694166]),
+    ("paper_sec7_1",
+     [-0.1296887672161473, -0.7853981633974483, 0.0, 7.136406772509005e-06, -0.5764114139133032, 0.745229083509396,
+      1.0738920497716586],
+     [-0.12970513430874506, -0.7853981633974483, 1.225239327086254e-05, 7.227897341097348e-06, -0.5764235341155358,
+      0.7452149934010397, 1.0738717697329458]),
+    ("paper_sec7_1",
+     [-1.5707963267948966, 0.06465190376831831, 2.0943951023931953, 3.393418631394076e-05, 1.400856890315949,
+      1.5707963267948966, 1.2844453917026812],
+     [-1.5707954727718003, 0.06465038648234742, 2.0943951023931953, 3.4182687201889597e-05, 1.4008573787503962,
+      1.5707963267948966, 1.2844439688479845]),
+    ("paper_sec7_1",
+     [-0.8907070618753681, -0.5292098507066962, 2.0943951023931953, 7.522727610942749e-06, -2.036471582682759,
+      -1.5707963267948966, -1.8719717926913726],
+     [-0.8907085502536406, -0.5292124395464445, 2.0943951023931953, 7.131955274105694e-06, -2.036469590397205,
+      -1.5707963267948966, -1.8719719046108403]),
+    ("paper_sec7_1",
+     [1.5707963267948966, 0.2860780735776951, -0.2233044309564005, 0.0, 0.030520004874205142, -1.5707963267948966,
+      2.0943951023931953],
+     [1.5707963267948966, 0.28609720193757676, -0.22331566234306097, 2.4483277159701646e-06, 0.030524715683569195,
+      -1.5707963267948966, 2.0943778862607374]),
+]
+
+
+@pytest.mark.parametrize("name, q, target", MOVES_ON_LIMITS_NEXT_TO_STRAIGHT)
+def test_small_moves_on_limits_next_to_a_straight_elbow_stay_near_q_prev(name, q, target, backend):
+    check_move_on_limits_next_to_straight(name, np.array(q), np.array(target), backend)
+
+
 def coefficient_floor_rad(q):
     """How well floating point fixes t1, t3 (t5, t7) next to t2 = 0 (t6 = 0): they are atan2s of sinusoids whose
     O(1) terms round to ~16 ulp, around a circle of radius |sin t2| (|sin t6|), so no solver resolves them closer

@@ -106,14 +106,16 @@ BAND_SAMPLES = 8
 BAND_ITERS = 30
 BAND_TOUCH_TOL = 1e-9
 
-# Small moves next to t2 = 0 / t6 = 0 (refine.py): with q_prev within REFINE_NEAR_SIN (|sin t2| or |sin t6|) of
-# that singularity and the target within REFINE_REACH_M / REFINE_REACH_RAD of FK(q_prev), solve() also runs
-# Gauss-Newton on the full FK from q_prev and takes its answer where it verifies and scores better. The band
-# holds q_prev one issue-8 move (1e-3 rad) away from |sin t| ~ 1e-6, where the closed form's split of t1 + t3
-# (t5 + t7) carries ~1e-10 rad of rounding and a joint on a limit falls off it; the reach, such a move's pose.
-# It runs only where the search failed or a joint of q_prev lies within REFINE_EDGE_RAD of a limit or window edge
-# (or beyond it): the rounding costs a solution only where a joint sits on a limit, and near the home pose (t2 =
-# t6 = 0, joints mid-range) every solve would otherwise pay ~6 ms for nothing.
+# Small moves next to t2 = 0 / t6 = 0 or a straight (folded) elbow (refine.py): with q_prev within REFINE_NEAR_SIN (|sin
+# t2|, |sin t4| or |sin t6|) of that singularity and the target within REFINE_REACH_M / REFINE_REACH_RAD of FK(q_prev),
+# solve() also runs Gauss-Newton on the full FK from q_prev and takes its answer where it verifies and scores better.
+# The band holds q_prev one issue-8 move (1e-3 rad) away from |sin t| ~ 1e-6, where the closed form's split of t1 + t3
+# (t5 + t7) carries ~1e-10 rad of rounding and a joint on a limit falls off it (next to a straight elbow every joint
+# carries ~1e-16 / |t4|: 12 of 600 moves with joints on limits there answered 2e-5 .. 4.2 rad away, q_prev's
+# configuration JOINT_LIMITS or its sliver's edge); the reach, such a move's pose. It runs only where the search failed
+# or a joint of q_prev lies within REFINE_EDGE_RAD of a limit or window edge (or beyond it): the rounding costs a
+# solution only where a joint sits on a limit, and near the home pose (t2 = t6 = 0, joints mid-range) every solve would
+# otherwise pay ~6 ms for nothing.
 REFINE_NEAR_SIN = 2e-3
 REFINE_REACH_M = 1e-2
 REFINE_REACH_RAD = 1e-2

@@ -885,8 +885,8 @@ def _with_coaxial_split(arm, T, qp, lo, hi, opts, res, config, rctx):
     return _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, _COAXIAL_NOTE, True, rctx)
 
 
-_REFINED_NOTE = ("refined from q_prev on the full forward kinematics (t2 or t6 next to 0, where the arm-angle "
-                 "closed form's split of t1 + t3 / t5 + t7 carries rounding past a joint limit)")
+_REFINED_NOTE = ("refined from q_prev on the full forward kinematics (t2 or t6 next to 0, or the elbow next to "
+                 "straight, where the arm-angle closed form carries rounding past a joint limit)")
 
 
 def _singular_flags(q) -> np.ndarray:
@@ -907,13 +907,14 @@ def _total(arm, T, q, qp, opts, Tq=None) -> float:
 
 
 def _near_refine_band(qp) -> bool:
-    return min(abs(math.sin(qp[1])), abs(math.sin(qp[5]))) < REFINE_NEAR_SIN
+    return min(abs(math.sin(qp[1])), abs(math.sin(qp[3])), abs(math.sin(qp[5]))) < REFINE_NEAR_SIN
 
 
 def _refined(arm, T, qp, lo, hi, opts, config, q_answer):
-    """Gauss-Newton from q_prev (refine.py) for a small move next to t2 = 0 / t6 = 0: (q, total objective,
-    configuration) where it verifies (FK within the tolerances, within [lo, hi], in config if one is asked for)
-    and scores better than the search's answer q_answer (None: there is none) by more than rounding, else None.
+    """Gauss-Newton from q_prev (refine.py) for a small move next to t2 = 0 / t6 = 0 or a straight elbow: (q, total
+    objective, configuration) where it verifies (FK within the tolerances, within [lo, hi], in config if one is
+    asked for) and scores better than the search's answer q_answer (None: there is none) by more than rounding,
+    else None.
     Both back ends, solve and solve_batch."""
     if not _near_refine_band(qp) or (q_answer is not None and np.array_equal(q_answer, qp)):
         return None  # (q_prev itself is the answer where it solves the pose: nothing scores better)
@@ -1208,7 +1209,7 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
     if qp is not None and opts.search == "global":
         # small moves next to t2 = 0 / t6 = 0: Gauss-Newton from q_prev, as solve() (the arm's own limits)
         with np.errstate(invalid="ignore"):  # (a row with a non-finite q_prev is refused, not refined)
-            band = np.min(np.abs(np.sin(qp[:, [1, 5]])), axis=1) < REFINE_NEAR_SIN
+            band = np.min(np.abs(np.sin(qp[:, [1, 3, 5]])), axis=1) < REFINE_NEAR_SIN
         refined = []
         for i in np.nonzero(valid & band)[0].tolist():
             ref = _refined(arm, Tsafe[i], qp[i], arm.lower_rad, arm.upper_rad, opts, cfg, Q[i] if ok[i] else None)
