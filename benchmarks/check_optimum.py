@@ -53,9 +53,9 @@ MODES = ("no_prev", "hold", "move")
 
 def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
     """Uniform joints within the limits; a fifth near theta2 = 0 or theta6 = 0 (exactly 0 down to 1e-3),
-    for joints whose limits are +-pi a tenth near +-pi, a tenth with joints on their limits, and a tenth with
+    for joints whose limits are +-pi a tenth near +-pi, a tenth with joints on their limits, a tenth with
     both (t2 or t6 within 1e-6 of 0 and joints on limits; where it is exactly 0, half of them with the other of
-    t2 / t6 at 1e-9.5 .. 1e-7.5)."""
+    t2 / t6 at 1e-9.5 .. 1e-7.5), and a tenth next to a straight elbow (half of them with joints on limits)."""
     q = rng.uniform(arm.lower_rad, arm.upper_rad, size=(n, 7))
     k = n // 10
     for j, rows in ((1, slice(0, k)), (5, slice(k, 2 * k))):
@@ -91,7 +91,19 @@ def draw_q(arm: ArmModel, n: int, rng) -> np.ndarray:
             lim = arm.upper_rad[jj] if rng.random() < 0.5 else arm.lower_rad[jj]
             if jj != 3 or abs(lim) >= 1e-2:
                 q[i, jj] = lim
-    return q
+    # a tenth next to a straight elbow (t4 = +-1e-6 .. 1e-2, positive where the limits are; since 2026-12-25), half
+    # of them with one to three other joints on a limit and a tangent joint at 0 (the closed form's ~1e-16 / |t4| of
+    # rounding put such a joint past its limit: JOINT_LIMITS, and moves answered up to 4.2 rad away; moves across
+    # t4 = 0 were answered 0.5-1.3 rad away before lambda4's neighbour was searched with q_prev's configuration)
+    for i in range(5 * k, 6 * k):
+        mag = 10.0 ** rng.uniform(-6, -2)
+        q[i, 3] = mag if arm.lower_rad[3] >= 0.0 else rng.choice([-1.0, 1.0]) * mag
+        if rng.random() < 0.5:
+            for jj in rng.choice([0, 1, 2, 4, 5, 6], size=rng.integers(1, 4), replace=False):
+                q[i, jj] = arm.upper_rad[jj] if rng.random() < 0.5 else arm.lower_rad[jj]
+            if rng.random() < 0.5:
+                q[i, rng.choice([0, 2, 4, 6])] = 0.0
+    return np.clip(q, arm.lower_rad, arm.upper_rad)
 
 
 if _fast.AVAILABLE:
