@@ -152,23 +152,28 @@ def add_isolated(sp, lo, hi, points) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return np.concatenate([sp, np.array(extra_p, dtype=sp.dtype)]), np.concatenate([lo, xs]), np.concatenate([hi, xs])
 
 
-def limit_excess(K_row, theta4, lambda2, lambda6, lo_row, hi_row, psi: float) -> float:
-    """The largest excess of a joint of one problem over its limits at psi (precise form; < 0: every joint inside
-    by that margin), a tangent joint at the +-pi cut with its other sign where that is nearer (within_limits_at_cut:
-    excess <= LIMIT_TOL_RAD is that test); t4, constant, left out; inf at the singular fallback (its isolated
-    points are isolated_points')."""
+def limit_excess_at(K_row, theta4, lambda2, lambda6, lo_row, hi_row, psi) -> np.ndarray:
+    """The largest excess of a joint of one problem over its limits at arm angles psi (M,) (precise form; < 0:
+    every joint inside by that margin), a tangent joint at the +-pi cut with its other sign where that is nearer
+    (within_limits_at_cut: excess <= LIMIT_TOL_RAD is that test); t4, constant, left out; inf at the singular
+    fallback (its isolated points are isolated_points')."""
     q, flags = joints_from_coefficients(K_row[None], np.array([theta4]), np.array([lambda2]), np.array([lambda6]),
-                                        np.array([[psi]]), precise=True, return_flags=True)
-    if flags[0, 0]:
-        return math.inf
-    q = q[0, 0]
+                                        np.asarray(psi, dtype=float)[None], precise=True, return_flags=True)
+    q = q[0]
     e = np.maximum(lo_row - q, q - hi_row)
     alt = q - 2.0 * math.pi * np.sign(q)
     at_cut = TANGENT_JOINTS & (np.abs(np.abs(q) - math.pi) < CUT_TOL_RAD)
     e_alt = np.maximum(lo_row - alt, alt - hi_row) - (SEAM_FLIP_TOL_RAD - LIMIT_TOL_RAD)
     e = np.where(at_cut, np.minimum(e, e_alt), e)
-    e[3] = -math.inf
-    return float(np.max(e))
+    e[:, 3] = -math.inf
+    out = np.max(e, axis=1)
+    out[flags[0] != 0] = math.inf
+    return out
+
+
+def limit_excess(K_row, theta4, lambda2, lambda6, lo_row, hi_row, psi: float) -> float:
+    """limit_excess_at at one arm angle psi."""
+    return float(limit_excess_at(K_row, theta4, lambda2, lambda6, lo_row, hi_row, np.array([psi]))[0])
 
 
 def pinched_points(K, theta4, lambda2, lambda6, lo, hi, bounds, feasible) -> np.ndarray:

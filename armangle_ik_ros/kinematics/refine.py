@@ -21,8 +21,6 @@ import numpy as np
 from .arm import ArmModel
 from .arm_angle import coefficients, joints_from_coefficients
 from .constants import (
-    CUT_TOL_RAD,
-    LIMIT_TOL_RAD,
     NEAR_MISS_GRID,
     NEAR_MISS_RAD,
     NEAR_MISS_SPAN_RAD,
@@ -30,9 +28,8 @@ from .constants import (
     NEAR_MISS_ZOOM,
     NEAR_MISS_ZOOMS,
     PINCH_SKIP_RAD,
-    SEAM_FLIP_TOL_RAD,
-    TANGENT_JOINTS,
 )
+from .feasibility import limit_excess_at
 from .search import _golden_section
 
 REFINE_ITERS = 30         # Gauss-Newton steps from q_prev (a small move converges in 3-5)
@@ -143,24 +140,6 @@ def refine_from(arm: ArmModel, Td, q_start, lo, hi, objective, span_rad=None) ->
     return q_best if ok and float(objective(q_best)) < float(objective(q0)) else q0
 
 
-def _excess_at(K, t4, l2, l6, psi, lo, hi) -> np.ndarray:
-    """Largest excess of a joint over its limits at arm angles psi (M,) of one problem (precise form), as
-    feasibility.limit_excess (a tangent joint at the +-pi cut with its other sign where nearer, t4 left out, inf at
-    the singular fallback), vectorized."""
-    q, flags = joints_from_coefficients(K, t4, np.array([l2]), np.array([l6]), psi[None], precise=True,
-                                        return_flags=True)
-    q = q[0]
-    e = np.maximum(lo - q, q - hi)
-    alt = q - 2.0 * math.pi * np.sign(q)
-    at_cut = TANGENT_JOINTS & (np.abs(np.abs(q) - math.pi) < CUT_TOL_RAD)
-    e_alt = np.maximum(lo - alt, alt - hi) - (SEAM_FLIP_TOL_RAD - LIMIT_TOL_RAD)
-    e = np.where(at_cut, np.minimum(e, e_alt), e)
-    e[:, 3] = -math.inf
-    out = np.max(e, axis=1)
-    out[flags[0] != 0] = math.inf  # (the fallback's splits are the search's isolated points)
-    return out
-
-
 def near_miss(arm: ArmModel, Td, config, lo, hi) -> np.ndarray | None:
     """A solution of pose Td in configuration config (l2, l4, l6) within [lo, hi] where the closed form puts a joint
     past a limit at every arm angle, by at most NEAR_MISS_RAD at the least-excess one (a stretched elbow's rounding,
@@ -171,14 +150,15 @@ def near_miss(arm: ArmModel, Td, config, lo, hi) -> np.ndarray | None:
     l2, l4, l6 = (float(c) for c in config)
     K, t4 = coefficients(arm, np.asarray(Td, dtype=float)[None], np.array([l4]))
     psi = np.linspace(-math.pi, math.pi, NEAR_MISS_GRID, endpoint=False)
-    excess = _excess_at(K, t4, l2, l6, psi, lo, hi)
+    args = (K[0], float(t4[0]), l2, l6, lo, hi)
+    excess = limit_excess_at(*args, psi)
     dips = np.nonzero((excess <= np.roll(excess, 1)) & (excess <= np.roll(excess, -1)) & (excess <= PINCH_SKIP_RAD))[0]
     dips = dips[np.argsort(excess[dips])][:NEAR_MISS_STARTS]
     for k in dips.tolist():
         x, w = float(psi[k]), 2.0 * math.pi / NEAR_MISS_GRID
         for _ in range(NEAR_MISS_ZOOMS):
             xs = x + np.linspace(-2.0 * w, 2.0 * w, NEAR_MISS_ZOOM)
-            e = _excess_at(K, t4, l2, l6, xs, lo, hi)
+            e = limit_excess_at(*args, xs)
             x, w = float(xs[int(np.argmin(e))]), 4.0 * w / (NEAR_MISS_ZOOM - 1)
         if not float(np.min(e)) <= NEAR_MISS_RAD:
             continue

@@ -771,9 +771,8 @@ def _with_refined(arm, T, qp, lo, hi, opts, config, res, rctx):
     ref = _refined(arm, T, qp, lo, hi, opts, config, res.q if res.ok else None)
     if ref is None:
         return res
-    q, total, cfg = ref
-    perr, aerr = pose_error(T, forward_kinematics(arm, q))
-    return _replaced(arm, T, qp, lo, hi, q, total, cfg, float(perr), float(aerr), _REFINED_NOTE, False, rctx)
+    q, total, cfg, perr, aerr = ref
+    return _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, _REFINED_NOTE, False, rctx)
 
 
 def _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, note, singular_always, rctx):
@@ -912,10 +911,9 @@ def _near_refine_band(qp) -> bool:
 
 def _refined(arm, T, qp, lo, hi, opts, config, q_answer):
     """Gauss-Newton from q_prev (refine.py) for a small move next to t2 = 0 / t6 = 0 or a straight elbow: (q, total
-    objective, configuration) where it verifies (FK within the tolerances, within [lo, hi], in config if one is
-    asked for) and scores better than the search's answer q_answer (None: there is none) by more than rounding,
-    else None.
-    Both back ends, solve and solve_batch."""
+    objective, configuration, position error, orientation error) where it verifies (FK within the tolerances,
+    within [lo, hi], in config if one is asked for) and scores better than the search's answer q_answer (None:
+    there is none) by more than rounding, else None. Both back ends, solve and solve_batch."""
     if not _near_refine_band(qp) or (q_answer is not None and np.array_equal(q_answer, qp)):
         return None  # (q_prev itself is the answer where it solves the pose: nothing scores better)
     if q_answer is not None and not (np.any(qp <= lo + REFINE_EDGE_RAD) or np.any(qp >= hi - REFINE_EDGE_RAD)):
@@ -931,17 +929,16 @@ def _refined(arm, T, qp, lo, hi, opts, config, q_answer):
     q = refine_from(arm, T, qp, lo, hi, objective)
     if q is None:
         return None
-    Tq = forward_kinematics(arm, q)
-    perr, aerr = pose_error(T, Tq)
-    if perr > opts.pos_tol_m or aerr > opts.rot_tol_rad or not (np.all(q >= lo) and np.all(q <= hi)):
+    got = _verified(arm, T, q, qp, lo, hi, opts)
+    if got is None:
         return None
     cfg = tuple(int(c) for c in config_of(q))
     if config is not None and cfg != config:
         return None
-    total = _total(arm, T, q, qp, opts, Tq)
+    total, perr, aerr = got
     if q_answer is not None and not total < _total(arm, T, q_answer, qp, opts) - 1e-12:
         return None
-    return q, total, cfg
+    return q, total, cfg, perr, aerr
 
 
 def _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
