@@ -743,6 +743,22 @@ def solved_near_q_prev(name, q, target, backend):
     return T, res
 
 
+def check_small_move_near_q_prev(name, q, target, backend):
+    """solve(FK(target), q_prev=q) within 10 |target - q| of q (the target's own joints are such a solution), to the
+    arm angle's and the coefficients' resolution (psi_resolution_rad, coefficient_floor_rad); FK-exact within the
+    limits; solve_batch agrees."""
+    arm = ARMS[name]
+    d = float(np.max(np.abs(target - q)))
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q, backend=backend)
+    assert res.ok, (name, q.tolist(), target.tolist(), res)
+    assert_solution(arm, T, res.q)
+    bound = 10.0 * d + psi_resolution_rad(arm, T, res) + coefficient_floor_rad(target)
+    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist(), bound)
+    Q, ok = solve_batch(arm, T[None], q_prev=q[None], backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0), (Q[0] - res.q).tolist()
+
+
 @st.composite
 def near_singular_move(draw):
     """(name, q, target): t2 or t6 within 1e-6 of 0 or exactly 0 (one of them; both at once is left out), a
@@ -844,15 +860,7 @@ def test_small_moves_across_a_straight_elbow_stay_near_q_prev(case, backend):
     name, q, target = case
     arm = ARMS[name]
     assume(arm.within_limits(target) and arm.within_limits(q))
-    d = float(np.max(np.abs(target - q)))
-    T = forward_kinematics(arm, target)
-    res = solve(arm, T, q_prev=q, backend=backend)
-    assert res.ok, res
-    assert_solution(arm, T, res.q)
-    bound = 10.0 * d + psi_resolution_rad(arm, T, res) + coefficient_floor_rad(target)
-    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist(), bound)
-    Q, ok = solve_batch(arm, T[None], q_prev=q[None], backend=backend)
-    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0), (Q[0] - res.q).tolist()
+    check_small_move_near_q_prev(name, q, target, backend)
 
 
 # Poses FK(q) of q within the limits with joints on limits next to a straight elbow that came back JOINT_LIMITS (a
@@ -939,31 +947,16 @@ def move_on_limits_next_to_straight(draw):
     return name, q, np.clip(q + delta, arm.lower_rad, arm.upper_rad)
 
 
-def check_move_on_limits_next_to_straight(name, q, target, backend):
-    """solve(FK(target), q_prev=q) within 10 |target - q| of q (the target's own joints are such a solution), to the
-    arm angle's and the coefficients' resolution; FK-exact within the limits; solve_batch agrees."""
-    arm = ARMS[name]
-    d = float(np.max(np.abs(target - q)))
-    T = forward_kinematics(arm, target)
-    res = solve(arm, T, q_prev=q, backend=backend)
-    assert res.ok, (name, q.tolist(), target.tolist(), res)
-    assert_solution(arm, T, res.q)
-    bound = 10.0 * d + psi_resolution_rad(arm, T, res) + coefficient_floor_rad(target)
-    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist(), bound)
-    Q, ok = solve_batch(arm, T[None], q_prev=q[None], backend=backend)
-    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0), (Q[0] - res.q).tolist()
-
-
 @SETTINGS
 @given(case=move_on_limits_next_to_straight())
 def test_property_small_moves_on_limits_next_to_a_straight_elbow_stay_near_q_prev(case, backend):
     """Property: next to a straight elbow, with joints on limits, a small move is answered within 10 |delta| of
-    q_prev (see check_move_on_limits_next_to_straight)."""
+    q_prev (see check_small_move_near_q_prev)."""
     name, q, target = case
     arm = ARMS[name]
     assume(arm.within_limits(q) and arm.within_limits(target) and abs(target[3]) >= 1e-6)
     assume(float(np.max(np.abs(target - q))) > 0.0)
-    check_move_on_limits_next_to_straight(name, q, target, backend)
+    check_small_move_near_q_prev(name, q, target, backend)
 
 
 # A probe of such moves (600, the property's draw, q_prev's elbow within 1e-6 .. 1e-2 of straight): these 12 were
@@ -1036,7 +1029,7 @@ MOVES_ON_LIMITS_NEXT_TO_STRAIGHT = [
 
 @pytest.mark.parametrize("name, q, target", MOVES_ON_LIMITS_NEXT_TO_STRAIGHT)
 def test_small_moves_on_limits_next_to_a_straight_elbow_stay_near_q_prev(name, q, target, backend):
-    check_move_on_limits_next_to_straight(name, np.array(q), np.array(target), backend)
+    check_small_move_near_q_prev(name, np.array(q), np.array(target), backend)
 
 
 def coefficient_floor_rad(q):
@@ -1085,16 +1078,8 @@ def test_small_moves_with_theta2_and_theta6_next_to_0_stay_near_q_prev(case, bac
     assert hold.ok, hold
     assert_solution(arm, T0, hold.q)
     assert np.max(np.abs(hold.q - q)) <= 1e-9, (name, q.tolist(), (hold.q - q).tolist())
-    d = float(np.max(np.abs(target - q)))
-    assume(d > 0.0)
-    T = forward_kinematics(arm, target)
-    res = solve(arm, T, q_prev=q, backend=backend)
-    assert res.ok, res
-    assert_solution(arm, T, res.q)
-    bound = 10.0 * d + psi_resolution_rad(arm, T, res) + coefficient_floor_rad(target)
-    assert np.max(np.abs(res.q - q)) <= bound, (name, q.tolist(), target.tolist(), (res.q - q).tolist(), bound)
-    Q, ok = solve_batch(arm, T[None], q_prev=q[None], backend=backend)
-    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
+    assume(float(np.max(np.abs(target - q))) > 0.0)
+    check_small_move_near_q_prev(name, q, target, backend)
 
 
 @pytest.mark.parametrize("shape", [(7, 1), (1, 7)])
