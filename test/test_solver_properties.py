@@ -25,6 +25,7 @@ from armangle_ik_ros.kinematics import (
     solve_batch,
     solve_path,
 )
+from armangle_ik_ros.kinematics.refine import near_miss
 from armangle_ik_ros.kinematics.solver import IKInputError
 
 PRESETS = ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"]
@@ -866,7 +867,8 @@ def test_small_moves_across_a_straight_elbow_stay_near_q_prev(case, backend):
 # Poses FK(q) of q within the limits with joints on limits next to a straight elbow that came back JOINT_LIMITS (a
 # probe of 300 such poses a preset, without q_prev: 4 of 900; and one more from a probe of small moves): the closed
 # form's ~1e-16 / |t4| of rounding put a joint past a limit at every arm angle (by 1e-12 .. 1e-9, LIMIT_TOL_RAD is
-# 1e-12).
+# 1e-12). solve() widens the limits by that rounding here (|sin t4| < ROUNDING_SLACK_SIN); the Gauss-Newton rescue
+# (refine.near_miss) that solved them before is its fallback and is checked on them on its own.
 NEAR_MISS_POSES = [
     ("humanoid_sec7_3", [2.6624706034453016, -2.2689280275926285, 0.5652390739606994, -2.3279336649493566e-05, 0.0,
                          -2.2689280275926285, -3.141592653589793]),
@@ -894,9 +896,78 @@ def test_joints_on_limits_next_to_a_straight_elbow_are_solved(name, q, backend):
     assert res.ok, res
     assert_solution(arm, T, res.q)
     assert objective(arm, res.q) <= objective(arm, q) + 1e-9
-    assert "Gauss-Newton from the arm angle nearest the limits" in res.message
+    assert "the search ran with the limits" in res.message  # (a true account of how it was solved)
     Q, ok = solve_batch(arm, T[None], backend=backend)
     assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
+
+
+@pytest.mark.parametrize("name, q", NEAR_MISS_POSES)
+def test_near_miss_rescue_solves_joints_on_limits_next_to_a_straight_elbow(name, q):
+    """refine.near_miss, solve()'s fallback there, on its own: in q's configuration it finds a solution within the
+    limits, FK-exact, which the closed form at the exact limits does not see at any arm angle."""
+    arm = ARMS[name]
+    q = np.array(q)
+    T = forward_kinematics(arm, q)
+    assert feasible_arm_angles(arm, T, config_of(q)).empty
+    got = near_miss(arm, T, config_of(q), arm.lower_rad, arm.upper_rad)
+    assert got is not None
+    assert_solution(arm, T, got)
+
+
+# Poses FK(q) with joints on limits next to a straight elbow that were solved, but worse than q itself (by 4.3e-5 ..
+# 2.9e-2; check_optimum.py's draw on paper_sec7_1, 2026-12-25): the closed form's rounding hid q's arm angle from
+# the exact domain, and the search answered elsewhere (before solve() widened the limits by it, ROUNDING_SLACK_EPS).
+HIDDEN_OPTIMUM_POSES = [
+    [-0.7120891136739911, -0.7853981633974483, -2.0943951023931953, 0.00010087386188140971, 0.07532211220854457,
+     0.29957799087423553, -1.5274825598546058],
+    [-1.5707963267948966, 0.6054505090051105, -0.7999518036129574, 2.040258858599464e-05, 0.0, -1.5707963267948966,
+     0.5307321495666706],
+    [-0.6329526816894641, -0.7853981633974483, 0.0, 1.0820871150464794e-05, 0.6601625842651324, -1.5707963267948966,
+     0.30903627468476724],
+    [1.5707963267948966, -0.7853981633974483, -0.47824179578758974, 4.010846637692113e-06, 0.0, -1.5707963267948966,
+     -1.1012919658401943],
+    [-0.02179937344128513, -0.2876431286776665, 0.6159210917256583, 7.947818973464983e-06, -0.6669362096100788,
+     -1.5707963267948966, -2.0943951023931953],
+]
+
+
+@pytest.mark.parametrize("q", HIDDEN_OPTIMUM_POSES)
+def test_optimum_hidden_by_rounding_next_to_a_straight_elbow_is_found(q, backend):
+    """FK(q): the answer is no worse than q (a solution known without the domain code), FK-exact within the limits,
+    and solve_batch gives the same joints; with q_prev = q the answer is q."""
+    arm = ARMS["paper_sec7_1"]
+    q = np.array(q)
+    T = forward_kinematics(arm, q)
+    res = solve(arm, T, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    assert objective(arm, res.q) <= objective(arm, q) + 1e-9, objective(arm, res.q) - objective(arm, q)
+    Q, ok = solve_batch(arm, T[None], backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
+    held = solve(arm, T, q_prev=q, backend=backend)
+    assert held.ok and np.max(np.abs(held.q - q)) <= 1e-9, held
+
+
+def test_widened_search_keeps_an_arc_end_of_the_exact_limits(backend):
+    """The humanoid, t4 = 1.3e-4, t2 and t6 on limits: within limits 3.5e-12 .. 7e-12 wider the compiled search
+    lost the arc end where t2 meets its limit and answered 7e-4 worse (check_optimum's draw, 2026-12-25). solve()
+    keeps the better of both searches: no worse than a dense strict scan of every configuration."""
+    arm = ARMS["humanoid_sec7_3"]
+    q = np.array([-0.42892483690772343, 2.2689280275926285, 2.8554402322367674, 0.00012748498414375358,
+                  -0.27100944042567, 2.2689280275926285, 1.8857181120390614])
+    T = forward_kinematics(arm, q)
+    res = solve(arm, T, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    psi = np.linspace(-np.pi, np.pi, 200_001)
+    best = np.inf
+    for cfg in ALL_CONFIGS:
+        Q = joints_at(arm, T, psi, tuple(int(c) for c in cfg))
+        inside = np.all((Q >= arm.lower_rad) & (Q <= arm.upper_rad), axis=1)
+        if inside.any():
+            best = min(best, float(np.min(objective(arm, Q[inside]))))
+    assert np.isfinite(best)
+    assert objective(arm, res.q) <= best + 1e-9, objective(arm, res.q) - best
 
 
 @st.composite
@@ -918,7 +989,7 @@ def on_limits_next_to_straight(draw):
 @given(case=on_limits_next_to_straight())
 def test_property_joints_on_limits_next_to_a_straight_elbow_are_solved(case, backend):
     """Property: FK(q) of q within the limits, joints on limits, the elbow next to straight: ok (q is a solution),
-    FK-exact within the limits, and solve_batch agrees."""
+    FK-exact within the limits, no worse than q, and solve_batch agrees."""
     name, q = case
     arm = ARMS[name]
     assume(arm.within_limits(q))
@@ -926,6 +997,7 @@ def test_property_joints_on_limits_next_to_a_straight_elbow_are_solved(case, bac
     res = solve(arm, T, backend=backend)
     assert res.ok, (name, q.tolist(), res)
     assert_solution(arm, T, res.q)
+    assert objective(arm, res.q) <= objective(arm, q) + 1e-9, (name, q.tolist(), res)
     Q, ok = solve_batch(arm, T[None], backend=backend)
     assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
 

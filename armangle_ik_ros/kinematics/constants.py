@@ -144,5 +144,15 @@ NEAR_MISS_ZOOMS = 12
 NEAR_MISS_RAD = 1e-8
 NEAR_MISS_SPAN_RAD = 1e-2  # then the best objective along the self-motion within this (refine.near_miss_polished)
 
+# The same rounding where the search does find arm angles: a joint on its limit at its extreme over psi (or two
+# pinching one arm angle) hid that arm angle from the exact domain, and solve() answered elsewhere, worse than the
+# pose's own joints by up to 2.9e-2 (paper_sec7_1, |t4| 1e-6 .. 1e-4). Where ROUNDING_SLACK_EPS * eps / |sin t4|
+# exceeds LIMIT_TOL_RAD (|sin t4| below ROUNDING_SLACK_SIN, ~8.9e-4) the search runs a second time with every limit
+# short of the +-pi seam widened by that much; its answer, clipped onto the limits and verified with FK as any
+# other (a clip of w rad moves the tool by at most w times the reach: <= ~7e-10 m here, the tolerance 1e-9), is kept
+# where it scores lower (solver._clipped; solve_batch's rows in that band go through solve()).
+ROUNDING_SLACK_EPS = 4.0
+ROUNDING_SLACK_SIN = ROUNDING_SLACK_EPS * 2.220446049250313e-16 / LIMIT_TOL_RAD
+
 # Search codes (SolveOptions.search), as the kernel reads them from the packed options.
 SEARCH_CODES = {"global": 0, "interval": 1}

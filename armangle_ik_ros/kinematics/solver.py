@@ -49,6 +49,8 @@ from .constants import (
     REFINE_NEAR_SIN,
     REFINE_REACH_M,
     REFINE_REACH_RAD,
+    ROUNDING_SLACK_EPS,
+    ROUNDING_SLACK_SIN,
     SEARCH_CODES,
     SHOULDER_TOL_M,
     SINGULAR_SIN,
@@ -570,7 +572,7 @@ def _notes_from_flags(flags: int, has_prev: bool) -> list:
 
 
 def _precheck(arm, T, backend):
-    """(status, message, T_used, notes, singular) for one 4x4 float pose; status None means: search it."""
+    """(status, message, T_used, notes, singular, cos_t4) for one 4x4 float pose; status None means: search it."""
     if backend == "numba":
         code, dist, cos_t4, rho, orth = _fast.precheck_one(T, arm.geometry_m)
     else:
@@ -581,7 +583,7 @@ def _precheck(arm, T, backend):
         code = 1 if not valid else 2 if dist < SHOULDER_TOL_M else 3 if abs(cos_t4) > 1.0 + REACH_TOL else 0
     if code == 1:
         return (IKStatus.INVALID_INPUT, "pose is not finite, or its rotation is not orthonormal (to "
-                f"{ORTHONORMAL_TOL:g}) and right-handed, or its last row is not 0 0 0 1", T, [], False)
+                f"{ORTHONORMAL_TOL:g}) and right-handed, or its last row is not 0 0 0 1", T, [], False, math.nan)
     notes = []
     if orth > ORTHONORMAL_EXACT_TOL:
         # The pose solved is the projected one: its wrist decides reach, the shoulder and the straight elbow
@@ -594,11 +596,11 @@ def _precheck(arm, T, backend):
         code = 2 if dist < SHOULDER_TOL_M else 3 if abs(cos_t4) > 1.0 + REACH_TOL else 0
     if code == 2:
         return (IKStatus.SINGULAR, "wrist at the shoulder centre: the arm-angle reference is undefined "
-                "(no fallback)", T, [], True)
+                "(no fallback)", T, [], True, cos_t4)
     if code == 3:
         reach = (abs(arm.d_se_m - arm.d_ew_m), arm.d_se_m + arm.d_ew_m)
         return IKStatus.UNREACHABLE, (f"wrist out of reach: |p_SW| = {dist:.6f} m, reachable "
-                                      f"[{reach[0]:.6f}, {reach[1]:.6f}] m"), T, [], False
+                                      f"[{reach[0]:.6f}, {reach[1]:.6f}] m"), T, [], False, cos_t4
     singular = False
     if rho == 0.0:
         notes.append("wrist on the base z axis: reference theta1 fixed to 0 (fallback)")
@@ -608,7 +610,7 @@ def _precheck(arm, T, backend):
     if abs(cos_t4) >= 1.0 - ELBOW_STRAIGHT_TOL:
         notes.append("elbow fully stretched or folded: lambda4 = +-1 coincide")
         singular = True
-    return None, "", T, notes, singular
+    return None, "", T, notes, singular, cos_t4
 
 
 def _fail(status, message, backend, search):
@@ -662,7 +664,7 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
         why, lower_rad, upper_rad = _check_limits(lower_rad, upper_rad)
         if why:
             return _fail(IKStatus.INVALID_INPUT, why, backend, search)
-    status, message, T, notes, singular = _precheck(arm, T, backend)
+    status, message, T, notes, singular, cos_t4 = _precheck(arm, T, backend)
     if status is not None:
         return _fail(status, message, backend, search)
     projected = bool(notes) and notes[0].startswith("rotation not orthonormal")
@@ -679,12 +681,22 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     else:
         stages = [_ALL_CONFIGS_I64]
     ctx = (notes, singular, projected, backend, search)
-    if backend == "numba":
-        res = _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx)
-    else:
-        res = _solve_numpy(arm, T, qp, stages, lo, hi, opts, ctx)
+    run = _solve_fast if backend == "numba" else _solve_numpy
+    res = run(arm, T, qp, stages, lo, hi, opts, ctx)
     cfg_req = None if config is None else tuple(int(c) for c in cfg_arr[0])
     rctx = (notes, singular, stages, backend, search, projected)  # what an answer replacing the search's needs
+    slack = _rounding_slack_rad(cos_t4)
+    if slack != 0.0:
+        # the search again within the widened limits, its answer clipped onto the limits (_clipped): kept where it
+        # verifies and comes from an earlier stage, or the same one with a lower objective. (Both: the compiled
+        # search within limits 3.5e-12 .. 7e-12 wider answered 7e-4 worse at one humanoid pose, an arc end lost.)
+        lo_s, hi_s = _widened(lo, hi, slack)
+        wide = run(arm, T, qp, stages, lo_s, hi_s, opts, ctx)
+        if wide.ok:
+            clipped = _clipped(arm, T, qp, lo, hi, lo_s, hi_s, opts, wide, slack, cos_t4, rctx)
+            if clipped is not None and (not res.ok or (_stage_of(stages, clipped.config), clipped.objective)
+                                        < (_stage_of(stages, res.config), res.objective)):
+                res = clipped
     if search != "global":
         return res
     # the search's answer re-split first, then the refinement against that: Gauss-Newton from q_prev ends off
@@ -698,15 +710,48 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     if (res.status == IKStatus.JOINT_LIMITS and singular
             and (config is not None or lower_rad is not None or upper_rad is not None)):
         res = _coaxial_rescue(arm, T, qp, lo, hi, opts, res, cfg_req, rctx, options)
-    if res.status == IKStatus.JOINT_LIMITS and _near_straight(arm, T):
+    if res.status == IKStatus.JOINT_LIMITS and cos_t4 >= math.cos(NEAR_MISS_ELBOW_RAD):  # (see NEAR_MISS_ELBOW_RAD)
         res = _near_miss_rescue(arm, T, qp, lo, hi, opts, res, cfg_req, rctx)
     return res
 
 
-def _near_straight(arm, T) -> bool:
-    """The elbow within NEAR_MISS_ELBOW_RAD of straight at pose T (see NEAR_MISS_ELBOW_RAD)."""
-    cos_t4 = float(wrist_geometry(arm, T[None])[2][0])
-    return cos_t4 >= math.cos(NEAR_MISS_ELBOW_RAD)
+def _rounding_slack_rad(cos_t4: float) -> float:
+    """ROUNDING_SLACK_EPS * eps / |sin t4| where that exceeds LIMIT_TOL_RAD, else 0 (see ROUNDING_SLACK_EPS)."""
+    c = min(abs(cos_t4), 1.0)
+    sin_t4 = math.sqrt(max((1.0 - c) * (1.0 + c), 2.0 * ELBOW_STRAIGHT_TOL))  # (the straight band's edge at most)
+    return ROUNDING_SLACK_EPS * _EPS / sin_t4 if sin_t4 < ROUNDING_SLACK_SIN else 0.0
+
+
+_EPS = float(np.finfo(float).eps)
+
+
+def _stage_of(stages, cfg) -> int:
+    """The index of the first stage (of solve()'s) that holds configuration cfg."""
+    return next(k for k, configs in enumerate(stages) if cfg in _row_tuples(configs))
+
+
+def _widened(lo, hi, slack):
+    """[lo, hi] widened by slack rad on every side short of the +-pi seam (which stays a limit)."""
+    return (np.where(lo > -math.pi, np.maximum(lo - slack, -math.pi), lo),
+            np.where(hi < math.pi, np.minimum(hi + slack, math.pi), hi))
+
+
+def _clipped(arm, T, qp, lo, hi, lo_s, hi_s, opts, res, slack, cos_t4, rctx):
+    """The answer res of a search within the widened limits [lo_s, hi_s], clipped onto [lo, hi] and verified
+    (res itself where it is within them); None where the clipped joints miss the pose's tolerances."""
+    q = np.minimum(np.maximum(res.q, lo), hi)
+    if np.array_equal(q, res.q):
+        return res
+    got = _verified(arm, T, q, qp, lo, hi, opts)
+    if got is None:
+        return None
+    total, perr, aerr = got
+    c = min(abs(cos_t4), 1.0)
+    note = (f"elbow next to straight or folded (|sin t4| = {math.sqrt((1.0 - c) * (1.0 + c)):.2g}): the closed "
+            f"form's rounding there (~eps / |sin t4|) exceeds the limit tolerance, so the search ran with the limits "
+            f"{slack:.2g} rad wider and the answer was clipped onto them (by {float(np.max(np.abs(q - res.q))):.2g} "
+            f"rad)")
+    return _replaced(arm, T, qp, lo_s, hi_s, q, total, res.config, perr, aerr, note, False, rctx)
 
 
 _NEAR_MISS_NOTE = ("a joint on its limit next to a stretched elbow, where the closed form's rounding (~1e-16 / |t4|) "
@@ -1101,7 +1146,7 @@ def feasible_arm_angles(arm: ArmModel, T, config, lower_rad=None, upper_rad=None
     why, lower_rad, upper_rad = _check_limits(lower_rad, upper_rad)
     if why:
         raise ValueError(f"INVALID_INPUT: {why}")
-    status, message, T, _, _ = _precheck(arm, T, "numpy")
+    status, message, T, _, _, _ = _precheck(arm, T, "numpy")
     if status is not None:
         raise ValueError(f"{status.name}: {message}")
     cfg = np.array([_check_config(config)])
@@ -1214,14 +1259,18 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
                 Q[i], ok[i], flags[i] = ref[0], True, int(_singular_flags(ref[0]))
                 refined.append(i)
         coaxial_split(np.array(refined, dtype=np.int64))
-    if opts.search == "global" and N:
-        # solve()'s rescues of a failed row: next to a straight elbow (_near_miss_rescue), and a requested
-        # configuration at a stretched or folded one (_coaxial_rescue)
-        again = valid & ~ok & ((cos_t4 >= math.cos(NEAR_MISS_ELBOW_RAD)) | (singular & (config is not None)))
-        for i in np.nonzero(again)[0].tolist():
-            res = solve(arm, Tsafe[i], q_prev=None if qp is None else qp[i], config=cfg, **options)
-            if res.ok:
-                Q[i], ok[i], flags[i] = res.q, True, int(_singular_flags(res.q))
+    # rows where solve() widens the limits for the closed form's rounding next to a straight or folded elbow
+    # (_rounding_slack_rad; |sin t4| < ROUNDING_SLACK_SIN, rare) go through solve(), and, with the global search,
+    # solve()'s rescues of a failed row: next to a straight elbow (_near_miss_rescue), and a requested
+    # configuration at a stretched or folded one (_coaxial_rescue)
+    c4 = np.minimum(np.abs(cos_t4), 1.0)
+    again = valid & (np.sqrt(np.maximum((1.0 - c4) * (1.0 + c4), 2.0 * ELBOW_STRAIGHT_TOL)) < ROUNDING_SLACK_SIN)
+    if opts.search == "global":
+        again |= valid & ~ok & ((cos_t4 >= math.cos(NEAR_MISS_ELBOW_RAD)) | (singular & (config is not None)))
+    for i in np.nonzero(again)[0].tolist():
+        res = solve(arm, Tsafe[i], q_prev=None if qp is None else qp[i], config=cfg, **options)
+        Q[i], ok[i] = (res.q, True) if res.ok else (np.nan, False)
+        flags[i] = int(_singular_flags(res.q)) if res.ok else 0
     if not return_status:
         return Q, ok
     code[ok] = np.where(singular[ok] | (flags[ok] != 0), 1, 0)
