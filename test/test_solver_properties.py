@@ -25,7 +25,7 @@ from armangle_ik_ros.kinematics import (
     solve_batch,
     solve_path,
 )
-from armangle_ik_ros.kinematics.refine import near_miss
+from armangle_ik_ros.kinematics.refine import _jacobian_residual, _self_motion_direction, near_miss
 from armangle_ik_ros.kinematics.solver import IKInputError
 
 PRESETS = ["paper_sec7_1", "iiwa14", "humanoid_sec7_3"]
@@ -1099,9 +1099,40 @@ MOVES_ON_LIMITS_NEXT_TO_STRAIGHT = [
 ]
 
 
-@pytest.mark.parametrize("name, q, target", MOVES_ON_LIMITS_NEXT_TO_STRAIGHT)
+@pytest.mark.parametrize("name, q, target", MOVES_ON_LIMITS_NEXT_TO_STRAIGHT + [
+    # (check_optimum's draw, 2026-12-25) the target at t4 = 0 exactly, on its limit, t6 on its limit: the refinement
+    # from q_prev searched the self-motion along svd's null vector, which at a straight elbow mixes the split of
+    # joints 3 and 5 with the stretch, and answered 13.5 |delta| away (refine._self_motion_direction)
+    ("paper_sec7_1",
+     [0.3632390684050062, 0.37653848574646953, 0.4156577582255183, 1.9848986803521364e-05, 1.8232596678301007,
+      1.5707963267948966, 0.0],
+     [0.36240050129023493, 0.37676205908218996, 0.4161997240370571, 0.0, 1.823891982063957, 1.5707963267948966,
+      0.0005056050493853004]),
+])
 def test_small_moves_on_limits_next_to_a_straight_elbow_stay_near_q_prev(name, q, target, backend):
     check_small_move_near_q_prev(name, np.array(q), np.array(target), backend)
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_self_motion_direction_at_a_straight_elbow_is_the_split_of_joints_3_and_5(name):
+    """At t4 = 0 the Jacobian loses a second direction; the refinement's search direction is the one of the two
+    without t4: a move along it keeps the flange (joints 3 and 5 on one line), one along svd's other does not."""
+    arm = ARMS[name]
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q = rng.uniform(arm.lower_rad, arm.upper_rad)
+        q[3] = 0.0
+        J, _ = _jacobian_residual(arm, forward_kinematics(arm, q), q)
+        n = _self_motion_direction(J, q)
+        assert abs(n[3]) <= 1e-12 and abs(np.linalg.norm(n) - 1.0) <= 1e-12
+        T = forward_kinematics(arm, q)
+        pos, ang = pose_error(T, forward_kinematics(arm, q + 1e-3 * n))
+        assert pos <= 1e-12 and ang <= 1e-12, (pos, ang)
+        # (the stretch direction, for contrast: it moves the flange at second order, ~1e-7 for this step)
+        vt = np.linalg.svd(J)[2]
+        other = vt[-2] if abs(vt[-2] @ n) < abs(vt[-1] @ n) else vt[-1]
+        pos2, ang2 = pose_error(T, forward_kinematics(arm, q + 1e-3 * other))
+        assert max(pos2, ang2) > 1e-9
 
 
 def coefficient_floor_rad(q):

@@ -41,6 +41,9 @@ REFINE_OK = 1e-11         # ... and at or below which a stalled one has converge
 # below ~1e-7, where a step along it would be rounding divided by |sin t| (and pushed both joints of a pair past
 # their +-pi limits at once, stalling the iteration)
 REFINE_RANK_TOL = 1e-7
+# the 6x7 Jacobian's sixth singular value relative to its first below this: a second null direction (the stretched
+# elbow's, ~|t4| relative; the arm-angle closed form's rounding is ~1e-16 / |t4| there, ~1e-10 at this)
+STRAIGHT_NULL_REL = 1e-6
 NULL_SEARCH_ITERS = 24    # golden-section steps along the self-motion: to ~1e-5 of its span (the objective is
 #                           quadratic there, ~gamma / span in curvature: ~1e-10 span off its minimum)
 
@@ -124,7 +127,7 @@ def refine_from(arm: ArmModel, Td, q_start, lo, hi, objective, span_rad=None) ->
     if span_rad is None and np.array_equal(q0, q_start):
         return q0  # q_start solves the pose: with gamma >= beta nothing scores better (triangle inequality)
     J, _ = _jacobian_residual(arm, Td, q0)
-    n = np.linalg.svd(J)[2][-1]  # the self-motion's direction (J's null vector)
+    n = _self_motion_direction(J, q0)
     span = span_rad if span_rad is not None else max(2.0 * float(np.linalg.norm(q0 - np.asarray(q_start,
                                                                                              dtype=float))), 1e-9)
 
@@ -138,6 +141,20 @@ def refine_from(arm: ArmModel, Td, q_start, lo, hi, objective, span_rad=None) ->
     _, _, s_best = _golden_section(f_at, -span, span, NULL_SEARCH_ITERS)
     q_best, ok = correct(s_best)
     return q_best if ok and float(objective(q_best)) < float(objective(q0)) else q0
+
+
+def _self_motion_direction(J, q) -> np.ndarray:
+    """The self-motion's direction at a solution q with Jacobian J (6, 7): J's null vector; at a straight elbow
+    (|sin t4| and J's sixth singular value, relative, below STRAIGHT_NULL_REL), where J loses a second direction
+    (the stretch: t4 moves the flange only at second order there), the one of the two with no t4 component (joints
+    3 and 5 on one line, their split), where the null vector svd returns mixed both (a move answered 13.5 |delta|
+    from q_prev at t4 = 0, paper_sec7_1)."""
+    _, sv, vt = np.linalg.svd(J)
+    if not (abs(math.sin(q[3])) < STRAIGHT_NULL_REL and sv[-1] <= STRAIGHT_NULL_REL * sv[0]):
+        return vt[-1]
+    n = vt[-1][3] * vt[-2] - vt[-2][3] * vt[-1]
+    norm = float(np.linalg.norm(n))
+    return n / norm if norm > 0.0 else vt[-1]
 
 
 def near_miss(arm: ArmModel, Td, config, lo, hi) -> np.ndarray | None:

@@ -685,7 +685,7 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     res = run(arm, T, qp, stages, lo, hi, opts, ctx)
     cfg_req = None if config is None else tuple(int(c) for c in cfg_arr[0])
     rctx = (notes, singular, stages, backend, search, projected)  # what an answer replacing the search's needs
-    slack = _rounding_slack_rad(cos_t4)
+    slack = _rounding_slack_rad(cos_t4) if abs(cos_t4) > _SLACK_COS else 0.0  # (the common case: one comparison)
     if slack != 0.0:
         # the search again within the widened limits, its answer clipped onto the limits (_clipped): kept where it
         # verifies and comes from an earlier stage, or the same one with a lower objective. (Both: the compiled
@@ -723,6 +723,7 @@ def _rounding_slack_rad(cos_t4: float) -> float:
 
 
 _EPS = float(np.finfo(float).eps)
+_SLACK_COS = math.sqrt(1.0 - ROUNDING_SLACK_SIN ** 2)  # |cos t4| above this: |sin t4| below ROUNDING_SLACK_SIN
 
 
 def _stage_of(stages, cfg) -> int:
