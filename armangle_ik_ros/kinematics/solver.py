@@ -704,7 +704,9 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
     if res.ok:
         res = _with_coaxial_split(arm, T, qp, lo, hi, opts, res, cfg_req, rctx)
     if qp is not None:
-        refined = _with_refined(arm, T, qp, lo, hi, opts, cfg_req, res, rctx)
+        # (also wherever the answer has a joint more than pi from q_prev's: the far side of the +-pi seam, a turn
+        # the real joint cannot make for a small move; see _seam_away)
+        refined = _with_refined(arm, T, qp, lo, hi, opts, cfg_req, res, rctx, _seam_away(res, qp))
         if refined is not res:
             res = _with_coaxial_split(arm, T, qp, lo, hi, opts, refined, cfg_req, rctx)
     if (res.status == IKStatus.JOINT_LIMITS and singular
@@ -812,13 +814,29 @@ def _coaxial_rescue(arm, T, qp, lo, hi, opts, res, config, rctx, options):
     return _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, _COAXIAL_NOTE, True, rctx)
 
 
-def _with_refined(arm, T, qp, lo, hi, opts, config, res, rctx):
-    """res, or the Gauss-Newton refinement from q_prev where it runs and scores better (_refined)."""
-    ref = _refined(arm, T, qp, lo, hi, opts, config, res.q if res.ok else None)
+def _seam_away(res, qp) -> bool:
+    """res's answer has a joint more than pi from q_prev's: for a +-pi joint, the far side of the seam. A domain
+    defect did that for small moves (a tangent joint on its extreme at a limit beside a seam cut: the humanoid, t2
+    on its limit, t3 and t5 on -pi / +pi, a 2e-6 rad move answered with t5 2 pi round by the compiled search);
+    the refinement from q_prev then runs whatever the band (refine.py)."""
+    if not res.ok:
+        return False
+    return max(abs(a - b) for a, b in zip(res.q.tolist(), qp.tolist(), strict=True)) > math.pi
+
+
+def _with_refined(arm, T, qp, lo, hi, opts, config, res, rctx, always=False):
+    """res, or the Gauss-Newton refinement from q_prev where it runs (always: outside its band and edge gates too)
+    and scores better (_refined)."""
+    ref = _refined(arm, T, qp, lo, hi, opts, config, res.q if res.ok else None, always)
     if ref is None:
         return res
     q, total, cfg, perr, aerr = ref
-    return _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, _REFINED_NOTE, False, rctx)
+    note = _SEAM_REFINED_NOTE if always and not _near_refine_band(qp) else _REFINED_NOTE
+    return _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, note, False, rctx)
+
+
+_SEAM_REFINED_NOTE = ("refined from q_prev on the full forward kinematics: the arm-angle search answered with a joint "
+                      "on the far side of the +-pi seam from q_prev's")
 
 
 def _replaced(arm, T, qp, lo, hi, q, total, cfg, perr, aerr, note, singular_always, rctx):
@@ -955,14 +973,15 @@ def _near_refine_band(qp) -> bool:
     return min(abs(math.sin(qp[1])), abs(math.sin(qp[3])), abs(math.sin(qp[5]))) < REFINE_NEAR_SIN
 
 
-def _refined(arm, T, qp, lo, hi, opts, config, q_answer):
+def _refined(arm, T, qp, lo, hi, opts, config, q_answer, always=False):
     """Gauss-Newton from q_prev (refine.py) for a small move next to t2 = 0 / t6 = 0 or a straight elbow: (q, total
     objective, configuration, position error, orientation error) where it verifies (FK within the tolerances,
     within [lo, hi], in config if one is asked for) and scores better than the search's answer q_answer (None:
     there is none) by more than rounding, else None. Both back ends, solve and solve_batch."""
-    if not _near_refine_band(qp) or (q_answer is not None and np.array_equal(q_answer, qp)):
+    if not (always or _near_refine_band(qp)) or (q_answer is not None and np.array_equal(q_answer, qp)):
         return None  # (q_prev itself is the answer where it solves the pose: nothing scores better)
-    if q_answer is not None and not (np.any(qp <= lo + REFINE_EDGE_RAD) or np.any(qp >= hi - REFINE_EDGE_RAD)):
+    if q_answer is not None and not (always or np.any(qp <= lo + REFINE_EDGE_RAD) or
+                                     np.any(qp >= hi - REFINE_EDGE_RAD)):
         return None  # no joint next to a limit: the closed form's rounding costs nothing there
     perr, aerr = pose_error(T, forward_kinematics(arm, qp))
     if perr > REFINE_REACH_M or aerr > REFINE_REACH_RAD:
@@ -1253,9 +1272,11 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
         # small moves next to t2 = 0 / t6 = 0: Gauss-Newton from q_prev, as solve() (the arm's own limits)
         with np.errstate(invalid="ignore"):  # (a row with a non-finite q_prev is refused, not refined)
             band = np.min(np.abs(np.sin(qp[:, [1, 3, 5]])), axis=1) < REFINE_NEAR_SIN
+            away = ok & (np.max(np.abs(Q - qp), axis=1) > math.pi)  # (as _seam_away)
         refined = []
-        for i in np.nonzero(valid & band)[0].tolist():
-            ref = _refined(arm, Tsafe[i], qp[i], arm.lower_rad, arm.upper_rad, opts, cfg, Q[i] if ok[i] else None)
+        for i in np.nonzero(valid & (band | away))[0].tolist():
+            ref = _refined(arm, Tsafe[i], qp[i], arm.lower_rad, arm.upper_rad, opts, cfg, Q[i] if ok[i] else None,
+                           bool(away[i]))
             if ref is not None:
                 Q[i], ok[i], flags[i] = ref[0], True, int(_singular_flags(ref[0]))
                 refined.append(i)
