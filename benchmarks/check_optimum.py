@@ -14,7 +14,8 @@ minimum of the same objective by more than 1e-9: the grid is GRID values of psi 
 feasible arc's ends, over the configurations solve() searches (all 8 without q_prev; with q_prev its own,
 or, when that has no feasible arm angle, the other 7), plus the drawn target joints themselves where their
 configuration is searched (a solution known independently of the domain code). Prints counts and the worst
-cases; exits 1 on a miss.
+cases, and how many of the misses are worse than a strict grid too (its samples counted only within the limits
+themselves, not within LIMIT_TOL_RAD of them); exits 1 on a miss.
 """
 from __future__ import annotations
 
@@ -40,6 +41,7 @@ from armangle_ik_ros.kinematics import (
     solve,
 )
 from armangle_ik_ros.kinematics.arm_angle import config_of
+from armangle_ik_ros.kinematics.constants import LIMIT_TOL_RAD
 
 OBJ_TOL = 1e-9
 SINGULAR_SIN = 1e-10   # the fallback's threshold (constants.SINGULAR_SIN), restated for the band samples
@@ -291,11 +293,26 @@ def check(arm: ArmModel, mode: str, n: int, n_grid: int, seed: int, backend: str
         d_grid = np.minimum(d_grid, np.where(known, np.max(np.abs(target - q_prev), axis=1), np.inf))
     excess = f_ours - f_grid
     worse = np.nonzero((excess > OBJ_TOL) | (~np.isfinite(f_ours) & np.isfinite(f_grid)))[0]
+    # the misses again against a strict grid: the limits narrowed by LIMIT_TOL_RAD (short of +-pi), so that its plain
+    # samples count only within the limits themselves (the kernel's objective takes LIMIT_TOL_RAD of slack, which
+    # the answers do not get: at a joint's extreme on a limit 1e-12 rad of slack opens ~1e-6 rad of psi), with the
+    # target joints as before
+    strict = worse[:0]
+    if len(worse):
+        tol = LIMIT_TOL_RAD
+        narrow = arm.with_limits(np.where(arm.lower_rad > -math.pi, arm.lower_rad + tol, arm.lower_rad),
+                                 np.where(arm.upper_rad < math.pi, arm.upper_rad - tol, arm.upper_rad))
+        f_strict, _ = grid_minimum(narrow, Ts[worse], None if q_prev is None else q_prev[worse], cfg_use[worse],
+                                   beta, gamma, n_grid)
+        f_strict = np.minimum(f_strict, np.where(known[worse], f_known[worse], np.inf))
+        ex_s = f_ours[worse] - f_strict
+        strict = worse[(ex_s > OBJ_TOL) | (~np.isfinite(f_ours[worse]) & np.isfinite(f_strict))]
     out = {"preset": arm.name, "mode": mode, "n": n, "grid": n_grid, "backend": backend, "search": search,
            "solved": int(np.isfinite(f_ours).sum()), "grid_feasible": int(np.isfinite(f_grid).sum()),
            "worse": len(worse), "worst_excess": float(np.nanmax(np.where(np.isfinite(excess), excess, -np.inf)))
            if np.any(np.isfinite(excess)) else 0.0, "better_than_grid": int(np.sum(excess < -1e-6)),
-           "worse_idx": worse[:10].tolist(), "solve_ms": 1e3 * solve_s / n}
+           "worse_idx": worse[:10].tolist(), "worse_strict": len(strict), "worse_strict_idx": strict[:10].tolist(),
+           "solve_ms": 1e3 * solve_s / n}
     if mode == "hold":
         dev = np.max(np.abs(Q - q), axis=1)
         bad = np.nonzero(~(dev <= HOLD_TOL_RAD))[0]
@@ -336,7 +353,8 @@ def main(argv=None) -> int:
             if r["worse"] or r.get("hold_fail") or r.get("move_fail"):
                 failed = True
                 print(f"   misses: {r['worse_idx']} hold {r.get('hold_idx')} move {r.get('move_idx')} "
-                      f"(hold worst {r.get('hold_worst')}, move worst ratio {r.get('move_worst_ratio')})")
+                      f"(hold worst {r.get('hold_worst')}, move worst ratio {r.get('move_worst_ratio')}); "
+                      f"worse than a strict grid too: {r['worse_strict']} {r['worse_strict_idx']}")
     return 1 if failed else 0
 
 
