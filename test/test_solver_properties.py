@@ -1135,16 +1135,23 @@ def test_self_motion_direction_at_a_straight_elbow_is_the_split_of_joints_3_and_
         assert max(pos2, ang2) > 1e-9
 
 
-def test_small_move_is_not_answered_a_seam_turn_away(backend):
-    """A probe's move (2e-6 rad) on the humanoid with t2 on its limit at its extreme, t3 on -pi and t5 on +pi: the
-    domain has t5's seam cut at an arc end and loses the sliver beyond it, and the compiled search answered with t5
-    on the -pi side, 2 pi from q_prev (a full turn of the real joint). The refinement from q_prev now runs wherever
-    an answer is more than pi from q_prev (solver._seam_away)."""
-    q = np.array([-2.3629251546428027, 2.2689280275926285, -3.141592653589793, -0.002599639801447902,
-                  3.141592653589793, -1.141152319092848, 0.16924594086537192])
-    target = np.array([-2.362925674522611, 2.2689280275926285, -3.1415916688607766, -0.002601134110928875,
-                       3.141592020307051, -1.141150326512736, 0.16924803253740286])
-    check_small_move_near_q_prev("humanoid_sec7_3", q, target, backend)
+@pytest.mark.parametrize("q, target", [
+    ([-2.3629251546428027, 2.2689280275926285, -3.141592653589793, -0.002599639801447902, 3.141592653589793,
+      -1.141152319092848, 0.16924594086537192],
+     [-2.362925674522611, 2.2689280275926285, -3.1415916688607766, -0.002601134110928875, 3.141592020307051,
+      -1.141150326512736, 0.16924803253740286]),
+    ([-3.141592653589793, -2.2689280275926285, -3.141592653589793, -2.2689280275926285, -3.141592653589793,
+      0.2414411962690215, 3.141592653589793],
+     [-3.141592653589793, -2.2689280275926285, -3.1415847113333424, -2.2689109650649173, -3.141592653589793,
+      0.2414551625966815, 3.1415878493828497]),
+])
+def test_small_move_is_not_answered_a_seam_turn_away(q, target, backend):
+    """Probes' moves on the humanoid next to the +-pi seam with joints on limits. A 2e-6 rad move with t2 on its
+    limit at its extreme, t3 on -pi and t5 on +pi: the domain has t5's seam cut at an arc end and loses the sliver
+    beyond it, and the compiled search answered with t5 on the -pi side, 2 pi from q_prev (a full turn of the real
+    joint). A 1e-5 rad move with t1, t3, t5, t7 on +-pi and t2, t4 on limits: answered 5 rad away. The refinement
+    from q_prev now runs wherever an answer is more than pi from q_prev (solver._seam_away)."""
+    check_small_move_near_q_prev("humanoid_sec7_3", np.array(q), np.array(target), backend)
 
 
 def coefficient_floor_rad(q):

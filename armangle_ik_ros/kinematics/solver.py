@@ -815,17 +815,15 @@ def _coaxial_rescue(arm, T, qp, lo, hi, opts, res, config, rctx, options):
 
 
 def _seam_away(res, qp) -> bool:
-    """res's answer has a joint on the far side of the +-pi seam from q_prev's: more than pi from it, both within
-    REFINE_REACH_RAD of +-pi (a full turn of the real joint where a small move keeps it next to the seam; an
-    unrelated q_prev rarely meets that, so the common path pays two comparisons a joint). A domain defect did that
-    for small moves (a tangent joint on its extreme at a limit beside a seam cut: the humanoid, t2 on its limit, t3
-    and t5 on -pi / +pi, a 2e-6 rad move answered with t5 2 pi round by the compiled search); the refinement from
-    q_prev then runs whatever the band (refine.py)."""
+    """res's answer has a joint more than pi from q_prev's: for a small move, the far side of the +-pi seam or a
+    jump across the workspace. Domain defects next to the seam did both (a tangent joint on its extreme at a limit
+    beside a seam cut: the humanoid, t2 on its limit, t3 and t5 on -pi / +pi, a 2e-6 rad move answered with t5 2 pi
+    round; t1, t3, t5, t7 on +-pi with t2, t4 on limits, a 1e-5 rad move answered 5 rad away; compiled search);
+    the refinement from q_prev then runs whatever the band (refine.py; it returns at once where FK(q_prev) is not
+    within its reach of the pose)."""
     if not res.ok:
         return False
-    edge = math.pi - REFINE_REACH_RAD
-    return any(abs(a - b) > math.pi and abs(a) > edge and abs(b) > edge
-               for a, b in zip(res.q.tolist(), qp.tolist(), strict=True))
+    return max(abs(a - b) for a, b in zip(res.q.tolist(), qp.tolist(), strict=True)) > math.pi
 
 
 def _with_refined(arm, T, qp, lo, hi, opts, config, res, rctx, always=False):
@@ -1276,8 +1274,13 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
         # small moves next to t2 = 0 / t6 = 0: Gauss-Newton from q_prev, as solve() (the arm's own limits)
         with np.errstate(invalid="ignore"):  # (a row with a non-finite q_prev is refused, not refined)
             band = np.min(np.abs(np.sin(qp[:, [1, 3, 5]])), axis=1) < REFINE_NEAR_SIN
-            edge = math.pi - REFINE_REACH_RAD  # answers on the far side of the +-pi seam, as _seam_away
-            away = ok & np.any((np.abs(Q - qp) > math.pi) & (np.abs(Q) > edge) & (np.abs(qp) > edge), axis=1)
+            away = ok & (np.max(np.abs(Q - qp), axis=1) > math.pi)  # (as _seam_away)
+        if np.any(away):
+            # only where q_prev is within the refinement's reach of the pose (_refined's first test, vectorized: a
+            # batch with unrelated q_prev rows paid FK(q_prev) in Python for each, 2x its time)
+            rows = np.nonzero(away)[0]
+            perr, aerr = pose_error(Tsafe[rows], forward_kinematics(arm, qp[rows]))
+            away[rows] = (perr <= REFINE_REACH_M) & (aerr <= REFINE_REACH_RAD)
         refined = []
         for i in np.nonzero(valid & (band | away))[0].tolist():
             ref = _refined(arm, Tsafe[i], qp[i], arm.lower_rad, arm.upper_rad, opts, cfg, Q[i] if ok[i] else None,
