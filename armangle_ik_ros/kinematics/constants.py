@@ -152,7 +152,8 @@ NEAR_MISS_SPAN_RAD = 1e-2  # then the best objective along the self-motion withi
 # other (a clip of w rad moves the tool by at most w times the reach: <= ~7e-10 m here, the tolerance 1e-9), is kept
 # where it scores lower (solver._clipped; solve_batch's rows in that band go through solve()).
 ROUNDING_SLACK_EPS = 4.0
-ROUNDING_SLACK_SIN = ROUNDING_SLACK_EPS * 2.220446049250313e-16 / LIMIT_TOL_RAD
+FLOAT_EPS = float(np.finfo(float).eps)  # (2.22e-16: one source for solver and constants)
+ROUNDING_SLACK_SIN = ROUNDING_SLACK_EPS * FLOAT_EPS / LIMIT_TOL_RAD
 
 # Search codes (SolveOptions.search), as the kernel reads them from the packed options.
 SEARCH_CODES = {"global": 0, "interval": 1}

@@ -32,6 +32,7 @@ from .constants import (
     END_NEAR_RAD,
     FD1,
     FD5,
+    FLOAT_EPS,
     FN1,
     FN5,
     LAST_ROW_TOL,
@@ -693,7 +694,7 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
         lo_s, hi_s = _widened(lo, hi, slack)
         wide = run(arm, T, qp, stages, lo_s, hi_s, opts, ctx)
         if wide.ok:
-            clipped = _clipped(arm, T, qp, lo, hi, lo_s, hi_s, opts, wide, slack, cos_t4, rctx)
+            clipped = _clipped(arm, T, qp, lo, hi, lo_s, hi_s, opts, wide, slack, rctx)
             if clipped is not None and (not res.ok or (_stage_of(stages, clipped.config), clipped.objective)
                                         < (_stage_of(stages, res.config), res.objective)):
                 res = clipped
@@ -721,10 +722,9 @@ def _rounding_slack_rad(cos_t4: float) -> float:
     """ROUNDING_SLACK_EPS * eps / |sin t4| where that exceeds LIMIT_TOL_RAD, else 0 (see ROUNDING_SLACK_EPS)."""
     c = min(abs(cos_t4), 1.0)
     sin_t4 = math.sqrt(max((1.0 - c) * (1.0 + c), 2.0 * ELBOW_STRAIGHT_TOL))  # (the straight band's edge at most)
-    return ROUNDING_SLACK_EPS * _EPS / sin_t4 if sin_t4 < ROUNDING_SLACK_SIN else 0.0
+    return ROUNDING_SLACK_EPS * FLOAT_EPS / sin_t4 if sin_t4 < ROUNDING_SLACK_SIN else 0.0
 
 
-_EPS = float(np.finfo(float).eps)
 _SLACK_COS = math.sqrt(1.0 - ROUNDING_SLACK_SIN ** 2)  # |cos t4| above this: |sin t4| below ROUNDING_SLACK_SIN
 
 
@@ -739,7 +739,7 @@ def _widened(lo, hi, slack):
             np.where(hi < math.pi, np.minimum(hi + slack, math.pi), hi))
 
 
-def _clipped(arm, T, qp, lo, hi, lo_s, hi_s, opts, res, slack, cos_t4, rctx):
+def _clipped(arm, T, qp, lo, hi, lo_s, hi_s, opts, res, slack, rctx):
     """The answer res of a search within the widened limits [lo_s, hi_s], clipped onto [lo, hi] and verified
     (res itself where it is within them); None where the clipped joints miss the pose's tolerances."""
     q = np.minimum(np.maximum(res.q, lo), hi)
@@ -749,8 +749,8 @@ def _clipped(arm, T, qp, lo, hi, lo_s, hi_s, opts, res, slack, cos_t4, rctx):
     if got is None:
         return None
     total, perr, aerr = got
-    c = min(abs(cos_t4), 1.0)
-    note = (f"elbow next to straight or folded (|sin t4| = {math.sqrt((1.0 - c) * (1.0 + c)):.2g}): the closed "
+    sin_t4 = ROUNDING_SLACK_EPS * FLOAT_EPS / slack  # (_rounding_slack_rad's sine, its floor included)
+    note = (f"elbow next to straight or folded (|sin t4| = {sin_t4:.2g}): the closed "
             f"form's rounding there (~eps / |sin t4|) exceeds the limit tolerance, so the search ran with the limits "
             f"{slack:.2g} rad wider and the answer was clipped onto them (by {float(np.max(np.abs(q - res.q))):.2g} "
             f"rad)")
@@ -1293,8 +1293,7 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
     # (_rounding_slack_rad; |sin t4| < ROUNDING_SLACK_SIN, rare) go through solve(), and, with the global search,
     # solve()'s rescues of a failed row: next to a straight elbow (_near_miss_rescue), and a requested
     # configuration at a stretched or folded one (_coaxial_rescue)
-    c4 = np.minimum(np.abs(cos_t4), 1.0)
-    again = valid & (np.sqrt(np.maximum((1.0 - c4) * (1.0 + c4), 2.0 * ELBOW_STRAIGHT_TOL)) < ROUNDING_SLACK_SIN)
+    again = valid & (np.abs(cos_t4) > _SLACK_COS)  # (solve()'s own test)
     if opts.search == "global":
         again |= valid & ~ok & ((cos_t4 >= math.cos(NEAR_MISS_ELBOW_RAD)) | (singular & (config is not None)))
     for i in np.nonzero(again)[0].tolist():
