@@ -254,7 +254,7 @@ def test_a_single_arm_angle_between_two_limits_is_feasible(name, q, search, back
     dom = feasible_arm_angles(arm, T, cfg)
     assert len(dom.arcs) == 1, dom.arcs
     a, b = dom.arcs[0]
-    assert 0.0 <= b - a < 1e-12
+    assert 0.0 <= b - a < 1e-10  # (a few 1e-11 wide: the partition's roots are at the limits widened by ROOT_WIDEN_RAD)
     assert np.max(np.abs(joints_at(arm, T, np.array([a, b]), cfg) - q)) < 1e-9
     off = np.geomspace(1e-2, 1e-9, 300)
     ok, _ = scan_mask(arm, T, cfg, np.concatenate([a - off, b + off]))

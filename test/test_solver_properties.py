@@ -970,6 +970,28 @@ def test_widened_search_keeps_an_arc_end_of_the_exact_limits(backend):
     assert objective(arm, res.q) <= best + 1e-9, objective(arm, res.q) - best
 
 
+def test_arc_end_of_a_joint_nearly_flat_in_psi(backend):
+    """paper_sec7_1, a 1e-3 move onto t6's limit (check_optimum's draw, 2026-12-25): t6 changes by ~3e-7 rad per rad
+    of psi at the arc end there, so the closed form's ~5e-14 of rounding in cos t6 moved the exact root of its limit
+    by 1.6e-7 rad of psi to the wrong side, and the answer at that arc end scored 9e-9 worse than the target's own
+    joints. The partition's roots are those of the limits widened by ROOT_WIDEN_RAD: no worse than the target, FK-exact
+    within the limits, and solve_batch gives the same joints."""
+    arm = ARMS["paper_sec7_1"]
+    q_prev = np.array([0.19026109653436096, -0.20593840492162596, 2.0788398887428907, 0.008264089421828241, 0.0,
+                       1.5707963267948966, -2.0943951023931953])
+    target = np.array([0.18944037071298223, -0.2065159618394569, 2.0785858094271252, 0.007316768779403562,
+                       8.63504078023802e-05, 1.5707963267948966, -2.094337062715447])
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q_prev, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    excess = objective(arm, res.q, q_prev) - objective(arm, target, q_prev)
+    assert excess <= 1e-9, excess
+    assert np.max(np.abs(res.q - q_prev)) <= 10.0 * np.max(np.abs(target - q_prev))
+    Q, ok = solve_batch(arm, T[None], q_prev=q_prev, backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
+
+
 @st.composite
 def on_limits_next_to_straight(draw):
     """(name, q): the elbow within 1e-6 .. 1e-2 of straight, one to three other joints on a limit, and half the time

@@ -43,6 +43,7 @@ from .constants import (
     POLISH_ULPS,
     REACH_TOL,
     ROOT_TOL,
+    ROOT_WIDEN_RAD,
     SD13,
     SD57,
     SEAM_FLIP_TOL_RAD,
@@ -372,6 +373,14 @@ if AVAILABLE:
         return max(-hi_j, 0.0), min(-lo_j, PI)
 
     @njit(cache=True, inline="always")
+    def _root_limits(lo_j, hi_j):
+        """The limits whose crossings are the partition's roots: widened by ROOT_WIDEN_RAD short of +-pi
+        (feasibility.root_limits)."""
+        lw = max(lo_j - ROOT_WIDEN_RAD, -PI) if lo_j > -PI else lo_j
+        hw = min(hi_j + ROOT_WIDEN_RAD, PI) if hi_j < PI else hi_j
+        return lw, hw
+
+    @njit(cache=True, inline="always")
     def _in_limits(x, lo_j, hi_j):
         return lo_j - LIMIT_TOL_RAD <= x <= hi_j + LIMIT_TOL_RAD
 
@@ -464,8 +473,9 @@ if AVAILABLE:
             if R <= ROOT_TOL:
                 continue
             phi = math.atan2(K[row, 1], K[row, 0])
-            p_lo, p_hi = _cos_window(lo[j], hi[j], 1.0)
-            n_lo, n_hi = _cos_window(lo[j], hi[j], -1.0)
+            lw, hw = _root_limits(lo[j], hi[j])
+            p_lo, p_hi = _cos_window(lw, hw, 1.0)
+            n_lo, n_hi = _cos_window(lw, hw, -1.0)
             for w in range(4):
                 if w < 2:
                     if p_lo > p_hi:
@@ -491,7 +501,8 @@ if AVAILABLE:
             j, rn, rd = tab[ee, 0], tab[ee, 1], tab[ee, 2]
             if lo[j] <= -PI + LIMIT_TOL_RAD and hi[j] >= PI - LIMIT_TOL_RAD:
                 continue  # limits -pi .. pi hold every value of an atan2: no root changes a verdict
-            for lim in (lo[j], hi[j]):
+            lw, hw = _root_limits(lo[j], hi[j])
+            for lim in (lw, hw):
                 sl, cl = math.sin(lim), math.cos(lim)
                 m2 = _add_roots(sl * K[rd, 0] - cl * K[rn, 0], sl * K[rd, 1] - cl * K[rn, 1],
                                 sl * K[rd, 2] - cl * K[rn, 2], roots, m, TANGENCY_TOL)

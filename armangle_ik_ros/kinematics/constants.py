@@ -48,6 +48,12 @@ TANGENCY_TOL = 1e-9
 # A joint this close to a limit counts as on it: a joint that sits exactly on a limit for a whole range
 # of psi (e.g. cos t6 = 0 identically) must not flicker in and out with the last bit of rounding.
 LIMIT_TOL_RAD = 1e-12
+# The partition's roots (the arcs' ends) are where a joint reaches its limit widened by this (short of the +-pi
+# seam): an arc end then carries its binding joint half of LIMIT_TOL_RAD past the limit, which the answer's clip
+# onto the limits takes (a tool move of <= this x reach). Where that joint is nearly flat in psi the closed form's
+# rounding (~5e-14 in cos t6) moved the exact root by up to ~1e-7 rad of psi to the wrong side, and the answer at
+# the arc end scored 9e-9 worse than the pose's own joints (paper_sec7_1, t6 on its limit, |dt6/dpsi| ~3e-7).
+ROOT_WIDEN_RAD = 0.5 * LIMIT_TOL_RAD
 FULL_CIRCLE_TOL = 1e-12  # an arc this close to 2 pi long is the whole circle (no ends)
 CUT_TOL_RAD = 1e-9       # a tangent joint this close to +-pi is at its atan2 cut
 # The other sign of a joint at the cut is taken (clamped onto the limit) if it lies at most this far beyond a

@@ -31,6 +31,7 @@ from .constants import (
     PINCH_REACH_RAD,
     PINCH_SKIP_RAD,
     ROOT_TOL,
+    ROOT_WIDEN_RAD,
     SEAM_FLIP_TOL_RAD,
     SEAM_TOL_RAD,
     SUM_ROWS,
@@ -210,9 +211,16 @@ def pinched_points(K, theta4, lambda2, lambda6, lo, hi, bounds, feasible) -> np.
     return out
 
 
+def root_limits(lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """The limits whose crossings are the partition's roots: [lo, hi] widened by ROOT_WIDEN_RAD short of +-pi."""
+    return (np.where(lo > -math.pi, np.maximum(lo - ROOT_WIDEN_RAD, -math.pi), lo),
+            np.where(hi < math.pi, np.minimum(hi + ROOT_WIDEN_RAD, math.pi), hi))
+
+
 def limit_roots(K, lambda2, lambda6, lo, hi) -> np.ndarray:
-    """All arm angles (P, 36) where some joint reaches a limit, or jumps at a touching point (touch_roots)
-    (NaN for roots that do not exist)."""
+    """All arm angles (P, 36) where some joint reaches a limit (widened by ROOT_WIDEN_RAD, root_limits), or jumps
+    at a touching point (touch_roots) (NaN for roots that do not exist)."""
+    lo, hi = root_limits(lo, hi)
     eqs = []
     for j, row in _COSINE:
         lam = lambda2 if j == 1 else lambda6
