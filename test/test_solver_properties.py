@@ -970,6 +970,21 @@ def test_widened_search_keeps_an_arc_end_of_the_exact_limits(backend):
     assert objective(arm, res.q) <= best + 1e-9, objective(arm, res.q) - best
 
 
+def assert_move_no_worse_than_its_target(arm, q_prev, target, backend):
+    """solve(FK(target), q_prev): ok, FK-exact within the limits, no worse than target (a solution known without the
+    domain code) by 1e-9, within 10 |target - q_prev| of q_prev, solve_batch's joints the same; returns the result."""
+    T = forward_kinematics(arm, target)
+    res = solve(arm, T, q_prev=q_prev, backend=backend)
+    assert res.ok, res
+    assert_solution(arm, T, res.q)
+    excess = objective(arm, res.q, q_prev) - objective(arm, target, q_prev)
+    assert excess <= 1e-9, excess
+    assert np.max(np.abs(res.q - q_prev)) <= 10.0 * np.max(np.abs(target - q_prev))
+    Q, ok = solve_batch(arm, T[None], q_prev=q_prev, backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
+    return res
+
+
 def test_arc_end_of_a_joint_nearly_flat_in_psi(backend):
     """paper_sec7_1, a 1e-3 move onto t6's limit (check_optimum's draw, 2026-12-25): t6 changes by ~3e-7 rad per rad
     of psi at the arc end there, so the closed form's ~5e-14 of rounding in cos t6 moved the exact root of its limit
@@ -981,15 +996,21 @@ def test_arc_end_of_a_joint_nearly_flat_in_psi(backend):
                        1.5707963267948966, -2.0943951023931953])
     target = np.array([0.18944037071298223, -0.2065159618394569, 2.0785858094271252, 0.007316768779403562,
                        8.63504078023802e-05, 1.5707963267948966, -2.094337062715447])
-    T = forward_kinematics(arm, target)
-    res = solve(arm, T, q_prev=q_prev, backend=backend)
-    assert res.ok, res
-    assert_solution(arm, T, res.q)
-    excess = objective(arm, res.q, q_prev) - objective(arm, target, q_prev)
-    assert excess <= 1e-9, excess
-    assert np.max(np.abs(res.q - q_prev)) <= 10.0 * np.max(np.abs(target - q_prev))
-    Q, ok = solve_batch(arm, T[None], q_prev=q_prev, backend=backend)
-    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0)
+    assert_move_no_worse_than_its_target(arm, q_prev, target, backend)
+
+
+def test_move_onto_an_exactly_straight_elbow_is_solved_at_t4_0(backend):
+    """paper_sec7_1, a 1e-3 move onto t4 = 0, t4's limit (check_optimum's draw, 2026-12-25): 1 - cos t4 is the
+    rounding of |p_SW|^2 there and acos gave t4 = 3.9e-8, an answer 1.8e-8 worse than the target's own joints.
+    solve() also solves with the wrist on the exactly straight distance (STRAIGHT_SNAP_ULPS): t4 = 0 exactly, no
+    worse than the target, FK-exact within the limits, within 10 |delta| of q_prev; solve_batch gives the same."""
+    arm = ARMS["paper_sec7_1"]
+    q_prev = np.array([-0.09434633983958207, -0.5976942112864145, 0.11147755649736935, 1.2637660036699354e-06,
+                       1.582827422862124, 1.4968849275748455, 0.0706728410990678])
+    target = np.array([-0.09423679357535318, -0.5985938145959693, 0.11202078434656301, 0.0, 1.5830247127530295,
+                       1.4966969534440344, 0.07039600369389998])
+    res = assert_move_no_worse_than_its_target(arm, q_prev, target, backend)
+    assert res.q[3] == 0.0
 
 
 @st.composite

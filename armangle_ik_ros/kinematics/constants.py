@@ -161,5 +161,12 @@ ROUNDING_SLACK_EPS = 4.0
 FLOAT_EPS = float(np.finfo(float).eps)  # (2.22e-16: one source for solver and constants)
 ROUNDING_SLACK_SIN = ROUNDING_SLACK_EPS * FLOAT_EPS / LIMIT_TOL_RAD
 
+# Within this many eps of a straight (folded) elbow, 1 - |cos t4| is the rounding of |p_SW|^2 and t4 = acos(.) is
+# anything up to ~sqrt(2 * this * eps) ~ 1.7e-7 rad: a pose with t4 = 0 exactly came back with t4 = 3.9e-8 and 1.8e-8
+# worse than its own joints (paper_sec7_1, t4 on its limit 0). There solve() also solves the pose with the wrist put
+# on the exactly straight (folded) distance (a move of ~1e-16 m), verified against the pose itself, and keeps the
+# better answer (solver._straightened).
+STRAIGHT_SNAP_ULPS = 64.0
+
 # Search codes (SolveOptions.search), as the kernel reads them from the packed options.
 SEARCH_CODES = {"global": 0, "interval": 1}

@@ -55,6 +55,7 @@ from .constants import (
     SEARCH_CODES,
     SHOULDER_TOL_M,
     SINGULAR_SIN,
+    STRAIGHT_SNAP_ULPS,
 )
 from .feasibility import (
     FeasibleDomain,
@@ -698,6 +699,9 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
             if clipped is not None and (not res.ok or (_stage_of(stages, clipped.config), clipped.objective)
                                         < (_stage_of(stages, res.config), res.objective)):
                 res = clipped
+    if 1.0 - _STRAIGHT_SNAP <= abs(cos_t4) < 1.0:
+        # the pose fixes t4 only to its rounding here: solved at t4 = 0 (+-pi) exactly too (STRAIGHT_SNAP_ULPS)
+        res = _straightened(arm, T, qp, stages, lo, hi, opts, ctx, rctx, cos_t4, res)
     if search != "global":
         return res
     # the search's answer re-split first, then the refinement against that: Gauss-Newton from q_prev ends off
@@ -726,6 +730,45 @@ def _rounding_slack_rad(cos_t4: float) -> float:
 
 
 _SLACK_COS = math.sqrt(1.0 - ROUNDING_SLACK_SIN ** 2)  # |cos t4| above this: |sin t4| below ROUNDING_SLACK_SIN
+
+
+_STRAIGHT_SNAP = STRAIGHT_SNAP_ULPS * FLOAT_EPS
+_STRAIGHT_NOTE = ("elbow within rounding of straight or folded: solved with the wrist on the exactly straight (folded) "
+                  "distance, t4 = 0 (+-pi), the pose fixing t4 only to ~sqrt(eps) there")
+
+
+def _straightened(arm, T, qp, stages, lo, hi, opts, ctx, rctx, cos_t4, res):
+    """res, or the answer of the search for T with its wrist moved along p_SW onto the exactly straight (folded)
+    distance, a hair beyond so that cos t4 clamps to +-1, where that verifies against T itself and comes from an
+    earlier stage or scores lower."""
+    p_sw, dist, _ = wrist_geometry(arm, T[None])
+    straight = cos_t4 > 0.0
+    reach = arm.d_se_m + arm.d_ew_m if straight else abs(arm.d_se_m - arm.d_ew_m)
+    if reach < SHOULDER_TOL_M:
+        return res
+    T_s = T.copy()
+    # (8 eps beyond: cos t4 then computes to >= 1 (<= -1) whatever the rounding of |p_SW|^2)
+    T_s[:3, 3] += (reach / float(dist[0]) * (1.0 + (8.0 if straight else -8.0) * FLOAT_EPS) - 1.0) * p_sw[0]
+    run = _solve_fast if ctx[3] == "numba" else _solve_numpy
+    # where the search answered, its (lambda2, lambda6) alone (t4 = 0 makes lambda4 = +-1 one): the two poses are
+    # 1e-16 m apart, their objectives per configuration ~1e-8 (a second search of 2 configurations, not 8)
+    if res.ok:
+        rows = np.concatenate(stages)
+        own = [rows[(rows[:, 0] == res.config[0]) & (rows[:, 2] == res.config[2])]]
+    else:
+        own = stages
+    alt = run(arm, T_s, qp, own, lo, hi, opts, ctx)
+    # (the objective first, from the kernel's own check against T_s; then the check against T itself)
+    if not alt.ok or (res.ok and (_stage_of(stages, alt.config), alt.objective)
+                      >= (_stage_of(stages, res.config), res.objective)):
+        return res
+    got = _verified(arm, T, alt.q, qp, lo, hi, opts)
+    if got is None:
+        return res
+    total, perr, aerr = got
+    if res.ok and total >= res.objective:
+        return res
+    return _replaced(arm, T, qp, lo, hi, alt.q, total, alt.config, perr, aerr, _STRAIGHT_NOTE, False, rctx)
 
 
 def _stage_of(stages, cfg) -> int:
