@@ -49,11 +49,12 @@ TANGENCY_TOL = 1e-9
 # of psi (e.g. cos t6 = 0 identically) must not flicker in and out with the last bit of rounding.
 LIMIT_TOL_RAD = 1e-12
 # The partition's roots (the arcs' ends) are where a joint reaches its limit widened by this (short of the +-pi
-# seam): an arc end then carries its binding joint half of LIMIT_TOL_RAD past the limit, which the answer's clip
-# onto the limits takes (a tool move of <= this x reach). Where that joint is nearly flat in psi the closed form's
+# seam): an arc end then carries its binding joint a quarter of LIMIT_TOL_RAD past the limit, which the answer's
+# clip onto the limits takes (a tool move of <= this x reach), 7.5e-13 short of the tolerance for the closed form's
+# rounding (ROUNDING_SLACK_SIN counts that margin). Where that joint is nearly flat in psi the closed form's
 # rounding (~5e-14 in cos t6) moved the exact root by up to ~1e-7 rad of psi to the wrong side, and the answer at
 # the arc end scored 9e-9 worse than the pose's own joints (paper_sec7_1, t6 on its limit, |dt6/dpsi| ~3e-7).
-ROOT_WIDEN_RAD = 0.5 * LIMIT_TOL_RAD
+ROOT_WIDEN_RAD = 0.25 * LIMIT_TOL_RAD
 FULL_CIRCLE_TOL = 1e-12  # an arc this close to 2 pi long is the whole circle (no ends)
 CUT_TOL_RAD = 1e-9       # a tangent joint this close to +-pi is at its atan2 cut
 # The other sign of a joint at the cut is taken (clamped onto the limit) if it lies at most this far beyond a
@@ -153,13 +154,14 @@ NEAR_MISS_SPAN_RAD = 1e-2  # then the best objective along the self-motion withi
 # The same rounding where the search does find arm angles: a joint on its limit at its extreme over psi (or two
 # pinching one arm angle) hid that arm angle from the exact domain, and solve() answered elsewhere, worse than the
 # pose's own joints by up to 2.9e-2 (paper_sec7_1, |t4| 1e-6 .. 1e-4). Where ROUNDING_SLACK_EPS * eps / |sin t4|
-# exceeds LIMIT_TOL_RAD (|sin t4| below ROUNDING_SLACK_SIN, ~8.9e-4) the search runs a second time with every limit
-# short of the +-pi seam widened by that much; its answer, clipped onto the limits and verified with FK as any
-# other (a clip of w rad moves the tool by at most w times the reach: <= ~7e-10 m here, the tolerance 1e-9), is kept
-# where it scores lower (solver._clipped; solve_batch's rows in that band go through solve()).
+# exceeds the margin that LIMIT_TOL_RAD leaves beyond the arcs' ends (less ROOT_WIDEN_RAD: 7.5e-13; |sin t4| below
+# ROUNDING_SLACK_SIN, ~1.2e-3; ~8.9e-4 with the whole LIMIT_TOL_RAD before the widened roots) the search runs a
+# second time with every limit short of the +-pi seam widened by that much; its answer, clipped onto the limits and
+# verified with FK as any other (a clip of w rad moves the tool by at most w times the reach: <= ~7e-10 m here, the
+# tolerance 1e-9), is kept where it scores lower (solver._clipped; solve_batch's rows in that band go through solve()).
 ROUNDING_SLACK_EPS = 4.0
 FLOAT_EPS = float(np.finfo(float).eps)  # (2.22e-16: one source for solver and constants)
-ROUNDING_SLACK_SIN = ROUNDING_SLACK_EPS * FLOAT_EPS / LIMIT_TOL_RAD
+ROUNDING_SLACK_SIN = ROUNDING_SLACK_EPS * FLOAT_EPS / (LIMIT_TOL_RAD - ROOT_WIDEN_RAD)
 
 # Within this many eps of a straight (folded) elbow, 1 - |cos t4| is the rounding of |p_SW|^2 and t4 = acos(.) is
 # anything up to ~sqrt(2 * this * eps) ~ 1.7e-7 rad: a pose with t4 = 0 exactly came back with t4 = 3.9e-8 and 1.8e-8
