@@ -467,3 +467,42 @@ def test_fprime_at_a_touching_point_is_the_one_sided_slope(name):
                                                                                      side, got, slope)
                             n_checked += 1
     assert n_checked >= 100
+
+
+_GUARD_KERNEL = '''
+from numba import njit
+from armangle_ik_ros.kinematics import _fast
+from consts import LEVEL
+
+
+@njit(cache=True)
+def level():
+    return LEVEL
+
+
+GUARD = {guard}
+if GUARD:
+    _fast.guard_cache(globals(), "kern")
+print(level())
+'''
+
+
+@pytest.mark.parametrize("guard", [True, False])
+def test_a_changed_constant_is_not_served_from_the_kernel_cache(tmp_path, guard):
+    """numba keys a cached kernel on its own file only: a constant imported from another module and changed there
+    was served from the cache with its old value (constants.py's ROOT_WIDEN_RAD, 2026-12-25). With guard_cache the
+    kernel answers the new value; without it the old one (the defect itself, shown so the test can fail)."""
+    import subprocess
+    import sys
+
+    (tmp_path / "kern.py").write_text(_GUARD_KERNEL.format(guard=guard))
+
+    def run(level):
+        (tmp_path / "consts.py").write_text(f"LEVEL = {level}\n")
+        out = subprocess.run([sys.executable, "-c", "import kern"], cwd=tmp_path, capture_output=True, text=True,
+                             env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)}, timeout=300)
+        assert out.returncode == 0, out.stderr
+        return float(out.stdout.split()[-1])
+
+    assert run(1.0) == 1.0
+    assert run(2.0) == (2.0 if guard else 1.0)

@@ -2885,3 +2885,43 @@ if AVAILABLE:
                     Q[i, :] = q
                     ok[i] = True
                     flags_out[i] = int(info[5])
+
+
+def guard_cache(namespace: dict, tag: str) -> bool:
+    """Flush the numba caches of the kernels in namespace where the compile-time constants they read have changed.
+
+    numba keys a cached kernel on its own file's contents, while the kernels read module globals (constants.py's
+    tolerances among them) as constants frozen into the machine code: a changed constant alone left the cached
+    kernel answering with the old value (ROOT_WIDEN_RAD, 2026-12-25; a package upgrade that changes constants.py only
+    would do the same). A digest of every number and array among the namespace's globals is kept beside the cache;
+    where it differs, every kernel's index is flushed (they compile again on first use). Returns True if flushed."""
+    import hashlib
+
+    kernels = [v for v in namespace.values() if getattr(getattr(v, "_cache", None), "cache_path", None)]
+    if not kernels:
+        return False
+    digest = hashlib.sha256()
+    for name in sorted(namespace):
+        value = namespace[name]
+        if isinstance(value, (bool, int, float)) or (isinstance(value, np.ndarray) and value.dtype != object):
+            digest.update(f"{name}={np.asarray(value).dtype}{np.asarray(value).tobytes().hex()};".encode())
+    stamp = os.path.join(kernels[0]._cache.cache_path, f"{tag}.constants.sha256")
+    try:
+        with open(stamp) as fh:
+            if fh.read() == digest.hexdigest():
+                return False
+    except OSError:
+        pass
+    try:
+        os.makedirs(os.path.dirname(stamp), exist_ok=True)
+        with open(stamp, "w") as fh:
+            fh.write(digest.hexdigest())
+    except OSError:  # (no place to keep the digest: numba can keep no cache there either)
+        return False
+    for kernel in kernels:
+        kernel._cache.flush()
+    return True
+
+
+if AVAILABLE:
+    guard_cache(globals(), "_fast")

@@ -869,3 +869,7 @@ if AVAILABLE:
                     break
             out[c] = found
         return out
+
+
+if AVAILABLE:
+    _fast.guard_cache(globals(), "_path_fast")

@@ -1,6 +1,7 @@
 """Tables and thresholds that both solver back ends read (numpy reference and compiled kernel): one place.
 
-The kernel (numba) reads these module globals as compile-time constants, the numpy modules import them.
+The kernel (numba) reads these module globals as compile-time constants (frozen into its cached machine code:
+_fast.guard_cache flushes that cache when they change), the numpy modules import them.
 """
 from __future__ import annotations
 
