@@ -500,7 +500,8 @@ def test_a_changed_constant_is_not_served_from_the_kernel_cache(tmp_path, guard)
     def run(level):
         (tmp_path / "consts.py").write_text(f"LEVEL = {level}\n")
         out = subprocess.run([sys.executable, "-c", "import kern"], cwd=tmp_path, capture_output=True, text=True,
-                             env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)}, timeout=300)
+                             env={**__import__("os").environ, "PYTHONPATH": str(tmp_path),
+                                  "PYTHONDONTWRITEBYTECODE": "1"}, timeout=300)  # (no stale consts.pyc)
         assert out.returncode == 0, out.stderr
         return float(out.stdout.split()[-1])
 

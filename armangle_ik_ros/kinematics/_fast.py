@@ -2887,24 +2887,27 @@ if AVAILABLE:
                     flags_out[i] = int(info[5])
 
 
-def guard_cache(namespace: dict, tag: str) -> bool:
+def guard_cache(namespace: dict, tag: str, also: tuple = ()) -> bool:
     """Flush the numba caches of the kernels in namespace where the compile-time constants they read have changed.
 
     numba keys a cached kernel on its own file's contents, while the kernels read module globals (constants.py's
     tolerances among them) as constants frozen into the machine code: a changed constant alone left the cached
     kernel answering with the old value (ROOT_WIDEN_RAD, 2026-12-25; a package upgrade that changes constants.py only
     would do the same). A digest of every number and array among the namespace's globals is kept beside the cache;
-    where it differs, every kernel's index is flushed (they compile again on first use). Returns True if flushed."""
+    where it differs, every kernel's index is flushed (they compile again on first use), then the digest written.
+    also: namespaces whose globals the kernels read too, through the functions they inline from there (_path_fast's
+    from _fast). Returns True if flushed."""
     import hashlib
 
     kernels = [v for v in namespace.values() if getattr(getattr(v, "_cache", None), "cache_path", None)]
     if not kernels:
         return False
     digest = hashlib.sha256()
-    for name in sorted(namespace):
-        value = namespace[name]
-        if isinstance(value, (bool, int, float)) or (isinstance(value, np.ndarray) and value.dtype != object):
-            digest.update(f"{name}={np.asarray(value).dtype}{np.asarray(value).tobytes().hex()};".encode())
+    for space in (namespace, *also):
+        for name in sorted(space):
+            value = space[name]
+            if isinstance(value, (bool, int, float)) or (isinstance(value, np.ndarray) and value.dtype != object):
+                digest.update(f"{name}={np.asarray(value).dtype}{np.asarray(value).tobytes().hex()};".encode())
     stamp = os.path.join(kernels[0]._cache.cache_path, f"{tag}.constants.sha256")
     try:
         with open(stamp) as fh:
@@ -2914,12 +2917,16 @@ def guard_cache(namespace: dict, tag: str) -> bool:
         pass
     try:
         os.makedirs(os.path.dirname(stamp), exist_ok=True)
-        with open(stamp, "w") as fh:
+        # (flushed first, the digest written after, atomically: a process that reads the new digest finds no
+        # stale kernel, and one stopped in between flushes again)
+        for kernel in kernels:
+            kernel._cache.flush()
+        part = f"{stamp}.{os.getpid()}"
+        with open(part, "w") as fh:
             fh.write(digest.hexdigest())
+        os.replace(part, stamp)
     except OSError:  # (no place to keep the digest: numba can keep no cache there either)
         return False
-    for kernel in kernels:
-        kernel._cache.flush()
     return True
 
 

@@ -872,4 +872,4 @@ if AVAILABLE:
 
 
 if AVAILABLE:
-    _fast.guard_cache(globals(), "_path_fast")
+    _fast.guard_cache(globals(), "_path_fast", (vars(_fast),))  # (it inlines _fast.joints_sc)

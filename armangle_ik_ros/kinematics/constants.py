@@ -167,7 +167,7 @@ ROUNDING_SLACK_SIN = ROUNDING_SLACK_EPS * FLOAT_EPS / (LIMIT_TOL_RAD - ROOT_WIDE
 # Within this many eps of a straight (folded) elbow, 1 - |cos t4| is the rounding of |p_SW|^2 and t4 = acos(.) is
 # anything up to ~sqrt(2 * this * eps) ~ 1.7e-7 rad: a pose with t4 = 0 exactly came back with t4 = 3.9e-8 and 1.8e-8
 # worse than its own joints (paper_sec7_1, t4 on its limit 0). There solve() also solves the pose with the wrist put
-# on the exactly straight (folded) distance (a move of ~1e-16 m), verified against the pose itself, and keeps the
+# on the exactly straight (folded) distance (a move of a few 1e-15 m), verified against the pose itself, and keeps the
 # better answer (solver._straightened).
 STRAIGHT_SNAP_ULPS = 64.0
 

@@ -723,7 +723,8 @@ def solve(arm: ArmModel, T, q_prev=None, config=None, lower_rad=None, upper_rad=
 
 
 def _rounding_slack_rad(cos_t4: float) -> float:
-    """ROUNDING_SLACK_EPS * eps / |sin t4| where that exceeds LIMIT_TOL_RAD, else 0 (see ROUNDING_SLACK_EPS)."""
+    """ROUNDING_SLACK_EPS * eps / |sin t4| where that exceeds LIMIT_TOL_RAD - ROOT_WIDEN_RAD (the margin beyond the
+    arcs' ends), else 0 (see ROUNDING_SLACK_EPS)."""
     c = min(abs(cos_t4), 1.0)
     sin_t4 = math.sqrt(max((1.0 - c) * (1.0 + c), 2.0 * ELBOW_STRAIGHT_TOL))  # (the straight band's edge at most)
     return ROUNDING_SLACK_EPS * FLOAT_EPS / sin_t4 if sin_t4 < ROUNDING_SLACK_SIN else 0.0
@@ -747,16 +748,16 @@ def _straightened(arm, T, qp, stages, lo, hi, opts, ctx, rctx, cos_t4, res):
     if reach < SHOULDER_TOL_M:
         return res
     T_s = T.copy()
-    # (8 eps beyond: cos t4 then computes to >= 1 (<= -1) whatever the rounding of |p_SW|^2)
+    # (8 eps beyond, so that cos t4 computes to +-1; where rounding still leaves it inside (folded, d_se ~ d_ew: the
+    # shift in cos is 16 eps (d_se - d_ew)^2 / (2 d_se d_ew)) the answer is just another candidate, verified below)
     T_s[:3, 3] += (reach / float(dist[0]) * (1.0 + (8.0 if straight else -8.0) * FLOAT_EPS) - 1.0) * p_sw[0]
     run = _solve_fast if ctx[3] == "numba" else _solve_numpy
-    # where the search answered, its (lambda2, lambda6) alone (t4 = 0 makes lambda4 = +-1 one): the two poses are
-    # 1e-16 m apart, their objectives per configuration ~1e-8 (a second search of 2 configurations, not 8)
+    # where the search answered, its (lambda2, lambda6) alone, stage by stage (t4 = 0 makes lambda4 = +-1 one): the
+    # two poses are a few 1e-15 m apart, their objectives per configuration ~1e-8 (a search of 2 configurations, not 8)
+    own = stages
     if res.ok:
-        rows = np.concatenate(stages)
-        own = [rows[(rows[:, 0] == res.config[0]) & (rows[:, 2] == res.config[2])]]
-    else:
-        own = stages
+        masks = [(st[:, 0] == res.config[0]) & (st[:, 2] == res.config[2]) for st in stages]
+        own = [st[m] for st, m in zip(stages, masks, strict=True) if m.any()]
     alt = run(arm, T_s, qp, own, lo, hi, opts, ctx)
     # (the objective first, from the kernel's own check against T_s; then the check against T itself)
     if not alt.ok or (res.ok and (_stage_of(stages, alt.config), alt.objective)
@@ -766,7 +767,7 @@ def _straightened(arm, T, qp, stages, lo, hi, opts, ctx, rctx, cos_t4, res):
     if got is None:
         return res
     total, perr, aerr = got
-    if res.ok and total >= res.objective:
+    if res.ok and (_stage_of(stages, alt.config), total) >= (_stage_of(stages, res.config), res.objective):
         return res
     return _replaced(arm, T, qp, lo, hi, alt.q, total, alt.config, perr, aerr, _STRAIGHT_NOTE, False, rctx)
 
