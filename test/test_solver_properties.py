@@ -1197,6 +1197,50 @@ def test_small_move_is_not_answered_a_seam_turn_away(q, target, backend):
     check_small_move_near_q_prev("humanoid_sec7_3", np.array(q), np.array(target), backend)
 
 
+
+def test_domain_keeps_both_sides_of_the_seam_cuts_next_to_a_limit_extreme(backend):
+    """The first move of test_small_move_is_not_answered_a_seam_turn_away, its target pose: t2 on its limit at its
+    extreme over psi (rounded 4.8e-14 past it), t3 and t5 cross +-pi at psi = pi and pi + 3.5e-7. At 2991739 the
+    domain (both back ends) kept only the piece between the two seam cuts and lost the arm angles on either side;
+    with the partition's roots at the limits widened by ROOT_WIDEN_RAD it holds them. A dense scan around pi: every
+    arm angle whose joints are within the limits widened by half ROOT_WIDEN_RAD is in the domain, none with a joint
+    past LIMIT_TOL_RAD is, and the seams are arc ends, not inside an arc."""
+    from armangle_ik_ros.kinematics import _fast
+    from armangle_ik_ros.kinematics.constants import LIMIT_TOL_RAD, ROOT_WIDEN_RAD
+    from armangle_ik_ros.kinematics.intervals import contains_array
+
+    arm = ARMS["humanoid_sec7_3"]
+    target = np.array([-2.362925674522611, 2.2689280275926285, -3.1415916688607766, -0.002601134110928875,
+                       3.141592020307051, -1.141150326512736, 0.16924803253740286])
+    T = forward_kinematics(arm, target)
+    cfg = config_of(target)
+    lo, hi = arm.lower_rad, arm.upper_rad
+    if backend == "numba":
+        K = np.empty((14, 3))
+        lo_a, hi_a = np.empty(_fast.ARC_CAP), np.empty(_fast.ARC_CAP)
+        t4 = _fast.coefficients_one(T, *arm.geometry_m, float(cfg[1]), K)
+        n = _fast.domain_arcs(K, t4, float(cfg[0]), float(cfg[2]), lo.copy(), hi.copy(), lo_a, hi_a)
+        arcs = list(zip(lo_a[:n].tolist(), hi_a[:n].tolist(), strict=True))
+    else:
+        arcs = feasible_arm_angles(arm, T, cfg).arcs
+    # arcs written from either side of +-pi: compare on the circle, as offsets from pi
+    pieces = sorted((s, s + (b - a)) for a, b in arcs for s in [(a - math.pi + math.pi) % (2 * math.pi) - math.pi])
+    off = np.linspace(-6e-5, 6e-5, 24001)
+    Q = joints_at(arm, T, (off + 2 * math.pi) % (2 * math.pi) - math.pi, cfg)
+    inside = np.all((Q >= lo - 0.5 * ROOT_WIDEN_RAD) & (Q <= hi + 0.5 * ROOT_WIDEN_RAD), axis=1)
+    past = np.any((Q < lo - LIMIT_TOL_RAD) | (Q > hi + LIMIT_TOL_RAD), axis=1)
+    in_dom = contains_array([(a - 1e-12, b + 1e-12) for a, b in pieces], off)
+    assert inside.sum() > 1000 and past.sum() > 1000, (inside.sum(), past.sum())
+    assert np.all(in_dom[inside]), (backend, pieces, off[inside & ~in_dom][[0, -1]])
+    assert not np.any(in_dom[past]), (backend, pieces, off[past & in_dom][[0, -1]])
+    # t3 and t5 jump by 2 pi at their seams (0 and ~3.5e-7 here): one arc is one continuous motion
+    for a, b in pieces:
+        p = np.linspace(a, b, 801)[1:-1]
+        Qa = joints_at(arm, T, (p + 2 * math.pi) % (2 * math.pi) - math.pi, cfg)
+        assert np.max(np.abs(np.diff(Qa, axis=0))) < 1.0, (backend, a, b)
+    ends = sorted(e for piece in pieces for e in piece)
+    assert min(abs(e) for e in ends) < 1e-12 and min(abs(e - 3.52e-7) for e in ends) < 1e-8, pieces
+
 def coefficient_floor_rad(q):
     """How well floating point fixes t1, t3 (t5, t7) next to t2 = 0 (t6 = 0): they are atan2s of sinusoids whose
     O(1) terms round to ~16 ulp, around a circle of radius |sin t2| (|sin t6|), so no solver resolves them closer
