@@ -1241,6 +1241,29 @@ def test_domain_keeps_both_sides_of_the_seam_cuts_next_to_a_limit_extreme(backen
     ends = sorted(e for piece in pieces for e in piece)
     assert min(abs(e) for e in ends) < 1e-12 and min(abs(e - 3.52e-7) for e in ends) < 1e-8, pieces
 
+
+def test_joints_pinned_by_the_limits_are_solved_on_both_back_ends(backend):
+    """iiwa14 with joints 5 and 7 pinned (lower = upper = q's, a user's lower_rad / upper_rad): the feasible arc is
+    ~3e-12 rad wide, and the compiled search's candidates on it all failed the FK check (JOINT_LIMITS "numerical
+    failure") where the numpy search answered q (an adversarial probe of user limits, 2026-12-25). The compiled
+    path now falls back to the numpy search where arcs exist but no candidate verified; solve_batch sends such rows
+    to solve()."""
+    arm = ARMS["iiwa14"]
+    q = np.array([1.488388791450551, 0.10458466862289617, -1.5222587983160683, -0.3340598914265054,
+                  -0.6413944903325377, 2.005828824135373, -2.9713950268688483])
+    lo, hi = arm.lower_rad.copy(), arm.upper_rad.copy()
+    lo[[4, 6]] = hi[[4, 6]] = q[[4, 6]]
+    T = forward_kinematics(arm, q)
+    pinned = arm.with_limits(lo, hi)
+    for res in (solve(arm, T, lower_rad=lo, upper_rad=hi, backend=backend), solve(pinned, T, backend=backend)):
+        assert res.ok, res
+        assert_solution(pinned, T, res.q)
+        assert objective(arm, res.q) <= objective(arm, q) + 1e-9
+    Q, ok = solve_batch(pinned, T[None], backend=backend)
+    assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0), (Q[0] - res.q).tolist()
+    held = solve(arm, T, q_prev=q, lower_rad=lo, upper_rad=hi, backend=backend)
+    assert held.ok and np.max(np.abs(held.q - q)) <= 1e-9, held
+
 def coefficient_floor_rad(q):
     """How well floating point fixes t1, t3 (t5, t7) next to t2 = 0 (t6 = 0): they are atan2s of sinusoids whose
     O(1) terms round to ~16 ulp, around a circle of radius |sin t2| (|sin t6|), so no solver resolves them closer

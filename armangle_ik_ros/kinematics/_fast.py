@@ -2876,15 +2876,19 @@ if AVAILABLE:
                                    and (near6 or ((qp[5] >= 0) * 2 - 1) == configs[ic, 2]))
                 solve_configs_ws(Ts[i], geom, lo, hi, mid, half, qp, has_prev, configs, d, alpha, opts, use, q, info,
                                  wf, wi, wb)
+                n_arcs = info[6]
                 if own_first and info[0] < 0:
                     for ic in range(C):
                         use[ic] = not use[ic]
                     solve_configs_ws(Ts[i], geom, lo, hi, mid, half, qp, has_prev, configs, d, alpha, opts, use, q,
                                      info, wf, wi, wb)
+                    n_arcs += info[6]
                 if info[0] >= 0:
                     Q[i, :] = q
                     ok[i] = True
                     flags_out[i] = int(info[5])
+                elif n_arcs > 0:
+                    flags_out[i] = -1  # feasible arcs, no verified candidate: solver.solve_batch sends it to solve()
 
 
 def guard_cache(namespace: dict, tag: str, also: tuple = ()) -> bool:

@@ -1172,6 +1172,16 @@ def _solve_fast(arm, T, qp, stages, lo, hi, opts, ctx) -> IKResult:
             return IKResult(True, status, q, info[2], cfg, message="; ".join(all_notes) if all_notes else "",
                             objective=info[1], position_error_m=info[3], orientation_error_rad=info[4], lazy=lazy,
                             backend=backend, search=search, rotation_projected=projected)
+    if n_arcs:
+        # feasible arcs, but no compiled candidate verified (an arc ~1e-12 wide between joints pinned by the
+        # limits: lower = upper for joints 5 and 7 of iiwa14 at one pose); the numpy search steps its arc ends
+        # inside by what verifies (search.resolve_cut, _polish_ends). Rare: a failed solve with arcs only.
+        why = (f"the compiled search's candidates on {n_arcs} feasible arm-angle arc(s) failed the forward-kinematics "
+               "check; answered by the numpy search")
+        res = _solve_numpy(arm, T, qp, stages, lo, hi, opts, (list(notes) + [why], singular, projected, backend,
+                                                                search))
+        if res.ok:
+            return res
     all_cfgs = np.concatenate(examined)
     preferred = _row_tuples(stages[0])[0]
 
@@ -1295,6 +1305,9 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
                                  arm.alpha_rad, opts.packed, own_first, Q, ok, flags, get_num_threads())
     elif N:
         _solve_batch_numpy(arm, Tsafe, valid, qp, config, configs, opts, Q, ok, flags)
+    # (the kernel marks a row -1 where it found feasible arcs but no verified candidate: solve() answers it, below)
+    arcs_unanswered = valid & ~ok & (flags == -1)
+    flags[flags == -1] = 0
     Q[~ok] = np.nan
     cfg = None if config is None else tuple(int(c) for c in configs[0])
 
@@ -1337,7 +1350,7 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
     # (_rounding_slack_rad; |sin t4| < ROUNDING_SLACK_SIN, rare) go through solve(), and, with the global search,
     # solve()'s rescues of a failed row: next to a straight elbow (_near_miss_rescue), and a requested
     # configuration at a stretched or folded one (_coaxial_rescue)
-    again = valid & (np.abs(cos_t4) > _SLACK_COS)  # (solve()'s own test)
+    again = (valid & (np.abs(cos_t4) > _SLACK_COS)) | (arcs_unanswered & ~ok)  # (solve()'s own test; its fallback)
     if opts.search == "global":
         again |= valid & ~ok & ((cos_t4 >= math.cos(NEAR_MISS_ELBOW_RAD)) | (singular & (config is not None)))
     for i in np.nonzero(again)[0].tolist():
