@@ -51,6 +51,19 @@ def objective(arm, Q, q_prev=None):
     return f
 
 
+def kernel_arcs(arm, T, cfg, lo=None, hi=None):
+    """The compiled kernel's arcs (lo, hi) of pose T in configuration cfg (the arm's limits unless given)."""
+    from armangle_ik_ros.kinematics import _fast
+
+    K = np.empty((14, 3))
+    lo_a, hi_a = np.empty(_fast.ARC_CAP), np.empty(_fast.ARC_CAP)
+    lo = arm.lower_rad if lo is None else lo
+    hi = arm.upper_rad if hi is None else hi
+    t4 = _fast.coefficients_one(T, *arm.geometry_m, float(cfg[1]), K)
+    n = _fast.domain_arcs(K, t4, float(cfg[0]), float(cfg[2]), np.array(lo, dtype=float), np.array(hi, dtype=float),
+                          lo_a, hi_a)
+    return list(zip(lo_a[:n].tolist(), hi_a[:n].tolist(), strict=True))
+
 def scan(arm, T, configs, q_prev=None):
     """Dense independent scan (numpy closed form, joints_at): per configuration GRID arm angles and every arc
     end; returns (min objective, min over feasible samples of max|q - q_prev|)."""
@@ -330,8 +343,6 @@ def test_arcs_are_cut_where_theta2_or_theta6_touches_zero(name):
     q_all[:8, 1] = 0.0
     q_all[8:16, 5] = 0.0
     q_all[16:, [1, 5]] = 0.0
-    K = np.empty((14, 3))
-    lo_a, hi_a = np.empty(_fast.ARC_CAP), np.empty(_fast.ARC_CAP)
     n_cut = 0
     for q in q_all:
         T = forward_kinematics(arm, q)
@@ -340,10 +351,7 @@ def test_arcs_are_cut_where_theta2_or_theta6_touches_zero(name):
             n_cut += len(dom.seams)
             arcs = [("numpy", dom.arcs)]
             if _fast.AVAILABLE:
-                t4 = _fast.coefficients_one(T, *arm.geometry_m, float(cfg[1]), K)
-                n = _fast.domain_arcs(K, t4, float(cfg[0]), float(cfg[2]), arm.lower_rad.copy(),
-                                      arm.upper_rad.copy(), lo_a, hi_a)
-                arcs.append(("numba", list(zip(lo_a[:n].tolist(), hi_a[:n].tolist(), strict=True))))
+                arcs.append(("numba", kernel_arcs(arm, T, cfg)))
             for which, pieces in arcs:
                 for a, b in pieces:
                     p = np.linspace(a, b, 2001)[1:-1]
@@ -360,16 +368,11 @@ def test_kernel_arcs_are_cut_at_seams():
         pytest.skip("numba back end unavailable")
     arm = ARMS["humanoid_sec7_3"]
     rng = np.random.default_rng(62)
-    K = np.empty((14, 3))
-    lo_a, hi_a = np.empty(_fast.ARC_CAP), np.empty(_fast.ARC_CAP)
     for q in rng.uniform(arm.lower_rad, arm.upper_rad, (40, 7)):
         T = forward_kinematics(arm, q)
         for cfg in ALL_CONFIGS:
-            t4 = _fast.coefficients_one(T, *arm.geometry_m, float(cfg[1]), K)
-            n = _fast.domain_arcs(K, t4, float(cfg[0]), float(cfg[2]), arm.lower_rad.copy(), arm.upper_rad.copy(),
-                                  lo_a, hi_a)
             ref = sorted(feasible_arm_angles(arm, T, cfg).arcs)
-            got = sorted(zip(lo_a[:n].tolist(), hi_a[:n].tolist(), strict=True))
+            got = sorted(kernel_arcs(arm, T, cfg))
             assert len(got) == len(ref)
             # the same pieces of the circle (a full circle cut at a seam may start at another seam)
             assert abs(sum(b - a for a, b in got) - sum(b - a for a, b in ref)) < 1e-9
@@ -1197,7 +1200,6 @@ def test_small_move_is_not_answered_a_seam_turn_away(q, target, backend):
     check_small_move_near_q_prev("humanoid_sec7_3", np.array(q), np.array(target), backend)
 
 
-
 def test_domain_keeps_both_sides_of_the_seam_cuts_next_to_a_limit_extreme(backend):
     """The first move of test_small_move_is_not_answered_a_seam_turn_away, its target pose: t2 on its limit at its
     extreme over psi (rounded 4.8e-14 past it), t3 and t5 cross +-pi at psi = pi and pi + 3.5e-7. At 2991739 the
@@ -1205,7 +1207,6 @@ def test_domain_keeps_both_sides_of_the_seam_cuts_next_to_a_limit_extreme(backen
     with the partition's roots at the limits widened by ROOT_WIDEN_RAD it holds them. A dense scan around pi: every
     arm angle whose joints are within the limits widened by half ROOT_WIDEN_RAD is in the domain, none with a joint
     past LIMIT_TOL_RAD is, and the seams are arc ends, not inside an arc."""
-    from armangle_ik_ros.kinematics import _fast
     from armangle_ik_ros.kinematics.constants import LIMIT_TOL_RAD, ROOT_WIDEN_RAD
     from armangle_ik_ros.kinematics.intervals import contains_array
 
@@ -1215,16 +1216,9 @@ def test_domain_keeps_both_sides_of_the_seam_cuts_next_to_a_limit_extreme(backen
     T = forward_kinematics(arm, target)
     cfg = config_of(target)
     lo, hi = arm.lower_rad, arm.upper_rad
-    if backend == "numba":
-        K = np.empty((14, 3))
-        lo_a, hi_a = np.empty(_fast.ARC_CAP), np.empty(_fast.ARC_CAP)
-        t4 = _fast.coefficients_one(T, *arm.geometry_m, float(cfg[1]), K)
-        n = _fast.domain_arcs(K, t4, float(cfg[0]), float(cfg[2]), lo.copy(), hi.copy(), lo_a, hi_a)
-        arcs = list(zip(lo_a[:n].tolist(), hi_a[:n].tolist(), strict=True))
-    else:
-        arcs = feasible_arm_angles(arm, T, cfg).arcs
+    arcs = kernel_arcs(arm, T, cfg) if backend == "numba" else feasible_arm_angles(arm, T, cfg).arcs
     # arcs written from either side of +-pi: compare on the circle, as offsets from pi
-    pieces = sorted((s, s + (b - a)) for a, b in arcs for s in [(a - math.pi + math.pi) % (2 * math.pi) - math.pi])
+    pieces = sorted((a % (2 * math.pi) - math.pi, a % (2 * math.pi) - math.pi + (b - a)) for a, b in arcs)
     off = np.linspace(-6e-5, 6e-5, 24001)
     Q = joints_at(arm, T, (off + 2 * math.pi) % (2 * math.pi) - math.pi, cfg)
     inside = np.all((Q >= lo - 0.5 * ROOT_WIDEN_RAD) & (Q <= hi + 0.5 * ROOT_WIDEN_RAD), axis=1)
@@ -1263,6 +1257,7 @@ def test_joints_pinned_by_the_limits_are_solved_on_both_back_ends(backend):
     assert ok[0] and np.allclose(Q[0], res.q, atol=1e-12, rtol=0.0), (Q[0] - res.q).tolist()
     held = solve(arm, T, q_prev=q, lower_rad=lo, upper_rad=hi, backend=backend)
     assert held.ok and np.max(np.abs(held.q - q)) <= 1e-9, held
+
 
 def coefficient_floor_rad(q):
     """How well floating point fixes t1, t3 (t5, t7) next to t2 = 0 (t6 = 0): they are atan2s of sinusoids whose

@@ -1306,8 +1306,8 @@ def solve_batch(arm: ArmModel, Ts, q_prev=None, config=None, return_status: bool
     elif N:
         _solve_batch_numpy(arm, Tsafe, valid, qp, config, configs, opts, Q, ok, flags)
     # (the kernel marks a row -1 where it found feasible arcs but no verified candidate: solve() answers it, below)
-    arcs_unanswered = valid & ~ok & (flags == -1)
-    flags[flags == -1] = 0
+    arcs_unanswered = flags == -1
+    flags[arcs_unanswered] = 0
     Q[~ok] = np.nan
     cfg = None if config is None else tuple(int(c) for c in configs[0])
 
